@@ -1,0 +1,210 @@
+//! The control laws of SPEC §3 (`sm-mpc`, `stsmc`, `mp-stsmc`, `lmpc`) behind one interface,
+//! [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
+//! that wires it to IPC is in [`daemon`].
+
+pub mod daemon;
+
+use asv_shared::config::{Config, LawKind, SuperTwistingGains};
+use asv_shared::messages::ThrustCommand;
+use asv_shared::model::{rotation, skew_yaw, Vec3, VesselModel};
+use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
+use nalgebra::{Matrix2, Vector2};
+
+/// What the controller needs from one plant state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlInput {
+    /// Plant time (s).
+    pub t_s: f64,
+    /// Earth-fixed pose `[x, y, psi]`.
+    pub eta: Vec3,
+    /// Body velocity `[u, v, r]`.
+    pub nu: Vec3,
+}
+
+/// One control step's result.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ControlOutput {
+    /// Body thrust after saturation `[N, N, N·m]`.
+    pub tau: Vec3,
+    /// Body thrust before saturation.
+    pub tau_unsaturated: Vec3,
+    /// e = η - η_d (with the heading reference unwrapped when wrapping is on).
+    pub error: Vec3,
+    /// σ = ė + λ e.
+    pub sigma: Vec3,
+    /// Super-twisting integrator used in this step (zero for laws without one).
+    pub z: Vec3,
+    /// A thrust component was clipped (the integrator was frozen).
+    pub saturated: bool,
+    /// The reference tracked.
+    pub reference: ReferenceSample,
+}
+
+/// `sign` with `sign(0) = 0` (eq. 22); `f64::signum` gives 1 for +0.
+pub fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// The constant gains `(Kp, Kd)` of the unconstrained linear MPC (SPEC §3): a backward Riccati
+/// recursion over `n` steps of the double integrator discretised at `ts`, started from the
+/// state weight, first move applied.
+pub fn lmpc_gains(ts: f64, n: usize, q: f64, qd: f64, r_w: f64) -> (f64, f64) {
+    let a = Matrix2::new(1.0, ts, 0.0, 1.0);
+    let b = Vector2::new(ts * ts / 2.0, ts);
+    let q_m = Matrix2::new(q, 0.0, 0.0, qd);
+    // K = (r + Bᵀ P B)⁻¹ Bᵀ P A
+    let gain = |p: &Matrix2<f64>| (b.transpose() * p * a) / (r_w + (b.transpose() * p * b)[0]);
+    let mut p = q_m;
+    for _ in 1..n {
+        let k = gain(&p);
+        p = q_m + a.transpose() * p * a - a.transpose() * p * b * k;
+    }
+    let k = gain(&p);
+    (k[0], k[1])
+}
+
+/// A control law with its state (the super-twisting integrator and the heading unwrap).
+#[derive(Debug, Clone)]
+pub struct Controller {
+    law: LawKind,
+    nominal: VesselModel,
+    reference: Reference,
+    lambda: Vec3,
+    k_mp: f64,
+    st: Option<(Vec3, Vec3)>,
+    lmpc: (f64, f64),
+    ts_s: f64,
+    limit: Option<Vec3>,
+    wrap_heading: bool,
+    heading_offset: Option<f64>,
+    z: Vec3,
+}
+
+impl Controller {
+    /// The law `cfg.controller.law` configured from a validated `cfg`.
+    pub fn new(cfg: &Config) -> Self {
+        let c = &cfg.controller;
+        let ts = cfg.control_period_s();
+        let gains = |g: &SuperTwistingGains| (Vec3::from(g.k1), Vec3::from(g.k2));
+        let st = match c.law {
+            LawKind::Stsmc => Some(gains(&c.stsmc)),
+            LawKind::MpStsmc => Some(gains(&c.mp_stsmc)),
+            LawKind::SmMpc | LawKind::Lmpc => None,
+        };
+        let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
+        Self {
+            law: c.law,
+            nominal: cfg.nominal_model(),
+            reference: cfg.reference.build(),
+            lambda: Vec3::from(c.lambda),
+            k_mp: 3.0 / (2.0 * c.t_d_s),
+            st,
+            lmpc: lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w),
+            ts_s: ts,
+            limit: cfg.actuator.thrust_limit.map(Vec3::from),
+            wrap_heading: c.wrap_heading,
+            heading_offset: None,
+            z: Vec3::zeros(),
+        }
+    }
+
+    /// The law this controller runs.
+    pub fn law(&self) -> LawKind {
+        self.law
+    }
+
+    /// `(Kp, Kd)` of `lmpc`.
+    pub fn lmpc_gains(&self) -> (f64, f64) {
+        self.lmpc
+    }
+
+    /// The super-twisting integrator (earth-frame acceleration).
+    pub fn integrator(&self) -> Vec3 {
+        self.z
+    }
+
+    /// Forgets the integrator and the heading unwrap (after a plant restart).
+    pub fn reset(&mut self) {
+        self.z = Vec3::zeros();
+        self.heading_offset = None;
+    }
+
+    /// Turns an earth-frame acceleration command into body thrust with the nominal model:
+    /// `τ = M̂ (Rᵀ a - S(r) ν) + Ĉ(ν) ν + D̂(ν) ν`.
+    pub fn thrust_for_acceleration(&self, psi: f64, nu: &Vec3, a_earth: &Vec3) -> Vec3 {
+        let nu_dot = rotation(psi).transpose() * a_earth - skew_yaw(nu[2]) * nu;
+        self.nominal.mass() * nu_dot + self.nominal.hydrodynamic_force(nu)
+    }
+
+    /// One control step at the controller period.
+    pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
+        let reference = self.reference.sample(input.t_s);
+        let mut eta_d = reference.eta_d;
+        if self.wrap_heading {
+            let psi = input.eta[2];
+            let offset = *self.heading_offset.get_or_insert_with(|| {
+                std::f64::consts::TAU * ((psi - eta_d[2]) / std::f64::consts::TAU).round()
+            });
+            eta_d[2] += offset;
+        }
+        let psi = input.eta[2];
+        let error = input.eta - eta_d;
+        let e_dot = rotation(psi) * input.nu - reference.eta_d_dot;
+        let sigma = e_dot + self.lambda.component_mul(&error);
+        let base = reference.eta_d_ddot - self.lambda.component_mul(&e_dot);
+        let z = self.z;
+        let twisting = |k1: &Vec3| {
+            Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
+        };
+        let a = match (self.law, &self.st) {
+            (LawKind::SmMpc, _) => base - self.k_mp * sigma,
+            (LawKind::Stsmc, Some((k1, _))) => base + twisting(k1),
+            (LawKind::MpStsmc, Some((k1, _))) => base - self.k_mp * sigma + twisting(k1),
+            (LawKind::Lmpc, _) => {
+                let (kp, kd) = self.lmpc;
+                reference.eta_d_ddot - kp * error - kd * e_dot
+            }
+            (LawKind::Stsmc | LawKind::MpStsmc, None) => base,
+        };
+        let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
+        let (tau, saturated) = match &self.limit {
+            Some(l) => {
+                let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
+                (t, t != tau_unsaturated)
+            }
+            None => (tau_unsaturated, false),
+        };
+        if let Some((_, k2)) = &self.st {
+            if !saturated {
+                self.z = Vec3::from_fn(|i, _| z[i] - k2[i] * self.ts_s * sign(sigma[i]));
+            }
+        }
+        ControlOutput { tau, tau_unsaturated, error, sigma, z, saturated, reference }
+    }
+
+    /// The command message for `out` (stamps left zero for the caller).
+    pub fn command_message(&self, out: &ControlOutput, seq: u64, state_seq: u64, t_s: f64) -> ThrustCommand {
+        ThrustCommand {
+            seq,
+            state_seq,
+            t: t_s,
+            controller_id: self.law.id(),
+            saturated: u32::from(out.saturated),
+            tau: out.tau.into(),
+            tau_unsaturated: out.tau_unsaturated.into(),
+            error: out.error.into(),
+            sigma: out.sigma.into(),
+            z: out.z.into(),
+            ..ThrustCommand::default()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

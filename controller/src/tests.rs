@@ -1,0 +1,107 @@
+use super::*;
+use asv_shared::config::Config;
+
+fn controller(law: LawKind, f: impl FnOnce(&mut Config)) -> Controller {
+    let mut cfg = Config::paper();
+    cfg.controller.law = law;
+    f(&mut cfg);
+    cfg.validate().expect("valid test config");
+    Controller::new(&cfg)
+}
+
+#[test]
+fn sign_of_zero_is_zero() {
+    assert_eq!(sign(0.0), 0.0);
+    assert_eq!(sign(-0.0), 0.0);
+    assert_eq!(sign(1e-300), 1.0);
+    assert_eq!(sign(-3.0), -1.0);
+}
+
+#[test]
+fn integrator_frozen_while_saturated() {
+    for law in [LawKind::Stsmc, LawKind::MpStsmc] {
+        // The paper's first step needs far more than 0.01 N of thrust: saturated.
+        let mut c = controller(law, |cfg| cfg.actuator.thrust_limit = Some([0.01, 0.01, 0.01]));
+        for _ in 0..10 {
+            let out = c.step(&ControlInput::default());
+            assert!(out.saturated);
+            assert!(out.tau.iter().all(|t| t.abs() <= 0.01));
+        }
+        assert_eq!(c.integrator(), Vec3::zeros(), "{law}");
+        // Unlimited: the integrator moves by k2 Ts per step against sign(sigma).
+        let mut c = controller(law, |_| {});
+        let out = c.step(&ControlInput::default());
+        assert!(!out.saturated);
+        let k2 = if law == LawKind::Stsmc { 0.2 } else { 0.07 };
+        let expected = Vec3::from_fn(|i, _| -k2 * 0.01 * sign(out.sigma[i]));
+        assert!((c.integrator() - expected).norm() < 1e-15);
+        c.reset();
+        assert_eq!(c.integrator(), Vec3::zeros());
+    }
+}
+
+#[test]
+fn laws_differ_only_in_their_terms() {
+    let input = ControlInput { t_s: 3.0, eta: Vec3::new(0.2, 0.05, 1.0), nu: Vec3::new(0.1, -0.02, 0.05) };
+    let outs: Vec<ControlOutput> = LawKind::ALL.iter().map(|&l| controller(l, |_| {}).step(&input)).collect();
+    // Same error and sliding variable for all laws.
+    for o in &outs[1..] {
+        assert_eq!(o.error, outs[0].error);
+        assert_eq!(o.sigma, outs[0].sigma);
+    }
+    // sm-mpc: a = eta_d_ddot - lambda e_dot - k_mp sigma, checked through the thrust map.
+    let c = controller(LawKind::SmMpc, |_| {});
+    let r = outs[1].reference;
+    let e_dot = rotation(input.eta[2]) * input.nu - r.eta_d_dot;
+    let a = r.eta_d_ddot - e_dot - 0.75 * outs[1].sigma;
+    let tau = c.thrust_for_acceleration(input.eta[2], &input.nu, &a);
+    assert!((tau - outs[1].tau).norm() < 1e-12);
+    // e(3 s) for the paper reference: x - 0.5, y - 0.1 cos(3π/20), psi - π cos(3π/20).
+    let w = std::f64::consts::PI / 20.0;
+    let e = Vec3::new(0.2 - 0.5, 0.05 - 0.1 * (3.0 * w).cos(), 1.0 - std::f64::consts::PI * (3.0 * w).cos());
+    assert!((outs[0].error - e).norm() < 1e-12);
+}
+
+#[test]
+fn lmpc_gains_stabilise_the_double_integrator() {
+    let ts = 0.01;
+    let (kp, kd) = lmpc_gains(ts, 100, 1.0, 0.0, 0.25);
+    assert!(kp > 0.0 && kd > 0.0, "kp={kp} kd={kd}");
+    // Closed loop x+ = (A - B K) x has spectral radius < 1.
+    let a = Matrix2::new(1.0 - ts * ts / 2.0 * kp, ts - ts * ts / 2.0 * kd, -ts * kp, 1.0 - ts * kd);
+    let (tr, det) = (a.trace(), a.determinant());
+    let disc = tr * tr - 4.0 * det;
+    let radius = if disc < 0.0 { det.sqrt() } else { (tr.abs() + disc.sqrt()) / 2.0 };
+    assert!(radius < 1.0, "spectral radius {radius}");
+    // A one-step horizon penalises only the next state: its gain is the one-step optimum.
+    let (kp1, kd1) = lmpc_gains(ts, 1, 1.0, 0.0, 0.25);
+    let b1 = ts * ts / 2.0;
+    assert!((kp1 - b1 / (0.25 + b1 * b1)).abs() < 1e-12);
+    assert!((kd1 - b1 * ts / (0.25 + b1 * b1)).abs() < 1e-12);
+    // Longer horizons converge to the infinite-horizon gain.
+    let (kp_a, _) = lmpc_gains(ts, 2000, 1.0, 0.0, 0.25);
+    let (kp_b, _) = lmpc_gains(ts, 4000, 1.0, 0.0, 0.25);
+    assert!((kp_a - kp_b).abs() < 1e-6 * kp_b);
+}
+
+#[test]
+fn heading_wrap_keeps_error_continuous() {
+    let mut c = controller(LawKind::MpStsmc, |cfg| cfg.controller.wrap_heading = true);
+    // The vessel has turned three times: psi near 6π while the reference starts at π.
+    let turns = 3.0 * std::f64::consts::TAU;
+    let mut prev: Option<f64> = None;
+    for k in 0..200 {
+        let t = k as f64 * 0.01;
+        let psi = turns + 0.5 + 2.0 * t; // a fast turn through several wraps of ±π
+        let out = c.step(&ControlInput { t_s: t, eta: Vec3::new(0.0, 0.0, psi), nu: Vec3::new(0.0, 0.0, 2.0) });
+        assert!(out.error[2].abs() <= std::f64::consts::PI + 4.0, "error {}", out.error[2]);
+        if let Some(p) = prev {
+            assert!((out.error[2] - p).abs() < 0.05, "jump from {p} to {} at k={k}", out.error[2]);
+        }
+        prev = Some(out.error[2]);
+    }
+    // Without wrapping the error is the raw difference.
+    let mut c = controller(LawKind::MpStsmc, |_| {});
+    let out = c.step(&ControlInput { t_s: 0.0, eta: Vec3::new(0.0, 0.0, turns), nu: Vec3::zeros() });
+    assert!((out.error[2] - (turns - std::f64::consts::PI)).abs() < 1e-12);
+}

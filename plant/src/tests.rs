@@ -1,0 +1,133 @@
+use super::*;
+use asv_shared::model::ModelPreset;
+
+fn calm(preset: ModelPreset) -> Config {
+    let mut cfg = Config::paper();
+    cfg.plant.model.preset = preset;
+    cfg.plant.disturbance_scale = 0.0;
+    cfg
+}
+
+/// With no thrust and no disturbance dE/dt = -νᵀ D(ν) ν (C does no work). For `cybership2` the
+/// symmetric part of D is indefinite at small sway speed (d23 + d32 ≈ 7.2 against
+/// d22 d33 ≈ 1.7), so E can rise briefly there: pure yaw at 0.5 rad/s does, by about 1e-8 J.
+/// We assert the power balance at every step, that E never rises while νᵀ D ν ≥ 0, and that it
+/// decays overall.
+#[test]
+fn kinetic_energy_never_increases_without_thrust() {
+    let cfg = calm(ModelPreset::Cybership2);
+    let dt = cfg.physics_dt_s();
+    let mut rises_outside_dissipative_region = 0;
+    for &(u, v, r) in &[(1.0, 0.0, 0.0), (0.5, 0.3, 0.2), (-0.4, 0.5, -0.3), (0.8, -0.6, 0.4), (0.0, 0.0, 0.5), (1.5, 1.0, -0.8), (0.0, 0.1, -0.2)] {
+        let mut p = Plant::new(&cfg);
+        let nu0 = Vec3::new(u, v, r);
+        p.set_state(Vec3::zeros(), nu0);
+        let m = *p.model();
+        let dissipation = |nu: &Vec3| nu.dot(&(m.damping(nu) * nu));
+        let mut e_prev = m.kinetic_energy(&nu0);
+        for _ in 0..20_000 {
+            let (nu_a, d_a) = (p.nu(), dissipation(&p.nu()));
+            assert_eq!(p.step(), Health::Ok);
+            let (nu_b, d_b) = (p.nu(), dissipation(&p.nu()));
+            let e = m.kinetic_energy(&nu_b);
+            let expected = -0.5 * (d_a + d_b) * dt;
+            assert!((e - e_prev - expected).abs() <= 1e-2 * (d_a.abs() + d_b.abs()) * dt + 1e-12, "power balance at nu={nu_a:?}: dE={} expected {expected}", e - e_prev);
+            if d_a >= 0.0 && d_b >= 0.0 {
+                assert!(e <= e_prev + 1e-15, "energy rose from {e_prev} to {e} at nu={nu_b:?} (nu0={nu0:?})");
+            } else if e > e_prev {
+                rises_outside_dissipative_region += 1;
+            }
+            e_prev = e;
+        }
+        assert!(e_prev < 0.5 * m.kinetic_energy(&nu0), "energy should decay, still {e_prev} (nu0={nu0:?})");
+    }
+    // The indefinite region is real for this parameter set, not an integration artefact.
+    assert!(rises_outside_dissipative_region > 0);
+}
+
+#[test]
+fn rk4_is_fourth_order() {
+    let mut cfg = Config::paper();
+    cfg.plant.disturbance_scale = 1.0;
+    let run = |dt: f64| {
+        let mut p = Plant::new(&cfg).with_dt(dt);
+        p.set_state(Vec3::new(0.0, 0.0, 0.2), Vec3::new(0.6, 0.3, 0.2));
+        p.set_thrust(Vec3::new(20.0, 8.0, 6.0)).ok();
+        let n = (1.0 / dt).round() as usize;
+        for _ in 0..n {
+            p.step();
+        }
+        let mut x = [0.0; 6];
+        x[..3].copy_from_slice(p.eta().as_slice());
+        x[3..].copy_from_slice(p.nu().as_slice());
+        x
+    };
+    let exact = run(1e-4);
+    let err = |dt: f64| {
+        let x = run(dt);
+        x.iter().zip(&exact).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()
+    };
+    let (e1, e2) = (err(0.04), err(0.02));
+    let ratio = e1 / e2;
+    assert!((12.0..20.0).contains(&ratio), "error ratio {ratio} (errors {e1:e}, {e2:e})");
+}
+
+#[test]
+fn earth_frame_form_matches_body_thrust() {
+    // tau* in the earth frame with M* = R M Rᵀ etc. gives the same motion as tau = Rᵀ tau*.
+    let m = VesselModel::preset(ModelPreset::Paper);
+    for &(psi, nu) in &[(0.3, Vec3::new(0.5, -0.2, 0.1)), (-2.0, Vec3::new(-0.1, 0.4, -0.3)), (3.0, Vec3::new(1.0, 0.0, 0.7))] {
+        let r = rotation(psi);
+        let eta_dot = r * nu;
+        let a = Vec3::new(0.3, -0.1, 0.05); // desired earth-frame acceleration
+        let s = asv_shared::model::skew_yaw(nu[2]);
+        let m_star = r * m.mass() * r.transpose();
+        let c_star = r * (m.coriolis(&nu) - m.mass() * s) * r.transpose();
+        let d_star = r * m.damping(&nu) * r.transpose();
+        let tau_star = m_star * a + c_star * eta_dot + d_star * eta_dot;
+        let tau = r.transpose() * tau_star;
+        // The body-frame dynamics under tau reproduce eta_ddot = a.
+        let nu_dot = m.nu_dot(psi, &nu, &tau, &Vec3::zeros());
+        let eta_ddot = r * nu_dot + r * s * nu;
+        assert!((eta_ddot - a).norm() < 1e-10, "{eta_ddot:?} vs {a:?}");
+    }
+}
+
+#[test]
+fn non_finite_thrust_is_rejected_and_previous_held() {
+    let mut p = Plant::new(&Config::paper());
+    p.set_thrust(Vec3::new(1.0, 2.0, 3.0)).ok();
+    assert!(p.set_thrust(Vec3::new(f64::NAN, 0.0, 0.0)).is_err());
+    assert!(p.set_thrust(Vec3::new(0.0, f64::INFINITY, 0.0)).is_err());
+    assert_eq!(p.thrust(), Vec3::new(1.0, 2.0, 3.0));
+}
+
+#[test]
+fn actuator_saturates() {
+    let mut cfg = Config::paper();
+    cfg.actuator.thrust_limit = Some([8.0, 6.0, 2.0]);
+    let mut p = Plant::new(&cfg);
+    assert_eq!(p.set_thrust(Vec3::new(100.0, -100.0, 1.0)), Ok(Vec3::new(8.0, -6.0, 1.0)));
+}
+
+#[test]
+fn divergence_is_detected_and_state_frozen() {
+    let mut cfg = calm(ModelPreset::Paper);
+    cfg.plant.max_speed = 2.0;
+    let mut p = Plant::new(&cfg);
+    p.set_thrust(Vec3::new(1e4, 0.0, 0.0)).ok();
+    let mut diverged_at = None;
+    for k in 0..10_000 {
+        if p.step() == Health::Diverged {
+            diverged_at = Some(k);
+            break;
+        }
+    }
+    assert!(diverged_at.is_some());
+    let frozen = (p.eta(), p.nu());
+    assert_eq!(p.step(), Health::Diverged);
+    assert_eq!((p.eta(), p.nu()), frozen);
+    assert!(p.nu().norm() <= 2.0);
+    assert_eq!(p.state_message(0, Vec3::zeros()).mode, PlantMode::Diverged as u32);
+}
+

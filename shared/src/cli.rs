@@ -1,0 +1,67 @@
+//! Command-line options every process shares: which config, and the overrides on top of it.
+
+use std::path::PathBuf;
+
+use crate::config::{Config, ConfigError, LawKind};
+
+/// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ConfigArgs {
+    /// Scenario TOML (default: the embedded paper scenario, configs/paper.toml)
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Control law: mp-stsmc, sm-mpc, stsmc or lmpc (overrides controller.law)
+    #[arg(long, value_name = "NAME")]
+    pub controller: Option<LawKind>,
+    /// Run length in seconds (overrides duration_s)
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Control rate in Hz (overrides rates.control_hz; the physics step stays as configured)
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// IPC instance prefix (overrides runtime.instance)
+    #[arg(long, value_name = "NAME")]
+    pub instance: Option<String>,
+}
+
+impl ConfigArgs {
+    /// Loads the config, applies the overrides and validates the result.
+    pub fn load(&self) -> Result<Config, ConfigError> {
+        let mut cfg = Config::load(self.config.as_deref())?;
+        if let Some(law) = self.controller {
+            cfg.controller.law = law;
+        }
+        if let Some(d) = self.duration {
+            cfg.duration_s = d;
+        }
+        if let Some(r) = self.rate {
+            cfg.rates.control_hz = r;
+        }
+        if let Some(i) = &self.instance {
+            cfg.runtime.instance = i.clone();
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The arguments that reproduce these options on another process's command line.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(c) = &self.config {
+            a.extend(["--config".into(), c.display().to_string()]);
+        }
+        if let Some(l) = self.controller {
+            a.extend(["--controller".into(), l.name().into()]);
+        }
+        if let Some(d) = self.duration {
+            a.extend(["--duration".into(), d.to_string()]);
+        }
+        if let Some(r) = self.rate {
+            a.extend(["--rate".into(), r.to_string()]);
+        }
+        if let Some(i) = &self.instance {
+            a.extend(["--instance".into(), i.clone()]);
+        }
+        a
+    }
+}

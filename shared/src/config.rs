@@ -1,0 +1,564 @@
+//! The configuration schema: one TOML file read by every process and by `asv sim`.
+//!
+//! Parsing is strict (an unknown key is an error) and [`Config::validate`] checks every value
+//! once at start-up; each error names the offending key. Every key has a default, and the
+//! defaults are the paper scenario (SPEC §4), so a file only needs what it changes.
+
+use std::f64::consts::PI;
+use std::fmt;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::model::{ModelPreset, Vec3, VesselModel, VesselParams};
+use crate::reference::{PaperTrajectory, Reference, StationKeeping};
+
+/// The embedded default scenario (`configs/paper.toml`).
+pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
+
+/// The four control laws of SPEC §3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawKind {
+    SmMpc,
+    Stsmc,
+    MpStsmc,
+    Lmpc,
+}
+
+impl LawKind {
+    /// Every law, in the order reports list them.
+    pub const ALL: [LawKind; 4] = [LawKind::MpStsmc, LawKind::SmMpc, LawKind::Stsmc, LawKind::Lmpc];
+
+    /// The name used in configs, on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SmMpc => "sm-mpc",
+            Self::Stsmc => "stsmc",
+            Self::MpStsmc => "mp-stsmc",
+            Self::Lmpc => "lmpc",
+        }
+    }
+
+    /// The numeric id carried in command messages.
+    pub fn id(self) -> u32 {
+        match self {
+            Self::SmMpc => 1,
+            Self::Stsmc => 2,
+            Self::MpStsmc => 3,
+            Self::Lmpc => 4,
+        }
+    }
+
+    /// The law with a numeric id, if any.
+    pub fn from_id(id: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|l| l.id() == id)
+    }
+}
+
+impl fmt::Display for LawKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for LawKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| {
+            format!("unknown controller '{s}' (expected one of sm-mpc, stsmc, mp-stsmc, lmpc)")
+        })
+    }
+}
+
+/// A complete run configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Scenario name shown in reports.
+    pub name: String,
+    /// Length of a run (s).
+    pub duration_s: f64,
+    pub rates: Rates,
+    pub reference: ReferenceConfig,
+    pub plant: PlantConfig,
+    pub actuator: ActuatorConfig,
+    pub controller: ControllerConfig,
+    pub runtime: RuntimeConfig,
+    pub recorder: RecorderConfig,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rates {
+    /// Physics (RK4) rate (Hz); a whole multiple of the control rate.
+    pub physics_hz: f64,
+    /// Control loop rate (Hz): the plant's tick and the controller's period.
+    pub control_hz: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, tag = "kind", rename_all = "kebab-case")]
+pub enum ReferenceConfig {
+    /// Eq. 27.
+    Paper {
+        #[serde(default = "default_x_d")]
+        x_d_m: f64,
+        #[serde(default = "default_y_amp")]
+        y_amplitude_m: f64,
+        #[serde(default = "default_psi_amp")]
+        psi_amplitude_rad: f64,
+        #[serde(default = "default_period")]
+        period_s: f64,
+    },
+    /// Hold a fixed pose `[x m, y m, psi rad]`.
+    StationKeeping { eta_d: [f64; 3] },
+}
+
+fn default_x_d() -> f64 {
+    0.5
+}
+fn default_y_amp() -> f64 {
+    0.1
+}
+fn default_psi_amp() -> f64 {
+    PI
+}
+fn default_period() -> f64 {
+    40.0
+}
+
+/// A vessel parameter set: a preset, optionally scaled, optionally with its inertia overridden.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    pub preset: ModelPreset,
+    /// Factor on every entry of M.
+    pub inertia_scale: f64,
+    /// Factor on every damping coefficient.
+    pub damping_scale: f64,
+    /// Explicit inertia entries (kg, kg, kg·m, kg·m²), replacing the preset's before scaling.
+    pub m11: Option<f64>,
+    pub m22: Option<f64>,
+    pub m23: Option<f64>,
+    pub m33: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantConfig {
+    /// The simulated vessel.
+    pub model: ModelConfig,
+    /// Scale of the disturbance Γ of eq. 3 (1 = paper, 0 = none).
+    pub disturbance_scale: f64,
+    /// Initial pose `[x m, y m, psi rad]`.
+    pub initial_eta: [f64; 3],
+    /// Initial body velocity `[u m/s, v m/s, r rad/s]`.
+    pub initial_nu: [f64; 3],
+    /// Divergence bound on |ν| (Euclidean norm of `[u, v, r]`).
+    pub max_speed: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorConfig {
+    /// Symmetric thrust limits `[surge N, sway N, yaw N·m]`; absent = unlimited. The controller
+    /// clips to them and the plant's actuators saturate at them.
+    pub thrust_limit: Option<[f64; 3]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    pub law: LawKind,
+    /// The controller's nominal model (M̂, Ĉ, D̂).
+    pub nominal: ModelConfig,
+    /// Sliding-surface gain λ per axis (1/s).
+    pub lambda: [f64; 3],
+    /// MPC prediction horizon t_d (s); k_mp = 3 / (2 t_d).
+    pub t_d_s: f64,
+    /// Wrap the heading error continuously (off: the reference is continuous).
+    pub wrap_heading: bool,
+    pub stsmc: SuperTwistingGains,
+    pub mp_stsmc: SuperTwistingGains,
+    pub lmpc: LmpcConfig,
+}
+
+/// Super-twisting gains per axis, in acceleration units (SPEC §3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SuperTwistingGains {
+    pub k1: [f64; 3],
+    pub k2: [f64; 3],
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LmpcConfig {
+    pub q: f64,
+    pub qd: f64,
+    pub r_w: f64,
+    pub horizon_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeConfig {
+    /// Prefix of every IPC service name; distinct instances never see each other.
+    pub instance: String,
+    /// Plant waits for each command before advancing (deterministic, as fast as possible).
+    pub lockstep: bool,
+    /// With no fresh command for this long the plant enters the safe state (s).
+    pub watchdog_s: f64,
+    /// The controller reports the plant silent after this long without a state (s).
+    pub silence_timeout_s: f64,
+    /// Loop statistics are published about this often (s).
+    pub stats_interval_s: f64,
+    /// The plant sleeps to this margin before each deadline and spins the rest (µs, 0 = off).
+    pub spin_margin_us: u64,
+    /// Lock all memory (mlockall) at start-up.
+    pub mlockall: bool,
+    /// SCHED_FIFO priority of the loop threads (1–99; 0 = normal scheduling).
+    pub sched_fifo_priority: i32,
+    /// CPUs the daemons are pinned to (empty = no pinning).
+    pub cpu_affinity: Vec<usize>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {
+    /// Directory for MCAP logs.
+    pub out_dir: String,
+    /// A chunk is closed at least this often, bounding loss on a crash (s).
+    pub chunk_interval_s: f64,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            name: "paper".into(),
+            duration_s: 40.0,
+            rates: Rates::default(),
+            reference: ReferenceConfig::default(),
+            plant: PlantConfig::default(),
+            actuator: ActuatorConfig::default(),
+            controller: ControllerConfig::default(),
+            runtime: RuntimeConfig::default(),
+            recorder: RecorderConfig::default(),
+        }
+    }
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Self { physics_hz: 1000.0, control_hz: 100.0 }
+    }
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        Self::Paper {
+            x_d_m: default_x_d(),
+            y_amplitude_m: default_y_amp(),
+            psi_amplitude_rad: default_psi_amp(),
+            period_s: default_period(),
+        }
+    }
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self {
+            preset: ModelPreset::Paper,
+            inertia_scale: 1.0,
+            damping_scale: 1.0,
+            m11: None,
+            m22: None,
+            m23: None,
+            m33: None,
+        }
+    }
+}
+
+impl Default for PlantConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelConfig::default(),
+            disturbance_scale: 1.0,
+            initial_eta: [0.0; 3],
+            initial_nu: [0.0; 3],
+            max_speed: 20.0,
+        }
+    }
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            law: LawKind::MpStsmc,
+            nominal: ModelConfig::default(),
+            lambda: [1.0; 3],
+            t_d_s: 2.0,
+            wrap_heading: false,
+            stsmc: SuperTwistingGains { k1: [1.0; 3], k2: [0.2; 3] },
+            mp_stsmc: SuperTwistingGains { k1: [0.35; 3], k2: [0.07; 3] },
+            lmpc: LmpcConfig::default(),
+        }
+    }
+}
+
+impl Default for LmpcConfig {
+    fn default() -> Self {
+        Self { q: 1.0, qd: 0.0, r_w: 0.25, horizon_s: 1.0 }
+    }
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        Self {
+            instance: "asv".into(),
+            lockstep: false,
+            watchdog_s: 0.1,
+            silence_timeout_s: 0.05,
+            stats_interval_s: 1.0,
+            spin_margin_us: 0,
+            mlockall: false,
+            sched_fifo_priority: 0,
+            cpu_affinity: Vec::new(),
+        }
+    }
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self { out_dir: "logs".into(), chunk_interval_s: 1.0 }
+    }
+}
+
+/// A configuration that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {reason}")]
+    Read { path: String, reason: String },
+    /// The TOML is malformed, has an unknown key or a value of the wrong type.
+    #[error("invalid config {origin}: {reason}")]
+    Parse { origin: String, reason: String },
+    /// A value is out of range; `key` is its dotted path.
+    #[error("invalid config value {key} = {value}: {reason}")]
+    Invalid { key: String, value: String, reason: String },
+}
+
+impl ConfigError {
+    /// The dotted key an [`ConfigError::Invalid`] names.
+    pub fn key(&self) -> Option<&str> {
+        match self {
+            Self::Invalid { key, .. } => Some(key),
+            _ => None,
+        }
+    }
+}
+
+fn invalid(key: impl Into<String>, value: impl fmt::Display, reason: &str) -> ConfigError {
+    ConfigError::Invalid { key: key.into(), value: value.to_string(), reason: reason.into() }
+}
+
+fn finite(key: &str, x: f64) -> Result<f64, ConfigError> {
+    if x.is_finite() { Ok(x) } else { Err(invalid(key, x, "must be a finite number")) }
+}
+
+fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
+    finite(key, x)?;
+    if x > 0.0 { Ok(x) } else { Err(invalid(key, x, "must be positive")) }
+}
+
+fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
+    finite(key, x)?;
+    if x >= 0.0 { Ok(x) } else { Err(invalid(key, x, "must not be negative")) }
+}
+
+fn each(key: &str, xs: &[f64; 3], check: fn(&str, f64) -> Result<f64, ConfigError>) -> Result<(), ConfigError> {
+    for (i, &x) in xs.iter().enumerate() {
+        check(&format!("{key}[{i}]"), x)?;
+    }
+    Ok(())
+}
+
+impl ModelConfig {
+    /// The parameters this configures (not yet checked).
+    pub fn params(&self) -> VesselParams {
+        let mut p = VesselParams::preset(self.preset);
+        p.m11 = self.m11.unwrap_or(p.m11);
+        p.m22 = self.m22.unwrap_or(p.m22);
+        p.m23 = self.m23.unwrap_or(p.m23);
+        p.m33 = self.m33.unwrap_or(p.m33);
+        p.scaled(self.inertia_scale, self.damping_scale)
+    }
+
+    /// The model, checked (M symmetric positive definite). `key` names the table in errors.
+    pub fn build(&self, key: &str) -> Result<VesselModel, ConfigError> {
+        positive(&format!("{key}.inertia_scale"), self.inertia_scale)?;
+        positive(&format!("{key}.damping_scale"), self.damping_scale)?;
+        for (name, v) in [("m11", self.m11), ("m22", self.m22), ("m23", self.m23), ("m33", self.m33)] {
+            if let Some(v) = v {
+                finite(&format!("{key}.{name}"), v)?;
+            }
+        }
+        let p = self.params();
+        VesselModel::new(p).map_err(|e| {
+            invalid(format!("{key}.m23"), format_args!("{} (m11={}, m22={}, m33={})", p.m23, p.m11, p.m22, p.m33), &e.to_string())
+        })
+    }
+}
+
+impl ReferenceConfig {
+    /// The trajectory this configures.
+    pub fn build(&self) -> Reference {
+        match *self {
+            Self::Paper { x_d_m, y_amplitude_m, psi_amplitude_rad, period_s } => Reference::Paper(PaperTrajectory {
+                x_d_m,
+                y_amplitude_m,
+                psi_amplitude_rad,
+                omega_rad_s: 2.0 * PI / period_s,
+            }),
+            Self::StationKeeping { eta_d } => {
+                Reference::StationKeeping(StationKeeping { eta_d: Vec3::from(eta_d) })
+            }
+        }
+    }
+}
+
+impl Config {
+    /// Parses TOML (strict) and validates it. `origin` names the source in errors.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: Config = toml::from_str(text)
+            .map_err(|e| ConfigError::Parse { origin: origin.into(), reason: e.to_string().trim_end().into() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Reads and validates a file, or the embedded paper scenario when `path` is `None`.
+    pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
+        match path {
+            None => Self::from_toml(PAPER_TOML, "(embedded configs/paper.toml)"),
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|e| ConfigError::Read { path: p.display().to_string(), reason: e.to_string() })?;
+                Self::from_toml(&text, &p.display().to_string())
+            }
+        }
+    }
+
+    /// The paper scenario.
+    pub fn paper() -> Self {
+        Self::default()
+    }
+
+    /// Controller period Ts (s).
+    pub fn control_period_s(&self) -> f64 {
+        1.0 / self.rates.control_hz
+    }
+
+    /// Physics substeps per control period.
+    pub fn substeps(&self) -> u32 {
+        (self.rates.physics_hz / self.rates.control_hz).round() as u32
+    }
+
+    /// Physics step (s).
+    pub fn physics_dt_s(&self) -> f64 {
+        1.0 / self.rates.physics_hz
+    }
+
+    /// Number of control steps in a run.
+    pub fn control_steps(&self) -> u64 {
+        (self.duration_s * self.rates.control_hz).round() as u64
+    }
+
+    /// The controller's nominal model (validated configs only).
+    pub fn nominal_model(&self) -> VesselModel {
+        self.controller.nominal.build("controller.nominal").unwrap_or_else(|_| VesselModel::preset(self.controller.nominal.preset))
+    }
+
+    /// The simulated vessel (validated configs only).
+    pub fn plant_model(&self) -> VesselModel {
+        self.plant.model.build("plant.model").unwrap_or_else(|_| VesselModel::preset(self.plant.model.preset))
+    }
+
+    /// Checks every value; the error names the first offending key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.name.trim().is_empty() {
+            return Err(invalid("name", "\"\"", "must not be empty"));
+        }
+        positive("duration_s", self.duration_s)?;
+        positive("rates.physics_hz", self.rates.physics_hz)?;
+        positive("rates.control_hz", self.rates.control_hz)?;
+        let ratio = self.rates.physics_hz / self.rates.control_hz;
+        if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
+            return Err(invalid(
+                "rates.control_hz",
+                self.rates.control_hz,
+                &format!("physics rate {} Hz must be a whole multiple of the control rate", self.rates.physics_hz),
+            ));
+        }
+        match self.reference {
+            ReferenceConfig::Paper { x_d_m, y_amplitude_m, psi_amplitude_rad, period_s } => {
+                finite("reference.x_d_m", x_d_m)?;
+                finite("reference.y_amplitude_m", y_amplitude_m)?;
+                finite("reference.psi_amplitude_rad", psi_amplitude_rad)?;
+                positive("reference.period_s", period_s)?;
+            }
+            ReferenceConfig::StationKeeping { eta_d } => each("reference.eta_d", &eta_d, finite)?,
+        }
+        let p = &self.plant;
+        p.model.build("plant.model")?;
+        non_negative("plant.disturbance_scale", p.disturbance_scale)?;
+        each("plant.initial_eta", &p.initial_eta, finite)?;
+        each("plant.initial_nu", &p.initial_nu, finite)?;
+        positive("plant.max_speed", p.max_speed)?;
+        if let Some(l) = &self.actuator.thrust_limit {
+            each("actuator.thrust_limit", l, positive)?;
+        }
+        let c = &self.controller;
+        c.nominal.build("controller.nominal")?;
+        each("controller.lambda", &c.lambda, positive)?;
+        positive("controller.t_d_s", c.t_d_s)?;
+        for (key, g) in [("controller.stsmc", &c.stsmc), ("controller.mp_stsmc", &c.mp_stsmc)] {
+            each(&format!("{key}.k1"), &g.k1, positive)?;
+            each(&format!("{key}.k2"), &g.k2, positive)?;
+        }
+        positive("controller.lmpc.q", c.lmpc.q)?;
+        non_negative("controller.lmpc.qd", c.lmpc.qd)?;
+        positive("controller.lmpc.r_w", c.lmpc.r_w)?;
+        positive("controller.lmpc.horizon_s", c.lmpc.horizon_s)?;
+        if c.lmpc.horizon_s < self.control_period_s() {
+            return Err(invalid("controller.lmpc.horizon_s", c.lmpc.horizon_s, "must be at least one control period"));
+        }
+        let r = &self.runtime;
+        let valid_instance = !r.instance.is_empty()
+            && r.instance.len() <= 64
+            && r.instance.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+        if !valid_instance {
+            return Err(invalid("runtime.instance", format!("{:?}", r.instance), "must be 1-64 characters of [A-Za-z0-9_-]"));
+        }
+        positive("runtime.watchdog_s", r.watchdog_s)?;
+        positive("runtime.silence_timeout_s", r.silence_timeout_s)?;
+        positive("runtime.stats_interval_s", r.stats_interval_s)?;
+        let period_us = 1e6 / self.rates.control_hz;
+        if r.spin_margin_us as f64 >= period_us {
+            return Err(invalid("runtime.spin_margin_us", r.spin_margin_us, "must be shorter than the control period"));
+        }
+        if !(0..=99).contains(&r.sched_fifo_priority) {
+            return Err(invalid("runtime.sched_fifo_priority", r.sched_fifo_priority, "must be 0 (off) or 1-99"));
+        }
+        if self.recorder.out_dir.is_empty() {
+            return Err(invalid("recorder.out_dir", "\"\"", "must not be empty"));
+        }
+        positive("recorder.chunk_interval_s", self.recorder.chunk_interval_s)?;
+        Ok(())
+    }
+
+    /// The configuration as TOML (stored in logs so that a log is enough to re-run it).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# config could not be serialised: {e}\n"))
+    }
+}

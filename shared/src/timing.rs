@@ -1,0 +1,216 @@
+//! Clocks, the absolute-deadline sleep, stop signals and real-time process settings.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+fn clock_ns(clock: libc::clockid_t) -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: `ts` is a valid, writable timespec.
+    unsafe { libc::clock_gettime(clock, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// CLOCK_MONOTONIC in nanoseconds: every `_ns` stamp in the messages.
+pub fn mono_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+/// CLOCK_REALTIME in nanoseconds since the Unix epoch (MCAP's time base).
+pub fn wall_ns() -> u64 {
+    clock_ns(libc::CLOCK_REALTIME)
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `target_ns` (clock_nanosleep, TIMER_ABSTIME): a
+/// deadline, not a duration, so a loop built on it does not drift. Returns early only when a
+/// stop was requested by signal.
+pub fn sleep_until_ns(target_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (target_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (target_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
+        let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        if rc != libc::EINTR || stop_requested() {
+            return;
+        }
+    }
+}
+
+/// Sleeps until `spin_margin_ns` before `target_ns`, then spins on the clock until the
+/// deadline (hybrid wait; `spin_margin_ns = 0` is a plain sleep).
+pub fn wait_until_ns(target_ns: u64, spin_margin_ns: u64) {
+    if spin_margin_ns == 0 {
+        sleep_until_ns(target_ns);
+        return;
+    }
+    sleep_until_ns(target_ns.saturating_sub(spin_margin_ns));
+    while mono_ns() < target_ns {
+        std::hint::spin_loop();
+    }
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_stop_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Installs SIGINT/SIGTERM handlers that request a clean stop (see [`stop_requested`]). Blocking
+/// calls are interrupted (no SA_RESTART) so that loops notice promptly.
+pub fn install_stop_handler() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_stop_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            sa.sa_flags = 0;
+            libc::sigaction(sig, &sa, std::ptr::null_mut());
+        }
+    }
+}
+
+/// Whether SIGINT or SIGTERM arrived since [`install_stop_handler`].
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Requests a stop from inside the process (as a signal would).
+pub fn request_stop() {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Applies the configured real-time settings to the calling thread/process. Returns a warning
+/// for each setting the machine did not permit; none of them is fatal.
+pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
+    let mut warnings = Vec::new();
+    let errno = || std::io::Error::last_os_error();
+    if rt.mlockall {
+        // SAFETY: plain syscall with flags.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+            warnings.push(format!("mlockall not permitted: {}", errno()));
+        }
+    }
+    if !rt.cpu_affinity.is_empty() {
+        // SAFETY: cpu_set_t is plain data, filled with the CPU_* helpers.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_ZERO(&mut set);
+            for &cpu in &rt.cpu_affinity {
+                libc::CPU_SET(cpu, &mut set);
+            }
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                warnings.push(format!("CPU affinity {:?} not applied: {}", rt.cpu_affinity, errno()));
+            }
+        }
+    }
+    if rt.sched_fifo_priority > 0 {
+        let param = libc::sched_param { sched_priority: rt.sched_fifo_priority };
+        // SAFETY: valid sched_param for the calling thread.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            warnings.push(format!("SCHED_FIFO priority {} not permitted: {}", rt.sched_fifo_priority, errno()));
+        }
+    }
+    warnings
+}
+
+/// Fixed-capacity loop statistics over a reporting window; recording never allocates.
+#[derive(Debug)]
+pub struct LoopWindow {
+    periods: Box<[u32]>,
+    execs: Box<[u32]>,
+    wakes: Box<[u32]>,
+    n: usize,
+    last_start_ns: u64,
+}
+
+/// Order statistics of one window (ns).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WindowSummary {
+    pub min: u64,
+    pub mean: u64,
+    pub max: u64,
+    pub p99: u64,
+}
+
+fn summarise(xs: &mut [u32]) -> WindowSummary {
+    if xs.is_empty() {
+        return WindowSummary::default();
+    }
+    let mean = xs.iter().map(|&x| u64::from(x)).sum::<u64>() / xs.len() as u64;
+    let idx = ((xs.len() as f64 * 0.99).ceil() as usize).clamp(1, xs.len()) - 1;
+    let (_, p99, _) = xs.select_nth_unstable(idx);
+    let p99 = u64::from(*p99);
+    WindowSummary {
+        min: u64::from(xs.iter().copied().min().unwrap_or(0)),
+        mean,
+        max: u64::from(xs.iter().copied().max().unwrap_or(0)),
+        p99,
+    }
+}
+
+impl LoopWindow {
+    /// A window holding up to `capacity` iterations (more are summarised by the first ones).
+    pub fn with_capacity(capacity: usize) -> Self {
+        Self {
+            periods: vec![0; capacity].into_boxed_slice(),
+            execs: vec![0; capacity].into_boxed_slice(),
+            wakes: vec![0; capacity].into_boxed_slice(),
+            n: 0,
+            last_start_ns: 0,
+        }
+    }
+
+    /// Records one iteration that started at `start_ns`, woke `wake_late_ns` after its deadline
+    /// and ran for `exec_ns`.
+    pub fn record(&mut self, start_ns: u64, wake_late_ns: u64, exec_ns: u64) {
+        if self.n < self.periods.len() && self.last_start_ns != 0 {
+            let clamp = |x: u64| x.min(u64::from(u32::MAX)) as u32;
+            self.periods[self.n] = clamp(start_ns.saturating_sub(self.last_start_ns));
+            self.execs[self.n] = clamp(exec_ns);
+            self.wakes[self.n] = clamp(wake_late_ns);
+            self.n += 1;
+        }
+        self.last_start_ns = start_ns;
+    }
+
+    /// Summarises and clears the window: (iterations, period, execution, wake latency).
+    pub fn take(&mut self) -> (u32, WindowSummary, WindowSummary, WindowSummary) {
+        let n = self.n;
+        self.n = 0;
+        (
+            n as u32,
+            summarise(&mut self.periods[..n]),
+            summarise(&mut self.execs[..n]),
+            summarise(&mut self.wakes[..n]),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn absolute_sleep_reaches_deadline() {
+        let start = mono_ns();
+        let target = start + 2_000_000;
+        sleep_until_ns(target);
+        assert!(mono_ns() >= target);
+        wait_until_ns(mono_ns() + 1_000_000, 500_000);
+    }
+
+    #[test]
+    fn window_statistics() {
+        let mut w = LoopWindow::with_capacity(1000);
+        for k in 0..=100u64 {
+            w.record(1_000 + k * 10_000, k, 500 + k);
+        }
+        let (n, period, exec, wake) = w.take();
+        assert_eq!(n, 100);
+        assert_eq!((period.min, period.max, period.mean), (10_000, 10_000, 10_000));
+        assert_eq!((exec.min, exec.max, exec.p99), (501, 600, 599));
+        assert_eq!(wake.max, 100);
+        assert_eq!(w.take().0, 0);
+    }
+}

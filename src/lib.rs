@@ -1,0 +1,4 @@
+//! The `asv` command's library: the in-process simulator, the launcher and the tools.
+
+pub mod report;
+pub mod sim;

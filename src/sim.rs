@@ -1,0 +1,93 @@
+//! In-process lockstep simulation: the same plant and controller code as the daemons, with no
+//! IPC and no clock, as fast as the machine allows.
+
+use asv_controller::{ControlInput, Controller};
+use asv_plant::{Health, Plant};
+use asv_shared::config::{Config, LawKind};
+use asv_shared::messages::{ThrustCommand, VesselState};
+use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::model::Vec3;
+
+/// The message-level record of a lockstep run (stamps zero), as the daemons would publish it.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    pub states: Vec<VesselState>,
+    pub commands: Vec<ThrustCommand>,
+}
+
+/// The outcome of one simulated run.
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    pub law: LawKind,
+    pub samples: Vec<TrackingSample>,
+    pub diverged: bool,
+    pub metrics: Metrics,
+}
+
+/// What a lockstep step hands back to its caller.
+pub struct StepRecord<'a> {
+    pub state: &'a VesselState,
+    pub command: &'a ThrustCommand,
+    pub eta_d: Vec3,
+}
+
+/// Runs `cfg` in lockstep, calling `observe` with each state and the command answering it.
+/// Tick k: the plant's state at t = k Ts, the controller's command for it, then the physics
+/// substeps to (k+1) Ts with that command held. Stops early on divergence.
+pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bool {
+    let mut plant = Plant::new(cfg);
+    let mut controller = Controller::new(cfg);
+    let substeps = cfg.substeps();
+    let mut tau_applied = Vec3::zeros();
+    let mut cmd_seq = u64::MAX;
+    for k in 0..cfg.control_steps() {
+        let mut state = plant.state_message(k, tau_applied);
+        state.cmd_seq = cmd_seq;
+        let input = ControlInput { t_s: state.t, eta: Vec3::from(state.eta), nu: Vec3::from(state.nu) };
+        let out = controller.step(&input);
+        let command = controller.command_message(&out, k, k, state.t);
+        observe(StepRecord { state: &state, command: &command, eta_d: out.reference.eta_d });
+        if let Ok(applied) = plant.set_thrust(out.tau) {
+            tau_applied = applied;
+            cmd_seq = command.seq;
+        }
+        for _ in 0..substeps {
+            if plant.step() == Health::Diverged {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.
+pub fn simulate(cfg: &Config) -> SimRun {
+    let mut samples = Vec::with_capacity(cfg.control_steps() as usize);
+    let diverged = run_lockstep(cfg, |r| {
+        samples.push(TrackingSample { t_s: r.state.t, eta: r.state.eta, eta_d: r.eta_d.into(), tau: r.command.tau });
+    });
+    let metrics = Metrics::compute(&samples, cfg.control_period_s(), diverged);
+    SimRun { law: cfg.controller.law, samples, diverged, metrics }
+}
+
+/// The message trace of a lockstep run, for comparison with the daemons' logs.
+pub fn trace(cfg: &Config) -> Trace {
+    let mut t = Trace::default();
+    run_lockstep(cfg, |r| {
+        t.states.push(*r.state);
+        t.commands.push(*r.command);
+    });
+    t
+}
+
+/// Simulates every law on `cfg` (each with its own gains from the config).
+pub fn compare(cfg: &Config) -> Vec<SimRun> {
+    LawKind::ALL
+        .iter()
+        .map(|&law| {
+            let mut c = cfg.clone();
+            c.controller.law = law;
+            simulate(&c)
+        })
+        .collect()
+}
