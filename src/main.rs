@@ -4,20 +4,40 @@ use std::process::ExitCode;
 
 use asv::sim;
 use asv_shared::cli::ConfigArgs;
-use asv_shared::metrics::Metrics;
+use asv_shared::DaemonError;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(name = "asv", version, about = "MP-STSMC control stack for a 3-DOF autonomous surface vehicle")]
 struct Cli {
+    /// Log format on stderr
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Human)]
+    log_format: LogFormat,
     #[command(subcommand)]
     command: Command,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Human,
+    Json,
 }
 
 #[derive(Subcommand)]
 enum Command {
     /// Simulate a scenario in-process (lockstep, faster than real time) and print its metrics
     Sim(SimArgs),
+    /// Start plant, controller and recorder as child processes and run a scenario
+    Run(asv::launcher::RunArgs),
+    /// The vessel simulator daemon (also installed as asv-plant)
+    Plant(asv_plant::daemon::PlantArgs),
+    /// The controller daemon (also installed as asv-controller)
+    Controller(asv_controller::daemon::ControllerArgs),
+    /// The MCAP recorder daemon (also installed as asv-recorder)
+    Recorder(asv_recorder::daemon::RecorderArgs),
+    /// Work with MCAP logs
+    #[command(subcommand)]
+    Log(asv_recorder::tools::LogCommand),
 }
 
 #[derive(clap::Args)]
@@ -32,43 +52,36 @@ struct SimArgs {
     json: bool,
 }
 
-/// How a command failed: bad configuration exits 2, anything else 1.
-enum Failure {
-    Config(asv_shared::ConfigError),
-    Runtime(anyhow::Error),
-}
-
-impl From<asv_shared::ConfigError> for Failure {
-    fn from(e: asv_shared::ConfigError) -> Self {
-        Self::Config(e)
-    }
-}
-
-impl From<anyhow::Error> for Failure {
-    fn from(e: anyhow::Error) -> Self {
-        Self::Runtime(e)
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    match format {
+        LogFormat::Human => builder.init(),
+        LogFormat::Json => builder.json().init(),
     }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Sim(a) => cmd_sim(&a),
+    init_logging(cli.log_format);
+    let result = match &cli.command {
+        Command::Sim(a) => cmd_sim(a),
+        Command::Run(a) => asv::launcher::run(a, matches!(cli.log_format, LogFormat::Json)),
+        Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Log(c) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
-        Err(Failure::Config(e)) => {
-            eprintln!("asv: {e}");
-            ExitCode::from(2)
-        }
-        Err(Failure::Runtime(e)) => {
-            eprintln!("asv: {e:#}");
-            ExitCode::from(1)
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::from(e.exit_code())
         }
     }
 }
 
-fn cmd_sim(a: &SimArgs) -> Result<ExitCode, Failure> {
+fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     let cfg = a.config.load()?;
     let runs = if a.compare { sim::compare(&cfg) } else { vec![sim::simulate(&cfg)] };
     if a.json {
@@ -77,12 +90,9 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, Failure> {
             .map(|r| (r.law.name().to_owned(), serde_json::to_value(r.metrics).unwrap_or_default()))
             .collect();
         let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
-        println!("{}", serde_json::to_string_pretty(&out).map_err(anyhow::Error::from)?);
+        println!("{}", serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?);
     } else {
         print!("{}", asv::report::metrics_table(&cfg.name, &runs.iter().map(|r| (r.law.name(), r.metrics)).collect::<Vec<_>>()));
     }
     Ok(ExitCode::SUCCESS)
 }
-
-#[allow(dead_code)]
-fn _metrics_type_check(_: Metrics) {}

@@ -1,1 +1,130 @@
+//! The `asv-controller` daemon: event-driven. Blocks on the state notification, computes the
+//! configured law, publishes the command (then the reference). Reports plant silence and, when
+//! the plant restarts (its sequence goes back), resets the super-twisting integrator.
 
+use std::time::Duration;
+
+use asv_shared::cli::ConfigArgs;
+use asv_shared::daemon::notify_ready;
+use asv_shared::ipc::{Ipc, Pub, TopicSettings};
+use asv_shared::messages::{topic, Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::model::Vec3;
+use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wall_ns, LoopWindow};
+use asv_shared::DaemonError;
+use tracing::{info, warn};
+
+use crate::{ControlInput, Controller};
+
+/// Options of `asv controller` / `asv-controller`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ControllerArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Lossless topics as for a lockstep plant (overrides runtime.lockstep; must match the plant)
+    #[arg(long)]
+    pub lockstep: bool,
+}
+
+fn send_event(events: &Pub<Event>, severity: Severity, code: EventCode, text: &str) {
+    let mut e = Event::new(Source::Controller, severity, code, text);
+    e.stamp_ns = mono_ns();
+    e.stamp_wall_ns = wall_ns();
+    if let Err(err) = events.send(e) {
+        warn!("event not published: {err}");
+    }
+}
+
+/// Runs the controller until SIGINT/SIGTERM.
+pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
+    let mut cfg = args.config.load()?;
+    cfg.runtime.lockstep |= args.lockstep;
+    install_stop_handler();
+    let ipc = Ipc::open(&cfg.runtime.instance, "controller", TopicSettings::for_mode(cfg.runtime.lockstep), true)?;
+    let states = ipc.subscriber::<VesselState>(topic::STATE, 64)?;
+    let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND)?;
+    let references = ipc.publisher::<ReferenceMsg>(topic::REFERENCE)?;
+    let events = ipc.publisher::<Event>(topic::EVENTS)?;
+    let stats_pub = ipc.publisher::<LoopStats>(topic::LOOP_STATS)?;
+    for w in apply_realtime(&cfg.runtime) {
+        warn!("{w}");
+        send_event(&events, Severity::Warning, EventCode::RealtimeSetup, &w);
+    }
+    let mut controller = Controller::new(&cfg);
+    info!(instance = %cfg.runtime.instance, law = %controller.law(), "controller started");
+    send_event(&events, Severity::Info, EventCode::Started, &format!("controller started ({})", controller.law()));
+    notify_ready(&cfg.runtime.instance);
+
+    let silence = Duration::from_secs_f64(cfg.runtime.silence_timeout_s);
+    let stats_ns = (cfg.runtime.stats_interval_s * 1e9) as u64;
+    let mut window = LoopWindow::with_capacity((cfg.runtime.stats_interval_s * cfg.rates.control_hz * 4.0) as usize + 64);
+    let mut stats = LoopStats { source: Source::Controller as u32, ..LoopStats::default() };
+    let mut next_stats_ns = mono_ns() + stats_ns;
+    let mut last_seq: Option<u64> = None;
+    let mut last_state_ns = mono_ns();
+    let mut silent = false;
+    let mut cmd_seq: u64 = 0;
+
+    while !stop_requested() {
+        let woke = states.wait(silence)?;
+        // Answer the newest state only: older ones are stale (in lockstep there is only one).
+        let mut newest = None;
+        while let Some(s) = states.try_recv()? {
+            newest = Some(s);
+        }
+        let now = mono_ns();
+        if let Some(state) = newest.filter(|s| last_seq != Some(s.seq)) {
+            let recv_ns = now;
+            if last_seq.is_some_and(|prev| state.seq < prev) {
+                controller.reset();
+                warn!(seq = state.seq, "plant restarted; integrator reset");
+                send_event(&events, Severity::Warning, EventCode::PlantRestarted, "plant sequence went back: plant restarted, integrator reset");
+            }
+            if silent {
+                silent = false;
+                info!("plant states again");
+                send_event(&events, Severity::Info, EventCode::PlantResumed, "plant states arriving again");
+            }
+            let t0 = mono_ns();
+            let out = controller.step(&ControlInput { t_s: state.t, eta: Vec3::from(state.eta), nu: Vec3::from(state.nu) });
+            let t1 = mono_ns();
+            let mut cmd = controller.command_message(&out, cmd_seq, state.seq, state.t);
+            cmd.recv_ns = recv_ns;
+            cmd.compute_ns = t1 - t0;
+            cmd.publish_ns = mono_ns();
+            cmd.publish_wall_ns = wall_ns();
+            commands.send(cmd)?;
+            references.send(ReferenceMsg {
+                seq: state.seq,
+                t: state.t,
+                eta_d: out.reference.eta_d.into(),
+                eta_d_dot: out.reference.eta_d_dot.into(),
+                eta_d_ddot: out.reference.eta_d_ddot.into(),
+                publish_ns: mono_ns(),
+                publish_wall_ns: wall_ns(),
+            })?;
+            cmd_seq += 1;
+            last_seq = Some(state.seq);
+            last_state_ns = now;
+            window.record(recv_ns, 0, mono_ns() - recv_ns);
+        } else if !woke && !silent && last_seq.is_some() && now - last_state_ns > silence.as_nanos() as u64 {
+            silent = true;
+            warn!("no plant state for {:?}", silence);
+            send_event(&events, Severity::Warning, EventCode::PlantSilent, "plant silent: no state within the silence timeout");
+        }
+        if now >= next_stats_ns {
+            next_stats_ns = now + stats_ns;
+            let (n, period, exec, _) = window.take();
+            stats.seq += 1;
+            stats.stamp_ns = now;
+            stats.stamp_wall_ns = wall_ns();
+            stats.iterations = n;
+            (stats.period_min_ns, stats.period_mean_ns, stats.period_max_ns, stats.period_p99_ns) =
+                (period.min, period.mean, period.max, period.p99);
+            (stats.exec_min_ns, stats.exec_mean_ns, stats.exec_max_ns, stats.exec_p99_ns) = (exec.min, exec.mean, exec.max, exec.p99);
+            stats_pub.send(stats)?;
+        }
+    }
+    info!("controller stopped by signal");
+    send_event(&events, Severity::Info, EventCode::Stopped, "controller stopped");
+    Ok(())
+}

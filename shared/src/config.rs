@@ -405,8 +405,13 @@ impl ModelConfig {
             }
         }
         let p = self.params();
+        for (name, v) in [("m11", p.m11), ("m22", p.m22), ("m33", p.m33)] {
+            if v <= 0.0 {
+                return Err(invalid(format!("{key}.{name}"), v, "inertia must be positive"));
+            }
+        }
         VesselModel::new(p).map_err(|e| {
-            invalid(format!("{key}.m23"), format_args!("{} (m11={}, m22={}, m33={})", p.m23, p.m11, p.m22, p.m33), &e.to_string())
+            invalid(format!("{key}.m23"), format_args!("{} (m22={}, m33={})", p.m23, p.m22, p.m33), &e.to_string())
         })
     }
 }

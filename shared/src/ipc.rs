@@ -8,7 +8,7 @@ use std::fmt::Debug;
 use std::time::Duration;
 
 use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -58,6 +58,8 @@ impl Ipc {
     /// iceoryx2's own signal handling is disabled: the daemons handle SIGINT/SIGTERM themselves.
     pub fn open(instance: &str, role: &str, settings: TopicSettings, exclusive: bool) -> Result<Self, IpcError> {
         let node_name = format!("{instance}-{role}");
+        // iceoryx2 warns on stdout that it runs without a config file; that is intended here.
+        set_log_level_from_env_or(LogLevel::Error);
         cleanup_dead_nodes();
         if exclusive {
             if let Some(pid) = live_node_pid(&node_name) {
@@ -221,10 +223,12 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     /// pending notifications. Returns whether one arrived.
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
         let mut woke = false;
-        self.listener
-            .timed_wait(|_| woke = true, timeout)
-            .map_err(|e| fail(format!("wait on {}", self.topic), e))?;
-        Ok(woke)
+        match self.listener.timed_wait(|_| woke = true, timeout) {
+            Ok(_) => Ok(woke),
+            // A signal (SIGTERM, SIGINT) interrupted the wait: the caller checks for a stop.
+            Err(ListenerWaitError::InterruptSignal) => Ok(woke),
+            Err(e) => Err(fail(format!("wait on {}", self.topic), e)),
+        }
     }
 
     /// Consumes pending wake-ups without blocking.

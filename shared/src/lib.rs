@@ -5,6 +5,7 @@
 
 pub mod cli;
 pub mod config;
+pub mod daemon;
 pub mod ipc;
 pub mod messages;
 pub mod metrics;
@@ -13,4 +14,5 @@ pub mod reference;
 pub mod timing;
 
 pub use config::{Config, ConfigError, LawKind};
+pub use daemon::DaemonError;
 pub use model::{Mat3, Vec3, VesselModel};

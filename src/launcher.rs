@@ -1,0 +1,257 @@
+//! `asv run`: starts recorder, controller and plant as child processes with one config,
+//! supervises them (restarting a daemon that died, with back-off), and on completion or Ctrl-C
+//! stops them in order — plant and controller first, the recorder last so nothing is lost.
+
+use std::io::{BufRead, BufReader, IsTerminal};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use asv_shared::cli::ConfigArgs;
+use asv_shared::daemon::READY_ENV;
+use asv_shared::timing::{install_stop_handler, stop_requested};
+use asv_shared::DaemonError;
+use tracing::{error, info, warn};
+
+/// Options of `asv run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Lockstep: the plant waits for each command (deterministic, as fast as possible)
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Directory for the MCAP log (overrides recorder.out_dir)
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Do not restart a daemon that died; stop everything and fail instead
+    #[arg(long)]
+    pub no_respawn: bool,
+    /// Print the summary as JSON on stdout
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The three daemons, in start order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    Recorder,
+    Controller,
+    Plant,
+}
+
+impl Role {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Recorder => "recorder",
+            Self::Controller => "controller",
+            Self::Plant => "plant",
+        }
+    }
+}
+
+struct Daemon {
+    role: Role,
+    child: Child,
+    restarts: u32,
+    /// Set when the daemon ended with a failure at any point of the run.
+    failed: bool,
+}
+
+/// How long a daemon may take to set up its IPC.
+const READY_TIMEOUT: Duration = Duration::from_secs(20);
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => format!("signal {s}"),
+        _ => "unknown status".into(),
+    }
+}
+
+struct Launcher {
+    exe: PathBuf,
+    common: Vec<String>,
+    out: Option<PathBuf>,
+    log_json: bool,
+}
+
+impl Launcher {
+    /// Starts one daemon and waits for its `READY` line; returns it with the line's detail.
+    fn spawn(&self, role: Role) -> Result<(Child, String), DaemonError> {
+        let mut cmd = Command::new(&self.exe);
+        if self.log_json {
+            cmd.args(["--log-format", "json"]);
+        }
+        cmd.arg(role.name()).args(&self.common);
+        if let (Role::Recorder, Some(out)) = (role, &self.out) {
+            cmd.arg("--out").arg(out);
+        }
+        // Own process group: a Ctrl-C on the terminal reaches only us, and we stop in order.
+        use std::os::unix::process::CommandExt;
+        cmd.process_group(0).env(READY_ENV, "1").stdin(Stdio::null()).stdout(Stdio::piped());
+        let mut child = cmd.spawn().map_err(|e| DaemonError::io(format!("starting {}", role.name()), e))?;
+        let stdout = child.stdout.take().ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut lines = BufReader::new(stdout).lines();
+            for line in lines.by_ref().map_while(Result::ok) {
+                if let Some(detail) = line.strip_prefix("READY") {
+                    let _ = tx.send(detail.trim().to_owned());
+                    break;
+                }
+                println!("{line}");
+            }
+            for line in lines.map_while(Result::ok) {
+                println!("{line}");
+            }
+        });
+        let deadline = Instant::now() + READY_TIMEOUT;
+        loop {
+            match rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(detail) => return Ok((child, detail)),
+                Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline && !stop_requested() => {
+                    if let Ok(Some(status)) = child.try_wait() {
+                        return Err(DaemonError::Failed(format!("{} exited during start-up ({})", role.name(), describe(status))));
+                    }
+                }
+                Err(_) => {
+                    let _ = child.kill();
+                    let status = child.wait().map(describe).unwrap_or_default();
+                    return Err(DaemonError::Failed(format!("{} did not become ready ({status})", role.name())));
+                }
+            }
+        }
+    }
+}
+
+/// Sends SIGTERM and waits up to `grace` for the exit, then SIGKILL. Returns the exit status.
+fn stop(d: &mut Daemon, grace: Duration) -> Option<ExitStatus> {
+    if let Ok(Some(s)) = d.child.try_wait() {
+        return Some(s);
+    }
+    // SAFETY: plain kill(2) on our own child's pid.
+    unsafe { libc::kill(d.child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + grace;
+    while Instant::now() < deadline {
+        if let Ok(Some(s)) = d.child.try_wait() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    warn!(daemon = d.role.name(), "did not stop within {:?}; killing it", grace);
+    let _ = d.child.kill();
+    d.child.wait().ok()
+}
+
+/// Runs `asv run`. `log_json` is forwarded to the daemons.
+pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
+    let cfg = args.config.load()?;
+    install_stop_handler();
+    let exe = std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
+    let mut common = args.config.to_args();
+    let lockstep = args.lockstep || cfg.runtime.lockstep;
+    if lockstep {
+        common.push("--lockstep".into());
+    }
+    let launcher = Launcher { exe, common, out: args.out.clone(), log_json };
+    let started = Instant::now();
+    let mut daemons: Vec<Daemon> = Vec::new();
+    let mut log_path = String::new();
+    for role in [Role::Recorder, Role::Controller, Role::Plant] {
+        match launcher.spawn(role) {
+            Ok((child, detail)) => {
+                if role == Role::Recorder {
+                    log_path = detail;
+                }
+                daemons.push(Daemon { role, child, restarts: 0, failed: false });
+            }
+            Err(e) => {
+                for d in daemons.iter_mut().rev() {
+                    stop(d, Duration::from_secs(5));
+                }
+                return Err(e);
+            }
+        }
+    }
+    info!(instance = %cfg.runtime.instance, log = %log_path, lockstep, "running {} s scenario '{}'", cfg.duration_s, cfg.name);
+
+    let progress = std::io::stderr().is_terminal();
+    let mut last_progress = Instant::now();
+    let mut finished = false;
+    let mut respawn_at: Vec<(Role, Instant, Duration)> = Vec::new();
+    let mut failure = false;
+    while !finished && !stop_requested() {
+        for d in daemons.iter_mut() {
+            let Ok(Some(status)) = d.child.try_wait() else { continue };
+            if d.role == Role::Plant && status.success() {
+                finished = true;
+                continue;
+            }
+            if respawn_at.iter().any(|(r, _, _)| *r == d.role) {
+                continue;
+            }
+            error!(daemon = d.role.name(), "died ({})", describe(status));
+            d.failed = true;
+            if args.no_respawn {
+                failure = true;
+            } else {
+                let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
+                warn!(daemon = d.role.name(), "restarting in {:?}", backoff);
+                respawn_at.push((d.role, Instant::now() + backoff, backoff));
+            }
+        }
+        if failure {
+            break;
+        }
+        let now = Instant::now();
+        let due: Vec<Role> = respawn_at.iter().filter(|(_, t, _)| *t <= now).map(|(r, _, _)| *r).collect();
+        respawn_at.retain(|(_, t, _)| *t > now);
+        for role in due {
+            match launcher.spawn(role) {
+                Ok((child, _)) => {
+                    if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
+                        d.child = child;
+                        d.restarts += 1;
+                        info!(daemon = role.name(), restarts = d.restarts, "restarted");
+                    }
+                }
+                Err(e) => {
+                    error!(daemon = role.name(), "restart failed: {e}");
+                    respawn_at.push((role, Instant::now() + Duration::from_secs(5), Duration::from_secs(5)));
+                }
+            }
+        }
+        if progress && last_progress.elapsed() >= Duration::from_secs(1) {
+            last_progress = Instant::now();
+            eprint!("\r  {:.0} s elapsed ({} s scenario{})   ", started.elapsed().as_secs_f64(), cfg.duration_s, if lockstep { ", lockstep" } else { "" });
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if progress {
+        eprintln!();
+    }
+    if stop_requested() {
+        info!("stop requested; stopping the daemons in order");
+    }
+    // Plant and controller first, then the recorder, so that it sees every message.
+    for role in [Role::Plant, Role::Controller, Role::Recorder] {
+        if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
+            let grace = Duration::from_secs(if role == Role::Recorder { 30 } else { 5 });
+            match stop(d, grace) {
+                Some(s) if s.success() => {}
+                Some(s) => {
+                    error!(daemon = role.name(), "ended with {}", describe(s));
+                    d.failed = true;
+                }
+                None => d.failed = true,
+            }
+        }
+    }
+    let any_failed = daemons.iter().any(|d| d.failed);
+    info!(wall_s = started.elapsed().as_secs_f64(), "all daemons stopped");
+    crate::summary::print(&log_path, &cfg, args.json)?;
+    Ok(if any_failed || failure { ExitCode::from(1) } else { ExitCode::SUCCESS })
+}

@@ -1,0 +1,118 @@
+//! Zero heap allocations per control step and per physics step, and none of ours in an IPC round
+//! of the daemon loops, proven with a counting global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use asv_controller::{ControlInput, Controller};
+use asv_plant::Plant;
+use asv_shared::config::{Config, LawKind};
+use asv_shared::ipc::{Ipc, TopicSettings};
+use asv_shared::messages::{topic, ThrustCommand, VesselState};
+use asv_shared::timing::LoopWindow;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.with(Cell::get) {
+            ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations made by `f` on this thread.
+fn allocations_in(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::SeqCst) - before
+}
+
+#[test]
+fn control_and_physics_steps_do_not_allocate() {
+    let cfg = Config::paper();
+    for law in LawKind::ALL {
+        let mut c = cfg.clone();
+        c.controller.law = law;
+        c.actuator.thrust_limit = Some([30.0, 30.0, 10.0]);
+        let mut controller = Controller::new(&c);
+        let mut plant = Plant::new(&c);
+        let n = allocations_in(|| {
+            for k in 0..1000u64 {
+                let input = ControlInput { t_s: plant.t_s(), eta: plant.eta(), nu: plant.nu() };
+                let out = controller.step(&input);
+                let _ = controller.command_message(&out, k, k, input.t_s);
+                let _ = plant.set_thrust(out.tau);
+                for _ in 0..10 {
+                    plant.step();
+                }
+                let _ = plant.state_message(k, plant.thrust());
+            }
+        });
+        assert_eq!(n, 0, "{law}: {n} allocations in 1000 control steps");
+    }
+}
+
+#[test]
+fn loop_statistics_and_ipc_round_do_not_allocate() {
+    let instance = format!("alloc-{}", std::process::id());
+    let ipc = Ipc::open(&instance, "test", TopicSettings::for_mode(false), false).expect("ipc");
+    let states = ipc.publisher::<VesselState>(topic::STATE).expect("publisher");
+    let state_sub = ipc.subscriber::<VesselState>(topic::STATE, 64).expect("subscriber");
+    let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND).expect("publisher");
+    let command_sub = ipc.subscriber::<ThrustCommand>(topic::COMMAND, 64).expect("subscriber");
+    let mut window = LoopWindow::with_capacity(2000);
+    let mut round = |k: u64, window: &mut LoopWindow| {
+        states.send(VesselState { seq: k, ..VesselState::default() }).expect("send");
+        let s = state_sub.try_recv().expect("recv").expect("a state");
+        state_sub.drain_wakeups().expect("drain");
+        commands.send(ThrustCommand { state_seq: s.seq, tau: [1.0; 3], ..ThrustCommand::default() }).expect("send");
+        let c = command_sub.try_recv().expect("recv").expect("a command");
+        command_sub.drain_wakeups().expect("drain");
+        assert_eq!(c.state_seq, k);
+        window.record(k * 10_000, 5, 100);
+    };
+    for k in 0..100 {
+        round(k, &mut window);
+    }
+    let n = allocations_in(|| {
+        for k in 100..1100 {
+            round(k, &mut window);
+        }
+        let _ = window.take();
+    });
+    // iceoryx2 0.10 allocates one small Arc per loaned sample (ChunkMutSharedState::new inside
+    // Publisher::loan_uninit; send_copy loans too) and frees it on send. Everything of ours —
+    // receive, wake-up draining, loop statistics, message construction — allocates nothing, so
+    // a round of two publishes costs exactly two.
+    assert_eq!(n, 2 * 1000, "{n} allocations in 1000 IPC rounds of two publishes");
+    let receives = allocations_in(|| {
+        for _ in 0..1000 {
+            let _ = state_sub.try_recv().expect("recv");
+            state_sub.drain_wakeups().expect("drain");
+        }
+    });
+    assert_eq!(receives, 0);
+}
