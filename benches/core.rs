@@ -1,1 +1,42 @@
-fn main() {}
+//! Criterion benchmarks of the pure core: one step of each law, one physics step, and the 40 s
+//! paper scenario simulated in-process (1 kHz physics, 100 Hz control).
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use asv::sim;
+use asv_controller::{ControlInput, Controller};
+use asv_plant::Plant;
+use asv_shared::config::{Config, LawKind};
+use asv_shared::model::Vec3;
+use criterion::{criterion_group, criterion_main, Criterion};
+
+fn law_steps(c: &mut Criterion) {
+    let input = ControlInput { t_s: 12.3, eta: Vec3::new(0.45, 0.02, 1.2), nu: Vec3::new(0.01, -0.03, 0.2) };
+    let mut group = c.benchmark_group("law_step");
+    for law in LawKind::ALL {
+        let mut cfg = Config::paper();
+        cfg.controller.law = law;
+        let mut controller = Controller::new(&cfg);
+        group.bench_function(law.name(), |b| b.iter(|| controller.step(black_box(&input))));
+    }
+    group.finish();
+}
+
+fn physics_step(c: &mut Criterion) {
+    let mut plant = Plant::new(&Config::paper());
+    plant.set_state(Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.01, 0.02, 0.1));
+    let _ = plant.set_thrust(Vec3::new(1.0, 2.0, 0.5));
+    c.bench_function("physics_step_rk4", |b| b.iter(|| black_box(plant.step())));
+}
+
+fn paper_scenario(c: &mut Criterion) {
+    let cfg = Config::paper();
+    let mut group = c.benchmark_group("sim");
+    group.sample_size(20).measurement_time(Duration::from_secs(5));
+    group.bench_function("paper_40s_mp-stsmc", |b| b.iter(|| black_box(sim::simulate(black_box(&cfg)).metrics)));
+    group.finish();
+}
+
+criterion_group!(benches, law_steps, physics_step, paper_scenario);
+criterion_main!(benches);

@@ -4,6 +4,11 @@ use std::fmt::Write;
 
 use asv_shared::metrics::Metrics;
 
+/// A number with four decimals, or in scientific notation when that would hide it.
+fn num(x: f64) -> String {
+    if x == 0.0 || x.abs() >= 1e-3 || !x.is_finite() { format!("{x:.4}") } else { format!("{x:.2e}") }
+}
+
 /// A Markdown table: one row per metric component, one column per law.
 pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
     let mut s = String::new();
@@ -26,7 +31,7 @@ pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
     };
     row("stable", &|m| m.stable.to_string());
     let axes3 = |key: &'static str, names: [&'static str; 3], get: fn(&Metrics) -> [f64; 3]| {
-        (0..3).map(move |i| (format!("{key} {}", names[i]), move |m: &Metrics| format!("{:.4}", get(m)[i])))
+        (0..3).map(move |i| (format!("{key} {}", names[i]), move |m: &Metrics| num(get(m)[i])))
     };
     let err = ["x", "y", "psi"];
     let thr = ["surge", "sway", "yaw"];
@@ -34,7 +39,7 @@ pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
         .map(|(l, f)| (l, Box::new(f) as Box<dyn Fn(&Metrics) -> String>))
         .chain(axes3("rms_error_steady", err, |m| m.rms_error_steady).map(|(l, f)| (l, Box::new(f) as _)))
         .chain(axes3("max_error_steady", err, |m| m.max_error_steady).map(|(l, f)| (l, Box::new(f) as _)))
-        .chain(std::iter::once(("overshoot_x".to_owned(), Box::new(|m: &Metrics| format!("{:.4}", m.overshoot_x)) as _)))
+        .chain(std::iter::once(("overshoot_x".to_owned(), Box::new(|m: &Metrics| num(m.overshoot_x)) as _)))
         .chain(axes3("settling_time", err, |m| m.settling_time).map(|(l, f)| (l, Box::new(f) as _)))
         .chain(axes3("effort", thr, |m| m.effort).map(|(l, f)| (l, Box::new(f) as _)))
         .chain(axes3("peak_thrust", thr, |m| m.peak_thrust).map(|(l, f)| (l, Box::new(f) as _)))

@@ -14,6 +14,10 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+/// A payload that can travel over a topic: fixed-size, `#[repr(C)]`, copyable.
+pub trait Message: Debug + ZeroCopySend + Copy + 'static {}
+impl<T: Debug + ZeroCopySend + Copy + 'static> Message for T {}
+
 /// An IPC failure, with what was being done.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
@@ -80,7 +84,7 @@ impl Ipc {
         ServiceName::new(&name).map_err(|e| fail(format!("service name {name}"), e))
     }
 
-    fn pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+    fn pubsub<T: Message>(
         &self,
         topic: &str,
     ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
@@ -124,7 +128,7 @@ impl Ipc {
     }
 
     /// A publisher of `T` on `topic`, with a notifier to wake subscribers.
-    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(&self, topic: &'static str) -> Result<Pub<T>, IpcError> {
+    pub fn publisher<T: Message>(&self, topic: &'static str) -> Result<Pub<T>, IpcError> {
         let strategy = if self.settings.lossless {
             BackpressureStrategy::RetryUntilDelivered
         } else {
@@ -141,7 +145,7 @@ impl Ipc {
     }
 
     /// A subscriber of `T` on `topic` queuing up to `buffer` samples, with a listener for wake-ups.
-    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(&self, topic: &'static str, buffer: usize) -> Result<Sub<T>, IpcError> {
+    pub fn subscriber<T: Message>(&self, topic: &'static str, buffer: usize) -> Result<Sub<T>, IpcError> {
         let subscriber = self
             .pubsub::<T>(topic)?
             .subscriber_builder()
@@ -192,7 +196,7 @@ pub struct Pub<T: Debug + ZeroCopySend + 'static> {
     topic: &'static str,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Pub<T> {
+impl<T: Message> Pub<T> {
     /// Publishes `value` (written straight into shared memory) and wakes the listeners.
     pub fn send(&self, value: T) -> Result<(), IpcError> {
         let sample = self.publisher.loan_uninit().map_err(|e| fail(format!("loan on {}", self.topic), e))?;
@@ -209,7 +213,7 @@ pub struct Sub<T: Debug + ZeroCopySend + 'static> {
     topic: &'static str,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
+impl<T: Message> Sub<T> {
     /// The next queued sample, if any (copied out of shared memory).
     pub fn try_recv(&self) -> Result<Option<T>, IpcError> {
         match self.subscriber.receive() {
@@ -240,4 +244,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     pub fn listener(&self) -> &Listener<ipc::Service> {
         &self.listener
     }
+}
+
+/// Names of the live nodes whose name starts with `<instance>-` (to check what is running).
+pub fn live_nodes(instance: &str) -> Vec<String> {
+    let prefix = format!("{instance}-");
+    let mut names = Vec::new();
+    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            if let Some(d) = view.details() {
+                if d.name().as_str().starts_with(&prefix) {
+                    names.push(d.name().as_str().to_owned());
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    names
 }

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Regenerates the comparison tables in README.md from `asv sim --compare` on every shipped
+# scenario. Never edit the tables by hand; `cargo test` checks they match the code.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --quiet --bin asv
+asv=target/release/asv
+scenarios="paper cybership2-plant mismatch-0.8 thrust-limits disturbance-2x station-keeping"
+tables=$(mktemp)
+for s in $scenarios; do
+  if [ "$s" = paper ]; then
+    "$asv" sim --compare >> "$tables"
+  else
+    { echo "<details><summary>$s</summary>"; echo; "$asv" sim --compare --config "configs/$s.toml"; echo; echo "</details>"; } >> "$tables"
+  fi
+  echo >> "$tables"
+done
+python3 - "$tables" <<'PY'
+import sys, re
+tables = open(sys.argv[1]).read().rstrip() + "\n"
+readme = open("README.md").read()
+begin, end = "<!-- BEGIN comparison tables -->\n", "<!-- END comparison tables -->"
+a, b = readme.index(begin) + len(begin), readme.index(end)
+open("README.md", "w").write(readme[:a] + tables + readme[b:])
+PY
+echo "README.md tables regenerated"

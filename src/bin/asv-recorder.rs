@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    asv::cli::daemon_main("recorder")
+}

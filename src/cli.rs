@@ -1,0 +1,112 @@
+//! The `asv` command line: simulate, run the daemons, and work with their logs. The daemon
+//! binaries `asv-plant`, `asv-controller` and `asv-recorder` are this command with the
+//! subcommand fixed.
+
+use std::process::ExitCode;
+
+use std::ffi::OsString;
+
+use crate::sim;
+use asv_shared::cli::ConfigArgs;
+use asv_shared::DaemonError;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "asv", version, about = "MP-STSMC control stack for a 3-DOF autonomous surface vehicle")]
+struct Cli {
+    /// Log format on stderr
+    #[arg(long, global = true, value_enum, default_value_t = LogFormat::Human)]
+    log_format: LogFormat,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Human,
+    Json,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate a scenario in-process (lockstep, faster than real time) and print its metrics
+    Sim(SimArgs),
+    /// Start plant, controller and recorder as child processes and run a scenario
+    Run(crate::launcher::RunArgs),
+    /// The vessel simulator daemon (also installed as asv-plant)
+    Plant(asv_plant::daemon::PlantArgs),
+    /// The controller daemon (also installed as asv-controller)
+    Controller(asv_controller::daemon::ControllerArgs),
+    /// The MCAP recorder daemon (also installed as asv-recorder)
+    Recorder(asv_recorder::daemon::RecorderArgs),
+    /// Work with MCAP logs
+    #[command(subcommand)]
+    Log(asv_recorder::tools::LogCommand),
+}
+
+#[derive(clap::Args)]
+struct SimArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Run all four laws and print the comparison table
+    #[arg(long)]
+    compare: bool,
+    /// Print one JSON object instead of a table
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs the daemon `subcommand` with the process's own arguments (for the `asv-*` binaries).
+pub fn daemon_main(subcommand: &str) -> ExitCode {
+    let mut args: Vec<OsString> = std::env::args_os().collect();
+    let program = args.first().cloned().unwrap_or_else(|| "asv".into());
+    // Global options (--log-format) may come first; the subcommand goes right after the program.
+    args[0] = subcommand.into();
+    main(std::iter::once(program).chain(args))
+}
+
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    match format {
+        LogFormat::Human => builder.init(),
+        LogFormat::Json => builder.json().init(),
+    }
+}
+
+/// Parses `args` (program name first) and runs the command.
+pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
+    let cli = Cli::parse_from(args);
+    init_logging(cli.log_format);
+    let result = match &cli.command {
+        Command::Sim(a) => cmd_sim(a),
+        Command::Run(a) => crate::launcher::run(a, matches!(cli.log_format, LogFormat::Json)),
+        Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Log(c) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            tracing::error!("{e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
+    let cfg = a.config.load()?;
+    let runs = if a.compare { sim::compare(&cfg) } else { vec![sim::simulate(&cfg)] };
+    if a.json {
+        let controllers: serde_json::Map<String, serde_json::Value> = runs
+            .iter()
+            .map(|r| (r.law.name().to_owned(), serde_json::to_value(r.metrics).unwrap_or_default()))
+            .collect();
+        let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
+        println!("{}", serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?);
+    } else {
+        print!("{}", crate::report::metrics_table(&cfg.name, &runs.iter().map(|r| (r.law.name(), r.metrics)).collect::<Vec<_>>()));
+    }
+    Ok(ExitCode::SUCCESS)
+}

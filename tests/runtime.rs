@@ -1,0 +1,88 @@
+//! The three daemons as real processes: supervision, crashes, restarts and bad input.
+
+mod common;
+
+use std::time::Duration;
+
+use asv_shared::ipc::live_nodes;
+use asv_shared::messages::{EventCode, PlantMode};
+use common::{instance, run_asv, Daemon, Probe, TempDir};
+
+const WATCHDOG_NS: u64 = 100_000_000; // runtime.watchdog_s of the paper config
+const PERIOD_NS: u64 = 10_000_000; // 100 Hz
+
+#[test]
+fn bad_config_exits_2_names_the_key_and_starts_nothing() {
+    let dir = TempDir::new("badcfg");
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[runtime]\nwatchdog_s = -1.0\n").expect("write");
+    let inst = instance("badcfg");
+    let cfg = path.to_str().expect("utf-8 path");
+    for cmd in ["run", "plant", "controller", "recorder"] {
+        let (status, _, stderr) = run_asv(&[cmd, "--config", cfg, "--instance", &inst]);
+        assert_eq!(status.code(), Some(2), "asv {cmd}: {stderr}");
+        assert!(stderr.contains("runtime.watchdog_s"), "asv {cmd} does not name the key: {stderr}");
+    }
+    let (status, _, stderr) = run_asv(&["run", "--controller", "pid", "--instance", &inst]);
+    assert_eq!(status.code(), Some(2));
+    assert!(stderr.contains("pid"), "{stderr}");
+    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+}
+
+#[test]
+fn a_second_plant_for_the_same_instance_is_refused() {
+    let inst = instance("twoplants");
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
+    let (status, _, stderr) = run_asv(&["plant", "--instance", &inst, "--duration", "1"]);
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("already running") && stderr.contains(&plant.pid().to_string()), "{stderr}");
+    assert!(plant.stop().success());
+}
+
+#[test]
+fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
+    let inst = instance("killctl");
+    let probe = Probe::new(&inst);
+    let controller = Daemon::start("controller", &["--instance", &inst]);
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
+    let s = Duration::from_secs(10);
+    probe.state_where(s, |st| st.seq >= 100 && st.cmd_seq != u64::MAX && st.mode == PlantMode::Running as u32);
+    controller.kill9();
+    let last_cmd = *probe.drain_commands().last().expect("commands before the kill");
+    let safe = probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
+    let delay = safe.tick_target_ns - last_cmd.publish_ns;
+    assert!(delay >= WATCHDOG_NS && delay <= WATCHDOG_NS + 2 * PERIOD_NS, "safe state {} ms after the last command", delay as f64 / 1e6);
+    assert_eq!(safe.tau_applied, [0.0; 3], "safe state means zero thrust");
+    probe.event_where(s, |e| e.code == EventCode::SafeStateEntered as u32);
+
+    let controller = Daemon::start("controller", &["--instance", &inst]);
+    let back = probe.state_where(s, |st| st.mode == PlantMode::Running as u32);
+    probe.event_where(s, |e| e.code == EventCode::SafeStateLeft as u32);
+    let later = probe.state_where(s, |st| st.seq >= back.seq + 100);
+    assert_eq!(later.mode, PlantMode::Running as u32);
+    assert!(later.cmd_seq != u64::MAX && later.tau_applied != [0.0; 3]);
+    let misses = later.deadline_misses - back.deadline_misses;
+    assert!(misses <= 20, "{misses} deadline misses in 100 ticks after the restart");
+    assert!(plant.stop().success());
+    assert!(controller.stop().success());
+}
+
+#[test]
+fn plant_killed_controller_reports_it_and_recovers() {
+    let inst = instance("killplant");
+    let probe = Probe::new(&inst);
+    let controller = Daemon::start("controller", &["--instance", &inst]);
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
+    let s = Duration::from_secs(10);
+    probe.state_where(s, |st| st.seq >= 50 && st.cmd_seq != u64::MAX);
+    plant.kill9();
+    probe.event_where(s, |e| e.code == EventCode::PlantSilent as u32);
+    // Starting it again works although the dead process still held its IPC resources.
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
+    probe.event_where(s, |e| e.code == EventCode::PlantRestarted as u32);
+    probe.event_where(s, |e| e.code == EventCode::PlantResumed as u32);
+    let st = probe.state_where(s, |st| st.seq >= 50 && st.seq < 1000 && st.cmd_seq != u64::MAX);
+    assert_eq!(st.mode, PlantMode::Running as u32);
+    assert!(plant.stop().success());
+    assert!(controller.stop().success());
+}
