@@ -2,6 +2,7 @@
 
 pub mod cli;
 pub mod launcher;
+pub mod loop_analysis;
 pub mod report;
 pub mod sim;
 pub mod summary;

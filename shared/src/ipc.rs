@@ -45,7 +45,7 @@ pub struct TopicSettings {
 impl TopicSettings {
     /// The settings for real-time or lockstep mode.
     pub fn for_mode(lockstep: bool) -> Self {
-        Self { subscriber_max_buffer: 8192, lossless: lockstep }
+        Self { subscriber_max_buffer: 4096, lossless: lockstep }
     }
 }
 
@@ -97,7 +97,7 @@ impl Ipc {
                 .service_builder(&name)
                 .publish_subscribe::<T>()
                 .max_publishers(4)
-                .max_subscribers(16)
+                .max_subscribers(8)
                 .max_nodes(32)
                 .history_size(0)
                 .subscriber_max_buffer_size(self.settings.subscriber_max_buffer)

@@ -1,0 +1,120 @@
+//! Loop timing measured from the messages themselves: wake jitter, period, drift, skipped ticks,
+//! state-to-command latency and deadline misses. Used by `asv bench loop` and the jitter tests.
+
+use asv_shared::messages::{ThrustCommand, VesselState};
+use serde::Serialize;
+
+/// Order statistics in microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Nearest-rank percentiles of `xs` (reordered). All zero for no samples.
+    pub fn of(xs: &mut [f64]) -> Self {
+        if xs.is_empty() {
+            return Self::default();
+        }
+        xs.sort_by(f64::total_cmp);
+        let rank = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
+        Self { p50: rank(0.5), p99: rank(0.99), p999: rank(0.999), max: xs[xs.len() - 1] }
+    }
+}
+
+/// What the messages of one real-time run say about its loop.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LoopAnalysis {
+    /// States received.
+    pub ticks: usize,
+    /// Ticks missing from the sequence (skipped or lost).
+    pub missing_ticks: u64,
+    /// Consecutive states whose deadlines are not exactly one period apart.
+    pub irregular_deadlines: usize,
+    /// Wake time after the deadline (µs).
+    pub wake_jitter_us: Percentiles,
+    /// Time between consecutive wakes (µs).
+    pub period_us: Percentiles,
+    /// Least-squares slope of wake time against tick number (µs): the mean period, which a
+    /// relative sleep inflates by its wake latency.
+    pub period_slope_us: f64,
+    /// Command publication minus the publication of the state it answers (µs).
+    pub state_to_command_us: Percentiles,
+    /// States with no answering command.
+    pub unanswered: usize,
+    /// The plant's count at the last state.
+    pub deadline_misses: u64,
+}
+
+/// Analyses the states and commands of one run with nominal period `period_ns`.
+pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u64) -> LoopAnalysis {
+    let us = |ns: u64| ns as f64 / 1e3;
+    let mut a = LoopAnalysis { ticks: states.len(), ..LoopAnalysis::default() };
+    let Some(last) = states.last() else { return a };
+    a.deadline_misses = u64::from(last.deadline_misses);
+    a.missing_ticks = states.windows(2).map(|w| w[1].seq.saturating_sub(w[0].seq + 1)).sum();
+    a.irregular_deadlines = states
+        .windows(2)
+        .filter(|w| w[1].tick_target_ns.wrapping_sub(w[0].tick_target_ns) != (w[1].seq - w[0].seq) * period_ns)
+        .count();
+    a.wake_jitter_us = Percentiles::of(&mut states.iter().map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns))).collect::<Vec<_>>());
+    a.period_us = Percentiles::of(
+        &mut states.windows(2).filter(|w| w[1].seq == w[0].seq + 1).map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns)).collect::<Vec<_>>(),
+    );
+    // Slope of wake time over seq, relative to the first state to keep the numbers small.
+    let (s0, w0) = (states[0].seq as f64, states[0].tick_wake_ns as f64);
+    let n = states.len() as f64;
+    let (mx, my) = states.iter().fold((0.0, 0.0), |(x, y), s| (x + (s.seq as f64 - s0) / n, y + (s.tick_wake_ns as f64 - w0) / n));
+    let (sxy, sxx) = states.iter().fold((0.0, 0.0), |(sxy, sxx), s| {
+        let (dx, dy) = (s.seq as f64 - s0 - mx, s.tick_wake_ns as f64 - w0 - my);
+        (sxy + dx * dy, sxx + dx * dx)
+    });
+    a.period_slope_us = if sxx > 0.0 { sxy / sxx / 1e3 } else { 0.0 };
+    // Match commands to states by state_seq (both sorted by seq).
+    let mut latencies = Vec::with_capacity(states.len());
+    let mut ci = 0;
+    for s in states {
+        while ci < commands.len() && commands[ci].state_seq < s.seq {
+            ci += 1;
+        }
+        match commands.get(ci) {
+            Some(c) if c.state_seq == s.seq => latencies.push(us(c.publish_ns.saturating_sub(s.publish_ns))),
+            _ => a.unanswered += 1,
+        }
+    }
+    a.state_to_command_us = Percentiles::of(&mut latencies);
+    a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_nearest_rank() {
+        let mut xs: Vec<f64> = (1..=1000).map(f64::from).collect();
+        let p = Percentiles::of(&mut xs);
+        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
+        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
+    }
+
+    #[test]
+    fn relative_sleep_drift_shows_in_the_slope() {
+        // Deadlines 10 ms apart, each wake 60 µs late and the next deadline taken from the wake.
+        let mut states = Vec::new();
+        let (mut target, period) = (1_000_000u64, 10_000_000u64);
+        for seq in 0..100 {
+            let wake = target + 60_000;
+            states.push(VesselState { seq, tick_target_ns: target, tick_wake_ns: wake, publish_ns: wake, ..Default::default() });
+            target = wake + period;
+        }
+        let a = analyse(&states, &[], period);
+        assert!((a.period_slope_us - 10_060.0).abs() < 1e-6, "{}", a.period_slope_us);
+        assert_eq!(a.irregular_deadlines, 99);
+        assert_eq!(a.unanswered, 100);
+        assert!((a.wake_jitter_us.p50 - 60.0).abs() < 1e-9);
+    }
+}

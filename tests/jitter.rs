@@ -1,0 +1,70 @@
+//! Loop jitter and latency of the real three-daemon loop, measured from the messages at 100 Hz
+//! and 1 kHz. Thresholds are loose enough for a noisy 2-core VM yet fail for a broken timer:
+//! relative sleeps that drift, skipped ticks, a period off by a few percent, or a busy-waiting
+//! loop. Tight numbers live in `asv bench loop`.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use asv::loop_analysis::analyse;
+use common::{instance, try_wait_with_cpu, Daemon, Probe};
+
+fn run_at(rate_hz: u32, duration_s: f64) {
+    let inst = instance(&format!("jitter{rate_hz}"));
+    let probe = Probe::new(&inst);
+    let rate = rate_hz.to_string();
+    let dur = duration_s.to_string();
+    let controller = Daemon::start("controller", &["--instance", &inst, "--rate", &rate]);
+    let plant = Daemon::start("plant", &["--instance", &inst, "--rate", &rate, "--duration", &dur]);
+    let mut plant = plant;
+    let (mut states, mut commands) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
+    let (code, cpu_s) = loop {
+        // Collect while the plant runs: a publisher's queued samples go with it when it exits.
+        while let Some(s) = probe.states.try_recv().expect("recv") {
+            states.push(s);
+        }
+        commands.extend(probe.drain_commands());
+        if let Some(done) = try_wait_with_cpu(&mut plant) {
+            break done;
+        }
+        assert!(Instant::now() < deadline, "plant did not finish");
+        probe.states.wait(Duration::from_millis(20)).expect("wait");
+    };
+    assert_eq!(code, Some(0), "plant exit");
+    commands.extend(probe.drain_commands());
+    assert!(controller.stop().success());
+
+    let period_ns = 1_000_000_000 / u64::from(rate_hz);
+    let expected = (duration_s * f64::from(rate_hz)).round() as usize;
+    let a = analyse(&states, &commands, period_ns);
+    eprintln!("{rate_hz} Hz: {a:#?}\nplant CPU {cpu_s:.3} s over {duration_s} s");
+
+    // No skipped ticks, every deadline exactly one period after the last.
+    assert_eq!(a.ticks, expected, "ticks");
+    assert_eq!(a.missing_ticks, 0);
+    assert_eq!(a.irregular_deadlines, 0);
+    // The mean period from a fit of wake times: absolute deadlines do not drift. A relative sleep
+    // adds its wake latency (≥ 50 µs timer slack) to every period: ≥ 0.5 % at 100 Hz, 5 % at 1 kHz.
+    let period_us = period_ns as f64 / 1e3;
+    let drift = (a.period_slope_us - period_us).abs() / period_us;
+    assert!(drift < 0.002, "mean period {} µs vs {} µs", a.period_slope_us, period_us);
+    // Median period within 1 % (a timer off by a few percent fails).
+    assert!((a.period_us.p50 - period_us).abs() < 0.01 * period_us, "median period {}", a.period_us.p50);
+    // Loose bounds: on a loaded 2-core VM the daemons are descheduled for tens of ms at times
+    // (measured while two compilers ran: wake p99 50 ms, 7 % of states unanswered). A broken
+    // controller or timer is far outside them.
+    assert!(a.wake_jitter_us.p50 < 1_000.0, "wake jitter {:?}", a.wake_jitter_us);
+    assert!(a.state_to_command_us.p50 < 2_000.0, "latency {:?}", a.state_to_command_us);
+    assert!((a.unanswered as f64) < 0.5 * expected as f64, "{} states unanswered", a.unanswered);
+    assert!((a.deadline_misses as f64) < 0.5 * expected as f64, "{} deadline misses", a.deadline_misses);
+    // Sleeping, not spinning: a busy-waiting plant would use about one CPU second per second.
+    assert!(cpu_s < 0.3 * duration_s, "plant used {cpu_s:.2} s of CPU in {duration_s} s");
+}
+
+#[test]
+fn loop_timing_at_100_hz_and_1_khz() {
+    run_at(100, 3.0);
+    run_at(1000, 3.0);
+}
