@@ -1,0 +1,267 @@
+//! The `asv-recorder` daemon: subscribes to every topic, writes one MCAP per run, detects loss
+//! from sequence gaps, and finishes the file on SIGINT/SIGTERM.
+//!
+//! The loop drains every subscriber (the publishers never wait for it in real time; in
+//! lockstep they wait only while its 8192-sample buffer is full), writes what it got, closes a
+//! chunk at least every `recorder.chunk_interval_s`, then waits briefly for the next state.
+
+use std::fmt::Debug;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use asv_shared::cli::ConfigArgs;
+use asv_shared::daemon::notify_ready;
+use asv_shared::ipc::{Ipc, Sub, TopicSettings};
+use asv_shared::messages::{topic, Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
+use asv_shared::DaemonError;
+use iceoryx2::prelude::ZeroCopySend;
+use tracing::{info, warn};
+
+use crate::format::LogMessage;
+use crate::seq::{SeqCounts, SeqEvent, TopicSeq};
+use crate::writer::{LogWriter, RunInfo};
+use crate::LogError;
+
+/// Options of `asv recorder` / `asv-recorder`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RecorderArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Directory for the MCAP file (overrides recorder.out_dir)
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<std::path::PathBuf>,
+    /// Lossless topics as for a lockstep plant (overrides runtime.lockstep; must match the plant)
+    #[arg(long)]
+    pub lockstep: bool,
+}
+
+/// How long the loop waits for a state notification when there was nothing to read.
+const IDLE_WAIT: Duration = Duration::from_millis(2);
+/// Samples taken from one subscriber before the others get their turn.
+const BATCH: usize = 1024;
+/// The longest the recorder drains after a stop request.
+const FINAL_DRAIN_NS: u64 = 2_000_000_000;
+
+/// `<dir>/<UTC start time>_<instance>.mcap`, e.g. `logs/20240131T120000Z_asv.mcap`, with
+/// `-1`, `-2`, ... appended if that exists.
+pub fn log_file_path(dir: &Path, start_wall_ns: u64, instance: &str) -> PathBuf {
+    let stem = format!("{}_{instance}", utc_stamp(start_wall_ns / 1_000_000_000));
+    let mut path = dir.join(format!("{stem}.mcap"));
+    let mut k = 1;
+    while path.exists() {
+        path = dir.join(format!("{stem}-{k}.mcap"));
+        k += 1;
+    }
+    path
+}
+
+/// `YYYYMMDDTHHMMSSZ` of Unix seconds (proleptic Gregorian calendar).
+pub fn utc_stamp(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let secs = unix_s % 86_400;
+    // Days to civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1_460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", secs / 3600, secs / 60 % 60, secs % 60)
+}
+
+struct Subs {
+    state: Sub<VesselState>,
+    command: Sub<ThrustCommand>,
+    reference: Sub<ReferenceMsg>,
+    events: Sub<Event>,
+    loop_stats: Sub<LoopStats>,
+}
+
+/// Everything the loop keeps between iterations.
+struct Recorder {
+    writer: LogWriter<std::io::BufWriter<std::fs::File>>,
+    seqs: [TopicSeq; 5],
+    event_seq: u64,
+    unreported_loss: u64,
+    last_loss_report_ns: u64,
+}
+
+const TOPIC_NAMES: [&str; 5] = [topic::STATE, topic::COMMAND, topic::REFERENCE, topic::EVENTS, topic::LOOP_STATS];
+
+impl Recorder {
+    /// Writes an event of the recorder itself into the log (not onto IPC).
+    fn own_event(&mut self, severity: Severity, code: EventCode, text: &str) -> Result<(), LogError> {
+        let mut e = Event::new(Source::Recorder, severity, code, text);
+        e.seq = self.event_seq;
+        self.event_seq += 1;
+        e.stamp_ns = mono_ns();
+        e.stamp_wall_ns = wall_ns();
+        self.writer.write_event(&e, e.stamp_wall_ns, e.stamp_ns)
+    }
+
+    /// Sequence bookkeeping of one received message; a gap becomes a MessageLoss event.
+    fn check_seq<M: LogMessage>(&mut self, index: usize, m: &M) -> Result<(), LogError> {
+        match self.seqs[index].observe(m.source(), m.seq()) {
+            SeqEvent::Gap { first_missing, missing } => {
+                self.unreported_loss += missing;
+                let text = format!(
+                    "{}: {missing} message(s) lost, seq {first_missing}..={}",
+                    M::TOPIC,
+                    first_missing + missing - 1
+                );
+                self.own_event(Severity::Warning, EventCode::MessageLoss, &text)
+            }
+            SeqEvent::Restart { previous } => {
+                info!(topic = M::TOPIC, previous, seq = m.seq(), "sender restarted (sequence went back)");
+                Ok(())
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Takes up to [`BATCH`] samples from every subscriber; returns how many it took.
+    fn drain(&mut self, subs: &Subs) -> Result<usize, DaemonError> {
+        let now = mono_ns();
+        let mut n = 0;
+        n += take(&subs.state, |s| {
+            self.check_seq(0, &s)?;
+            self.writer.write_state(&s, wall_ns(), now)
+        })?;
+        n += take(&subs.command, |c| {
+            self.check_seq(1, &c)?;
+            self.writer.write_command(&c, wall_ns(), now)
+        })?;
+        n += take(&subs.reference, |r| {
+            self.check_seq(2, &r)?;
+            self.writer.write_reference(&r, wall_ns(), now)
+        })?;
+        n += take(&subs.events, |e| {
+            self.check_seq(3, &e)?;
+            self.writer.write_event(&e, wall_ns(), now)
+        })?;
+        n += take(&subs.loop_stats, |l| {
+            self.check_seq(4, &l)?;
+            self.writer.write_loop_stats(&l, wall_ns(), now)
+        })?;
+        Ok(n)
+    }
+
+    /// Periodic work: close the chunk when due, report loss at most once a second.
+    fn housekeeping(&mut self) -> Result<(), LogError> {
+        let now = mono_ns();
+        self.writer.close_chunk_if_due(now)?;
+        if self.unreported_loss > 0 && now.saturating_sub(self.last_loss_report_ns) >= 1_000_000_000 {
+            warn!(lost = self.unreported_loss, "messages lost (sequence gaps) since the last report");
+            self.unreported_loss = 0;
+            self.last_loss_report_ns = now;
+        }
+        Ok(())
+    }
+
+    fn counts(&self) -> Vec<(&'static str, SeqCounts)> {
+        TOPIC_NAMES.iter().copied().zip(self.seqs.iter().map(|s| s.counts)).collect()
+    }
+}
+
+fn take<T: Debug + ZeroCopySend + Copy + 'static>(
+    sub: &Sub<T>,
+    mut write: impl FnMut(T) -> Result<(), LogError>,
+) -> Result<usize, DaemonError> {
+    let mut n = 0;
+    while n < BATCH {
+        match sub.try_recv()? {
+            Some(v) => write(v)?,
+            None => break,
+        }
+        n += 1;
+    }
+    Ok(n)
+}
+
+/// Runs the recorder until SIGINT/SIGTERM.
+pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
+    let mut cfg = args.config.load()?;
+    cfg.runtime.lockstep |= args.lockstep;
+    install_stop_handler();
+    let dir = args.out.clone().unwrap_or_else(|| PathBuf::from(&cfg.recorder.out_dir));
+    std::fs::create_dir_all(&dir).map_err(|e| DaemonError::io(format!("creating the log directory {}", dir.display()), e))?;
+
+    let settings = TopicSettings::for_mode(cfg.runtime.lockstep);
+    let ipc = Ipc::open(&cfg.runtime.instance, "recorder", settings, true)?;
+    let buffer = settings.subscriber_max_buffer;
+    let subs = Subs {
+        state: ipc.subscriber(topic::STATE, buffer)?,
+        command: ipc.subscriber(topic::COMMAND, buffer)?,
+        reference: ipc.subscriber(topic::REFERENCE, buffer)?,
+        events: ipc.subscriber(topic::EVENTS, buffer)?,
+        loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
+    };
+
+    let start_wall_ns = wall_ns();
+    let path = log_file_path(&dir, start_wall_ns, &cfg.runtime.instance);
+    let writer = LogWriter::create(&path, &RunInfo::new(&cfg, start_wall_ns), cfg.recorder.chunk_interval_s)?;
+    let mut rec = Recorder {
+        writer,
+        seqs: Default::default(),
+        event_seq: 0,
+        unreported_loss: 0,
+        last_loss_report_ns: 0,
+    };
+    rec.own_event(Severity::Info, EventCode::Started, &format!("recorder started ({})", if cfg.runtime.lockstep { "lockstep" } else { "real time" }))?;
+    info!(file = %path.display(), instance = %cfg.runtime.instance, lockstep = cfg.runtime.lockstep, "recording");
+    notify_ready(&path.display().to_string());
+
+    let looped = record_loop(&mut rec, &subs);
+    // Whatever ended the loop, finish the file so that it is valid and indexed.
+    let drained = looped.and_then(|()| {
+        // What the publishers sent before they stopped; bounded, in case one is still running.
+        let deadline = mono_ns() + FINAL_DRAIN_NS;
+        while rec.drain(&subs)? > 0 && mono_ns() < deadline {}
+        rec.own_event(Severity::Info, EventCode::Stopped, "recorder stopped")?;
+        Ok(())
+    });
+    let counts = rec.counts();
+    let messages = rec.writer.messages();
+    let finished = rec.writer.finish();
+    for (topic, c) in &counts {
+        info!(topic, count = c.count, gaps = c.gaps, missing = c.missing, duplicates = c.duplicates, restarts = c.restarts, "recorded");
+    }
+    drained?;
+    finished?;
+    let lost: u64 = counts.iter().map(|(_, c)| c.missing).sum();
+    let gaps: u64 = counts.iter().map(|(_, c)| c.gaps).sum();
+    info!(file = %path.display(), messages, gaps, lost, "log finished");
+    Ok(())
+}
+
+fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
+    while !stop_requested() {
+        let n = rec.drain(subs)?;
+        rec.housekeeping()?;
+        if n == 0 {
+            subs.state.wait(IDLE_WAIT)?;
+            // Wake-ups of the other topics are not waited for; consume them so they do not pile up.
+            subs.command.drain_wakeups()?;
+            subs.reference.drain_wakeups()?;
+            subs.events.drain_wakeups()?;
+            subs.loop_stats.drain_wakeups()?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_stamps() {
+        assert_eq!(utc_stamp(0), "19700101T000000Z");
+        assert_eq!(utc_stamp(951_782_400), "20000229T000000Z");
+        assert_eq!(utc_stamp(1_706_702_400 + 3_723), "20240131T130203Z");
+    }
+}

@@ -1,0 +1,59 @@
+//! The one error type of the log crate.
+
+use std::path::{Path, PathBuf};
+
+use asv_shared::DaemonError;
+
+/// Why a log could not be written, read, recovered or analysed. Every reading error names the
+/// file; none of them is ever a panic.
+#[derive(Debug, thiserror::Error)]
+pub enum LogError {
+    /// The file could not be opened, read, created or written.
+    #[error("{path}: {what}: {source}")]
+    Io { path: PathBuf, what: &'static str, source: std::io::Error },
+    /// The file has no bytes at all.
+    #[error("{path}: the file is empty (not an MCAP log)")]
+    Empty { path: PathBuf },
+    /// The file does not start with the MCAP magic bytes.
+    #[error("{path}: not an MCAP file (bad magic bytes at the start)")]
+    NotMcap { path: PathBuf },
+    /// The file ends before its footer: the recorder was killed, or the copy is incomplete.
+    #[error("{path}: truncated MCAP ({detail}); `asv log recover` rewrites what is complete")]
+    Truncated { path: PathBuf, detail: String },
+    /// A record is malformed: bad length, bad CRC, undecodable compression, conflicting
+    /// definitions.
+    #[error("{path}: corrupted MCAP: {detail}")]
+    Corrupt { path: PathBuf, detail: String },
+    /// A message does not decode with its schema (or the schema is not the one expected on
+    /// that topic).
+    #[error("{path}: {topic} message {index}: {reason}")]
+    Decode { path: PathBuf, topic: String, index: u64, reason: String },
+    /// The MCAP library refused a write.
+    #[error("{path}: writing MCAP: {source}")]
+    Write { path: PathBuf, source: mcap::McapError },
+    /// A request that cannot be carried out (bad option value, nothing to do).
+    #[error("{0}")]
+    Invalid(String),
+}
+
+impl LogError {
+    pub(crate) fn io(path: &Path, what: &'static str, source: std::io::Error) -> Self {
+        Self::Io { path: path.to_owned(), what, source }
+    }
+
+    pub(crate) fn write(path: &Path, source: mcap::McapError) -> Self {
+        match source {
+            mcap::McapError::Io(e) => Self::Io { path: path.to_owned(), what: "writing", source: e },
+            source => Self::Write { path: path.to_owned(), source },
+        }
+    }
+}
+
+impl From<LogError> for DaemonError {
+    fn from(e: LogError) -> Self {
+        match e {
+            LogError::Invalid(msg) => DaemonError::Usage(msg),
+            e => DaemonError::Failed(e.to_string()),
+        }
+    }
+}

@@ -1,0 +1,352 @@
+//! Reading a log back into the message structs. Every defect of the input is a [`LogError`]:
+//! empty, not MCAP, truncated (a recorder killed before its footer), corrupted (bad lengths,
+//! CRCs or compression) or undecodable messages.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
+use mcap::records::{op, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::{McapError, MAGIC};
+
+use crate::format::{LogMessage, PoseStamped, CONFIG_ATTACHMENT, MESSAGE_ENCODING, METADATA_NAME};
+use crate::writer::RunInfo;
+use crate::LogError;
+
+/// The largest record accepted (the recorder's are a few kB); guards against corrupt lengths.
+pub(crate) const RECORD_LIMIT: usize = 64 << 20;
+
+/// A decoded log: every message of the known topics, in file order.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Log {
+    pub states: Vec<VesselState>,
+    pub commands: Vec<ThrustCommand>,
+    pub references: Vec<ReferenceMsg>,
+    pub events: Vec<Event>,
+    pub loop_stats: Vec<LoopStats>,
+    /// The run's configuration (TOML) as stored by the recorder, if any.
+    pub config_toml: Option<String>,
+    /// The version of the software that wrote the log, if stored.
+    pub version: Option<String>,
+    /// The rest of the run info (instance, start time), if stored.
+    pub info: Option<RunInfo>,
+    /// Messages per channel topic, every channel included (also `/asv/pose` and unknown ones).
+    pub topic_counts: BTreeMap<String, u64>,
+}
+
+/// A message of a known topic, decoded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Payload {
+    State(VesselState),
+    Pose(PoseStamped),
+    Command(ThrustCommand),
+    Reference(ReferenceMsg),
+    Event(Event),
+    LoopStats(LoopStats),
+}
+
+/// One message with its MCAP times.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timed {
+    /// When the recorder received it (wall clock ns).
+    pub log_time_ns: u64,
+    /// The sender's stamp (wall clock ns).
+    pub publish_time_ns: u64,
+    /// MCAP sequence (the sender's seq modulo 2^32).
+    pub sequence: u32,
+    pub payload: Payload,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    State,
+    Pose,
+    Command,
+    Reference,
+    Events,
+    LoopStats,
+    /// A channel of another topic: counted, not decoded.
+    Other,
+}
+
+impl Kind {
+    fn of(topic: &str) -> (Self, Option<&'static str>) {
+        match topic {
+            VesselState::TOPIC => (Self::State, Some(VesselState::SCHEMA_NAME)),
+            PoseStamped::TOPIC => (Self::Pose, Some(PoseStamped::SCHEMA_NAME)),
+            ThrustCommand::TOPIC => (Self::Command, Some(ThrustCommand::SCHEMA_NAME)),
+            ReferenceMsg::TOPIC => (Self::Reference, Some(ReferenceMsg::SCHEMA_NAME)),
+            Event::TOPIC => (Self::Events, Some(Event::SCHEMA_NAME)),
+            LoopStats::TOPIC => (Self::LoopStats, Some(LoopStats::SCHEMA_NAME)),
+            _ => (Self::Other, None),
+        }
+    }
+}
+
+struct ChannelInfo {
+    kind: Kind,
+    topic: String,
+    count: u64,
+}
+
+/// What a scan found besides the messages.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScanSummary {
+    pub info: Option<RunInfo>,
+    pub config_attachment: Option<String>,
+    /// Messages per channel topic.
+    pub topic_counts: BTreeMap<String, u64>,
+}
+
+struct Scanner<'p> {
+    path: &'p Path,
+    schemas: HashMap<u16, (String, String)>,
+    channels: HashMap<u16, ChannelInfo>,
+    summary: ScanSummary,
+    past_data_end: bool,
+}
+
+fn corrupt(path: &Path, detail: impl Into<String>) -> LogError {
+    LogError::Corrupt { path: path.to_owned(), detail: detail.into() }
+}
+
+fn classify(path: &Path, e: McapError, offset: u64) -> LogError {
+    match e {
+        McapError::UnexpectedEof => LogError::Truncated {
+            path: path.to_owned(),
+            detail: format!("the file ends inside a record or before its footer, after {offset} bytes"),
+        },
+        McapError::BadMagic => LogError::NotMcap { path: path.to_owned() },
+        McapError::Io(e) => LogError::io(path, "reading", e),
+        e => corrupt(path, format!("{e} (near byte {offset})")),
+    }
+}
+
+fn le_u16(b: &[u8]) -> u16 {
+    u16::from_le_bytes([b[0], b[1]])
+}
+fn le_u32(b: &[u8]) -> u32 {
+    u32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+fn le_u64(b: &[u8]) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[..8]);
+    u64::from_le_bytes(a)
+}
+
+impl Scanner<'_> {
+    fn record(&mut self, opcode: u8, data: &[u8], on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>) -> Result<(), LogError> {
+        if opcode == op::MESSAGE {
+            return self.message(data, on_message);
+        }
+        if self.past_data_end {
+            // The summary repeats definitions; the data section has been read.
+            return Ok(());
+        }
+        let rec = mcap::read::parse_record(opcode, data).map_err(|e| corrupt(self.path, format!("record 0x{opcode:02x}: {e}")))?;
+        match rec {
+            Record::Schema { header, data } => {
+                if header.id == 0 {
+                    return Err(corrupt(self.path, "schema with id 0"));
+                }
+                let _ = data;
+                let entry = (header.name.clone(), header.encoding.clone());
+                if let Some(old) = self.schemas.insert(header.id, entry.clone())
+                    && old != entry
+                {
+                    return Err(corrupt(self.path, format!("schema {} redefined differently", header.id)));
+                }
+            }
+            Record::Channel(ch) => {
+                let (kind, expected) = Kind::of(&ch.topic);
+                if let Some(expected) = expected {
+                    let schema = self.schemas.get(&ch.schema_id).map(|(n, _)| n.as_str());
+                    if schema != Some(expected) || ch.message_encoding != MESSAGE_ENCODING {
+                        return Err(LogError::Decode {
+                            path: self.path.to_owned(),
+                            topic: ch.topic.clone(),
+                            index: 0,
+                            reason: format!(
+                                "channel has schema {:?} with encoding {:?}; expected {expected} in {MESSAGE_ENCODING}",
+                                schema.unwrap_or("(none)"),
+                                ch.message_encoding
+                            ),
+                        });
+                    }
+                } else if ch.schema_id != 0 && !self.schemas.contains_key(&ch.schema_id) {
+                    return Err(corrupt(self.path, format!("channel {} refers to unknown schema {}", ch.topic, ch.schema_id)));
+                }
+                match self.channels.get(&ch.id) {
+                    Some(old) if old.topic != ch.topic => {
+                        return Err(corrupt(self.path, format!("channel {} redefined as {}", old.topic, ch.topic)));
+                    }
+                    Some(_) => {}
+                    None => {
+                        self.channels.insert(ch.id, ChannelInfo { kind, topic: ch.topic, count: 0 });
+                    }
+                }
+            }
+            Record::Metadata(m) if m.name == METADATA_NAME => {
+                self.summary.info = Some(RunInfo::from_metadata(&m.metadata));
+            }
+            Record::Attachment { header, data, .. } if header.name == CONFIG_ATTACHMENT => {
+                self.summary.config_attachment = Some(String::from_utf8_lossy(&data).into_owned());
+            }
+            Record::DataEnd(_) => self.past_data_end = true,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn message(&mut self, data: &[u8], on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>) -> Result<(), LogError> {
+        const HEADER: usize = 2 + 4 + 8 + 8;
+        if data.len() < HEADER {
+            return Err(corrupt(self.path, "message record shorter than its header"));
+        }
+        let channel_id = le_u16(&data[0..]);
+        let sequence = le_u32(&data[2..]);
+        let log_time_ns = le_u64(&data[6..]);
+        let publish_time_ns = le_u64(&data[14..]);
+        let payload = &data[HEADER..];
+        let Some(ch) = self.channels.get_mut(&channel_id) else {
+            return Err(corrupt(self.path, format!("message on unknown channel {channel_id}")));
+        };
+        let index = ch.count;
+        ch.count += 1;
+        let decoded = match ch.kind {
+            Kind::State => VesselState::decode(payload).map(Payload::State),
+            Kind::Pose => PoseStamped::decode(payload).map(|mut p| {
+                p.seq = u64::from(sequence);
+                Payload::Pose(p)
+            }),
+            Kind::Command => ThrustCommand::decode(payload).map(Payload::Command),
+            Kind::Reference => ReferenceMsg::decode(payload).map(Payload::Reference),
+            Kind::Events => Event::decode(payload).map(Payload::Event),
+            Kind::LoopStats => LoopStats::decode(payload).map(Payload::LoopStats),
+            Kind::Other => return Ok(()),
+        };
+        let payload = decoded.map_err(|e| LogError::Decode {
+            path: self.path.to_owned(),
+            topic: ch.topic.clone(),
+            index,
+            reason: e.to_string(),
+        })?;
+        on_message(Timed { log_time_ns, publish_time_ns, sequence, payload })
+    }
+}
+
+/// Reads the log from `input` (named `path` in errors), calling `on_message` for each message
+/// of a known topic in file order. The whole file is checked: start and end magic, chunk CRCs,
+/// every record.
+pub fn scan(
+    input: impl Read,
+    path: &Path,
+    mut on_message: impl FnMut(Timed) -> Result<(), LogError>,
+) -> Result<ScanSummary, LogError> {
+    let mut input = input;
+    let mut head = [0u8; 8];
+    let mut n = 0;
+    while n < head.len() {
+        match input.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(LogError::io(path, "reading", e)),
+        }
+    }
+    if n == 0 {
+        return Err(LogError::Empty { path: path.to_owned() });
+    }
+    if head[..n] != MAGIC[..n] {
+        return Err(LogError::NotMcap { path: path.to_owned() });
+    }
+    if n < MAGIC.len() {
+        return Err(LogError::Truncated { path: path.to_owned(), detail: format!("only {n} bytes") });
+    }
+    let mut input = (&head[..]).chain(input);
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default().with_validate_chunk_crcs(true).with_record_length_limit(RECORD_LIMIT),
+    );
+    let mut scanner = Scanner {
+        path,
+        schemas: HashMap::new(),
+        channels: HashMap::new(),
+        summary: ScanSummary::default(),
+        past_data_end: false,
+    };
+    let mut offset = 0u64;
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let buf = reader.insert(need.clamp(4096, 1 << 20));
+                let got = loop {
+                    match input.read(buf) {
+                        Ok(k) => break k,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(e) => return Err(LogError::io(path, "reading", e)),
+                    }
+                };
+                reader.notify_read(got);
+                offset += got as u64;
+            }
+            Ok(LinearReadEvent::Record { data, opcode }) => scanner.record(opcode, data, &mut on_message)?,
+            Err(e) => return Err(classify(path, e, offset)),
+        }
+    }
+    let mut summary = scanner.summary;
+    summary.topic_counts = scanner.channels.into_values().map(|c| (c.topic, c.count)).fold(BTreeMap::new(), |mut m, (t, c)| {
+        *m.entry(t).or_insert(0) += c;
+        m
+    });
+    Ok(summary)
+}
+
+impl Log {
+    fn push(&mut self, m: Timed) {
+        match m.payload {
+            Payload::State(s) => self.states.push(s),
+            Payload::Pose(_) => {}
+            Payload::Command(c) => self.commands.push(c),
+            Payload::Reference(r) => self.references.push(r),
+            Payload::Event(e) => self.events.push(e),
+            Payload::LoopStats(l) => self.loop_stats.push(l),
+        }
+    }
+
+    fn finish(mut self, summary: ScanSummary) -> Self {
+        self.topic_counts = summary.topic_counts;
+        self.version = summary.info.as_ref().map(|i| i.version.clone()).filter(|v| !v.is_empty());
+        self.config_toml = summary
+            .info
+            .as_ref()
+            .map(|i| i.config_toml.clone())
+            .filter(|c| !c.is_empty())
+            .or(summary.config_attachment);
+        self.info = summary.info;
+        self
+    }
+}
+
+/// Reads and decodes a whole log file.
+pub fn read_log(path: &Path) -> Result<Log, LogError> {
+    let file = std::fs::File::open(path).map_err(|e| LogError::io(path, "opening", e))?;
+    let mut log = Log::default();
+    let summary = scan(file, path, |m| {
+        log.push(m);
+        Ok(())
+    })?;
+    Ok(log.finish(summary))
+}
+
+/// Reads and decodes a log held in memory (`name` labels errors).
+pub fn read_log_bytes(bytes: &[u8], name: &str) -> Result<Log, LogError> {
+    let path = PathBuf::from(name);
+    let mut log = Log::default();
+    let summary = scan(bytes, &path, |m| {
+        log.push(m);
+        Ok(())
+    })?;
+    Ok(log.finish(summary))
+}

@@ -1,0 +1,365 @@
+//! `asv log stats`: message counts and loss, loop timing percentiles, latency, deadline misses
+//! and the SPEC §5 tracking metrics, from a log alone.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fmt::Write as _;
+
+use asv_shared::config::Config;
+use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState};
+use asv_shared::metrics::{Metrics, TrackingSample};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+use crate::format::{LogMessage, POSE_TOPIC};
+use crate::reader::Log;
+use crate::seq::{SeqCounts, TopicSeq};
+
+/// Order statistics of one quantity (µs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub count: u64,
+    pub p50: f64,
+    pub p90: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+    pub mean: f64,
+}
+
+/// Collects nanosecond samples up to an hour (longer ones count as an hour); reports
+/// microseconds with 3 significant digits.
+struct NsHistogram {
+    h: Option<Histogram<u64>>,
+}
+
+impl NsHistogram {
+    fn new() -> Self {
+        Self { h: Histogram::new_with_bounds(1, 3_600_000_000_000, 3).ok() }
+    }
+
+    fn record(&mut self, ns: u64) {
+        if let Some(h) = &mut self.h {
+            h.saturating_record(ns);
+        }
+    }
+
+    fn percentiles(&self) -> Option<Percentiles> {
+        let h = self.h.as_ref().filter(|h| !h.is_empty())?;
+        let us = |ns: u64| ns as f64 / 1e3;
+        Some(Percentiles {
+            count: h.len(),
+            p50: us(h.value_at_quantile(0.5)),
+            p90: us(h.value_at_quantile(0.9)),
+            p99: us(h.value_at_quantile(0.99)),
+            p999: us(h.value_at_quantile(0.999)),
+            max: us(h.max()),
+            mean: h.mean() / 1e3,
+        })
+    }
+}
+
+/// The statistics of one log. Timing entries are `None` when the log has no sample of them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogStats {
+    /// Per channel topic: messages, and sequence gaps/missing messages (per sender).
+    pub topics: BTreeMap<String, SeqCounts>,
+    /// Plant tick period: `tick_wake_ns` difference of consecutive states.
+    pub period_us: Option<Percentiles>,
+    /// Plant wake latency: `tick_wake_ns - tick_target_ns`.
+    pub wake_jitter_us: Option<Percentiles>,
+    /// Command `publish_ns` minus the `publish_ns` of the state it answers.
+    pub state_to_command_us: Option<Percentiles>,
+    /// Controller `compute_ns`.
+    pub compute_us: Option<Percentiles>,
+    /// Deadline misses reported by the plant.
+    pub deadline_misses: u64,
+    /// SPEC §5 metrics over the states, references and commands matched by sequence number.
+    pub tracking: Option<Metrics>,
+    /// States that entered the tracking metrics.
+    pub tracking_samples: u64,
+    /// The control period used for the metrics (s).
+    pub ts_s: Option<f64>,
+    /// Plant time covered by the states (s).
+    pub duration_s: f64,
+    /// The controller that ran (from the commands, else the config).
+    pub controller: Option<String>,
+    /// Whether the run was in lockstep (from the stored config).
+    pub lockstep: Option<bool>,
+    /// The version of the software that wrote the log.
+    pub version: Option<String>,
+    /// Caveats (missing config, plant restarts, ...).
+    pub notes: Vec<String>,
+}
+
+/// Splits `seqs` where the sequence goes back (a restarted sender); returns index ranges.
+fn segments(len: usize, seq: impl Fn(usize) -> u64) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 1..len {
+        if seq(i) < seq(i - 1) {
+            out.push(start..i);
+            start = i;
+        }
+    }
+    if len > 0 {
+        out.push(start..len);
+    }
+    out
+}
+
+fn state_index(states: &[VesselState]) -> HashMap<u64, usize> {
+    let mut m = HashMap::with_capacity(states.len());
+    for (i, s) in states.iter().enumerate() {
+        m.entry(s.seq).or_insert(i);
+    }
+    m
+}
+
+impl LogStats {
+    /// Computes the statistics of `log`.
+    pub fn compute(log: &Log) -> Self {
+        let mut notes = Vec::new();
+        let cfg = match log.config_toml.as_deref().map(|t| Config::from_toml(t, "the stored config")) {
+            Some(Ok(c)) => Some(c),
+            Some(Err(e)) => {
+                notes.push(format!("stored config not usable ({e}); control period inferred from the states"));
+                None
+            }
+            None => {
+                notes.push("no stored config; control period inferred from the states".into());
+                None
+            }
+        };
+
+        // Counts and loss per topic.
+        let mut topics: BTreeMap<String, SeqCounts> = BTreeMap::new();
+        let mut track = |topic: &str, it: &mut dyn Iterator<Item = (u32, u64)>| {
+            let mut t = TopicSeq::default();
+            for (src, seq) in it {
+                t.observe(src, seq);
+            }
+            topics.insert(topic.to_owned(), t.counts);
+        };
+        track(VesselState::TOPIC, &mut log.states.iter().map(|m| (0, m.seq)));
+        track(ThrustCommand::TOPIC, &mut log.commands.iter().map(|m| (0, m.seq)));
+        track(asv_shared::messages::topic::REFERENCE, &mut log.references.iter().map(|m| (0, m.seq)));
+        track(asv_shared::messages::topic::EVENTS, &mut log.events.iter().map(|m| (m.source, m.seq)));
+        track(asv_shared::messages::topic::LOOP_STATS, &mut log.loop_stats.iter().map(|m| (m.source, m.seq)));
+        for (topic, &count) in &log.topic_counts {
+            let entry = topics.entry(topic.clone()).or_default();
+            if topic == POSE_TOPIC {
+                // A pose per state: its loss is the state's.
+                let s = log.states.len() as u64;
+                *entry = SeqCounts { count, ..topics_state_counts(&log.states) };
+                if count != s {
+                    notes.push(format!("{POSE_TOPIC} has {count} messages for {s} states"));
+                }
+            } else {
+                entry.count = count;
+            }
+        }
+
+        // Plant timing, per restart segment.
+        let mut period = NsHistogram::new();
+        let mut wake = NsHistogram::new();
+        let state_segments = segments(log.states.len(), |i| log.states[i].seq);
+        if state_segments.len() > 1 {
+            notes.push(format!("the plant restarted {} times; tracking metrics cover its last run", state_segments.len() - 1));
+        }
+        let mut deadline_misses = 0u64;
+        for seg in &state_segments {
+            let states = &log.states[seg.clone()];
+            for w in states.windows(2) {
+                if w[1].seq == w[0].seq + 1 && w[1].tick_wake_ns >= w[0].tick_wake_ns {
+                    period.record(w[1].tick_wake_ns - w[0].tick_wake_ns);
+                }
+            }
+            let mut last_seq = None;
+            for s in states {
+                if last_seq != Some(s.seq) {
+                    wake.record(s.tick_wake_ns.saturating_sub(s.tick_target_ns));
+                }
+                last_seq = Some(s.seq);
+            }
+            deadline_misses += states.iter().map(|s| u64::from(s.deadline_misses)).max().unwrap_or(0);
+        }
+        if log.states.is_empty() {
+            deadline_misses = log
+                .loop_stats
+                .iter()
+                .filter(|l| l.source == Source::Plant as u32)
+                .map(|l| l.deadline_misses)
+                .max()
+                .unwrap_or(0);
+        }
+
+        // Controller timing; commands paired with the states of the same segment (from the end).
+        let mut latency = NsHistogram::new();
+        let mut compute = NsHistogram::new();
+        for c in &log.commands {
+            compute.record(c.compute_ns);
+        }
+        let command_segments = segments(log.commands.len(), |i| log.commands[i].state_seq);
+        let pairs: Vec<_> = state_segments.iter().rev().zip(command_segments.iter().rev()).collect();
+        let mut unmatched = 0u64;
+        for (ss, cs) in &pairs {
+            let states = &log.states[(*ss).clone()];
+            let by_seq = state_index(states);
+            for c in &log.commands[(*cs).clone()] {
+                match by_seq.get(&c.state_seq) {
+                    Some(&i) if c.publish_ns >= states[i].publish_ns => latency.record(c.publish_ns - states[i].publish_ns),
+                    _ => unmatched += 1,
+                }
+            }
+        }
+        if unmatched > 0 {
+            notes.push(format!("{unmatched} commands answer a state that is not in the log"));
+        }
+
+        // Tracking metrics over the last segment.
+        let ts_s = cfg.as_ref().map(Config::control_period_s).or_else(|| median_dt(&log.states));
+        let (tracking, tracking_samples) = match (pairs.first(), ts_s) {
+            (Some((ss, cs)), Some(ts)) => {
+                let (samples, diverged) = tracking_samples(log, ss, cs);
+                if samples.is_empty() {
+                    (None, 0)
+                } else {
+                    (Some(Metrics::compute(&samples, ts, diverged)), samples.len() as u64)
+                }
+            }
+            _ => (None, 0),
+        };
+
+        let duration_s = match (log.states.first(), log.states.last()) {
+            (Some(a), Some(b)) => (b.t - a.t).max(0.0),
+            _ => 0.0,
+        };
+        let controller = log
+            .commands
+            .last()
+            .and_then(|c| asv_shared::config::LawKind::from_id(c.controller_id))
+            .or(cfg.as_ref().map(|c| c.controller.law))
+            .map(|l| l.name().to_owned());
+        Self {
+            topics,
+            period_us: period.percentiles(),
+            wake_jitter_us: wake.percentiles(),
+            state_to_command_us: latency.percentiles(),
+            compute_us: compute.percentiles(),
+            deadline_misses,
+            tracking,
+            tracking_samples,
+            ts_s,
+            duration_s,
+            controller,
+            lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
+            version: log.version.clone(),
+            notes,
+        }
+    }
+
+    /// A human-readable report.
+    pub fn to_text(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "topic                    messages   gaps  missing  duplicates  restarts");
+        for (topic, c) in &self.topics {
+            let _ = writeln!(s, "{topic:<22} {:>10} {:>6} {:>8} {:>11} {:>9}", c.count, c.gaps, c.missing, c.duplicates, c.restarts);
+        }
+        let _ = writeln!(s);
+        let _ = writeln!(s, "timing (µs)                 count       p50       p90       p99     p99.9       max      mean");
+        for (name, p) in [
+            ("plant period", &self.period_us),
+            ("wake jitter", &self.wake_jitter_us),
+            ("state → command", &self.state_to_command_us),
+            ("controller compute", &self.compute_us),
+        ] {
+            match p {
+                Some(p) => {
+                    let _ = writeln!(
+                        s,
+                        "{name:<22} {:>10} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+                        p.count, p.p50, p.p90, p.p99, p.p999, p.max, p.mean
+                    );
+                }
+                None => {
+                    let _ = writeln!(s, "{name:<22} {:>10}", "no data");
+                }
+            }
+        }
+        let _ = writeln!(s);
+        let _ = writeln!(s, "deadline misses: {}", self.deadline_misses);
+        let _ = writeln!(s, "plant time covered: {:.2} s", self.duration_s);
+        if let Some(c) = &self.controller {
+            let _ = writeln!(s, "controller: {c}");
+        }
+        if let Some(m) = &self.tracking {
+            let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);
+            let _ = writeln!(s, "\ntracking (SPEC §5, {} samples, Ts = {} s)   x / surge   y / sway   psi / yaw", self.tracking_samples, self.ts_s.unwrap_or(0.0));
+            let _ = writeln!(s, "stable: {}", m.stable);
+            let _ = writeln!(s, "rms_error              {}", ax(m.rms_error));
+            let _ = writeln!(s, "rms_error_steady       {}", ax(m.rms_error_steady));
+            let _ = writeln!(s, "max_error_steady       {}", ax(m.max_error_steady));
+            let _ = writeln!(s, "settling_time (s)      {}", ax(m.settling_time));
+            let _ = writeln!(s, "effort                 {}", ax(m.effort));
+            let _ = writeln!(s, "peak_thrust            {}", ax(m.peak_thrust));
+            let _ = writeln!(s, "tv_rate_steady         {}", ax(m.tv_rate_steady));
+            let _ = writeln!(s, "chatter_rms_steady     {}", ax(m.chatter_rms_steady));
+            let _ = writeln!(s, "overshoot_x (m)        {:>11.4e}", m.overshoot_x);
+        } else {
+            let _ = writeln!(s, "\ntracking: no matched state/reference/command samples");
+        }
+        for n in &self.notes {
+            let _ = writeln!(s, "note: {n}");
+        }
+        s
+    }
+}
+
+fn topics_state_counts(states: &[VesselState]) -> SeqCounts {
+    let mut t = TopicSeq::default();
+    for s in states {
+        t.observe(0, s.seq);
+    }
+    t.counts
+}
+
+/// The median time step of the states (s), if there are two distinct ones.
+fn median_dt(states: &[VesselState]) -> Option<f64> {
+    let mut dts: Vec<f64> = states.windows(2).filter(|w| w[1].seq == w[0].seq + 1).map(|w| w[1].t - w[0].t).filter(|d| *d > 0.0).collect();
+    if dts.is_empty() {
+        return None;
+    }
+    let mid = dts.len() / 2;
+    let (_, m, _) = dts.select_nth_unstable_by(mid, f64::total_cmp);
+    Some(*m)
+}
+
+/// The tracking samples of one plant run: each state (once, in seq order, until divergence)
+/// with the reference of the same seq and the command answering it.
+fn tracking_samples(log: &Log, states: &std::ops::Range<usize>, commands: &std::ops::Range<usize>) -> (Vec<TrackingSample>, bool) {
+    let mut sts: Vec<&VesselState> = log.states[states.clone()].iter().collect();
+    sts.sort_by_key(|s| s.seq);
+    sts.dedup_by_key(|s| s.seq);
+    let mut cmd_by_state: HashMap<u64, &ThrustCommand> = HashMap::with_capacity(commands.len());
+    for c in &log.commands[commands.clone()] {
+        cmd_by_state.entry(c.state_seq).or_insert(c);
+    }
+    // References restart with the plant too: the last run's are those after the last decrease.
+    let ref_start = segments(log.references.len(), |i| log.references[i].seq).last().map_or(0, |r| r.start);
+    let mut ref_by_seq = HashMap::with_capacity(log.references.len() - ref_start);
+    for r in &log.references[ref_start..] {
+        ref_by_seq.entry(r.seq).or_insert(r);
+    }
+    let diverged_mode = PlantMode::Diverged as u32;
+    let diverged = sts.iter().any(|s| s.mode == diverged_mode);
+    let samples = sts
+        .iter()
+        .take_while(|s| s.mode != diverged_mode)
+        .filter_map(|s| {
+            let r = ref_by_seq.get(&s.seq)?;
+            let c = cmd_by_state.get(&s.seq)?;
+            Some(TrackingSample { t_s: s.t, eta: s.eta, eta_d: r.eta_d, tau: c.tau })
+        })
+        .collect();
+    (samples, diverged)
+}

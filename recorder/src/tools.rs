@@ -1,0 +1,79 @@
+//! `asv log ...`: tools that read, repair, replay and re-simulate MCAP logs.
+
+use std::path::PathBuf;
+
+use asv_shared::DaemonError;
+
+use crate::reader::read_log;
+use crate::recover::recover;
+use crate::stats::LogStats;
+
+/// `asv log` subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum LogCommand {
+    /// Per-topic counts, gaps, timing percentiles and tracking metrics of a log
+    Stats {
+        file: PathBuf,
+        /// Print one JSON object instead of tables
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rewrite a damaged log (e.g. from a killed recorder) as a valid, indexed MCAP
+    Recover {
+        /// The damaged log
+        input: PathBuf,
+        /// Where to write the repaired log (must not exist)
+        output: PathBuf,
+        /// Print the report as JSON
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn json<T: serde::Serialize>(v: &T) -> Result<String, DaemonError> {
+    serde_json::to_string_pretty(v).map_err(|e| DaemonError::Failed(format!("serialising JSON: {e}")))
+}
+
+/// Runs one `asv log` subcommand.
+pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
+    match cmd {
+        LogCommand::Stats { file, json: as_json } => {
+            let log = read_log(file)?;
+            let stats = LogStats::compute(&log);
+            if *as_json {
+                println!("{}", json(&stats)?);
+            } else {
+                println!("{}", file.display());
+                print!("{}", stats.to_text());
+            }
+            Ok(())
+        }
+        LogCommand::Recover { input, output, json: as_json } => {
+            let r = recover(input, output)?;
+            if *as_json {
+                println!("{}", json(&r)?);
+            } else {
+                println!(
+                    "{}: kept {} messages, {} could not be recovered{}",
+                    output.display(),
+                    r.kept,
+                    r.lost,
+                    if r.input_complete { " (the input was complete)" } else { "" }
+                );
+                if r.damaged_chunks > 0 {
+                    println!("  {} damaged chunk(s) skipped", r.damaged_chunks);
+                }
+                if r.salvaged_from_partial_chunk > 0 {
+                    println!("  {} message(s) salvaged from the chunk cut off at the end", r.salvaged_from_partial_chunk);
+                }
+                if r.unreadable_tail_bytes > 0 {
+                    println!(
+                        "  the last {} bytes held no complete record (messages there cannot be counted)",
+                        r.unreadable_tail_bytes
+                    );
+                }
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! Writing a log: [`LogWriter`] turns messages into MCAP records, closes a chunk at least every
+//! `chunk_interval`, and finishes the file with its summary and index.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
+use mcap::records::{Metadata, MessageHeader};
+use mcap::{Attachment, Compression, WriteOptions};
+
+use crate::format::{
+    LogMessage, PoseStamped, CONFIG_ATTACHMENT, MESSAGE_ENCODING, METADATA_NAME, PROFILE, SCHEMA_ENCODING,
+};
+use crate::LogError;
+
+/// What a log records about the run besides its messages (the `asv` metadata record).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct RunInfo {
+    /// The full configuration of the run as TOML.
+    pub config_toml: String,
+    /// The software version that wrote the log.
+    pub version: String,
+    /// The IPC instance recorded.
+    pub instance: String,
+    /// When recording started (wall clock ns since the Unix epoch).
+    pub start_wall_ns: u64,
+}
+
+impl RunInfo {
+    /// The info of a run of `cfg` starting now, written by this build.
+    pub fn new(cfg: &asv_shared::Config, start_wall_ns: u64) -> Self {
+        Self {
+            config_toml: cfg.to_toml(),
+            version: env!("CARGO_PKG_VERSION").to_owned(),
+            instance: cfg.runtime.instance.clone(),
+            start_wall_ns,
+        }
+    }
+
+    pub(crate) fn to_metadata(&self) -> Metadata {
+        let mut m = BTreeMap::new();
+        m.insert("config_toml".to_owned(), self.config_toml.clone());
+        m.insert("version".to_owned(), self.version.clone());
+        m.insert("instance".to_owned(), self.instance.clone());
+        m.insert("start_wall_ns".to_owned(), self.start_wall_ns.to_string());
+        m.insert("writer".to_owned(), format!("asv-recorder {}", self.version));
+        Metadata { name: METADATA_NAME.to_owned(), metadata: m }
+    }
+
+    pub(crate) fn from_metadata(m: &BTreeMap<String, String>) -> Self {
+        let get = |k: &str| m.get(k).cloned().unwrap_or_default();
+        Self {
+            config_toml: get("config_toml"),
+            version: get("version"),
+            instance: get("instance"),
+            start_wall_ns: m.get("start_wall_ns").and_then(|s| s.parse().ok()).unwrap_or(0),
+        }
+    }
+}
+
+/// The channel id of each topic in a log written by [`LogWriter`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct ChannelIds {
+    pub state: u16,
+    pub pose: u16,
+    pub command: u16,
+    pub reference: u16,
+    pub events: u16,
+    pub loop_stats: u16,
+}
+
+/// An MCAP log being written. Dropping it without [`LogWriter::finish`] still tries to finish
+/// the file, but reports nothing.
+pub struct LogWriter<W: Write + Seek> {
+    mcap: mcap::Writer<W>,
+    path: PathBuf,
+    ids: ChannelIds,
+    buf: Vec<u8>,
+    chunk_interval_ns: u64,
+    chunk_opened_ns: Option<u64>,
+    messages: u64,
+}
+
+/// WriteOptions of every log: zstd chunks built in memory and written whole (a crash leaves
+/// complete chunks, at most one partly written), no compression threads (the machine's cores
+/// belong to the control loop).
+pub(crate) fn write_options() -> WriteOptions {
+    WriteOptions::new()
+        .compression(Some(Compression::Zstd))
+        .profile(PROFILE)
+        .library(format!("asv-recorder {} / {}", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER))
+        .disable_seeking(true)
+        .compression_threads(0)
+}
+
+impl LogWriter<BufWriter<File>> {
+    /// Creates `path` (which must not exist) and writes the header, schemas, channels and run
+    /// info.
+    pub fn create(path: &Path, info: &RunInfo, chunk_interval_s: f64) -> Result<Self, LogError> {
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| LogError::io(path, "creating the log", e))?;
+        Self::new(BufWriter::with_capacity(256 * 1024, file), path, info, chunk_interval_s)
+    }
+
+    /// Finishes the file (summary, index, footer) and syncs it to disk.
+    pub fn finish(self) -> Result<u64, LogError> {
+        let path = self.path.clone();
+        let messages = self.messages;
+        let inner = self.finish_inner()?;
+        let file = inner.into_inner().map_err(|e| LogError::io(&path, "flushing the log", e.into_error()))?;
+        file.sync_all().map_err(|e| LogError::io(&path, "syncing the log", e))?;
+        Ok(messages)
+    }
+}
+
+impl<W: Write + Seek> LogWriter<W> {
+    /// Starts a log on `w`; `path` only names it in errors.
+    pub fn new(w: W, path: &Path, info: &RunInfo, chunk_interval_s: f64) -> Result<Self, LogError> {
+        let err = |e: mcap::McapError| LogError::write(path, e);
+        let mut mcap = write_options().create(w).map_err(err)?;
+        let no_meta = BTreeMap::new();
+        let channel = |mcap: &mut mcap::Writer<W>, topic: &str, name: &str, schema: &str| {
+            let schema_id = mcap.add_schema(name, SCHEMA_ENCODING, schema.as_bytes()).map_err(err)?;
+            mcap.add_channel(schema_id, topic, MESSAGE_ENCODING, &no_meta).map_err(err)
+        };
+        let ids = ChannelIds {
+            state: channel(&mut mcap, VesselState::TOPIC, VesselState::SCHEMA_NAME, VesselState::SCHEMA)?,
+            pose: channel(&mut mcap, PoseStamped::TOPIC, PoseStamped::SCHEMA_NAME, PoseStamped::SCHEMA)?,
+            command: channel(&mut mcap, ThrustCommand::TOPIC, ThrustCommand::SCHEMA_NAME, ThrustCommand::SCHEMA)?,
+            reference: channel(&mut mcap, ReferenceMsg::TOPIC, ReferenceMsg::SCHEMA_NAME, ReferenceMsg::SCHEMA)?,
+            events: channel(&mut mcap, Event::TOPIC, Event::SCHEMA_NAME, Event::SCHEMA)?,
+            loop_stats: channel(&mut mcap, LoopStats::TOPIC, LoopStats::SCHEMA_NAME, LoopStats::SCHEMA)?,
+        };
+        // The metadata record closes the chunk holding schemas and channels, so a crash at any
+        // later point leaves a file whose definitions and run info are complete.
+        mcap.write_metadata(&info.to_metadata()).map_err(err)?;
+        mcap.attach(&Attachment {
+            log_time: info.start_wall_ns,
+            create_time: info.start_wall_ns,
+            name: CONFIG_ATTACHMENT.to_owned(),
+            media_type: "application/toml".to_owned(),
+            data: info.config_toml.as_bytes().into(),
+        })
+        .map_err(err)?;
+        mcap.flush().map_err(err)?;
+        let chunk_interval_ns = (chunk_interval_s.max(1e-3) * 1e9) as u64;
+        Ok(Self {
+            mcap,
+            path: path.to_owned(),
+            ids,
+            buf: Vec::with_capacity(512),
+            chunk_interval_ns,
+            chunk_opened_ns: None,
+            messages: 0,
+        })
+    }
+
+    /// The file's path (as given).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Messages written so far (poses included).
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    fn put<M: LogMessage>(&mut self, channel_id: u16, m: &M, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        m.encode(&mut self.buf);
+        let header = MessageHeader {
+            channel_id,
+            // MCAP sequences are 32 bits: the sender's seq modulo 2^32.
+            sequence: m.seq() as u32,
+            log_time: log_time_ns,
+            publish_time: m.publish_wall_ns(),
+        };
+        self.mcap.write_to_known_channel(&header, &self.buf).map_err(|e| LogError::write(&self.path, e))?;
+        self.chunk_opened_ns.get_or_insert(now_mono_ns);
+        self.messages += 1;
+        Ok(())
+    }
+
+    /// Writes a state and its pose. `log_time_ns`: when the recorder received it (wall clock);
+    /// `now_mono_ns`: the monotonic time, for the chunk interval.
+    pub fn write_state(&mut self, s: &VesselState, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        self.put(self.ids.state, s, log_time_ns, now_mono_ns)?;
+        self.put(self.ids.pose, &PoseStamped::of_state(s), log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_command(&mut self, c: &ThrustCommand, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        self.put(self.ids.command, c, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_reference(&mut self, r: &ReferenceMsg, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        self.put(self.ids.reference, r, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_event(&mut self, e: &Event, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        self.put(self.ids.events, e, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_loop_stats(&mut self, l: &LoopStats, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+        self.put(self.ids.loop_stats, l, log_time_ns, now_mono_ns)
+    }
+
+    /// Closes the open chunk if its first message is at least the chunk interval old at
+    /// `now_mono_ns`. Returns whether it did.
+    pub fn close_chunk_if_due(&mut self, now_mono_ns: u64) -> Result<bool, LogError> {
+        match self.chunk_opened_ns {
+            Some(t0) if now_mono_ns.saturating_sub(t0) >= self.chunk_interval_ns => {
+                self.close_chunk()?;
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
+
+    /// Closes the open chunk (if any) and flushes it to the operating system.
+    pub fn close_chunk(&mut self) -> Result<(), LogError> {
+        self.mcap.flush().map_err(|e| LogError::write(&self.path, e))?;
+        self.chunk_opened_ns = None;
+        Ok(())
+    }
+
+    /// Finishes the file and hands back the underlying writer.
+    pub fn finish_inner(mut self) -> Result<W, LogError> {
+        self.mcap.finish().map_err(|e| LogError::write(&self.path, e))?;
+        Ok(self.mcap.into_inner())
+    }
+}

@@ -1,0 +1,149 @@
+//! Shared helpers of the recorder's tests: synthetic runs and scratch directories.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use asv_recorder::{LogWriter, RunInfo};
+use asv_shared::config::Config;
+use asv_shared::messages::{Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+
+/// A fresh, empty directory under the system temp dir, removed when dropped.
+pub struct Scratch(pub PathBuf);
+
+impl Scratch {
+    pub fn new(name: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let dir = std::env::temp_dir().join(format!("asv-rec-{name}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::SeqCst)));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("scratch dir");
+        Self(dir)
+    }
+    pub fn path(&self, file: &str) -> PathBuf {
+        self.0.join(file)
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+pub const T0_WALL: u64 = 1_700_000_000_000_000_000;
+pub const T0_MONO: u64 = 5_000_000_000;
+pub const PERIOD_NS: u64 = 10_000_000;
+
+/// A synthetic tick `k`: every field distinct and non-trivial.
+pub fn state(k: u64) -> VesselState {
+    let t = k as f64 * 0.01;
+    let target = T0_MONO + k * PERIOD_NS;
+    VesselState {
+        seq: k,
+        t,
+        eta: [0.5 - 0.5 * (-t).exp(), 0.1 * (t * 0.3).sin(), 0.2 * (t * 0.1).cos()],
+        nu: [t.sin(), f64::NAN, f64::MIN_POSITIVE],
+        tau_applied: [1.0 + t, -1e-300, 3.25],
+        tau_disturbance: [0.1, f64::MAX, -0.0],
+        cmd_seq: if k == 0 { u64::MAX } else { k - 1 },
+        mode: 0,
+        deadline_misses: (k / 100) as u32,
+        tick_target_ns: target,
+        tick_wake_ns: target + 20_000 + (k % 7) * 1_000,
+        publish_ns: target + 40_000,
+        publish_wall_ns: T0_WALL + k * PERIOD_NS + 40_000,
+    }
+}
+
+pub fn command(k: u64) -> ThrustCommand {
+    let s = state(k);
+    ThrustCommand {
+        seq: k,
+        state_seq: k,
+        t: s.t,
+        controller_id: 3,
+        saturated: (k % 2) as u32,
+        tau: [(k as f64).sqrt(), -(k as f64) * 0.01, 0.5],
+        tau_unsaturated: [1.0, 2.0, 3.0],
+        error: [1e-3, -2e-3, 3e-3],
+        sigma: [4.0, 5.0, 6.0],
+        z: [7.0, 8.0, 9.0],
+        recv_ns: s.publish_ns + 10_000,
+        publish_ns: s.publish_ns + 300_000,
+        compute_ns: 50_000,
+        publish_wall_ns: s.publish_wall_ns + 260_000,
+    }
+}
+
+pub fn reference(k: u64) -> ReferenceMsg {
+    let s = state(k);
+    ReferenceMsg {
+        seq: k,
+        t: s.t,
+        eta_d: [0.5, 0.1 * (s.t * 0.3).cos(), 0.0],
+        eta_d_dot: [0.0, 1.0, 2.0],
+        eta_d_ddot: [3.0, 4.0, 5.0],
+        publish_ns: s.publish_ns + 310_000,
+        publish_wall_ns: s.publish_wall_ns + 270_000,
+    }
+}
+
+pub fn event(k: u64) -> Event {
+    let mut e = Event::new(Source::Plant, Severity::Warning, EventCode::SafeStateEntered, &format!("event {k} — ünïcode"));
+    e.seq = k;
+    e.stamp_ns = T0_MONO + k;
+    e.stamp_wall_ns = T0_WALL + k;
+    e
+}
+
+pub fn loop_stats(k: u64) -> LoopStats {
+    LoopStats {
+        seq: k / 2,
+        stamp_ns: T0_MONO + k * 1_000_000_000,
+        stamp_wall_ns: T0_WALL + k * 1_000_000_000,
+        source: 1 + (k % 2) as u32,
+        iterations: 100,
+        period_min_ns: 1,
+        period_mean_ns: 2,
+        period_max_ns: 3,
+        period_p99_ns: 4,
+        exec_min_ns: 5,
+        exec_mean_ns: 6,
+        exec_max_ns: 7,
+        exec_p99_ns: 8,
+        wake_mean_ns: 9,
+        wake_max_ns: 10,
+        wake_p99_ns: 11,
+        deadline_misses: 12,
+        overruns: 13,
+    }
+}
+
+pub fn info() -> RunInfo {
+    RunInfo::new(&Config::paper(), T0_WALL)
+}
+
+/// Writes `ticks` synthetic ticks (state, command, reference; an event every 100 ticks, loop
+/// stats every 50), closing a chunk every `chunk_every` ticks. Skips the state seqs in `drop`.
+pub fn write_run(path: &std::path::Path, ticks: u64, chunk_every: u64, drop_states: &[u64]) -> u64 {
+    let mut w = LogWriter::create(path, &info(), 1.0).expect("create");
+    for k in 0..ticks {
+        let now = T0_MONO + k * PERIOD_NS;
+        let wall = T0_WALL + k * PERIOD_NS + 100_000;
+        if !drop_states.contains(&k) {
+            w.write_state(&state(k), wall, now).expect("state");
+        }
+        w.write_command(&command(k), wall + 1, now).expect("command");
+        w.write_reference(&reference(k), wall + 2, now).expect("reference");
+        if k % 100 == 0 {
+            w.write_event(&event(k / 100), wall + 3, now).expect("event");
+        }
+        if k % 50 == 0 {
+            w.write_loop_stats(&loop_stats(k / 50), wall + 4, now).expect("stats");
+        }
+        if (k + 1) % chunk_every == 0 {
+            w.close_chunk().expect("chunk");
+        }
+    }
+    w.finish().expect("finish")
+}

@@ -1,0 +1,133 @@
+//! `LogStats`: counts, gaps, timing percentiles, latency and tracking metrics of a synthetic
+//! log whose true values are known.
+
+mod common;
+
+use std::time::Instant;
+
+use asv_recorder::format::POSE_TOPIC;
+use asv_recorder::{read_log, LogStats, LogWriter};
+use asv_shared::messages::topic;
+use asv_shared::metrics::{Metrics, TrackingSample};
+use common::*;
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * b.abs().max(1e-9)
+}
+
+#[test]
+fn stats_of_a_known_log() {
+    let dir = Scratch::new("stats");
+    let path = dir.path("run.mcap");
+    let dropped = [10, 11, 500];
+    write_run(&path, 1000, 100, &dropped);
+    let log = read_log(&path).expect("read");
+    let s = LogStats::compute(&log);
+
+    let st = &s.topics[topic::STATE];
+    assert_eq!((st.count, st.gaps, st.missing, st.duplicates, st.restarts), (997, 2, 3, 0, 0));
+    assert_eq!((s.topics[POSE_TOPIC].count, s.topics[POSE_TOPIC].gaps), (997, 2));
+    assert_eq!((s.topics[topic::COMMAND].count, s.topics[topic::COMMAND].gaps), (1000, 0));
+    assert_eq!(s.topics[topic::EVENTS].count, 10);
+    assert_eq!((s.topics[topic::LOOP_STATS].count, s.topics[topic::LOOP_STATS].gaps), (20, 0));
+
+    // Period: consecutive states only; wake offsets 20 + (k mod 7) µs make it 10.001 ms six
+    // times in seven and 9.994 ms once.
+    let p = s.period_us.expect("period");
+    assert_eq!(p.count, 999 - 3 - 2);
+    assert!(close(p.p50, 10_001.0, 1e-3), "{p:?}");
+    assert!(close(p.max, 10_001.0, 1e-3) && p.max >= p.p999);
+    assert!(close(p.mean, 10_000.0, 1e-3), "{p:?}");
+    let j = s.wake_jitter_us.expect("jitter");
+    assert_eq!(j.count, 997);
+    assert!(close(j.max, 26.0, 1e-3) && close(j.mean, 23.0, 2e-2), "{j:?}");
+    let l = s.state_to_command_us.expect("latency");
+    assert_eq!(l.count, 997);
+    assert!(close(l.p50, 300.0, 1e-3) && close(l.max, 300.0, 1e-3), "{l:?}");
+    let c = s.compute_us.expect("compute");
+    assert_eq!(c.count, 1000);
+    assert!(close(c.p99, 50.0, 1e-3));
+    assert_eq!(s.deadline_misses, 9);
+    assert!(s.notes.iter().any(|n| n.contains("3 commands")), "{:?}", s.notes);
+
+    // Tracking: the SPEC metrics of the matched samples, with Ts from the stored config.
+    assert_eq!(s.ts_s, Some(0.01));
+    let samples: Vec<TrackingSample> = (0..1000)
+        .filter(|k| !dropped.contains(k))
+        .map(|k| TrackingSample { t_s: state(k).t, eta: state(k).eta, eta_d: reference(k).eta_d, tau: command(k).tau })
+        .collect();
+    assert_eq!(s.tracking_samples, 997);
+    assert_eq!(s.tracking, Some(Metrics::compute(&samples, 0.01, false)));
+    assert_eq!(s.controller.as_deref(), Some("mp-stsmc"));
+
+    // The JSON shape `asv log stats --json` prints.
+    let v = serde_json::to_value(&s).expect("json");
+    assert_eq!(v["topics"]["/asv/state"]["count"], 997);
+    assert_eq!(v["topics"]["/asv/state"]["gaps"], 2);
+    for key in ["period_us", "wake_jitter_us", "state_to_command_us", "compute_us"] {
+        for q in ["p50", "p90", "p99", "p999", "max", "mean"] {
+            assert!(v[key][q].is_number(), "{key}.{q}");
+        }
+    }
+    assert_eq!(v["deadline_misses"], 9);
+    for key in ["stable", "rms_error", "rms_error_steady", "max_error_steady", "overshoot_x", "settling_time", "effort", "peak_thrust", "tv_rate_steady", "chatter_rms_steady"] {
+        assert!(!v["tracking"][key].is_null(), "tracking.{key}");
+    }
+    assert!(!s.to_text().is_empty());
+}
+
+#[test]
+fn a_plant_restart_splits_the_run() {
+    let dir = Scratch::new("restart");
+    let path = dir.path("run.mcap");
+    let mut w = LogWriter::create(&path, &info(), 1.0).expect("create");
+    for (k, seq) in (0..300).chain(0..200).enumerate() {
+        let now = T0_MONO + k as u64 * PERIOD_NS;
+        w.write_state(&state(seq), now, now).expect("state");
+        w.write_command(&command(seq), now, now).expect("command");
+        w.write_reference(&reference(seq), now, now).expect("reference");
+    }
+    w.finish().expect("finish");
+    let s = LogStats::compute(&read_log(&path).expect("read"));
+    assert_eq!(s.topics[topic::STATE].restarts, 1);
+    assert_eq!(s.topics[topic::STATE].gaps, 0);
+    assert_eq!(s.tracking_samples, 200);
+    assert_eq!(s.state_to_command_us.map(|p| p.count), Some(500));
+}
+
+#[test]
+fn an_empty_log_has_no_timing() {
+    let dir = Scratch::new("emptylog");
+    let path = dir.path("run.mcap");
+    LogWriter::create(&path, &info(), 1.0).expect("create").finish().expect("finish");
+    let s = LogStats::compute(&read_log(&path).expect("read"));
+    assert!(s.period_us.is_none() && s.tracking.is_none());
+    assert_eq!(s.topics[topic::STATE].count, 0);
+    let v = serde_json::to_value(&s).expect("json");
+    assert!(v["period_us"].is_null());
+}
+
+/// One hour at 100 Hz, as a lockstep run would record it: `asv log stats` must take ≤ 2 s
+/// (release build). Run with `cargo test --release -p asv-recorder -- --ignored --nocapture`.
+#[test]
+#[ignore = "benchmark: writes a one-hour log (~1.4 M messages)"]
+fn one_hour_log_stats_within_two_seconds() {
+    let dir = Scratch::new("hour");
+    let path = dir.path("hour.mcap");
+    let t = Instant::now();
+    write_run(&path, 360_000, 100, &[]);
+    let write_s = t.elapsed().as_secs_f64();
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let t = Instant::now();
+    let log = read_log(&path).expect("read");
+    let read_s = t.elapsed().as_secs_f64();
+    let s = LogStats::compute(&log);
+    let total_s = t.elapsed().as_secs_f64();
+    println!(
+        "one hour at 100 Hz: {} MB ({:.0} bytes/tick), write {write_s:.2} s, read {read_s:.2} s, read+stats {total_s:.2} s",
+        bytes / 1_000_000,
+        bytes as f64 / 360_000.0
+    );
+    assert_eq!(s.topics[topic::STATE].count, 360_000);
+    assert!(total_s <= 2.0, "stats took {total_s:.2} s");
+}
