@@ -267,7 +267,11 @@ pub fn scan(
     }
     let mut input = (&head[..]).chain(input);
     let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_validate_chunk_crcs(true).with_record_length_limit(RECORD_LIMIT),
+        LinearReaderOptions::default()
+            .with_validate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(RECORD_LIMIT),
     );
     let mut scanner = Scanner {
         path,

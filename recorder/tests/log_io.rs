@@ -125,7 +125,7 @@ fn bad_inputs_are_clear_errors() {
 }
 
 #[test]
-fn no_truncation_or_byte_flip_panics() {
+fn every_truncation_and_byte_flip_is_an_error() {
     let dir = Scratch::new("nopanic");
     let path = dir.path("run.mcap");
     write_run(&path, 200, 40, &[]);
@@ -143,9 +143,8 @@ fn no_truncation_or_byte_flip_panics() {
         for mask in [0x01u8, 0x80, 0xff] {
             let mut b = good.clone();
             b[at] ^= mask;
-            if let Ok(log) = read_log_bytes(&b, "flip") {
-                let _ = LogStats::compute(&log);
-            }
+            // Chunk, data-section and summary CRCs leave no byte unchecked.
+            assert!(read_log_bytes(&b, "flip").is_err(), "byte {at} ^ {mask:#x} went unnoticed");
         }
     }
 }

@@ -1,0 +1,162 @@
+//! The recorder and `asv log` as real processes: a lockstep run's log holds exactly what the
+//! sequence numbers imply and reproduces `asv sim`; a `kill -9`'d recorder's log recovers with
+//! at most about a second missing; bad inputs to every `asv log` command fail cleanly.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use asv_recorder::{read_log, LogError};
+use asv_shared::messages::{EventCode, Source};
+use common::{instance, run_asv, Daemon, Probe, TempDir};
+
+fn the_log_in(dir: &Path) -> PathBuf {
+    let logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("out dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(logs.len(), 1, "expected one log in {}: {logs:?}", dir.display());
+    logs[0].clone()
+}
+
+#[test]
+fn lockstep_run_log_has_every_message_and_reproduces_sim() {
+    let dir = TempDir::new("log-lockstep");
+    let inst = instance("loglock");
+    let out = dir.path().to_str().expect("utf-8");
+    let (status, _, stderr) = run_asv(&["run", "--lockstep", "--duration", "3", "--instance", &inst, "--out", out]);
+    assert!(status.success(), "asv run: {stderr}");
+    let path = the_log_in(dir.path());
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
+    assert!(name.ends_with(&format!("_{inst}.mcap")) && name.len() > 17, "{name}");
+
+    let log = read_log(&path).expect("the log reads");
+    // Counts are what the publishers' sequence numbers imply: 300 ticks, each answered.
+    let n = log.states.len();
+    assert_eq!(n, 300);
+    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64), "states in order, no gap");
+    assert_eq!(log.commands.len(), n);
+    assert!(log.commands.iter().enumerate().all(|(k, c)| c.seq == k as u64 && c.state_seq == k as u64));
+    assert_eq!(log.references.len(), n);
+    assert_eq!(log.topic_counts["/asv/pose"], n as u64);
+    let recorder = |code: EventCode| log.events.iter().any(|e| e.source == Source::Recorder as u32 && e.code == code as u32);
+    assert!(recorder(EventCode::Started) && recorder(EventCode::Stopped));
+    assert!(!recorder(EventCode::MessageLoss));
+    let cfg = asv_shared::Config::from_toml(log.config_toml.as_deref().unwrap_or_default(), "log").expect("stored config");
+    assert!(cfg.runtime.lockstep && cfg.runtime.instance == inst && cfg.duration_s == 3.0);
+
+    // `asv log stats --json`: no gaps, and the tracking metrics of `asv sim` exactly.
+    let file = path.to_str().expect("utf-8");
+    let (status, stats, stderr) = run_asv(&["log", "stats", file, "--json"]);
+    assert!(status.success(), "{stderr}");
+    let stats: serde_json::Value = serde_json::from_str(&stats).expect("stats JSON");
+    for topic in ["/asv/state", "/asv/command", "/asv/reference", "/asv/pose"] {
+        assert_eq!(stats["topics"][topic]["count"], 300, "{topic}");
+        assert_eq!(stats["topics"][topic]["gaps"], 0, "{topic}");
+    }
+    let (status, sim, stderr) = run_asv(&["sim", "--duration", "3", "--json"]);
+    assert!(status.success(), "{stderr}");
+    let sim: serde_json::Value = serde_json::from_str(&sim).expect("sim JSON");
+    assert_eq!(stats["tracking"], sim["controllers"]["mp-stsmc"], "log metrics differ from asv sim");
+    let (status, text, _) = run_asv(&["log", "stats", file]);
+    assert!(status.success() && text.contains("/asv/state") && text.contains("p99"));
+}
+
+#[test]
+fn kill9_recorder_then_recover_loses_at_most_about_a_second() {
+    let dir = TempDir::new("log-kill9");
+    let inst = instance("logkill");
+    let out = dir.path().to_str().expect("utf-8");
+    let probe = Probe::new(&inst);
+    let recorder = Daemon::start("recorder", &["--instance", &inst, "--out", out]);
+    let controller = Daemon::start("controller", &["--instance", &inst]);
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
+    probe.state_where(Duration::from_secs(20), |s| s.seq >= 250);
+    recorder.kill9();
+    let at_kill = probe.state_where(Duration::from_secs(5), |_| true).seq;
+    assert!(plant.stop().success());
+    assert!(controller.stop().success());
+
+    let path = the_log_in(dir.path());
+    assert!(matches!(read_log(&path), Err(LogError::Truncated { .. })), "a killed recorder's log has no footer");
+    let fixed = dir.path().join("fixed.mcap.out");
+    let (status, stdout, stderr) = run_asv(&["log", "recover", path.to_str().expect("utf-8"), fixed.to_str().expect("utf-8")]);
+    assert!(status.success(), "{stderr}");
+    assert!(stdout.contains("kept") && stdout.contains("could not be recovered"), "{stdout}");
+    let log = read_log(&fixed).expect("recovered log is valid");
+    let last = log.states.last().expect("states recovered").seq;
+    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64), "recovered states contiguous from 0");
+    // Chunks close every second: at most ~1 s (100 ticks) plus scheduling slack is lost.
+    assert!(at_kill - last <= 130, "lost {} ticks (state {last} recovered, {at_kill} published at the kill)", at_kill - last);
+    assert!(log.config_toml.is_some());
+}
+
+/// Writes the bad inputs: (name, path).
+fn bad_inputs(dir: &Path) -> Vec<(&'static str, PathBuf)> {
+    let good = dir.join("good.mcap");
+    let mut w = asv_recorder::LogWriter::create(&good, &asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1), 1.0).expect("create");
+    for k in 0..500u64 {
+        let s = asv_shared::messages::VesselState { seq: k, t: k as f64 * 0.01, ..Default::default() };
+        w.write_state(&s, k, k * 10_000_000).expect("write");
+        if k % 100 == 99 {
+            w.close_chunk().expect("chunk");
+        }
+    }
+    w.finish().expect("finish");
+    let bytes = std::fs::read(&good).expect("read");
+    let mut corrupted = bytes.clone();
+    let mid = bytes.len() / 2;
+    for b in &mut corrupted[mid..mid + 16] {
+        *b ^= 0x5a;
+    }
+    let files: [(&str, Vec<u8>); 4] = [
+        ("empty", Vec::new()),
+        ("not-mcap", b"# a TOML file, not a log\nname = \"x\"\n".to_vec()),
+        ("truncated", bytes[..mid].to_vec()),
+        ("corrupted", corrupted),
+    ];
+    files
+        .into_iter()
+        .map(|(name, data)| {
+            let p = dir.join(format!("{name}.mcap"));
+            std::fs::write(&p, data).expect("write");
+            (name, p)
+        })
+        .collect()
+}
+
+#[test]
+fn bad_inputs_to_every_log_command_fail_cleanly() {
+    let dir = TempDir::new("log-bad");
+    for (name, path) in bad_inputs(dir.path()) {
+        let file = path.to_str().expect("utf-8");
+        for args in [vec!["log", "stats", file], vec!["log", "stats", file, "--json"]] {
+            let (status, stdout, stderr) = run_asv(&args);
+            assert_eq!(status.code(), Some(1), "{args:?} on {name}: {stdout} {stderr}");
+            assert!(stderr.contains(file), "{args:?} on {name}: the error does not name the file: {stderr}");
+            assert!(!stderr.contains("panicked"), "{stderr}");
+        }
+        let out = dir.path().join(format!("{name}.recovered"));
+        let (status, stdout, stderr) = run_asv(&["log", "recover", file, out.to_str().expect("utf-8")]);
+        assert!(!stderr.contains("panicked"), "{stderr}");
+        match name {
+            // Nothing to recover from: an error, and no output left behind.
+            "empty" | "not-mcap" => {
+                assert_eq!(status.code(), Some(1), "recover {name}: {stdout}");
+                assert!(stderr.contains(file), "{stderr}");
+                assert!(!out.exists());
+            }
+            // What recover is for: a valid file with what could be kept, and a report.
+            _ => {
+                assert!(status.success(), "recover {name}: {stderr}");
+                assert!(stdout.contains("kept"), "{stdout}");
+                read_log(&out).expect("the recovered file is valid");
+            }
+        }
+    }
+    let (status, _, stderr) = run_asv(&["log", "stats", "/nonexistent/run.mcap"]);
+    assert_eq!(status.code(), Some(1));
+    assert!(stderr.contains("/nonexistent/run.mcap"), "{stderr}");
+}
