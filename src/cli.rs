@@ -39,6 +39,9 @@ enum Command {
     Controller(asv_controller::daemon::ControllerArgs),
     /// The MCAP recorder daemon (also installed as asv-recorder)
     Recorder(asv_recorder::daemon::RecorderArgs),
+    /// Benchmarks
+    #[command(subcommand)]
+    Bench(crate::bench::BenchCommand),
     /// Work with MCAP logs
     #[command(subcommand)]
     Log(asv_recorder::tools::LogCommand),
@@ -84,6 +87,8 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
+        Command::Bench(crate::bench::BenchCommand::Loop(a)) => crate::bench::run_loop(a).map(|()| ExitCode::SUCCESS),
+        Command::Bench(crate::bench::BenchCommand::Pong { instance }) => crate::bench::pong(instance).map(|()| ExitCode::SUCCESS),
         Command::Log(c) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
     };
     match result {

@@ -62,7 +62,7 @@ struct Daemon {
 /// How long a daemon may take to set up its IPC.
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 
-fn describe(status: ExitStatus) -> String {
+pub fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
         (Some(c), _) => format!("exit code {c}"),
@@ -89,39 +89,45 @@ impl Launcher {
         if let (Role::Recorder, Some(out)) = (role, &self.out) {
             cmd.arg("--out").arg(out);
         }
-        // Own process group: a Ctrl-C on the terminal reaches only us, and we stop in order.
-        use std::os::unix::process::CommandExt;
-        cmd.process_group(0).env(READY_ENV, "1").stdin(Stdio::null()).stdout(Stdio::piped());
-        let mut child = cmd.spawn().map_err(|e| DaemonError::io(format!("starting {}", role.name()), e))?;
-        let stdout = child.stdout.take().ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(stdout).lines();
-            for line in lines.by_ref().map_while(Result::ok) {
-                if let Some(detail) = line.strip_prefix("READY") {
-                    let _ = tx.send(detail.trim().to_owned());
-                    break;
-                }
-                println!("{line}");
+        spawn_ready(cmd, role.name())
+    }
+}
+
+/// Starts `cmd` in its own process group (so a Ctrl-C on the terminal reaches only its
+/// supervisor) with [`READY_ENV`] set, and waits for its `READY` line. Returns the child and the
+/// line's detail. Later stdout lines are passed through.
+pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), DaemonError> {
+    use std::os::unix::process::CommandExt;
+    cmd.process_group(0).env(READY_ENV, "1").stdin(Stdio::null()).stdout(Stdio::piped());
+    let mut child = cmd.spawn().map_err(|e| DaemonError::io(format!("starting {name}"), e))?;
+    let stdout = child.stdout.take().ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        for line in lines.by_ref().map_while(Result::ok) {
+            if let Some(detail) = line.strip_prefix("READY") {
+                let _ = tx.send(detail.trim().to_owned());
+                break;
             }
-            for line in lines.map_while(Result::ok) {
-                println!("{line}");
+            println!("{line}");
+        }
+        for line in lines.map_while(Result::ok) {
+            println!("{line}");
+        }
+    });
+    let deadline = Instant::now() + READY_TIMEOUT;
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(detail) => return Ok((child, detail)),
+            Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline && !stop_requested() => {
+                if let Ok(Some(status)) = child.try_wait() {
+                    return Err(DaemonError::Failed(format!("{name} exited during start-up ({})", describe(status))));
+                }
             }
-        });
-        let deadline = Instant::now() + READY_TIMEOUT;
-        loop {
-            match rx.recv_timeout(Duration::from_millis(50)) {
-                Ok(detail) => return Ok((child, detail)),
-                Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline && !stop_requested() => {
-                    if let Ok(Some(status)) = child.try_wait() {
-                        return Err(DaemonError::Failed(format!("{} exited during start-up ({})", role.name(), describe(status))));
-                    }
-                }
-                Err(_) => {
-                    let _ = child.kill();
-                    let status = child.wait().map(describe).unwrap_or_default();
-                    return Err(DaemonError::Failed(format!("{} did not become ready ({status})", role.name())));
-                }
+            Err(_) => {
+                let _ = child.kill();
+                let status = child.wait().map(describe).unwrap_or_default();
+                return Err(DaemonError::Failed(format!("{name} did not become ready ({status})")));
             }
         }
     }
@@ -129,21 +135,26 @@ impl Launcher {
 
 /// Sends SIGTERM and waits up to `grace` for the exit, then SIGKILL. Returns the exit status.
 fn stop(d: &mut Daemon, grace: Duration) -> Option<ExitStatus> {
-    if let Ok(Some(s)) = d.child.try_wait() {
+    terminate(&mut d.child, d.role.name(), grace)
+}
+
+/// Sends SIGTERM to `child` and waits up to `grace` for the exit, then SIGKILL.
+pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitStatus> {
+    if let Ok(Some(s)) = child.try_wait() {
         return Some(s);
     }
     // SAFETY: plain kill(2) on our own child's pid.
-    unsafe { libc::kill(d.child.id() as libc::pid_t, libc::SIGTERM) };
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
     let deadline = Instant::now() + grace;
     while Instant::now() < deadline {
-        if let Ok(Some(s)) = d.child.try_wait() {
+        if let Ok(Some(s)) = child.try_wait() {
             return Some(s);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    warn!(daemon = d.role.name(), "did not stop within {:?}; killing it", grace);
-    let _ = d.child.kill();
-    d.child.wait().ok()
+    warn!(daemon = name, "did not stop within {:?}; killing it", grace);
+    let _ = child.kill();
+    child.wait().ok()
 }
 
 /// Runs `asv run`. `log_json` is forwarded to the daemons.

@@ -1,5 +1,6 @@
 //! The `asv` command's library: the in-process simulator, the launcher and the tools.
 
+pub mod bench;
 pub mod cli;
 pub mod launcher;
 pub mod loop_analysis;

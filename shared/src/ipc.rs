@@ -127,6 +127,18 @@ impl Ipc {
             .map_err(|e| fail(format!("opening event service {topic}"), e))
     }
 
+    /// A notifier on the event service of `topic` (wake-ups without data).
+    pub fn notifier(&self, topic: &'static str) -> Result<Notify, IpcError> {
+        let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| fail(format!("notifier on {topic}"), e))?;
+        Ok(Notify { notifier, topic })
+    }
+
+    /// A listener on the event service of `topic`.
+    pub fn listener(&self, topic: &'static str) -> Result<Listen, IpcError> {
+        let listener = self.event(topic)?.listener_builder().create().map_err(|e| fail(format!("listener on {topic}"), e))?;
+        Ok(Listen { listener, topic })
+    }
+
     /// A publisher of `T` on `topic`, with a notifier to wake subscribers.
     pub fn publisher<T: Message>(&self, topic: &'static str) -> Result<Pub<T>, IpcError> {
         let strategy = if self.settings.lossless {
@@ -140,8 +152,7 @@ impl Ipc {
             .backpressure_strategy(strategy)
             .create()
             .map_err(|e| fail(format!("publisher on {topic}"), e))?;
-        let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| fail(format!("notifier on {topic}"), e))?;
-        Ok(Pub { publisher, notifier, topic })
+        Ok(Pub { publisher, notify: self.notifier(topic)?, topic })
     }
 
     /// A subscriber of `T` on `topic` queuing up to `buffer` samples, with a listener for wake-ups.
@@ -152,8 +163,7 @@ impl Ipc {
             .buffer_size(buffer.min(self.settings.subscriber_max_buffer))
             .create()
             .map_err(|e| fail(format!("subscriber on {topic}"), e))?;
-        let listener = self.event(topic)?.listener_builder().create().map_err(|e| fail(format!("listener on {topic}"), e))?;
-        Ok(Sub { subscriber, listener, topic })
+        Ok(Sub { subscriber, listen: self.listener(topic)?, topic })
     }
 
     /// The instance prefix.
@@ -189,10 +199,53 @@ fn live_node_pid(name: &str) -> Option<i64> {
     pid
 }
 
+/// The sending side of an event service.
+pub struct Notify {
+    notifier: Notifier<ipc::Service>,
+    topic: &'static str,
+}
+
+impl Notify {
+    /// Wakes every listener.
+    pub fn notify(&self) -> Result<(), IpcError> {
+        self.notifier.notify().map(|_| ()).map_err(|e| fail(format!("notify on {}", self.topic), e))
+    }
+}
+
+/// The receiving side of an event service.
+pub struct Listen {
+    listener: Listener<ipc::Service>,
+    topic: &'static str,
+}
+
+impl Listen {
+    /// Waits up to `timeout` for a wake-up (returns at once if one is pending), consuming the
+    /// pending notifications. Returns whether one arrived; a signal ends the wait early.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        let mut woke = false;
+        match self.listener.timed_wait(|_| woke = true, timeout) {
+            Ok(_) => Ok(woke),
+            // A signal (SIGTERM, SIGINT) interrupted the wait: the caller checks for a stop.
+            Err(ListenerWaitError::InterruptSignal) => Ok(woke),
+            Err(e) => Err(fail(format!("wait on {}", self.topic), e)),
+        }
+    }
+
+    /// Consumes pending wake-ups without blocking.
+    pub fn drain(&self) -> Result<(), IpcError> {
+        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| fail(format!("wait on {}", self.topic), e))
+    }
+
+    /// The underlying listener (to attach it to a WaitSet).
+    pub fn listener(&self) -> &Listener<ipc::Service> {
+        &self.listener
+    }
+}
+
 /// A topic's sending side.
 pub struct Pub<T: Debug + ZeroCopySend + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
-    notifier: Notifier<ipc::Service>,
+    notify: Notify,
     topic: &'static str,
 }
 
@@ -201,15 +254,14 @@ impl<T: Message> Pub<T> {
     pub fn send(&self, value: T) -> Result<(), IpcError> {
         let sample = self.publisher.loan_uninit().map_err(|e| fail(format!("loan on {}", self.topic), e))?;
         sample.write_payload(value).send().map_err(|e| fail(format!("send on {}", self.topic), e))?;
-        self.notifier.notify().map_err(|e| fail(format!("notify on {}", self.topic), e))?;
-        Ok(())
+        self.notify.notify()
     }
 }
 
 /// A topic's receiving side.
 pub struct Sub<T: Debug + ZeroCopySend + 'static> {
     subscriber: Subscriber<ipc::Service, T, ()>,
-    listener: Listener<ipc::Service>,
+    listen: Listen,
     topic: &'static str,
 }
 
@@ -223,26 +275,14 @@ impl<T: Message> Sub<T> {
         }
     }
 
-    /// Waits up to `timeout` for a wake-up (returns at once if one is pending), consuming the
-    /// pending notifications. Returns whether one arrived.
+    /// Waits up to `timeout` for a wake-up; see [`Listen::wait`].
     pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
-        let mut woke = false;
-        match self.listener.timed_wait(|_| woke = true, timeout) {
-            Ok(_) => Ok(woke),
-            // A signal (SIGTERM, SIGINT) interrupted the wait: the caller checks for a stop.
-            Err(ListenerWaitError::InterruptSignal) => Ok(woke),
-            Err(e) => Err(fail(format!("wait on {}", self.topic), e)),
-        }
+        self.listen.wait(timeout)
     }
 
     /// Consumes pending wake-ups without blocking.
     pub fn drain_wakeups(&self) -> Result<(), IpcError> {
-        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| fail(format!("wait on {}", self.topic), e))
-    }
-
-    /// The underlying listener (to attach it to a WaitSet).
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
+        self.listen.drain()
     }
 }
 

@@ -80,11 +80,20 @@ pub fn request_stop() {
     STOP.store(true, Ordering::SeqCst);
 }
 
-/// Applies the configured real-time settings to the calling thread/process. Returns a warning
-/// for each setting the machine did not permit; none of them is fatal.
+/// Sets the calling thread's timer slack to 1 ns: by default Linux may delay a sleeping
+/// SCHED_OTHER thread's wake-up by up to 50 µs to batch timers, which shows up as wake jitter.
+pub fn minimise_timer_slack() {
+    // SAFETY: prctl with integer arguments only.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+}
+
+/// Applies the configured real-time settings to the calling thread/process (and always a
+/// minimal timer slack). Returns a warning for each setting the machine did not permit; none of
+/// them is fatal.
 pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
     let mut warnings = Vec::new();
     let errno = || std::io::Error::last_os_error();
+    minimise_timer_slack();
     if rt.mlockall {
         // SAFETY: plain syscall with flags.
         if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {

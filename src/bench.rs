@@ -1,0 +1,391 @@
+//! `asv bench loop`: loop timing in one run, ours against baselines — the plant's timer alone
+//! (plain sleep and sleep-then-spin), the full three-daemon loop, a raw iceoryx2 event
+//! ping-pong between two processes (the IPC floor), and cyclictest when installed (the OS floor).
+
+use std::path::Path;
+use std::process::{Child, Command};
+use std::time::{Duration, Instant};
+
+use asv_shared::cli::ConfigArgs;
+use asv_shared::config::Config;
+use asv_shared::daemon::notify_ready;
+use asv_shared::ipc::{Ipc, TopicSettings};
+use asv_shared::messages::{topic, ThrustCommand, VesselState};
+use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns};
+use asv_shared::DaemonError;
+use serde::Serialize;
+
+use crate::launcher::{spawn_ready, terminate};
+use crate::loop_analysis::{analyse, LoopAnalysis, Percentiles};
+
+/// `asv bench` subcommands.
+#[derive(Debug, Clone, clap::Subcommand)]
+pub enum BenchCommand {
+    /// Loop jitter and latency against the IPC and OS floors, in one run
+    Loop(LoopBenchArgs),
+    /// The echo side of the IPC ping-pong (started by `asv bench loop`)
+    #[command(hide = true)]
+    Pong {
+        #[arg(long)]
+        instance: String,
+    },
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct LoopBenchArgs {
+    /// Scenario config: its runtime settings (priority, affinity, mlockall) apply to every phase
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Length of each phase (s)
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub phase: f64,
+    /// Spin margin of the hybrid timer phase (µs; default a quarter period, at most 500)
+    #[arg(long, value_name = "US")]
+    pub spin_us: Option<u64>,
+    /// Print one JSON object
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Wake latency of a timer loop and the CPU it used.
+#[derive(Debug, Clone, Serialize)]
+pub struct TimerResult {
+    pub wake_jitter_us: Percentiles,
+    /// CPU time of the loop thread as a fraction of wall time.
+    pub cpu_fraction: f64,
+}
+
+/// The full loop's figures.
+#[derive(Debug, Clone, Serialize)]
+pub struct LoopResult {
+    pub wake_jitter_us: Percentiles,
+    pub state_to_command_us: Percentiles,
+    pub deadline_misses: u64,
+    pub ticks: usize,
+    /// Plant CPU time as a fraction of wall time.
+    pub plant_cpu_fraction: f64,
+}
+
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid timespec out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// The plant's timer alone: absolute deadlines every `period_ns` for `ticks`, optionally spinning
+/// the last `spin_ns` before each.
+pub fn timer_phase(period_ns: u64, ticks: u64, spin_ns: u64) -> TimerResult {
+    let mut lat = Vec::with_capacity(ticks as usize);
+    let (cpu0, wall0) = (thread_cpu_ns(), mono_ns());
+    let start = wall0 + period_ns;
+    for k in 0..ticks {
+        let target = start + k * period_ns;
+        wait_until_ns(target, spin_ns);
+        lat.push(mono_ns().saturating_sub(target) as f64 / 1e3);
+        if stop_requested() {
+            break;
+        }
+    }
+    let (cpu, wall) = (thread_cpu_ns() - cpu0, mono_ns() - wall0);
+    TimerResult { wake_jitter_us: Percentiles::of(&mut lat), cpu_fraction: cpu as f64 / wall as f64 }
+}
+
+/// Waits for `child` without blocking; on exit returns (exit code, CPU seconds).
+fn try_reap(child: &Child) -> Option<(Option<i32>, f64)> {
+    let pid = child.id() as libc::pid_t;
+    let mut status = 0;
+    // SAFETY: rusage is plain data; wait4 on our own child without blocking.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut ru) } != pid {
+        return None;
+    }
+    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
+    let code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
+    Some((code, secs(ru.ru_utime) + secs(ru.ru_stime)))
+}
+
+/// Runs controller and plant (`exe` is the asv binary) in real time for `duration_s` on
+/// instance `instance`, watching every state and command, and analyses the loop.
+pub fn loop_phase(exe: &Path, config: &ConfigArgs, instance: &str, duration_s: f64) -> Result<(LoopAnalysis, f64), DaemonError> {
+    let cfg = config.load()?;
+    let args = config.to_args();
+    let with = |role: &str, extra: &[String]| {
+        let mut c = Command::new(exe);
+        c.arg(role).args(&args).args(["--instance", instance]).args(extra);
+        c
+    };
+    let probe = Ipc::open(instance, "bench-probe", TopicSettings::for_mode(false), false)?;
+    let state_sub = probe.subscriber::<VesselState>(topic::STATE, 4096)?;
+    let command_sub = probe.subscriber::<ThrustCommand>(topic::COMMAND, 4096)?;
+    let (mut controller, _) = spawn_ready(with("controller", &[]), "controller")?;
+    let plant = spawn_ready(with("plant", &["--duration".into(), duration_s.to_string()]), "plant");
+    let (mut plant, _) = match plant {
+        Ok(p) => p,
+        Err(e) => {
+            terminate(&mut controller, "controller", Duration::from_secs(5));
+            return Err(e);
+        }
+    };
+    let (mut states, mut commands) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
+    let outcome = loop {
+        // Collect while the plant runs: a publisher's queued samples go with it when it exits.
+        while let Some(s) = state_sub.try_recv()? {
+            states.push(s);
+        }
+        while let Some(c) = command_sub.try_recv()? {
+            commands.push(c);
+        }
+        if let Some(done) = try_reap(&plant) {
+            break Ok(done);
+        }
+        if Instant::now() > deadline || stop_requested() {
+            terminate(&mut plant, "plant", Duration::from_secs(5));
+            break Err(DaemonError::Failed("plant did not finish its run".into()));
+        }
+        state_sub.wait(Duration::from_millis(20))?;
+    };
+    while let Some(c) = command_sub.try_recv()? {
+        commands.push(c);
+    }
+    terminate(&mut controller, "controller", Duration::from_secs(5));
+    let (code, cpu_s) = outcome?;
+    if code != Some(0) {
+        return Err(DaemonError::Failed(format!("plant ended with {code:?}")));
+    }
+    let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
+    Ok((analyse(&states, &commands, period_ns), cpu_s))
+}
+
+/// The echo side of the ping-pong: answers every ping until stopped or idle for 10 s.
+pub fn pong(instance: &str) -> Result<(), DaemonError> {
+    install_stop_handler();
+    let ipc = Ipc::open(instance, "pong", TopicSettings::for_mode(false), false)?;
+    let ping = ipc.listener("/bench/ping")?;
+    let pong = ipc.notifier("/bench/pong")?;
+    notify_ready(instance);
+    let mut idle = Instant::now();
+    while !stop_requested() && idle.elapsed() < Duration::from_secs(10) {
+        if ping.wait(Duration::from_millis(200))? {
+            pong.notify()?;
+            idle = Instant::now();
+        }
+    }
+    Ok(())
+}
+
+/// Raw iceoryx2 event ping-pong with a `pong` process, one round every `period_ns`: one-way
+/// latency is half the round trip.
+pub fn ipc_phase(exe: &Path, instance: &str, period_ns: u64, rounds: u64) -> Result<Percentiles, DaemonError> {
+    let ipc = Ipc::open(instance, "ping", TopicSettings::for_mode(false), false)?;
+    let ping = ipc.notifier("/bench/ping")?;
+    let pong = ipc.listener("/bench/pong")?;
+    let mut cmd = Command::new(exe);
+    cmd.args(["bench", "pong", "--instance", instance]);
+    let (mut child, _) = spawn_ready(cmd, "pong")?;
+    let mut one_way = Vec::with_capacity(rounds as usize);
+    let start = mono_ns() + period_ns;
+    for k in 0..rounds {
+        wait_until_ns(start + k * period_ns, 0);
+        if stop_requested() {
+            break;
+        }
+        let t0 = mono_ns();
+        ping.notify()?;
+        if pong.wait(Duration::from_secs(1))? {
+            one_way.push((mono_ns() - t0) as f64 / 2e3);
+        }
+    }
+    terminate(&mut child, "pong", Duration::from_secs(5));
+    Ok(Percentiles::of(&mut one_way))
+}
+
+/// cyclictest at the same interval and priority, if installed: latency percentiles (µs).
+pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Option<Percentiles> {
+    let policy = if priority > 0 { "fifo" } else { "other" };
+    let out = Command::new("cyclictest")
+        .args(["-q", "-m", &format!("--policy={policy}"), &format!("-p{priority}")])
+        .args([format!("-i{}", period_ns / 1000), format!("-l{loops}"), "-h20000".into()])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None;
+    }
+    parse_cyclictest(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// Percentiles from cyclictest's histogram output (one thread; buckets of 1 µs). Overflows
+/// count at the reported maximum.
+pub fn parse_cyclictest(text: &str) -> Option<Percentiles> {
+    let mut samples = Vec::new();
+    let mut max = None;
+    let mut overflows = 0u64;
+    for line in text.lines() {
+        if let Some(v) = line.strip_prefix("# Max Latencies:") {
+            max = v.split_whitespace().next().and_then(|x| x.parse::<f64>().ok());
+        } else if let Some(v) = line.strip_prefix("# Histogram Overflows:") {
+            overflows = v.split_whitespace().next().and_then(|x| x.parse().ok()).unwrap_or(0);
+        } else if !line.starts_with('#') {
+            let mut it = line.split_whitespace();
+            if let (Some(b), Some(c)) = (it.next(), it.next()) {
+                if let (Ok(bucket), Ok(count)) = (b.parse::<f64>(), c.parse::<u64>()) {
+                    samples.extend(std::iter::repeat_n(bucket, count as usize));
+                }
+            }
+        }
+    }
+    let max = max?;
+    samples.extend(std::iter::repeat_n(max, overflows as usize));
+    let mut p = Percentiles::of(&mut samples);
+    p.max = p.max.max(max);
+    Some(p)
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    rate_hz: f64,
+    phase_s: f64,
+    sched_fifo_priority: i32,
+    timer: TimerResult,
+    timer_spin: TimerResult,
+    spin_margin_us: u64,
+    #[serde(rename = "loop")]
+    loop_: LoopResult,
+    ipc_floor: IpcFloor,
+    cyclictest: Option<Cyclictest>,
+    ratios: Ratios,
+}
+
+#[derive(Debug, Serialize)]
+struct IpcFloor {
+    one_way_us: Percentiles,
+}
+
+#[derive(Debug, Serialize)]
+struct Cyclictest {
+    latency_us: Percentiles,
+}
+
+#[derive(Debug, Serialize)]
+struct Ratios {
+    /// Plant wake jitter p99 in the full loop over cyclictest p99 (goal ≤ 1.2).
+    loop_wake_p99_over_cyclictest_p99: Option<f64>,
+    /// The timer alone, same ratio.
+    timer_p99_over_cyclictest_p99: Option<f64>,
+    /// Hybrid sleep-then-spin timer p99 over cyclictest p99 (goal < 1).
+    spin_p99_over_cyclictest_p99: Option<f64>,
+    /// State-to-command latency p50 over the raw event one-way p50 (goal ≤ 1.5).
+    state_to_command_p50_over_ipc_one_way_p50: f64,
+    /// Spin timer p99 over plain timer p99.
+    spin_p99_over_timer_p99: f64,
+}
+
+fn ratio(a: f64, b: f64) -> f64 {
+    if b > 0.0 { a / b } else { f64::NAN }
+}
+
+/// Runs `asv bench loop`.
+pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
+    let cfg: Config = args.config.load()?;
+    if !(args.phase.is_finite() && args.phase > 0.0) {
+        return Err(DaemonError::Usage(format!("--phase must be a positive number of seconds, not {}", args.phase)));
+    }
+    install_stop_handler();
+    for w in apply_realtime(&cfg.runtime) {
+        tracing::warn!("{w}");
+    }
+    let exe = std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
+    let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
+    let ticks = (args.phase * cfg.rates.control_hz).round() as u64;
+    let spin_us = args.spin_us.unwrap_or((period_ns / 4000).min(500));
+    if spin_us * 1000 >= period_ns {
+        return Err(DaemonError::Usage(format!("--spin-us {spin_us} must be shorter than the period")));
+    }
+    let instance = format!("bench-{}", std::process::id());
+    tracing::info!("timer alone, plain sleep: {} ticks at {} Hz", ticks, cfg.rates.control_hz);
+    let timer = timer_phase(period_ns, ticks, 0);
+    tracing::info!("timer alone, sleep then spin {spin_us} µs");
+    let timer_spin = timer_phase(period_ns, ticks, spin_us * 1000);
+    tracing::info!("full loop: controller and plant, {} s", args.phase);
+    let (a, cpu_s) = loop_phase(&exe, &args.config, &instance, args.phase)?;
+    tracing::info!("IPC floor: event ping-pong");
+    let ipc = ipc_phase(&exe, &instance, period_ns, ticks)?;
+    tracing::info!("OS floor: cyclictest (if installed)");
+    let cyclic = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
+    let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
+    let loop_ = LoopResult {
+        wake_jitter_us: a.wake_jitter_us,
+        state_to_command_us: a.state_to_command_us,
+        deadline_misses: a.deadline_misses,
+        ticks: a.ticks,
+        plant_cpu_fraction: cpu_s / args.phase,
+    };
+    let report = Report {
+        rate_hz: cfg.rates.control_hz,
+        phase_s: args.phase,
+        sched_fifo_priority: cfg.runtime.sched_fifo_priority,
+        ratios: Ratios {
+            loop_wake_p99_over_cyclictest_p99: over_cyclic(&loop_.wake_jitter_us),
+            timer_p99_over_cyclictest_p99: over_cyclic(&timer.wake_jitter_us),
+            spin_p99_over_cyclictest_p99: over_cyclic(&timer_spin.wake_jitter_us),
+            state_to_command_p50_over_ipc_one_way_p50: ratio(loop_.state_to_command_us.p50, ipc.p50),
+            spin_p99_over_timer_p99: ratio(timer_spin.wake_jitter_us.p99, timer.wake_jitter_us.p99),
+        },
+        timer,
+        timer_spin,
+        spin_margin_us: spin_us,
+        loop_,
+        ipc_floor: IpcFloor { one_way_us: ipc },
+        cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| DaemonError::Failed(e.to_string()))?);
+    } else {
+        print_report(&report);
+    }
+    Ok(())
+}
+
+fn print_report(r: &Report) {
+    let row = |name: &str, p: &Percentiles| {
+        println!("| {name} | {:.1} | {:.1} | {:.1} | {:.1} |", p.p50, p.p99, p.p999, p.max);
+    };
+    println!("loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {}\n", r.rate_hz, r.phase_s, r.sched_fifo_priority);
+    println!("| µs | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|");
+    row("timer wake jitter (sleep)", &r.timer.wake_jitter_us);
+    row(&format!("timer wake jitter (spin {} µs)", r.spin_margin_us), &r.timer_spin.wake_jitter_us);
+    row("loop: plant wake jitter", &r.loop_.wake_jitter_us);
+    row("loop: state to command", &r.loop_.state_to_command_us);
+    row("IPC floor: event one-way", &r.ipc_floor.one_way_us);
+    match &r.cyclictest {
+        Some(c) => row("OS floor: cyclictest", &c.latency_us),
+        None => println!("| OS floor: cyclictest | not installed (apt-get install rt-tests) | | | |"),
+    }
+    println!(
+        "\ndeadline misses {} of {} ticks; CPU: timer {:.1} %, spin timer {:.1} %, plant in the loop {:.1} %",
+        r.loop_.deadline_misses,
+        r.loop_.ticks,
+        100.0 * r.timer.cpu_fraction,
+        100.0 * r.timer_spin.cpu_fraction,
+        100.0 * r.loop_.plant_cpu_fraction
+    );
+    let opt = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
+    println!("ratios: loop wake p99 / cyclictest p99 = {} (goal ≤ 1.2)", opt(r.ratios.loop_wake_p99_over_cyclictest_p99));
+    println!("        timer p99 / cyclictest p99 = {}", opt(r.ratios.timer_p99_over_cyclictest_p99));
+    println!("        spin timer p99 / cyclictest p99 = {} (goal < 1)", opt(r.ratios.spin_p99_over_cyclictest_p99));
+    println!("        state-to-command p50 / IPC one-way p50 = {:.2} (goal ≤ 1.5)", r.ratios.state_to_command_p50_over_ipc_one_way_p50);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cyclictest_histogram_is_parsed() {
+        let text = "# Histogram\n000010 000002\n000012 000097\n000050 000000\n# Total: 000000100\n# Min Latencies: 00010\n# Max Latencies: 00250\n# Histogram Overflows: 00001\n";
+        let p = parse_cyclictest(text).expect("parsed");
+        assert_eq!((p.p50, p.p99, p.max), (12.0, 12.0, 250.0));
+        assert!(parse_cyclictest("garbage").is_none());
+    }
+}
