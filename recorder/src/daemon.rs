@@ -19,7 +19,7 @@ use iceoryx2::prelude::ZeroCopySend;
 use tracing::{info, warn};
 
 use crate::format::LogMessage;
-use crate::seq::{SeqCounts, SeqEvent, TopicSeq};
+use crate::seq::{AnswerTracker, SeqCounts, SeqEvent, TopicSeq};
 use crate::writer::{LogWriter, RunInfo};
 use crate::LogError;
 
@@ -84,13 +84,19 @@ struct Subs {
 /// Everything the loop keeps between iterations.
 struct Recorder {
     writer: LogWriter<std::io::BufWriter<std::fs::File>>,
-    seqs: [TopicSeq; 5],
+    /// Sequence tracking of state, command, events and loop statistics (per sender).
+    seqs: [TopicSeq; 4],
+    /// References carry the state's seq; they are expected for each command's state_seq.
+    references: AnswerTracker,
     event_seq: u64,
     unreported_loss: u64,
     last_loss_report_ns: u64,
 }
 
-const TOPIC_NAMES: [&str; 5] = [topic::STATE, topic::COMMAND, topic::REFERENCE, topic::EVENTS, topic::LOOP_STATS];
+const STATE: usize = 0;
+const COMMAND: usize = 1;
+const EVENTS: usize = 2;
+const LOOP_STATS: usize = 3;
 
 impl Recorder {
     /// Writes an event of the recorder itself into the log (not onto IPC).
@@ -105,7 +111,12 @@ impl Recorder {
 
     /// Sequence bookkeeping of one received message; a gap becomes a MessageLoss event.
     fn check_seq<M: LogMessage>(&mut self, index: usize, m: &M) -> Result<(), LogError> {
-        match self.seqs[index].observe(m.source(), m.seq()) {
+        let event = self.seqs[index].observe(m.source(), m.seq());
+        self.on_seq_event::<M>(event, m.seq())
+    }
+
+    fn on_seq_event<M: LogMessage>(&mut self, event: SeqEvent, seq: u64) -> Result<(), LogError> {
+        match event {
             SeqEvent::Gap { first_missing, missing } => {
                 self.unreported_loss += missing;
                 let text = format!(
@@ -116,7 +127,7 @@ impl Recorder {
                 self.own_event(Severity::Warning, EventCode::MessageLoss, &text)
             }
             SeqEvent::Restart { previous } => {
-                info!(topic = M::TOPIC, previous, seq = m.seq(), "sender restarted (sequence went back)");
+                info!(topic = M::TOPIC, previous, seq, "sender restarted (sequence went back)");
                 Ok(())
             }
             _ => Ok(()),
@@ -128,23 +139,26 @@ impl Recorder {
         let now = mono_ns();
         let mut n = 0;
         n += take(&subs.state, |s| {
-            self.check_seq(0, &s)?;
+            self.check_seq(STATE, &s)?;
             self.writer.write_state(&s, wall_ns(), now)
         })?;
         n += take(&subs.command, |c| {
-            self.check_seq(1, &c)?;
+            self.check_seq(COMMAND, &c)?;
+            self.references.expect(c.state_seq);
             self.writer.write_command(&c, wall_ns(), now)
         })?;
+        // After the commands, so that the references of this batch's commands are expected.
         n += take(&subs.reference, |r| {
-            self.check_seq(2, &r)?;
+            let event = self.references.observe(r.seq);
+            self.on_seq_event::<ReferenceMsg>(event, r.seq)?;
             self.writer.write_reference(&r, wall_ns(), now)
         })?;
         n += take(&subs.events, |e| {
-            self.check_seq(3, &e)?;
+            self.check_seq(EVENTS, &e)?;
             self.writer.write_event(&e, wall_ns(), now)
         })?;
         n += take(&subs.loop_stats, |l| {
-            self.check_seq(4, &l)?;
+            self.check_seq(LOOP_STATS, &l)?;
             self.writer.write_loop_stats(&l, wall_ns(), now)
         })?;
         Ok(n)
@@ -163,7 +177,13 @@ impl Recorder {
     }
 
     fn counts(&self) -> Vec<(&'static str, SeqCounts)> {
-        TOPIC_NAMES.iter().copied().zip(self.seqs.iter().map(|s| s.counts)).collect()
+        vec![
+            (topic::STATE, self.seqs[STATE].counts),
+            (topic::COMMAND, self.seqs[COMMAND].counts),
+            (topic::REFERENCE, self.references.counts),
+            (topic::EVENTS, self.seqs[EVENTS].counts),
+            (topic::LOOP_STATS, self.seqs[LOOP_STATS].counts),
+        ]
     }
 }
 
@@ -207,6 +227,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     let mut rec = Recorder {
         writer,
         seqs: Default::default(),
+        references: AnswerTracker::default(),
         event_seq: 0,
         unreported_loss: 0,
         last_loss_report_ns: 0,

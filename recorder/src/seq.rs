@@ -70,6 +70,74 @@ impl TopicSeq {
     }
 }
 
+/// Loss detection for a topic numbered by the sequence of another: a reference carries the
+/// `seq` of the state it was computed for, and one follows every command, so the references
+/// expected are the commands' `state_seq`s (the controller may skip states; that is no loss).
+#[derive(Debug, Clone, Default)]
+pub struct AnswerTracker {
+    pending: std::collections::VecDeque<u64>,
+    last: Option<u64>,
+    pub counts: SeqCounts,
+}
+
+/// Commands remembered while their references are awaited.
+const PENDING_MAX: usize = 1 << 16;
+
+impl AnswerTracker {
+    /// A command answering state `state_seq` was received: a reference for it is expected.
+    pub fn expect(&mut self, state_seq: u64) {
+        if self.pending.back().is_some_and(|&b| state_seq < b) {
+            // The plant restarted: what was awaited before will not come.
+            self.pending.clear();
+        }
+        if self.pending.len() == PENDING_MAX {
+            self.pending.pop_front();
+        }
+        self.pending.push_back(state_seq);
+    }
+
+    /// A message numbered `seq` was received; returns a gap if expected ones before it are
+    /// missing.
+    pub fn observe(&mut self, seq: u64) -> SeqEvent {
+        self.counts.count += 1;
+        let prev = self.last.replace(seq);
+        match prev {
+            Some(p) if seq == p => {
+                self.counts.duplicates += 1;
+                return SeqEvent::Duplicate;
+            }
+            Some(p) if seq < p => {
+                self.counts.restarts += 1;
+                self.pending.retain(|&s| s >= seq);
+                // Fall through: those before `seq` in the new run are counted below.
+            }
+            _ => {}
+        }
+        let mut missing = 0;
+        let mut first_missing = None;
+        while let Some(&f) = self.pending.front() {
+            if f > seq {
+                break;
+            }
+            self.pending.pop_front();
+            if f == seq {
+                break;
+            }
+            first_missing.get_or_insert(f);
+            missing += 1;
+        }
+        match first_missing {
+            Some(first_missing) => {
+                self.counts.gaps += 1;
+                self.counts.missing += missing;
+                SeqEvent::Gap { first_missing, missing }
+            }
+            None if prev.is_none() => SeqEvent::First,
+            None => SeqEvent::Next,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -91,6 +159,24 @@ mod tests {
             ]
         );
         assert_eq!(t.counts, SeqCounts { count: 7, gaps: 1, missing: 2, duplicates: 1, restarts: 1 });
+    }
+
+    #[test]
+    fn answers_follow_the_commands() {
+        let mut t = AnswerTracker::default();
+        // The controller skipped state 2: no loss. The reference of state 4 is lost.
+        for s in [0, 1, 3] {
+            t.expect(s);
+            assert!(!matches!(t.observe(s), SeqEvent::Gap { .. }));
+        }
+        t.expect(4);
+        t.expect(5);
+        assert_eq!(t.observe(5), SeqEvent::Gap { first_missing: 4, missing: 1 });
+        // A plant restart: awaited references of the old run are not counted.
+        t.expect(6);
+        t.expect(0);
+        assert_eq!(t.observe(0), SeqEvent::Next);
+        assert_eq!(t.counts, SeqCounts { count: 5, gaps: 1, missing: 1, duplicates: 0, restarts: 1 });
     }
 
     #[test]

@@ -142,9 +142,9 @@ impl LogStats {
         };
         track(VesselState::TOPIC, &mut log.states.iter().map(|m| (0, m.seq)));
         track(ThrustCommand::TOPIC, &mut log.commands.iter().map(|m| (0, m.seq)));
-        track(asv_shared::messages::topic::REFERENCE, &mut log.references.iter().map(|m| (0, m.seq)));
         track(asv_shared::messages::topic::EVENTS, &mut log.events.iter().map(|m| (m.source, m.seq)));
         track(asv_shared::messages::topic::LOOP_STATS, &mut log.loop_stats.iter().map(|m| (m.source, m.seq)));
+        topics.insert(asv_shared::messages::topic::REFERENCE.to_owned(), reference_counts(log));
         for (topic, &count) in &log.topic_counts {
             let entry = topics.entry(topic.clone()).or_default();
             if topic == POSE_TOPIC {
@@ -313,6 +313,36 @@ impl LogStats {
         }
         s
     }
+}
+
+/// References carry the seq of the state they were computed for, and one follows each
+/// command: the ones missing are the commands' states without a reference (per plant run).
+fn reference_counts(log: &Log) -> SeqCounts {
+    let mut counts = SeqCounts { count: log.references.len() as u64, ..SeqCounts::default() };
+    let refs = segments(log.references.len(), |i| log.references[i].seq);
+    let cmds = segments(log.commands.len(), |i| log.commands[i].state_seq);
+    counts.restarts = refs.len().saturating_sub(1) as u64;
+    for (rs, cs) in refs.iter().rev().zip(cmds.iter().rev()) {
+        let have: std::collections::HashSet<u64> = log.references[rs.clone()].iter().map(|r| r.seq).collect();
+        let mut in_gap = false;
+        let mut last = None;
+        for c in &log.commands[cs.clone()] {
+            if last == Some(c.state_seq) {
+                continue;
+            }
+            last = Some(c.state_seq);
+            let missing = !have.contains(&c.state_seq);
+            counts.missing += u64::from(missing);
+            counts.gaps += u64::from(missing && !in_gap);
+            in_gap = missing;
+        }
+        let mut prev = None;
+        for r in &log.references[rs.clone()] {
+            counts.duplicates += u64::from(prev == Some(r.seq));
+            prev = Some(r.seq);
+        }
+    }
+    counts
 }
 
 fn topics_state_counts(states: &[VesselState]) -> SeqCounts {

@@ -131,3 +131,30 @@ fn one_hour_log_stats_within_two_seconds() {
     assert_eq!(s.topics[topic::STATE].count, 360_000);
     assert!(total_s <= 2.0, "stats took {total_s:.2} s");
 }
+
+#[test]
+fn references_are_expected_per_command_not_per_state() {
+    let dir = Scratch::new("refs");
+    let path = dir.path("run.mcap");
+    let mut w = LogWriter::create(&path, &info(), 1.0).expect("create");
+    for k in 0..100u64 {
+        let now = T0_MONO + k * PERIOD_NS;
+        w.write_state(&state(k), now, now).expect("state");
+        // The controller skipped states 20 and 21 (no command, no reference: no loss); the
+        // references of states 50 and 70..=72 were lost.
+        if k == 20 || k == 21 {
+            continue;
+        }
+        let mut c = command(k);
+        c.seq = k - if k > 21 { 2 } else { 0 };
+        w.write_command(&c, now, now).expect("command");
+        if k != 50 && !(70..=72).contains(&k) {
+            w.write_reference(&reference(k), now, now).expect("reference");
+        }
+    }
+    w.finish().expect("finish");
+    let s = LogStats::compute(&read_log(&path).expect("read"));
+    let r = &s.topics[topic::REFERENCE];
+    assert_eq!((r.count, r.gaps, r.missing), (94, 2, 4));
+    assert_eq!((s.topics[topic::COMMAND].count, s.topics[topic::COMMAND].gaps), (98, 0));
+}
