@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
-use asv_shared::ipc::{Ipc, Pub, TopicSettings};
-use asv_shared::messages::{topic, Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::ipc::{Events, Ipc, TopicSettings};
+use asv_shared::messages::{topic, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
 use asv_shared::model::Vec3;
 use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wall_ns, LoopWindow};
 use asv_shared::DaemonError;
@@ -25,15 +25,6 @@ pub struct ControllerArgs {
     pub lockstep: bool,
 }
 
-fn send_event(events: &Pub<Event>, severity: Severity, code: EventCode, text: &str) {
-    let mut e = Event::new(Source::Controller, severity, code, text);
-    e.stamp_ns = mono_ns();
-    e.stamp_wall_ns = wall_ns();
-    if let Err(err) = events.send(e) {
-        warn!("event not published: {err}");
-    }
-}
-
 /// Runs the controller until SIGINT/SIGTERM.
 pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let mut cfg = args.config.load()?;
@@ -43,15 +34,15 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let states = ipc.subscriber::<VesselState>(topic::STATE, 64)?;
     let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND)?;
     let references = ipc.publisher::<ReferenceMsg>(topic::REFERENCE)?;
-    let events = ipc.publisher::<Event>(topic::EVENTS)?;
+    let events = Events::open(&ipc, Source::Controller)?;
     let stats_pub = ipc.publisher::<LoopStats>(topic::LOOP_STATS)?;
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
-        send_event(&events, Severity::Warning, EventCode::RealtimeSetup, &w);
+        events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
     }
     let mut controller = Controller::new(&cfg);
     info!(instance = %cfg.runtime.instance, law = %controller.law(), "controller started");
-    send_event(&events, Severity::Info, EventCode::Started, &format!("controller started ({})", controller.law()));
+    events.send(Severity::Info, EventCode::Started, &format!("controller started ({})", controller.law()));
     notify_ready(&cfg.runtime.instance);
 
     let silence = Duration::from_secs_f64(cfg.runtime.silence_timeout_s);
@@ -77,12 +68,12 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             if last_seq.is_some_and(|prev| state.seq < prev) {
                 controller.reset();
                 warn!(seq = state.seq, "plant restarted; integrator reset");
-                send_event(&events, Severity::Warning, EventCode::PlantRestarted, "plant sequence went back: plant restarted, integrator reset");
+                events.send(Severity::Warning, EventCode::PlantRestarted, "plant sequence went back: plant restarted, integrator reset");
             }
             if silent {
                 silent = false;
                 info!("plant states again");
-                send_event(&events, Severity::Info, EventCode::PlantResumed, "plant states arriving again");
+                events.send(Severity::Info, EventCode::PlantResumed, "plant states arriving again");
             }
             let t0 = mono_ns();
             let out = controller.step(&ControlInput { t_s: state.t, eta: Vec3::from(state.eta), nu: Vec3::from(state.nu) });
@@ -109,7 +100,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         } else if !woke && !silent && last_seq.is_some() && now - last_state_ns > silence.as_nanos() as u64 {
             silent = true;
             warn!("no plant state for {:?}", silence);
-            send_event(&events, Severity::Warning, EventCode::PlantSilent, "plant silent: no state within the silence timeout");
+            events.send(Severity::Warning, EventCode::PlantSilent, "plant silent: no state within the silence timeout");
         }
         if now >= next_stats_ns {
             next_stats_ns = now + stats_ns;
@@ -125,6 +116,6 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         }
     }
     info!("controller stopped by signal");
-    send_event(&events, Severity::Info, EventCode::Stopped, "controller stopped");
+    events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())
 }

@@ -7,8 +7,8 @@ use std::time::Duration;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::config::Config;
 use asv_shared::daemon::notify_ready;
-use asv_shared::ipc::{Ipc, Pub, Sub, TopicSettings};
-use asv_shared::messages::{topic, Event, EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::ipc::{Events, Ipc, Pub, Sub, TopicSettings};
+use asv_shared::messages::{topic, EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState};
 use asv_shared::model::Vec3;
 use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns, wall_ns, LoopWindow};
 use asv_shared::DaemonError;
@@ -58,19 +58,8 @@ impl Pending {
 struct Ports {
     state: Pub<VesselState>,
     command: Sub<ThrustCommand>,
-    events: Pub<Event>,
+    events: Events,
     stats: Pub<LoopStats>,
-}
-
-impl Ports {
-    fn event(&self, severity: Severity, code: EventCode, text: &str) {
-        let mut e = Event::new(Source::Plant, severity, code, text);
-        e.stamp_ns = mono_ns();
-        e.stamp_wall_ns = wall_ns();
-        if let Err(err) = self.events.send(e) {
-            warn!("event not published: {err}");
-        }
-    }
 }
 
 fn finite(c: &ThrustCommand) -> bool {
@@ -86,16 +75,16 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     let ports = Ports {
         state: ipc.publisher(topic::STATE)?,
         command: ipc.subscriber(topic::COMMAND, 64)?,
-        events: ipc.publisher(topic::EVENTS)?,
+        events: Events::open(&ipc, Source::Plant)?,
         stats: ipc.publisher(topic::LOOP_STATS)?,
     };
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
-        ports.event(Severity::Warning, EventCode::RealtimeSetup, &w);
+        ports.events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
     }
     let mode = if cfg.runtime.lockstep { "lockstep" } else { "real time" };
     info!(instance = %cfg.runtime.instance, mode, rate_hz = cfg.rates.control_hz, duration_s = cfg.duration_s, "plant started");
-    ports.event(Severity::Info, EventCode::Started, &format!("plant started ({mode})"));
+    ports.events.send(Severity::Info, EventCode::Started, &format!("plant started ({mode})"));
     notify_ready(&cfg.runtime.instance);
     let outcome = if cfg.runtime.lockstep { run_lockstep(&cfg, &ports) } else { run_realtime(&cfg, &ports) };
     let text = match &outcome {
@@ -104,7 +93,7 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
         Err(_) => "plant failed",
     };
     info!("{text}");
-    ports.event(Severity::Info, EventCode::Stopped, text);
+    ports.events.send(Severity::Info, EventCode::Stopped, text);
     outcome
 }
 
@@ -154,13 +143,13 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                 tau_applied = applied;
                 cmd_seq = cmd.seq;
             }
-            Err(e) => ports.event(Severity::Error, EventCode::CommandRejected, &e.to_string()),
+            Err(e) => ports.events.send(Severity::Error, EventCode::CommandRejected, &e.to_string()),
         }
         for _ in 0..cfg.substeps() {
             if plant.step() == Health::Diverged && !diverged_reported {
                 diverged_reported = true;
                 warn!(t = plant.t_s(), "plant state diverged");
-                ports.event(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
+                ports.events.send(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
             }
         }
     }
@@ -199,7 +188,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
             let mut answered = false;
             while let Some(c) = ports.command.try_recv()? {
                 if !finite(&c) {
-                    ports.event(Severity::Error, EventCode::CommandRejected, "non-finite thrust command rejected; holding the last good one");
+                    ports.events.send(Severity::Error, EventCode::CommandRejected, "non-finite thrust command rejected; holding the last good one");
                     continue;
                 }
                 answered |= c.state_seq == k - 1 && c.publish_ns <= target;
@@ -217,7 +206,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                     cmd_seq = c.seq;
                     if mode == PlantMode::Safe {
                         mode = PlantMode::Running;
-                        ports.event(Severity::Info, EventCode::SafeStateLeft, "fresh commands again; leaving the safe state");
+                        ports.events.send(Severity::Info, EventCode::SafeStateLeft, "fresh commands again; leaving the safe state");
                     }
                     if mode == PlantMode::Running {
                         // Finite was checked on arrival, so this cannot be rejected.
@@ -229,12 +218,12 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                 if mode == PlantMode::Running && stale && waited {
                     mode = PlantMode::Safe;
                     let _ = plant.set_thrust(Vec3::zeros());
-                    ports.event(Severity::Warning, EventCode::SafeStateEntered, "no fresh command within the watchdog time; thrust zeroed");
+                    ports.events.send(Severity::Warning, EventCode::SafeStateEntered, "no fresh command within the watchdog time; thrust zeroed");
                 }
                 if plant.step() == Health::Diverged && mode != PlantMode::Diverged {
                     mode = PlantMode::Diverged;
                     let _ = plant.set_thrust(Vec3::zeros());
-                    ports.event(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
+                    ports.events.send(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
                 }
             }
         }

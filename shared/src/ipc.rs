@@ -14,6 +14,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
+use crate::messages::{topic, Event, EventCode, Severity, Source};
+
 /// A payload that can travel over a topic: fixed-size, `#[repr(C)]`, copyable.
 pub trait Message: Debug + ZeroCopySend + Copy + 'static {}
 impl<T: Debug + ZeroCopySend + Copy + 'static> Message for T {}
@@ -301,4 +303,30 @@ pub fn live_nodes(instance: &str) -> Vec<String> {
         CallbackProgression::Continue
     });
     names
+}
+
+/// A daemon's publisher of events on [`topic::EVENTS`], numbering them and stamping both clocks.
+pub struct Events {
+    publisher: Pub<Event>,
+    source: Source,
+    seq: std::cell::Cell<u64>,
+}
+
+impl Events {
+    /// The events publisher of `source`.
+    pub fn open(ipc: &Ipc, source: Source) -> Result<Self, IpcError> {
+        Ok(Self { publisher: ipc.publisher(topic::EVENTS)?, source, seq: std::cell::Cell::new(0) })
+    }
+
+    /// Publishes an event; a failure to publish is logged, never fatal.
+    pub fn send(&self, severity: Severity, code: EventCode, text: &str) {
+        let mut e = Event::new(self.source, severity, code, text);
+        e.seq = self.seq.get();
+        self.seq.set(e.seq + 1);
+        e.stamp_ns = crate::timing::mono_ns();
+        e.stamp_wall_ns = crate::timing::wall_ns();
+        if let Err(err) = self.publisher.send(e) {
+            tracing::warn!("event not published: {err}");
+        }
+    }
 }
