@@ -88,6 +88,7 @@ fn kill9_recorder_then_recover_loses_at_most_about_a_second() {
     let log = read_log(&fixed).expect("recovered log is valid");
     let last = log.states.last().expect("states recovered").seq;
     assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64), "recovered states contiguous from 0");
+    eprintln!("kill -9: state {at_kill} published at the kill, {last} recovered ({} ticks lost)", at_kill - last);
     // Chunks close every second: at most ~1 s (100 ticks) plus scheduling slack is lost.
     assert!(at_kill - last <= 130, "lost {} ticks (state {last} recovered, {at_kill} published at the kill)", at_kill - last);
     assert!(log.config_toml.is_some());
@@ -159,4 +160,68 @@ fn bad_inputs_to_every_log_command_fail_cleanly() {
     let (status, _, stderr) = run_asv(&["log", "stats", "/nonexistent/run.mcap"]);
     assert_eq!(status.code(), Some(1));
     assert!(stderr.contains("/nonexistent/run.mcap"), "{stderr}");
+}
+
+/// Starts recorder, controller and plant for `duration` s with `extra` arguments; returns them.
+fn start_three(inst: &str, out: &str, duration: &str, extra: &[&str]) -> (Daemon, Daemon, Daemon) {
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        base.iter().chain(extra).copied().collect()
+    }
+    let recorder = Daemon::start("recorder", &with(&["--instance", inst, "--out", out], extra));
+    let controller = Daemon::start("controller", &with(&["--instance", inst], extra));
+    let plant = Daemon::start("plant", &with(&["--instance", inst, "--duration", duration], extra));
+    (recorder, controller, plant)
+}
+
+#[test]
+fn a_recorder_stopped_for_two_seconds_catches_up_without_loss() {
+    let dir = TempDir::new("log-sigstop");
+    let inst = instance("logstop");
+    let out = dir.path().to_str().expect("utf-8");
+    let probe = Probe::new(&inst);
+    let (recorder, controller, mut plant) = start_three(&inst, out, "5", &[]);
+    let before = probe.state_where(Duration::from_secs(20), |s| s.seq >= 100);
+    recorder.signal(libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(2));
+    recorder.signal(libc::SIGCONT);
+    let after = probe.state_where(Duration::from_secs(5), |_| true);
+    assert!(plant.wait(Duration::from_secs(30)).success());
+    assert!(controller.stop().success());
+    assert!(recorder.stop().success(), "recorder exits 0 on SIGTERM");
+
+    let log = read_log(&the_log_in(dir.path())).expect("log");
+    assert_eq!(log.states.len(), 500, "every state of the 5 s run, the stopped 2 s included");
+    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64));
+    let answered = log.commands.len();
+    assert_eq!(log.references.len(), answered);
+    // The plant kept its schedule meanwhile (its own counter; informational on a loaded machine).
+    let misses = |seq: u64| log.states[seq as usize].deadline_misses;
+    eprintln!("deadline misses while the recorder was stopped: {}", misses(after.seq) - misses(before.seq));
+}
+
+/// The recorder keeps up with a 10 kHz loop (≈ 40 000 messages/s with the poses), no loss.
+/// Heavy for a shared 2-core machine: `cargo test --release --test log_recorder -- --ignored`.
+#[test]
+#[ignore = "10 kHz real-time run, 5 s"]
+fn the_recorder_keeps_up_with_10_khz() {
+    let dir = TempDir::new("log-10k");
+    let cfg = dir.path().join("10k.toml");
+    std::fs::write(&cfg, "[rates]\nphysics_hz = 10000.0\ncontrol_hz = 10000.0\n[runtime]\nwatchdog_s = 0.01\nsilence_timeout_s = 0.01\n").expect("cfg");
+    let inst = instance("log10k");
+    let out = dir.path().to_str().expect("utf-8");
+    let cfg = cfg.to_str().expect("utf-8");
+    let (recorder, controller, mut plant) = start_three(&inst, out, "5", &["--config", cfg]);
+    assert!(plant.wait(Duration::from_secs(60)).success());
+    assert!(controller.stop().success());
+    assert!(recorder.stop().success());
+    let path = the_log_in(dir.path());
+    let log = read_log(&path).expect("log");
+    assert_eq!(log.states.len(), 50_000);
+    let (status, stats, _) = run_asv(&["log", "stats", path.to_str().expect("utf-8"), "--json"]);
+    assert!(status.success());
+    let stats: serde_json::Value = serde_json::from_str(&stats).expect("json");
+    for topic in ["/asv/state", "/asv/command", "/asv/reference"] {
+        assert_eq!(stats["topics"][topic]["gaps"], 0, "{topic}");
+    }
+    assert!(!log.events.iter().any(|e| e.code == EventCode::MessageLoss as u32));
 }

@@ -73,19 +73,30 @@ impl TopicSeq {
 /// Loss detection for a topic numbered by the sequence of another: a reference carries the
 /// `seq` of the state it was computed for, and one follows every command, so the references
 /// expected are the commands' `state_seq`s (the controller may skip states; that is no loss).
+///
+/// The recorder drains the two topics one after the other, so a reference may be taken before
+/// its command: references not yet expected are remembered for a while.
 #[derive(Debug, Clone, Default)]
 pub struct AnswerTracker {
+    /// State seqs of commands whose reference has not arrived, oldest first.
     pending: std::collections::VecDeque<u64>,
+    /// Recent references that arrived before their command.
+    early: std::collections::VecDeque<u64>,
     last: Option<u64>,
     pub counts: SeqCounts,
 }
 
-/// Commands remembered while their references are awaited.
+/// Commands remembered while their references are awaited, and early references kept.
 const PENDING_MAX: usize = 1 << 16;
+const EARLY_MAX: usize = 1 << 12;
 
 impl AnswerTracker {
     /// A command answering state `state_seq` was received: a reference for it is expected.
     pub fn expect(&mut self, state_seq: u64) {
+        if let Some(i) = self.early.iter().position(|&s| s == state_seq) {
+            self.early.remove(i);
+            return;
+        }
         if self.pending.back().is_some_and(|&b| state_seq < b) {
             // The plant restarted: what was awaited before will not come.
             self.pending.clear();
@@ -96,8 +107,8 @@ impl AnswerTracker {
         self.pending.push_back(state_seq);
     }
 
-    /// A message numbered `seq` was received; returns a gap if expected ones before it are
-    /// missing.
+    /// A message numbered `seq` was received; returns a gap if references expected before it
+    /// are missing (they would have arrived first: one publisher's messages stay in order).
     pub fn observe(&mut self, seq: u64) -> SeqEvent {
         self.counts.count += 1;
         let prev = self.last.replace(seq);
@@ -109,22 +120,30 @@ impl AnswerTracker {
             Some(p) if seq < p => {
                 self.counts.restarts += 1;
                 self.pending.retain(|&s| s >= seq);
-                // Fall through: those before `seq` in the new run are counted below.
+                self.early.clear();
             }
             _ => {}
         }
         let mut missing = 0;
         let mut first_missing = None;
+        let mut matched = false;
         while let Some(&f) = self.pending.front() {
             if f > seq {
                 break;
             }
             self.pending.pop_front();
             if f == seq {
+                matched = true;
                 break;
             }
             first_missing.get_or_insert(f);
             missing += 1;
+        }
+        if !matched {
+            if self.early.len() == EARLY_MAX {
+                self.early.pop_front();
+            }
+            self.early.push_back(seq);
         }
         match first_missing {
             Some(first_missing) => {
@@ -177,6 +196,19 @@ mod tests {
         t.expect(0);
         assert_eq!(t.observe(0), SeqEvent::Next);
         assert_eq!(t.counts, SeqCounts { count: 5, gaps: 1, missing: 1, duplicates: 0, restarts: 1 });
+    }
+
+    #[test]
+    fn a_reference_taken_before_its_command_is_no_loss() {
+        let mut t = AnswerTracker::default();
+        t.expect(0);
+        assert_eq!(t.observe(0), SeqEvent::First);
+        // Reference 1 is drained before command 1, then command 1 and 2 and reference 2 come.
+        assert_eq!(t.observe(1), SeqEvent::Next);
+        t.expect(1);
+        t.expect(2);
+        assert_eq!(t.observe(2), SeqEvent::Next);
+        assert_eq!(t.counts.missing, 0);
     }
 
     #[test]
