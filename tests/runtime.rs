@@ -86,3 +86,55 @@ fn plant_killed_controller_reports_it_and_recovers() {
     assert!(plant.stop().success());
     assert!(controller.stop().success());
 }
+
+fn json_f64s(v: &serde_json::Value) -> Vec<f64> {
+    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
+}
+
+#[test]
+fn asv_run_in_real_time_agrees_with_sim() {
+    let dir = TempDir::new("run-rt");
+    let inst = instance("runrt");
+    let out = dir.path().to_str().expect("utf-8");
+    let (status, stdout, stderr) = run_asv(&["run", "--duration", "6", "--instance", &inst, "--out", out, "--json"]);
+    assert!(status.success(), "asv run failed: {stderr}");
+    let s: serde_json::Value = serde_json::from_str(&stdout).expect("summary JSON");
+    assert_eq!(s["stats"]["topics"]["/asv/state"]["count"], 600, "{}", s["stats"]["topics"]);
+    let (run, sim) = (json_f64s(&s["stats"]["tracking"]["rms_error"]), json_f64s(&s["sim"]["rms_error"]));
+    // Real time adds state-to-command latency (a fraction of the 10 ms period, more on a loaded
+    // machine); over the first 6 s, where the errors are large, that moves RMS errors by a few
+    // percent at most (measured: docs/realtime.md).
+    for i in 0..3 {
+        assert!((run[i] - sim[i]).abs() <= 0.1 * sim[i], "axis {i}: run {} vs sim {}", run[i], sim[i]);
+    }
+    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+}
+
+#[test]
+fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
+    let dir = TempDir::new("run-respawn");
+    let inst = instance("respawn");
+    let probe = Probe::new(&inst);
+    let mut run = std::process::Command::new(common::asv())
+        .args(["run", "--duration", "8", "--instance", &inst, "--out", dir.path().to_str().expect("utf-8")])
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("asv run");
+    let s = Duration::from_secs(15);
+    probe.state_where(s, |st| st.seq >= 100 && st.cmd_seq != u64::MAX);
+    let pid = asv_shared::ipc::live_node_pid(&format!("{inst}-controller")).expect("controller pid");
+    // SAFETY: kill(2) on the controller that asv run started.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
+    // Restarted with back-off: commands flow again and the plant leaves the safe state.
+    probe.event_where(s, |e| e.code == EventCode::SafeStateLeft as u32);
+    let status = run.wait().expect("wait");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(run.stderr.as_mut().expect("stderr"), &mut stderr).expect("read");
+    assert_eq!(status.code(), Some(1), "a daemon died, so the run fails: {stderr}");
+    assert!(stderr.contains("died") && stderr.contains("restarted"), "{stderr}");
+    drop(probe);
+    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+}

@@ -185,7 +185,7 @@ pub fn cleanup_dead_nodes() {
 }
 
 /// The pid of a live node named `name`, if any.
-fn live_node_pid(name: &str) -> Option<i64> {
+pub fn live_node_pid(name: &str) -> Option<i64> {
     let mut pid = None;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::Alive(view) = &state {
