@@ -19,6 +19,6 @@ pub mod writer;
 
 pub use error::LogError;
 pub use reader::{read_log, read_log_bytes, Log};
-pub use recover::{recover, RecoverReport};
+pub use recover::{recover, recover_bytes, RecoverReport};
 pub use stats::LogStats;
 pub use writer::{LogWriter, RunInfo};

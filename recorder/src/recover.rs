@@ -8,7 +8,6 @@
 //! record, or where the record framing itself is broken.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{BufWriter, Read};
 use std::path::Path;
 
@@ -178,16 +177,21 @@ fn salvage_partial_chunk(rest: &[u8]) -> (Vec<Record<'static>>, bool) {
     (records, cut_message)
 }
 
-/// Rewrites `input` as a valid MCAP at `output` (which must not exist) with everything that can
-/// be recovered.
-pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
-    let bytes = std::fs::read(input).map_err(|e| LogError::io(input, "reading", e))?;
+fn check_start(bytes: &[u8], input: &Path) -> Result<(), LogError> {
     if bytes.is_empty() {
         return Err(LogError::Empty { path: input.to_owned() });
     }
     if bytes.len() < MAGIC.len() || bytes[..MAGIC.len()] != *MAGIC {
         return Err(LogError::NotMcap { path: input.to_owned() });
     }
+    Ok(())
+}
+
+/// Rewrites `input` as a valid MCAP at `output` (which must not exist) with everything that can
+/// be recovered. On failure no output is left behind.
+pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
+    let bytes = std::fs::read(input).map_err(|e| LogError::io(input, "reading", e))?;
+    check_start(&bytes, input)?;
     if output.exists() {
         return Err(LogError::Invalid(format!("{}: already exists; recover does not overwrite", output.display())));
     }
@@ -196,14 +200,31 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
         .create_new(true)
         .open(output)
         .map_err(|e| LogError::io(output, "creating", e))?;
-    let result = recover_into(&bytes, input, BufWriter::new(file), output);
+    let result = recover_into(&bytes, input, BufWriter::new(file), output).and_then(|(report, w)| {
+        let file = w.into_inner().map_err(|e| LogError::io(output, "flushing", e.into_error()))?;
+        file.sync_all().map_err(|e| LogError::io(output, "syncing", e))?;
+        Ok(report)
+    });
     if result.is_err() {
         let _ = std::fs::remove_file(output);
     }
     result
 }
 
-fn recover_into(bytes: &[u8], input: &Path, w: BufWriter<File>, output: &Path) -> Result<RecoverReport, LogError> {
+/// [`recover`] in memory: the repaired MCAP's bytes (`name` labels errors).
+pub fn recover_bytes(input: &[u8], name: &str) -> Result<(RecoverReport, Vec<u8>), LogError> {
+    let path = Path::new(name);
+    check_start(input, path)?;
+    let (report, cursor) = recover_into(input, path, std::io::Cursor::new(Vec::new()), path)?;
+    Ok((report, cursor.into_inner()))
+}
+
+fn recover_into<W: std::io::Write + std::io::Seek>(
+    bytes: &[u8],
+    input: &Path,
+    w: W,
+    output: &Path,
+) -> Result<(RecoverReport, W), LogError> {
     let out = write_options().disable_seeking(false).create(w).map_err(|e| LogError::write(output, e))?;
     let mut r = Recovery { out, report: RecoverReport::default(), channels: BTreeMap::new(), after_damaged_chunk: false };
     let mut at = MAGIC.len();
@@ -287,7 +308,5 @@ fn recover_into(bytes: &[u8], input: &Path, w: BufWriter<File>, output: &Path) -
     let report = r.report;
     let mut out = r.out;
     out.finish().map_err(|e| LogError::write(output, e))?;
-    let file = out.into_inner().into_inner().map_err(|e| LogError::io(output, "flushing", e.into_error()))?;
-    file.sync_all().map_err(|e| LogError::io(output, "syncing", e))?;
-    Ok(report)
+    Ok((report, out.into_inner()))
 }
