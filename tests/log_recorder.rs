@@ -97,6 +97,7 @@ fn kill9_recorder_then_recover_loses_at_most_about_a_second() {
 /// Writes the bad inputs: (name, path).
 fn bad_inputs(dir: &Path) -> Vec<(&'static str, PathBuf)> {
     let good = dir.join("good.mcap");
+    let _ = std::fs::remove_file(&good);
     let mut w = asv_recorder::LogWriter::create(&good, &asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1), 1.0).expect("create");
     for k in 0..500u64 {
         let s = asv_shared::messages::VesselState { seq: k, t: k as f64 * 0.01, ..Default::default() };
@@ -156,6 +157,12 @@ fn bad_inputs_to_every_log_command_fail_cleanly() {
                 read_log(&out).expect("the recovered file is valid");
             }
         }
+    }
+    for (name, path) in bad_inputs(dir.path()) {
+        let inst = instance("logbadreplay");
+        let (status, stdout, stderr) = run_asv(&["log", "replay", path.to_str().expect("utf-8"), "--instance", &inst]);
+        assert_eq!(status.code(), Some(1), "replay {name}: {stdout} {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
     }
     let (status, _, stderr) = run_asv(&["log", "stats", "/nonexistent/run.mcap"]);
     assert_eq!(status.code(), Some(1));
@@ -224,4 +231,36 @@ fn the_recorder_keeps_up_with_10_khz() {
         assert_eq!(stats["topics"][topic]["gaps"], 0, "{topic}");
     }
     assert!(!log.events.iter().any(|e| e.code == EventCode::MessageLoss as u32));
+}
+
+#[test]
+fn a_replayed_log_records_to_the_same_payloads() {
+    let dir = TempDir::new("log-replay");
+    let first = dir.path().join("first");
+    let second = dir.path().join("second");
+    std::fs::create_dir_all(&first).expect("dir");
+    std::fs::create_dir_all(&second).expect("dir");
+    let inst = instance("logrp1");
+    let (status, _, stderr) =
+        run_asv(&["run", "--lockstep", "--duration", "2", "--instance", &inst, "--out", first.to_str().expect("utf-8")]);
+    assert!(status.success(), "{stderr}");
+    let original = the_log_in(&first);
+
+    // Replay at 4x onto another instance while a recorder records it.
+    let inst2 = instance("logrp2");
+    let recorder = Daemon::start("recorder", &["--instance", &inst2, "--out", second.to_str().expect("utf-8")]);
+    let started = std::time::Instant::now();
+    let (status, _, stderr) = run_asv(&["log", "replay", original.to_str().expect("utf-8"), "--rate", "4", "--instance", &inst2]);
+    assert!(status.success(), "{stderr}");
+    let took = started.elapsed().as_secs_f64();
+    assert!(recorder.stop().success());
+
+    let a = read_log(&original).expect("original");
+    let b = read_log(&the_log_in(&second)).expect("replayed");
+    assert_eq!(a.states, b.states);
+    assert_eq!(a.commands, b.commands);
+    assert_eq!(a.references, b.references);
+    // A lockstep log's stamps span its (fast) wall-clock run; at rate 4 the replay is faster.
+    let span_s = (a.states[299.min(a.states.len() - 1)].publish_wall_ns - a.states[0].publish_wall_ns) as f64 * 1e-9;
+    assert!(took >= span_s / 4.0, "replay took {took:.3} s for a {span_s:.3} s log at rate 4");
 }

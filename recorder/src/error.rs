@@ -31,6 +31,9 @@ pub enum LogError {
     /// The MCAP library refused a write.
     #[error("{path}: writing MCAP: {source}")]
     Write { path: PathBuf, source: mcap::McapError },
+    /// IPC failed (replay).
+    #[error(transparent)]
+    Ipc(#[from] asv_shared::ipc::IpcError),
     /// A request that cannot be carried out (bad option value, nothing to do).
     #[error("{0}")]
     Invalid(String),
@@ -53,6 +56,7 @@ impl From<LogError> for DaemonError {
     fn from(e: LogError) -> Self {
         match e {
             LogError::Invalid(msg) => DaemonError::Usage(msg),
+            LogError::Ipc(e) => DaemonError::Ipc(e),
             e => DaemonError::Failed(e.to_string()),
         }
     }

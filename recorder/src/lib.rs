@@ -12,6 +12,7 @@ mod error;
 pub mod format;
 pub mod reader;
 pub mod recover;
+pub mod replay;
 pub mod seq;
 pub mod stats;
 pub mod tools;

@@ -6,6 +6,7 @@ use asv_shared::DaemonError;
 
 use crate::reader::read_log;
 use crate::recover::recover;
+use crate::replay::{replay, ReplayOptions};
 use crate::stats::LogStats;
 
 /// `asv log` subcommands.
@@ -27,6 +28,31 @@ pub enum LogCommand {
         /// Print the report as JSON
         #[arg(long)]
         json: bool,
+    },
+    /// Republish a log's topics onto iceoryx2 on their original schedule
+    Replay {
+        file: PathBuf,
+        /// Speed factor (2 = twice as fast as recorded)
+        #[arg(long, default_value_t = 1.0, value_name = "X")]
+        rate: f64,
+        /// Topics to publish (default: /asv/state /asv/command /asv/reference /asv/events /asv/loop_stats)
+        #[arg(long, num_args = 1.., value_delimiter = ',', value_name = "TOPIC")]
+        topics: Vec<String>,
+        /// Start again at the end, until stopped
+        #[arg(long = "loop")]
+        looped: bool,
+        /// IPC instance to publish on (default: the recorded one)
+        #[arg(long, value_name = "NAME")]
+        instance: Option<String>,
+        /// Lossless topics, for subscribers running in lockstep mode
+        #[arg(long)]
+        lockstep: bool,
+        /// Skip messages before this many seconds into the log
+        #[arg(long, value_name = "S")]
+        from: Option<f64>,
+        /// Stop after this many seconds into the log
+        #[arg(long, value_name = "S")]
+        to: Option<f64>,
     },
 }
 
@@ -73,6 +99,27 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                     );
                 }
             }
+            Ok(())
+        }
+        LogCommand::Replay { file, rate, topics, looped, instance, lockstep, from, to } => {
+            asv_shared::timing::install_stop_handler();
+            let opts = ReplayOptions {
+                rate: *rate,
+                topics: topics.clone(),
+                looped: *looped,
+                instance: instance.clone(),
+                lockstep: *lockstep,
+                from_s: *from,
+                to_s: *to,
+            };
+            let r = replay(file, &opts)?;
+            tracing::info!(
+                published = r.published,
+                passes = r.passes,
+                max_late_us = r.max_late_ns / 1000,
+                interrupted = r.interrupted,
+                "replay finished"
+            );
             Ok(())
         }
     }
