@@ -26,8 +26,8 @@ pub enum BenchCommand {
     /// The echo side of the IPC ping-pong (started by `asv bench loop`)
     #[command(hide = true)]
     Pong {
-        #[arg(long)]
-        instance: String,
+        #[command(flatten)]
+        config: ConfigArgs,
     },
 }
 
@@ -109,10 +109,10 @@ fn try_reap(child: &Child) -> Option<(Option<i32>, f64)> {
 /// instance `instance`, watching every state and command, and analyses the loop.
 pub fn loop_phase(exe: &Path, config: &ConfigArgs, instance: &str, duration_s: f64) -> Result<(LoopAnalysis, f64), DaemonError> {
     let cfg = config.load()?;
-    let args = config.to_args();
+    let args = ConfigArgs { instance: Some(instance.to_owned()), ..config.clone() }.to_args();
     let with = |role: &str, extra: &[String]| {
         let mut c = Command::new(exe);
-        c.arg(role).args(&args).args(["--instance", instance]).args(extra);
+        c.arg(role).args(&args).args(extra);
         c
     };
     let probe = Ipc::open(instance, "bench-probe", TopicSettings::for_mode(false), false)?;
@@ -144,7 +144,9 @@ pub fn loop_phase(exe: &Path, config: &ConfigArgs, instance: &str, duration_s: f
             terminate(&mut plant, "plant", Duration::from_secs(5));
             break Err(DaemonError::Failed("plant did not finish its run".into()));
         }
-        state_sub.wait(Duration::from_millis(20))?;
+        // Poll rather than wake on every state: a watcher woken by the plant's notification
+        // would compete with the controller for a CPU at the moment that matters.
+        std::thread::sleep(Duration::from_millis(10));
     };
     while let Some(c) = command_sub.try_recv()? {
         commands.push(c);
@@ -158,9 +160,15 @@ pub fn loop_phase(exe: &Path, config: &ConfigArgs, instance: &str, duration_s: f
     Ok((analyse(&states, &commands, period_ns), cpu_s))
 }
 
-/// The echo side of the ping-pong: answers every ping until stopped or idle for 10 s.
-pub fn pong(instance: &str) -> Result<(), DaemonError> {
+/// The echo side of the ping-pong, with the config's real-time settings: answers every ping
+/// until stopped or idle for 10 s.
+pub fn pong(config: &ConfigArgs) -> Result<(), DaemonError> {
+    let cfg = config.load()?;
     install_stop_handler();
+    for w in apply_realtime(&cfg.runtime) {
+        tracing::warn!("{w}");
+    }
+    let instance = &cfg.runtime.instance;
     let ipc = Ipc::open(instance, "pong", TopicSettings::for_mode(false), false)?;
     let ping = ipc.listener("/bench/ping")?;
     let pong = ipc.notifier("/bench/pong")?;
@@ -175,14 +183,14 @@ pub fn pong(instance: &str) -> Result<(), DaemonError> {
     Ok(())
 }
 
-/// Raw iceoryx2 event ping-pong with a `pong` process, one round every `period_ns`: one-way
-/// latency is half the round trip.
-pub fn ipc_phase(exe: &Path, instance: &str, period_ns: u64, rounds: u64) -> Result<Percentiles, DaemonError> {
+/// Raw iceoryx2 event ping-pong with a `pong` process (same config, so the same priority), one
+/// round every `period_ns`: one-way latency is half the round trip.
+pub fn ipc_phase(exe: &Path, config: &ConfigArgs, instance: &str, period_ns: u64, rounds: u64) -> Result<Percentiles, DaemonError> {
     let ipc = Ipc::open(instance, "ping", TopicSettings::for_mode(false), false)?;
     let ping = ipc.notifier("/bench/ping")?;
     let pong = ipc.listener("/bench/pong")?;
     let mut cmd = Command::new(exe);
-    cmd.args(["bench", "pong", "--instance", instance]);
+    cmd.args(["bench", "pong"]).args(ConfigArgs { instance: Some(instance.to_owned()), ..config.clone() }.to_args());
     let (mut child, _) = spawn_ready(cmd, "pong")?;
     let mut one_way = Vec::with_capacity(rounds as usize);
     let start = mono_ns() + period_ns;
@@ -310,7 +318,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     tracing::info!("full loop: controller and plant, {} s", args.phase);
     let (a, cpu_s) = loop_phase(&exe, &args.config, &instance, args.phase)?;
     tracing::info!("IPC floor: event ping-pong");
-    let ipc = ipc_phase(&exe, &instance, period_ns, ticks)?;
+    let ipc = ipc_phase(&exe, &args.config, &instance, period_ns, ticks)?;
     tracing::info!("OS floor: cyclictest (if installed)");
     let cyclic = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
     let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));

@@ -88,8 +88,9 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Bench(crate::bench::BenchCommand::Loop(a)) => crate::bench::run_loop(a).map(|()| ExitCode::SUCCESS),
-        Command::Bench(crate::bench::BenchCommand::Pong { instance }) => crate::bench::pong(instance).map(|()| ExitCode::SUCCESS),
-        Command::Log(c) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Bench(crate::bench::BenchCommand::Pong { config }) => crate::bench::pong(config).map(|()| ExitCode::SUCCESS),
+        Command::Log(LogCli::Tools(c)) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Log(LogCli::Plot { file, out }) => crate::plot::log_plot(file, out.as_deref()),
     };
     match result {
         Ok(code) => code,

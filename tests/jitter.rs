@@ -1,46 +1,24 @@
 //! Loop jitter and latency of the real three-daemon loop, measured from the messages at 100 Hz
 //! and 1 kHz. Thresholds are loose enough for a noisy 2-core VM yet fail for a broken timer:
 //! relative sleeps that drift, skipped ticks, a period off by a few percent, or a busy-waiting
-//! loop. Tight numbers live in `asv bench loop`.
+//! loop. Tight numbers live in `asv bench loop`, which measures with the same code.
 
 mod common;
 
-use std::time::{Duration, Instant};
+use std::path::Path;
 
-use asv::loop_analysis::analyse;
-use common::{instance, try_wait_with_cpu, Daemon, Probe};
+use asv::bench::loop_phase;
+use asv_shared::cli::ConfigArgs;
+use common::instance;
 
 fn run_at(rate_hz: u32, duration_s: f64) {
-    let inst = instance(&format!("jitter{rate_hz}"));
-    let probe = Probe::new(&inst);
-    let rate = rate_hz.to_string();
-    let dur = duration_s.to_string();
-    let controller = Daemon::start("controller", &["--instance", &inst, "--rate", &rate]);
-    let plant = Daemon::start("plant", &["--instance", &inst, "--rate", &rate, "--duration", &dur]);
-    let mut plant = plant;
-    let (mut states, mut commands) = (Vec::new(), Vec::new());
-    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
-    let (code, cpu_s) = loop {
-        // Collect while the plant runs: a publisher's queued samples go with it when it exits.
-        while let Some(s) = probe.states.try_recv().expect("recv") {
-            states.push(s);
-        }
-        commands.extend(probe.drain_commands());
-        if let Some(done) = try_wait_with_cpu(&mut plant) {
-            break done;
-        }
-        assert!(Instant::now() < deadline, "plant did not finish");
-        probe.states.wait(Duration::from_millis(20)).expect("wait");
-    };
-    assert_eq!(code, Some(0), "plant exit");
-    commands.extend(probe.drain_commands());
-    assert!(controller.stop().success());
+    let config = ConfigArgs { rate: Some(f64::from(rate_hz)), ..ConfigArgs::default() };
+    let (a, cpu_s) = loop_phase(Path::new(common::asv()), &config, &instance(&format!("jitter{rate_hz}")), duration_s)
+        .expect("loop ran");
+    eprintln!("{rate_hz} Hz: {a:#?}\nplant CPU {cpu_s:.3} s over {duration_s} s");
 
     let period_ns = 1_000_000_000 / u64::from(rate_hz);
     let expected = (duration_s * f64::from(rate_hz)).round() as usize;
-    let a = analyse(&states, &commands, period_ns);
-    eprintln!("{rate_hz} Hz: {a:#?}\nplant CPU {cpu_s:.3} s over {duration_s} s");
-
     // No skipped ticks, every deadline exactly one period after the last.
     assert_eq!(a.ticks, expected, "ticks");
     assert_eq!(a.missing_ticks, 0);

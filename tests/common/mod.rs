@@ -46,7 +46,6 @@ impl Drop for TempDir {
 pub struct Daemon {
     pub child: Child,
     pub ready: String,
-    reaped: bool,
 }
 
 impl Daemon {
@@ -78,7 +77,7 @@ impl Daemon {
             }
         });
         let ready = rx.recv_timeout(Duration::from_secs(30)).unwrap_or_else(|_| panic!("{role} did not become ready"));
-        Self { child, ready, reaped: false }
+        Self { child, ready }
     }
 
     pub fn pid(&self) -> i32 {
@@ -117,9 +116,6 @@ impl Daemon {
 
 impl Drop for Daemon {
     fn drop(&mut self) {
-        if self.reaped {
-            return;
-        }
         if let Ok(None) = self.child.try_wait() {
             let _ = self.child.kill();
             let _ = self.child.wait();
@@ -183,20 +179,4 @@ fn wait_for<T: Message>(
 pub fn run_asv(args: &[&str]) -> (ExitStatus, String, String) {
     let out = Command::new(asv()).args(args).stdin(Stdio::null()).output().expect("run asv");
     (out.status, String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
-}
-
-/// If the daemon has exited, reaps it and returns its exit code and the CPU time it used
-/// (user + system, seconds).
-pub fn try_wait_with_cpu(d: &mut Daemon) -> Option<(Option<i32>, f64)> {
-    let mut status = 0;
-    // SAFETY: rusage is plain data; wait4 on our own child, without blocking.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    let rc = unsafe { libc::wait4(d.pid(), &mut status, libc::WNOHANG, &mut ru) };
-    if rc != d.pid() {
-        return None;
-    }
-    let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
-    let code = if libc::WIFEXITED(status) { Some(libc::WEXITSTATUS(status)) } else { None };
-    d.reaped = true;
-    Some((code, secs(ru.ru_utime) + secs(ru.ru_stime)))
 }
