@@ -13,6 +13,7 @@ pub mod format;
 pub mod reader;
 pub mod recover;
 pub mod replay;
+pub mod resim;
 pub mod seq;
 pub mod stats;
 pub mod tools;

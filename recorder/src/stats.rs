@@ -92,7 +92,7 @@ pub struct LogStats {
 }
 
 /// Splits `seqs` where the sequence goes back (a restarted sender); returns index ranges.
-fn segments(len: usize, seq: impl Fn(usize) -> u64) -> Vec<std::ops::Range<usize>> {
+pub(crate) fn segments(len: usize, seq: impl Fn(usize) -> u64) -> Vec<std::ops::Range<usize>> {
     let mut out = Vec::new();
     let mut start = 0;
     for i in 1..len {

@@ -7,6 +7,7 @@ use asv_shared::DaemonError;
 use crate::reader::read_log;
 use crate::recover::recover;
 use crate::replay::{replay, ReplayOptions};
+use crate::resim::resim;
 use crate::stats::LogStats;
 
 /// `asv log` subcommands.
@@ -25,6 +26,20 @@ pub enum LogCommand {
         input: PathBuf,
         /// Where to write the repaired log (must not exist)
         output: PathBuf,
+        /// Print the report as JSON
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a control law offline over a log's states: reproduce the recorded commands, or see
+    /// what another law would have commanded
+    Resim {
+        file: PathBuf,
+        /// Control law (default: the recorded one)
+        #[arg(long, value_name = "NAME")]
+        controller: Option<asv_shared::LawKind>,
+        /// Configuration to use instead of the one stored in the log
+        #[arg(long, value_name = "FILE")]
+        config: Option<PathBuf>,
         /// Print the report as JSON
         #[arg(long)]
         json: bool,
@@ -100,6 +115,43 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 }
             }
             Ok(())
+        }
+        LogCommand::Resim { file, controller, config, json: as_json } => {
+            let log = read_log(file)?;
+            let mut cfg = match config {
+                Some(path) => asv_shared::Config::load(Some(path))?,
+                None => {
+                    let text = log.config_toml.as_deref().ok_or_else(|| {
+                        DaemonError::Usage(format!("{}: the log stores no configuration; pass --config FILE", file.display()))
+                    })?;
+                    asv_shared::Config::from_toml(text, &format!("the configuration stored in {}", file.display()))?
+                }
+            };
+            if let Some(law) = controller {
+                cfg.controller.law = *law;
+            }
+            let recorded = log.commands.first().and_then(|c| asv_shared::LawKind::from_id(c.controller_id));
+            let reproduce = config.is_none() && recorded == Some(cfg.controller.law);
+            let r = resim(&log, &cfg, reproduce)?;
+            if *as_json {
+                println!("{}", json(&r)?);
+            } else {
+                print!("{}", r.to_text());
+            }
+            match (&r.first_difference, reproduce) {
+                (Some(d), true) => Err(DaemonError::Failed(format!(
+                    "{}: {} of {} commands not reproduced; first: command {} (state {}), {} recorded {:e}, re-simulated {:e}",
+                    file.display(),
+                    r.differing,
+                    r.steps,
+                    d.command_seq,
+                    d.state_seq,
+                    d.field,
+                    d.recorded,
+                    d.resim
+                ))),
+                _ => Ok(()),
+            }
         }
         LogCommand::Replay { file, rate, topics, looped, instance, lockstep, from, to } => {
             asv_shared::timing::install_stop_handler();
