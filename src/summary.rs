@@ -1,13 +1,30 @@
-//! The summary `asv run` prints at the end, from the run's own log: SPEC §5 metrics next to
-//! `asv sim` on the same config, deadline misses, and state-to-command latency.
+//! The summary `asv run` prints at the end, from the run's own log: SPEC §5 metrics beside
+//! `asv sim` on the same config, timing and deadline misses, each daemon's live loop statistics,
+//! and the warnings and errors the daemons reported.
 
 use std::path::Path;
 
-use asv_recorder::{read_log, LogStats};
+use asv_recorder::{read_log, Log, LogStats};
 use asv_shared::config::Config;
+use asv_shared::messages::{Severity, Source};
 use asv_shared::metrics::Metrics;
 use asv_shared::DaemonError;
 use serde::Serialize;
+
+/// One daemon's `/asv/loop_stats` reports over the run.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct DaemonLoop {
+    pub reports: u64,
+    pub iterations: u64,
+    /// Worst period and execution time of any window (µs).
+    pub period_max_us: f64,
+    pub exec_max_us: f64,
+    /// Worst per-window p99 of the execution time (µs).
+    pub exec_p99_max_us: f64,
+    /// Totals at the last report.
+    pub deadline_misses: u64,
+    pub overruns: u64,
+}
 
 /// What `asv run --json` prints.
 #[derive(Debug, Serialize)]
@@ -16,12 +33,49 @@ pub struct RunSummary {
     pub stats: LogStats,
     /// `asv sim` on the same config, for comparison.
     pub sim: Metrics,
+    /// Live loop statistics per daemon ("plant", "controller").
+    pub loops: Vec<(String, DaemonLoop)>,
+    /// Warnings and errors the daemons published, as "source: text".
+    pub warnings: Vec<String>,
+}
+
+fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
+    let us = |ns: u64| ns as f64 / 1e3;
+    [Source::Plant, Source::Controller]
+        .into_iter()
+        .filter_map(|src| {
+            let reports: Vec<_> = log.loop_stats.iter().filter(|s| s.source == src as u32).collect();
+            let last = reports.last()?;
+            let l = DaemonLoop {
+                reports: reports.len() as u64,
+                iterations: reports.iter().map(|s| u64::from(s.iterations)).sum(),
+                period_max_us: us(reports.iter().map(|s| s.period_max_ns).max().unwrap_or(0)),
+                exec_max_us: us(reports.iter().map(|s| s.exec_max_ns).max().unwrap_or(0)),
+                exec_p99_max_us: us(reports.iter().map(|s| s.exec_p99_ns).max().unwrap_or(0)),
+                deadline_misses: last.deadline_misses,
+                overruns: last.overruns,
+            };
+            Some((src.name().to_owned(), l))
+        })
+        .collect()
 }
 
 /// Reads the log at `path` and summarises it.
 pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
     let log = read_log(path).map_err(|e| DaemonError::Failed(format!("reading the run's log {}: {e}", path.display())))?;
-    Ok(RunSummary { log: path.display().to_string(), stats: LogStats::compute(&log), sim: crate::sim::simulate(cfg).metrics })
+    let warnings = log
+        .events
+        .iter()
+        .filter(|e| e.severity >= Severity::Warning as u32)
+        .map(|e| format!("{}: {}", Source::from_u32(e.source).map_or("?", Source::name), e.text()))
+        .collect();
+    Ok(RunSummary {
+        log: path.display().to_string(),
+        stats: LogStats::compute(&log),
+        sim: crate::sim::simulate(cfg).metrics,
+        loops: loops(&log),
+        warnings,
+    })
 }
 
 /// Prints the summary of the log at `path`, as text or JSON on stdout.
@@ -33,6 +87,19 @@ pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
     }
     println!("log: {}", s.log);
     print!("{}", s.stats.to_text());
+    println!("\nlive loop statistics        reports  iterations  period max µs  exec max µs  exec p99 max µs  misses  overruns");
+    for (name, l) in &s.loops {
+        println!(
+            "{name:<27} {:>8} {:>11} {:>14.1} {:>12.1} {:>16.1} {:>7} {:>9}",
+            l.reports, l.iterations, l.period_max_us, l.exec_max_us, l.exec_p99_max_us, l.deadline_misses, l.overruns
+        );
+    }
+    if !s.warnings.is_empty() {
+        println!("\nwarnings and errors reported by the daemons:");
+        for w in &s.warnings {
+            println!("  {w}");
+        }
+    }
     if let Some(m) = &s.stats.tracking {
         println!();
         print!("{}", crate::report::metrics_table(&format!("{} (this run vs asv sim)", cfg.name), &[("this run", *m), ("asv sim", s.sim)]));
