@@ -62,6 +62,33 @@ fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     assert_eq!(stats["tracking"], sim["controllers"]["mp-stsmc"], "log metrics differ from asv sim");
     let (status, text, _) = run_asv(&["log", "stats", file]);
     assert!(status.success() && text.contains("/asv/state") && text.contains("p99"));
+
+    // `asv log resim`: the recorded law and config reproduce every command bit for bit ...
+    let (status, text, stderr) = run_asv(&["log", "resim", file]);
+    assert!(status.success(), "{text} {stderr}");
+    assert!(text.contains("bit for bit"), "{text}");
+    // ... another law reports what it would have commanded ...
+    let (status, report, stderr) = run_asv(&["log", "resim", file, "--controller", "stsmc", "--json"]);
+    assert!(status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_str(&report).expect("resim JSON");
+    assert_eq!(report["controller"], "stsmc");
+    assert_eq!(report["recorded_controller"], "mp-stsmc");
+    assert!(report["max_abs_tau_difference"][0].as_f64().unwrap_or(0.0) > 0.0);
+    assert!(report["metrics_difference"]["effort"].is_array());
+    // ... and a log whose command 123 was altered fails, naming it.
+    let mut tampered = log.clone();
+    tampered.commands[123].tau[1] += 1e-9;
+    let altered = dir.path().join("altered.mcap");
+    let mut w = asv_recorder::LogWriter::create(&altered, &asv_recorder::RunInfo { config_toml: log.config_toml.clone().unwrap_or_default(), ..Default::default() }, 1.0).expect("create");
+    for ((s, c), r) in tampered.states.iter().zip(&tampered.commands).zip(&tampered.references) {
+        w.write_state(s, s.publish_wall_ns, s.publish_ns).expect("state");
+        w.write_command(c, c.publish_wall_ns, c.publish_ns).expect("command");
+        w.write_reference(r, r.publish_wall_ns, r.publish_ns).expect("reference");
+    }
+    w.finish().expect("finish");
+    let (status, _, stderr) = run_asv(&["log", "resim", altered.to_str().expect("utf-8")]);
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("command 123") && stderr.contains("tau[1]"), "{stderr}");
 }
 
 #[test]
@@ -163,6 +190,9 @@ fn bad_inputs_to_every_log_command_fail_cleanly() {
         let (status, stdout, stderr) = run_asv(&["log", "replay", path.to_str().expect("utf-8"), "--instance", &inst]);
         assert_eq!(status.code(), Some(1), "replay {name}: {stdout} {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
+        let (status, stdout, stderr) = run_asv(&["log", "resim", path.to_str().expect("utf-8")]);
+        assert_eq!(status.code(), Some(1), "resim {name}: {stdout} {stderr}");
+        assert!(!stderr.contains("panicked") && stderr.contains(path.to_str().expect("utf-8")), "{stderr}");
     }
     let (status, _, stderr) = run_asv(&["log", "stats", "/nonexistent/run.mcap"]);
     assert_eq!(status.code(), Some(1));
