@@ -99,6 +99,15 @@ impl Launcher {
 pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), DaemonError> {
     use std::os::unix::process::CommandExt;
     cmd.process_group(0).env(READY_ENV, "1").stdin(Stdio::null()).stdout(Stdio::piped());
+    // If the supervisor itself dies (kill -9), its children get SIGTERM and stop cleanly
+    // instead of running on unsupervised.
+    // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
     let mut child = cmd.spawn().map_err(|e| DaemonError::io(format!("starting {name}"), e))?;
     let stdout = child.stdout.take().ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
     let (tx, rx) = mpsc::channel();
@@ -170,12 +179,13 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     let launcher = Launcher { exe, common, out: args.out.clone(), log_json };
     let started = Instant::now();
     let mut daemons: Vec<Daemon> = Vec::new();
-    let mut log_path = String::new();
+    // Every log of the run: a restarted recorder starts a new file.
+    let mut logs: Vec<String> = Vec::new();
     for role in [Role::Recorder, Role::Controller, Role::Plant] {
         match launcher.spawn(role) {
             Ok((child, detail)) => {
                 if role == Role::Recorder {
-                    log_path = detail;
+                    logs.push(detail);
                 }
                 daemons.push(Daemon { role, child, restarts: 0, failed: false });
             }
@@ -187,12 +197,12 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
             }
         }
     }
-    info!(instance = %cfg.runtime.instance, log = %log_path, lockstep, "running {} s scenario '{}'", cfg.duration_s, cfg.name);
+    info!(instance = %cfg.runtime.instance, log = %logs.join(", "), lockstep, "running {} s scenario '{}'", cfg.duration_s, cfg.name);
 
     let progress = std::io::stderr().is_terminal();
     let mut last_progress = Instant::now();
     let mut finished = false;
-    let mut respawn_at: Vec<(Role, Instant, Duration)> = Vec::new();
+    let mut respawn_at: Vec<(Role, Instant)> = Vec::new();
     let mut failure = false;
     while !finished && !stop_requested() {
         for d in daemons.iter_mut() {
@@ -201,7 +211,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
                 finished = true;
                 continue;
             }
-            if respawn_at.iter().any(|(r, _, _)| *r == d.role) {
+            if respawn_at.iter().any(|(r, _)| *r == d.role) {
                 continue;
             }
             error!(daemon = d.role.name(), "died ({})", describe(status));
@@ -211,18 +221,21 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
             } else {
                 let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
                 warn!(daemon = d.role.name(), "restarting in {:?}", backoff);
-                respawn_at.push((d.role, Instant::now() + backoff, backoff));
+                respawn_at.push((d.role, Instant::now() + backoff));
             }
         }
         if failure {
             break;
         }
         let now = Instant::now();
-        let due: Vec<Role> = respawn_at.iter().filter(|(_, t, _)| *t <= now).map(|(r, _, _)| *r).collect();
-        respawn_at.retain(|(_, t, _)| *t > now);
+        let due: Vec<Role> = respawn_at.iter().filter(|(_, t)| *t <= now).map(|(r, _)| *r).collect();
+        respawn_at.retain(|(_, t)| *t > now);
         for role in due {
             match launcher.spawn(role) {
-                Ok((child, _)) => {
+                Ok((child, detail)) => {
+                    if role == Role::Recorder {
+                        logs.push(detail);
+                    }
                     if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
                         d.child = child;
                         d.restarts += 1;
@@ -231,7 +244,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
                 }
                 Err(e) => {
                     error!(daemon = role.name(), "restart failed: {e}");
-                    respawn_at.push((role, Instant::now() + Duration::from_secs(5), Duration::from_secs(5)));
+                    respawn_at.push((role, Instant::now() + Duration::from_secs(5)));
                 }
             }
         }
@@ -263,6 +276,8 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     }
     let any_failed = daemons.iter().any(|d| d.failed);
     info!(wall_s = started.elapsed().as_secs_f64(), "all daemons stopped");
-    crate::summary::print(&log_path, &cfg, args.json)?;
+    for log in &logs {
+        crate::summary::print(log, &cfg, args.json)?;
+    }
     Ok(if any_failed || failure { ExitCode::from(1) } else { ExitCode::SUCCESS })
 }
