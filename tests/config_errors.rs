@@ -70,16 +70,17 @@ fn every_invalid_value_names_its_key() {
 fn defaults_and_shipped_configs_are_valid() {
     assert_eq!(Config::from_toml("", "empty").expect("empty is the paper scenario"), Config::paper());
     assert_eq!(Config::load(None).expect("embedded"), Config::paper());
-    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/configs");
     let mut n = 0;
-    for entry in std::fs::read_dir(dir).expect("configs dir") {
-        let path = entry.expect("entry").path();
-        if path.extension().is_some_and(|e| e == "toml") {
-            Config::load(Some(&path)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-            n += 1;
+    for dir in ["configs", "configs/realtime"] {
+        for entry in std::fs::read_dir(format!("{}/{dir}", env!("CARGO_MANIFEST_DIR"))).expect("configs dir") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(Some(&path)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
         }
     }
-    assert!(n >= 5, "expected the shipped scenarios, found {n}");
+    assert!(n >= 9, "expected the shipped scenarios and real-time examples, found {n}");
 }
 
 #[test]
