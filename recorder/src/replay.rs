@@ -59,9 +59,17 @@ pub struct ReplayReport {
     pub interrupted: bool,
 }
 
-/// The messages of `path` to replay, in schedule order, with their offsets (ns, at rate 1)
-/// from the first.
-pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<(Vec<(u64, Timed)>, Option<String>), LogError> {
+/// What to publish when.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Schedule {
+    /// The messages in schedule order, each with its offset from the first (ns, at rate 1).
+    pub messages: Vec<(u64, Timed)>,
+    /// The IPC instance the log was recorded on, if stored.
+    pub recorded_instance: Option<String>,
+}
+
+/// The messages of `path` to replay.
+pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError> {
     if !(opts.rate.is_finite() && opts.rate > 0.0) {
         return Err(LogError::Invalid(format!("--rate {}: must be a positive number", opts.rate)));
     }
@@ -104,8 +112,10 @@ pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<(Vec<(u64, Timed)>,
     // Stable: equal stamps keep file order.
     msgs.sort_by_key(|m| m.publish_time_ns);
     let first = msgs[0].publish_time_ns;
-    let instance = summary.info.map(|i| i.instance).filter(|i| !i.is_empty());
-    Ok((msgs.into_iter().map(|m| (m.publish_time_ns - first, m)).collect(), instance))
+    Ok(Schedule {
+        messages: msgs.into_iter().map(|m| (m.publish_time_ns - first, m)).collect(),
+        recorded_instance: summary.info.map(|i| i.instance).filter(|i| !i.is_empty()),
+    })
 }
 
 struct Publishers {
@@ -130,7 +140,7 @@ fn send<T: Message>(p: &Option<Pub<T>>, v: T) -> Result<(), LogError> {
 /// Replays `path` until its end (or forever with `looped`), or until SIGINT/SIGTERM (install
 /// the stop handler first).
 pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogError> {
-    let (msgs, recorded_instance) = schedule(path, opts)?;
+    let Schedule { messages: msgs, recorded_instance } = schedule(path, opts)?;
     let instance = opts.instance.clone().or(recorded_instance).unwrap_or_else(|| "asv".to_owned());
     let ipc = Ipc::open(&instance, "replay", TopicSettings::for_mode(opts.lockstep), true)?;
     let pubs = Publishers {

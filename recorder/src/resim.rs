@@ -183,10 +183,10 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
                     report.first_difference = Some(Difference { command_seq: rec.seq, state_seq: rec.state_seq, field, recorded: a, resim: b });
                 }
             }
-            for i in 0..3 {
-                let d = sim.tau[i] - rec.tau[i];
-                report.max_abs_tau_difference[i] = report.max_abs_tau_difference[i].max(d.abs());
-                sum_sq[i] += d * d;
+            for ((max, sq), (a, b)) in report.max_abs_tau_difference.iter_mut().zip(&mut sum_sq).zip(sim.tau.iter().zip(&rec.tau)) {
+                let d = a - b;
+                *max = max.max(d.abs());
+                *sq += d * d;
             }
             if !diverged {
                 rec_samples.push(TrackingSample { t_s: s.t, eta: s.eta, eta_d, tau: rec.tau });

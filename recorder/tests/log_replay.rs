@@ -51,12 +51,15 @@ fn schedule_orders_by_publish_time_and_checks_options() {
     let dir = Scratch::new("schedule");
     let path = dir.path("run.mcap");
     write_run(&path, 100, 50, &[]);
-    let (msgs, instance) = schedule(&path, &ReplayOptions::default()).expect("schedule");
+    let sched = schedule(&path, &ReplayOptions::default()).expect("schedule");
+    let (msgs, instance) = (sched.messages, sched.recorded_instance);
     assert_eq!(instance.as_deref(), Some("asv"));
     assert_eq!(msgs.len(), 300 + 1 + 2);
     assert!(msgs.windows(2).all(|w| w[0].0 <= w[1].0));
     assert_eq!(msgs[0].0, 0);
-    let (window, _) = schedule(&path, &ReplayOptions { from_s: Some(0.5), to_s: Some(0.7), topics: vec![topic::STATE.into()], ..Default::default() }).expect("window");
+    let window = schedule(&path, &ReplayOptions { from_s: Some(0.5), to_s: Some(0.7), topics: vec![topic::STATE.into()], ..Default::default() })
+        .expect("window")
+        .messages;
     assert!((19..=21).contains(&window.len()), "{}", window.len());
     for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         assert!(matches!(schedule(&path, &ReplayOptions { rate: bad, ..Default::default() }), Err(LogError::Invalid(_))));
