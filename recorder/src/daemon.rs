@@ -2,8 +2,9 @@
 //! from sequence gaps, and finishes the file on SIGINT/SIGTERM.
 //!
 //! The loop drains every subscriber (the publishers never wait for it in real time; in
-//! lockstep they wait only while its 8192-sample buffer is full), writes what it got, closes a
-//! chunk at least every `recorder.chunk_interval_s`, then waits briefly for the next state.
+//! lockstep they wait only while its buffer is full), writes what it got, closes a
+//! chunk at least every `recorder.chunk_interval_s`, then waits briefly for the next tick's
+//! reference (the end of a tick, off the state-to-command path).
 
 use std::fmt::Debug;
 use std::path::{Path, PathBuf};
@@ -264,10 +265,12 @@ fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
         let n = rec.drain(subs)?;
         rec.housekeeping()?;
         if n == 0 {
-            subs.state.wait(IDLE_WAIT)?;
+            // Wake on the reference, the last message of a tick: waking on the state would put
+            // the recorder on a CPU exactly when the controller needs one.
+            subs.reference.wait(IDLE_WAIT)?;
             // Wake-ups of the other topics are not waited for; consume them so they do not pile up.
+            subs.state.drain_wakeups()?;
             subs.command.drain_wakeups()?;
-            subs.reference.drain_wakeups()?;
             subs.events.drain_wakeups()?;
             subs.loop_stats.drain_wakeups()?;
         }
