@@ -44,7 +44,22 @@ enum Command {
     Bench(crate::bench::BenchCommand),
     /// Work with MCAP logs
     #[command(subcommand)]
-    Log(asv_recorder::tools::LogCommand),
+    Log(LogCli),
+}
+
+/// `asv log`: the recorder's log tools, and the figures.
+#[derive(Subcommand)]
+enum LogCli {
+    #[command(flatten)]
+    Tools(asv_recorder::tools::LogCommand),
+    /// The paper's figures (path, tracking errors, control inputs, zoomed inputs) as PNG and SVG
+    Plot {
+        /// The MCAP log
+        file: std::path::PathBuf,
+        /// Directory for the figures (default: `<log stem>-plots/` beside the log)
+        #[arg(short = 'o', long = "out", value_name = "DIR")]
+        out: Option<std::path::PathBuf>,
+    },
 }
 
 #[derive(clap::Args)]
@@ -57,6 +72,9 @@ struct SimArgs {
     /// Print one JSON object instead of a table
     #[arg(long)]
     json: bool,
+    /// Also write the paper's figures (every law overlaid with --compare) as PNG and SVG into DIR
+    #[arg(long, value_name = "DIR")]
+    plot: Option<std::path::PathBuf>,
 }
 
 /// Runs the daemon `subcommand` with the process's own arguments (for the `asv-*` binaries).
@@ -113,6 +131,9 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
         println!("{}", serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?);
     } else {
         print!("{}", crate::report::metrics_table(&cfg.name, &runs.iter().map(|r| (r.law.name(), r.metrics)).collect::<Vec<_>>()));
+    }
+    if let Some(dir) = &a.plot {
+        crate::plot::sim_plot(&cfg.name, &runs, dir, a.json)?;
     }
     Ok(ExitCode::SUCCESS)
 }

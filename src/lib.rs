@@ -4,6 +4,7 @@ pub mod bench;
 pub mod cli;
 pub mod launcher;
 pub mod loop_analysis;
+pub mod plot;
 pub mod report;
 pub mod sim;
 pub mod summary;
