@@ -9,7 +9,7 @@ cargo build --release --quiet --bin asv
 asv=target/release/asv
 command -v cyclictest >/dev/null || echo "note: cyclictest not installed (apt-get install rt-tests); the OS floor is skipped" >&2
 for rate in 100 1000; do
-  for cfg in "" configs/realtime/fifo.toml configs/realtime/fifo-spin.toml configs/realtime/fifo-pinned.toml; do
+  for cfg in "" configs/realtime/low-latency.toml configs/realtime/fifo.toml configs/realtime/fifo-spin.toml configs/realtime/fifo-pinned.toml; do
     args=(bench loop --rate "$rate" --phase "$phase" --json)
     [ -n "$cfg" ] && args+=(--config "$cfg")
     "$asv" "${args[@]}" 2>/dev/null | python3 -c "import json,sys; d=json.load(sys.stdin); d['config']='${cfg:-default}'; print(json.dumps(d))"

@@ -50,7 +50,10 @@ pub struct LoopBenchArgs {
 /// Wake latency of a timer loop and the CPU it used.
 #[derive(Debug, Clone, Serialize)]
 pub struct TimerResult {
+    /// Every tick, the missed ones after a stall included (as the plant runs them).
     pub wake_jitter_us: Percentiles,
+    /// The ticks that slept (deadline still ahead when the previous one ended), as cyclictest counts.
+    pub wake_jitter_slept_us: Percentiles,
     /// CPU time of the loop thread as a fraction of wall time.
     pub cpu_fraction: f64,
 }
@@ -59,6 +62,7 @@ pub struct TimerResult {
 #[derive(Debug, Clone, Serialize)]
 pub struct LoopResult {
     pub wake_jitter_us: Percentiles,
+    pub wake_jitter_slept_us: Percentiles,
     pub state_to_command_us: Percentiles,
     pub deadline_misses: u64,
     pub ticks: usize,
@@ -77,18 +81,29 @@ fn thread_cpu_ns() -> u64 {
 /// the last `spin_ns` before each.
 pub fn timer_phase(period_ns: u64, ticks: u64, spin_ns: u64) -> TimerResult {
     let mut lat = Vec::with_capacity(ticks as usize);
+    let mut slept = Vec::with_capacity(ticks as usize);
     let (cpu0, wall0) = (thread_cpu_ns(), mono_ns());
     let start = wall0 + period_ns;
+    let mut end = wall0;
     for k in 0..ticks {
         let target = start + k * period_ns;
         wait_until_ns(target, spin_ns);
-        lat.push(mono_ns().saturating_sub(target) as f64 / 1e3);
+        let late = mono_ns().saturating_sub(target) as f64 / 1e3;
+        lat.push(late);
+        if target > end {
+            slept.push(late);
+        }
+        end = mono_ns();
         if stop_requested() {
             break;
         }
     }
     let (cpu, wall) = (thread_cpu_ns() - cpu0, mono_ns() - wall0);
-    TimerResult { wake_jitter_us: Percentiles::of(&mut lat), cpu_fraction: cpu as f64 / wall as f64 }
+    TimerResult {
+        wake_jitter_us: Percentiles::of(&mut lat),
+        wake_jitter_slept_us: Percentiles::of(&mut slept),
+        cpu_fraction: cpu as f64 / wall as f64,
+    }
 }
 
 /// Waits for `child` without blocking; on exit returns (exit code, CPU seconds).
@@ -275,6 +290,7 @@ struct Cyclictest {
     latency_us: Percentiles,
 }
 
+/// Wake-jitter ratios use the slept ticks on our side, which is how cyclictest counts.
 #[derive(Debug, Serialize)]
 struct Ratios {
     /// Plant wake jitter p99 in the full loop over cyclictest p99 (goal ≤ 1.2).
@@ -324,6 +340,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
     let loop_ = LoopResult {
         wake_jitter_us: a.wake_jitter_us,
+        wake_jitter_slept_us: a.wake_jitter_slept_us,
         state_to_command_us: a.state_to_command_us,
         deadline_misses: a.deadline_misses,
         ticks: a.ticks,
@@ -334,11 +351,11 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         phase_s: args.phase,
         sched_fifo_priority: cfg.runtime.sched_fifo_priority,
         ratios: Ratios {
-            loop_wake_p99_over_cyclictest_p99: over_cyclic(&loop_.wake_jitter_us),
-            timer_p99_over_cyclictest_p99: over_cyclic(&timer.wake_jitter_us),
-            spin_p99_over_cyclictest_p99: over_cyclic(&timer_spin.wake_jitter_us),
+            loop_wake_p99_over_cyclictest_p99: over_cyclic(&loop_.wake_jitter_slept_us),
+            timer_p99_over_cyclictest_p99: over_cyclic(&timer.wake_jitter_slept_us),
+            spin_p99_over_cyclictest_p99: over_cyclic(&timer_spin.wake_jitter_slept_us),
             state_to_command_p50_over_ipc_one_way_p50: ratio(loop_.state_to_command_us.p50, ipc.p50),
-            spin_p99_over_timer_p99: ratio(timer_spin.wake_jitter_us.p99, timer.wake_jitter_us.p99),
+            spin_p99_over_timer_p99: ratio(timer_spin.wake_jitter_slept_us.p99, timer.wake_jitter_slept_us.p99),
         },
         timer,
         timer_spin,
@@ -361,9 +378,10 @@ fn print_report(r: &Report) {
     };
     println!("loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {}\n", r.rate_hz, r.phase_s, r.sched_fifo_priority);
     println!("| µs | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|");
-    row("timer wake jitter (sleep)", &r.timer.wake_jitter_us);
-    row(&format!("timer wake jitter (spin {} µs)", r.spin_margin_us), &r.timer_spin.wake_jitter_us);
-    row("loop: plant wake jitter", &r.loop_.wake_jitter_us);
+    row("timer wake jitter (sleep)", &r.timer.wake_jitter_slept_us);
+    row(&format!("timer wake jitter (spin {} µs)", r.spin_margin_us), &r.timer_spin.wake_jitter_slept_us);
+    row("loop: plant wake jitter", &r.loop_.wake_jitter_slept_us);
+    row("loop: plant wake, caught-up ticks too", &r.loop_.wake_jitter_us);
     row("loop: state to command", &r.loop_.state_to_command_us);
     row("IPC floor: event one-way", &r.ipc_floor.one_way_us);
     match &r.cyclictest {

@@ -34,8 +34,12 @@ pub struct LoopAnalysis {
     pub missing_ticks: u64,
     /// Consecutive states whose deadlines are not exactly one period apart.
     pub irregular_deadlines: usize,
-    /// Wake time after the deadline (µs).
+    /// Wake time after the deadline (µs), every tick: after a stall the plant runs the missed
+    /// ticks back to back, and each counts with its full lateness.
     pub wake_jitter_us: Percentiles,
+    /// The same over the ticks the plant actually slept for (deadline after the previous
+    /// publication) — how cyclictest counts, which skips the periods a stall swallowed.
+    pub wake_jitter_slept_us: Percentiles,
     /// Time between consecutive wakes (µs).
     pub period_us: Percentiles,
     /// Least-squares slope of wake time against tick number (µs): the mean period, which a
@@ -61,6 +65,12 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
         .filter(|w| w[1].tick_target_ns.wrapping_sub(w[0].tick_target_ns) != (w[1].seq - w[0].seq) * period_ns)
         .count();
     a.wake_jitter_us = Percentiles::of(&mut states.iter().map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns))).collect::<Vec<_>>());
+    a.wake_jitter_slept_us = Percentiles::of(
+        &mut std::iter::once(&states[0])
+            .chain(states.windows(2).filter(|w| w[1].tick_target_ns > w[0].publish_ns).map(|w| &w[1]))
+            .map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns)))
+            .collect::<Vec<_>>(),
+    );
     a.period_us = Percentiles::of(
         &mut states.windows(2).filter(|w| w[1].seq == w[0].seq + 1).map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns)).collect::<Vec<_>>(),
     );
@@ -116,5 +126,24 @@ mod tests {
         assert_eq!(a.irregular_deadlines, 99);
         assert_eq!(a.unanswered, 100);
         assert!((a.wake_jitter_us.p50 - 60.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn ticks_caught_up_after_a_stall_are_told_apart() {
+        // 10 ticks of 1 ms; a 5 ms stall before tick 3 makes ticks 3-7 run back to back.
+        let period = 1_000_000u64;
+        let mut states = Vec::new();
+        let mut now = 0u64;
+        for seq in 0..10u64 {
+            let target = seq * period;
+            let wake = if seq == 3 { target + 5 * period } else { now.max(target) + 10_000 };
+            now = wake + 1_000;
+            states.push(VesselState { seq, tick_target_ns: target, tick_wake_ns: wake, publish_ns: now, ..Default::default() });
+        }
+        let a = analyse(&states, &[], period);
+        assert_eq!(a.wake_jitter_us.max, 5_000.0);
+        // Ticks 4..=7 had deadlines already past: not counted in the slept figure.
+        assert_eq!(a.wake_jitter_slept_us.max, 5_000.0);
+        assert!(a.wake_jitter_us.p50 > a.wake_jitter_slept_us.p50);
     }
 }

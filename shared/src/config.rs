@@ -222,6 +222,9 @@ pub struct RuntimeConfig {
     pub sched_fifo_priority: i32,
     /// CPUs the daemons are pinned to (empty = no pinning).
     pub cpu_affinity: Vec<usize>,
+    /// Hold this PM QoS limit on CPU wake-up latency (µs) through /dev/cpu_dma_latency while
+    /// running, keeping idle CPUs out of deep sleep states (0 = shallowest; absent = leave alone).
+    pub cpu_dma_latency_us: Option<u32>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -325,6 +328,7 @@ impl Default for RuntimeConfig {
             mlockall: false,
             sched_fifo_priority: 0,
             cpu_affinity: Vec::new(),
+            cpu_dma_latency_us: None,
         }
     }
 }

@@ -113,6 +113,18 @@ pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
             }
         }
     }
+    if let Some(us) = rt.cpu_dma_latency_us {
+        // The limit holds while the file stays open: keep it open for the life of the process.
+        use std::io::Write;
+        let limit = i32::try_from(us).unwrap_or(i32::MAX);
+        match std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency") {
+            Ok(mut f) => match f.write_all(&limit.to_ne_bytes()) {
+                Ok(()) => std::mem::forget(f),
+                Err(e) => warnings.push(format!("cpu_dma_latency {us} µs not applied: {e}")),
+            },
+            Err(e) => warnings.push(format!("cpu_dma_latency {us} µs not applied: {e}")),
+        }
+    }
     if rt.sched_fifo_priority > 0 {
         let param = libc::sched_param { sched_priority: rt.sched_fifo_priority };
         // SAFETY: valid sched_param for the calling thread.
