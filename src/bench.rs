@@ -251,11 +251,10 @@ pub fn parse_cyclictest(text: &str) -> Option<Percentiles> {
             overflows = v.split_whitespace().next().and_then(|x| x.parse().ok()).unwrap_or(0);
         } else if !line.starts_with('#') {
             let mut it = line.split_whitespace();
-            if let (Some(b), Some(c)) = (it.next(), it.next()) {
-                if let (Ok(bucket), Ok(count)) = (b.parse::<f64>(), c.parse::<u64>()) {
+            if let (Some(b), Some(c)) = (it.next(), it.next())
+                && let (Ok(bucket), Ok(count)) = (b.parse::<f64>(), c.parse::<u64>()) {
                     samples.extend(std::iter::repeat_n(bucket, count as usize));
                 }
-            }
         }
     }
     let max = max?;

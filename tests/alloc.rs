@@ -84,7 +84,7 @@ fn loop_statistics_and_ipc_round_do_not_allocate() {
     let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND).expect("publisher");
     let command_sub = ipc.subscriber::<ThrustCommand>(topic::COMMAND, 64).expect("subscriber");
     let mut window = LoopWindow::with_capacity(2000);
-    let mut round = |k: u64, window: &mut LoopWindow| {
+    let round = |k: u64, window: &mut LoopWindow| {
         states.send(VesselState { seq: k, ..VesselState::default() }).expect("send");
         let s = state_sub.try_recv().expect("recv").expect("a state");
         state_sub.drain_wakeups().expect("drain");

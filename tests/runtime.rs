@@ -51,7 +51,7 @@ fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
     let last_cmd = *probe.drain_commands().last().expect("commands before the kill");
     let safe = probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
     let delay = safe.tick_target_ns - last_cmd.publish_ns;
-    assert!(delay >= WATCHDOG_NS && delay <= WATCHDOG_NS + 2 * PERIOD_NS, "safe state {} ms after the last command", delay as f64 / 1e6);
+    assert!((WATCHDOG_NS..=WATCHDOG_NS + 2 * PERIOD_NS).contains(&delay), "safe state {} ms after the last command", delay as f64 / 1e6);
     assert_eq!(safe.tau_applied, [0.0; 3], "safe state means zero thrust");
     probe.event_where(s, |e| e.code == EventCode::SafeStateEntered as u32);
 

@@ -180,11 +180,10 @@ impl Controller {
             }
             None => (tau_unsaturated, false),
         };
-        if let Some((_, k2)) = &self.st {
-            if !saturated {
+        if let Some((_, k2)) = &self.st
+            && !saturated {
                 self.z = Vec3::from_fn(|i, _| z[i] - k2[i] * self.ts_s * sign(sigma[i]));
             }
-        }
         ControlOutput { tau, tau_unsaturated, error, sigma, z, saturated, reference }
     }
 

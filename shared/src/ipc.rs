@@ -67,11 +67,10 @@ impl Ipc {
         // iceoryx2 warns on stdout that it runs without a config file; that is intended here.
         set_log_level_from_env_or(LogLevel::Error);
         cleanup_dead_nodes();
-        if exclusive {
-            if let Some(pid) = live_node_pid(&node_name) {
+        if exclusive
+            && let Some(pid) = live_node_pid(&node_name) {
                 return Err(IpcError::AlreadyRunning { name: node_name, pid });
             }
-        }
         let name = NodeName::new(&node_name).map_err(|e| fail(format!("node name {node_name}"), e))?;
         let node = NodeBuilder::new()
             .name(&name)
@@ -188,14 +187,12 @@ pub fn cleanup_dead_nodes() {
 pub fn live_node_pid(name: &str) -> Option<i64> {
     let mut pid = None;
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = &state {
-            if let Some(d) = view.details() {
-                if d.name().as_str() == name {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details()
+                && d.name().as_str() == name {
                     pid = Some(i64::from(d.process_id().value()));
                     return CallbackProgression::Stop;
                 }
-            }
-        }
         CallbackProgression::Continue
     });
     pid
@@ -293,13 +290,11 @@ pub fn live_nodes(instance: &str) -> Vec<String> {
     let prefix = format!("{instance}-");
     let mut names = Vec::new();
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
-        if let NodeState::Alive(view) = &state {
-            if let Some(d) = view.details() {
-                if d.name().as_str().starts_with(&prefix) {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details()
+                && d.name().as_str().starts_with(&prefix) {
                     names.push(d.name().as_str().to_owned());
                 }
-            }
-        }
         CallbackProgression::Continue
     });
     names
