@@ -9,16 +9,22 @@ use asv_controller::{ControlInput, Controller};
 use asv_plant::Plant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::model::Vec3;
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{Criterion, criterion_group, criterion_main};
 
 fn law_steps(c: &mut Criterion) {
-    let input = ControlInput { t_s: 12.3, eta: Vec3::new(0.45, 0.02, 1.2), nu: Vec3::new(0.01, -0.03, 0.2) };
+    let input = ControlInput {
+        t_s: 12.3,
+        eta: Vec3::new(0.45, 0.02, 1.2),
+        nu: Vec3::new(0.01, -0.03, 0.2),
+    };
     let mut group = c.benchmark_group("law_step");
     for law in LawKind::ALL {
         let mut cfg = Config::paper();
         cfg.controller.law = law;
         let mut controller = Controller::new(&cfg);
-        group.bench_function(law.name(), |b| b.iter(|| controller.step(black_box(&input))));
+        group.bench_function(law.name(), |b| {
+            b.iter(|| controller.step(black_box(&input)))
+        });
     }
     group.finish();
 }
@@ -33,8 +39,12 @@ fn physics_step(c: &mut Criterion) {
 fn paper_scenario(c: &mut Criterion) {
     let cfg = Config::paper();
     let mut group = c.benchmark_group("sim");
-    group.sample_size(20).measurement_time(Duration::from_secs(5));
-    group.bench_function("paper_40s_mp-stsmc", |b| b.iter(|| black_box(sim::simulate(black_box(&cfg)).metrics)));
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(5));
+    group.bench_function("paper_40s_mp-stsmc", |b| {
+        b.iter(|| black_box(sim::simulate(black_box(&cfg)).metrics))
+    });
     group.finish();
 }
 

@@ -6,17 +6,19 @@ use std::path::Path;
 use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
+use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::config::Config;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Ipc, TopicSettings};
-use asv_shared::messages::{topic, ThrustCommand, VesselState};
-use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns};
-use asv_shared::DaemonError;
+use asv_shared::messages::{ThrustCommand, VesselState, topic};
+use asv_shared::timing::{
+    apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns,
+};
 use serde::Serialize;
 
 use crate::launcher::{spawn_ready, terminate};
-use crate::loop_analysis::{analyse, LoopAnalysis, Percentiles};
+use crate::loop_analysis::{LoopAnalysis, Percentiles, analyse};
 
 /// `asv bench` subcommands.
 #[derive(Debug, Clone, clap::Subcommand)]
@@ -71,7 +73,10 @@ pub struct LoopResult {
 }
 
 fn thread_cpu_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: valid timespec out-pointer.
     unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -122,19 +127,36 @@ fn try_reap(child: &Child) -> Option<(Option<i32>, f64)> {
 
 /// Runs controller and plant (`exe` is the asv binary) in real time for `duration_s` on
 /// instance `instance`, watching every state and command, and analyses the loop.
-pub fn loop_phase(exe: &Path, config: &ConfigArgs, instance: &str, duration_s: f64) -> Result<(LoopAnalysis, f64), DaemonError> {
+pub fn loop_phase(
+    exe: &Path,
+    config: &ConfigArgs,
+    instance: &str,
+    duration_s: f64,
+) -> Result<(LoopAnalysis, f64), DaemonError> {
     let cfg = config.load()?;
-    let args = ConfigArgs { instance: Some(instance.to_owned()), ..config.clone() }.to_args();
+    let args = ConfigArgs {
+        instance: Some(instance.to_owned()),
+        ..config.clone()
+    }
+    .to_args();
     let with = |role: &str, extra: &[String]| {
         let mut c = Command::new(exe);
         c.arg(role).args(&args).args(extra);
         c
     };
-    let probe = Ipc::open(instance, "bench-probe", TopicSettings::for_mode(false), false)?;
+    let probe = Ipc::open(
+        instance,
+        "bench-probe",
+        TopicSettings::for_mode(false),
+        false,
+    )?;
     let state_sub = probe.subscriber::<VesselState>(topic::STATE, 4096)?;
     let command_sub = probe.subscriber::<ThrustCommand>(topic::COMMAND, 4096)?;
     let (mut controller, _) = spawn_ready(with("controller", &[]), "controller")?;
-    let plant = spawn_ready(with("plant", &["--duration".into(), duration_s.to_string()]), "plant");
+    let plant = spawn_ready(
+        with("plant", &["--duration".into(), duration_s.to_string()]),
+        "plant",
+    );
     let (mut plant, _) = match plant {
         Ok(p) => p,
         Err(e) => {
@@ -200,12 +222,24 @@ pub fn pong(config: &ConfigArgs) -> Result<(), DaemonError> {
 
 /// Raw iceoryx2 event ping-pong with a `pong` process (same config, so the same priority), one
 /// round every `period_ns`: one-way latency is half the round trip.
-pub fn ipc_phase(exe: &Path, config: &ConfigArgs, instance: &str, period_ns: u64, rounds: u64) -> Result<Percentiles, DaemonError> {
+pub fn ipc_phase(
+    exe: &Path,
+    config: &ConfigArgs,
+    instance: &str,
+    period_ns: u64,
+    rounds: u64,
+) -> Result<Percentiles, DaemonError> {
     let ipc = Ipc::open(instance, "ping", TopicSettings::for_mode(false), false)?;
     let ping = ipc.notifier("/bench/ping")?;
     let pong = ipc.listener("/bench/pong")?;
     let mut cmd = Command::new(exe);
-    cmd.args(["bench", "pong"]).args(ConfigArgs { instance: Some(instance.to_owned()), ..config.clone() }.to_args());
+    cmd.args(["bench", "pong"]).args(
+        ConfigArgs {
+            instance: Some(instance.to_owned()),
+            ..config.clone()
+        }
+        .to_args(),
+    );
     let (mut child, _) = spawn_ready(cmd, "pong")?;
     let mut one_way = Vec::with_capacity(rounds as usize);
     let start = mono_ns() + period_ns;
@@ -228,8 +262,17 @@ pub fn ipc_phase(exe: &Path, config: &ConfigArgs, instance: &str, period_ns: u64
 pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Option<Percentiles> {
     let policy = if priority > 0 { "fifo" } else { "other" };
     let out = Command::new("cyclictest")
-        .args(["-q", "-m", &format!("--policy={policy}"), &format!("-p{priority}")])
-        .args([format!("-i{}", period_ns / 1000), format!("-l{loops}"), "-h20000".into()])
+        .args([
+            "-q",
+            "-m",
+            &format!("--policy={policy}"),
+            &format!("-p{priority}"),
+        ])
+        .args([
+            format!("-i{}", period_ns / 1000),
+            format!("-l{loops}"),
+            "-h20000".into(),
+        ])
         .output()
         .ok()?;
     if !out.status.success() {
@@ -246,15 +289,23 @@ pub fn parse_cyclictest(text: &str) -> Option<Percentiles> {
     let mut overflows = 0u64;
     for line in text.lines() {
         if let Some(v) = line.strip_prefix("# Max Latencies:") {
-            max = v.split_whitespace().next().and_then(|x| x.parse::<f64>().ok());
+            max = v
+                .split_whitespace()
+                .next()
+                .and_then(|x| x.parse::<f64>().ok());
         } else if let Some(v) = line.strip_prefix("# Histogram Overflows:") {
-            overflows = v.split_whitespace().next().and_then(|x| x.parse().ok()).unwrap_or(0);
+            overflows = v
+                .split_whitespace()
+                .next()
+                .and_then(|x| x.parse().ok())
+                .unwrap_or(0);
         } else if !line.starts_with('#') {
             let mut it = line.split_whitespace();
             if let (Some(b), Some(c)) = (it.next(), it.next())
-                && let (Ok(bucket), Ok(count)) = (b.parse::<f64>(), c.parse::<u64>()) {
-                    samples.extend(std::iter::repeat_n(bucket, count as usize));
-                }
+                && let (Ok(bucket), Ok(count)) = (b.parse::<f64>(), c.parse::<u64>())
+            {
+                samples.extend(std::iter::repeat_n(bucket, count as usize));
+            }
         }
     }
     let max = max?;
@@ -312,21 +363,31 @@ fn ratio(a: f64, b: f64) -> f64 {
 pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     let cfg: Config = args.config.load()?;
     if !(args.phase.is_finite() && args.phase > 0.0) {
-        return Err(DaemonError::Usage(format!("--phase must be a positive number of seconds, not {}", args.phase)));
+        return Err(DaemonError::Usage(format!(
+            "--phase must be a positive number of seconds, not {}",
+            args.phase
+        )));
     }
     install_stop_handler();
     for w in apply_realtime(&cfg.runtime) {
         tracing::warn!("{w}");
     }
-    let exe = std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
+    let exe =
+        std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
     let ticks = (args.phase * cfg.rates.control_hz).round() as u64;
     let spin_us = args.spin_us.unwrap_or((period_ns / 4000).min(500));
     if spin_us * 1000 >= period_ns {
-        return Err(DaemonError::Usage(format!("--spin-us {spin_us} must be shorter than the period")));
+        return Err(DaemonError::Usage(format!(
+            "--spin-us {spin_us} must be shorter than the period"
+        )));
     }
     let instance = format!("bench-{}", std::process::id());
-    tracing::info!("timer alone, plain sleep: {} ticks at {} Hz", ticks, cfg.rates.control_hz);
+    tracing::info!(
+        "timer alone, plain sleep: {} ticks at {} Hz",
+        ticks,
+        cfg.rates.control_hz
+    );
     let timer = timer_phase(period_ns, ticks, 0);
     tracing::info!("timer alone, sleep then spin {spin_us} µs");
     let timer_spin = timer_phase(period_ns, ticks, spin_us * 1000);
@@ -353,8 +414,14 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
             loop_wake_p99_over_cyclictest_p99: over_cyclic(&loop_.wake_jitter_slept_us),
             timer_p99_over_cyclictest_p99: over_cyclic(&timer.wake_jitter_slept_us),
             spin_p99_over_cyclictest_p99: over_cyclic(&timer_spin.wake_jitter_slept_us),
-            state_to_command_p50_over_ipc_one_way_p50: ratio(loop_.state_to_command_us.p50, ipc.p50),
-            spin_p99_over_timer_p99: ratio(timer_spin.wake_jitter_slept_us.p99, timer.wake_jitter_slept_us.p99),
+            state_to_command_p50_over_ipc_one_way_p50: ratio(
+                loop_.state_to_command_us.p50,
+                ipc.p50,
+            ),
+            spin_p99_over_timer_p99: ratio(
+                timer_spin.wake_jitter_slept_us.p99,
+                timer.wake_jitter_slept_us.p99,
+            ),
         },
         timer,
         timer_spin,
@@ -364,7 +431,11 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
     };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| DaemonError::Failed(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report)
+                .map_err(|e| DaemonError::Failed(e.to_string()))?
+        );
     } else {
         print_report(&report);
     }
@@ -373,19 +444,33 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
 
 fn print_report(r: &Report) {
     let row = |name: &str, p: &Percentiles| {
-        println!("| {name} | {:.1} | {:.1} | {:.1} | {:.1} |", p.p50, p.p99, p.p999, p.max);
+        println!(
+            "| {name} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            p.p50, p.p99, p.p999, p.max
+        );
     };
-    println!("loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {}\n", r.rate_hz, r.phase_s, r.sched_fifo_priority);
+    println!(
+        "loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {}\n",
+        r.rate_hz, r.phase_s, r.sched_fifo_priority
+    );
     println!("| µs | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|");
     row("timer wake jitter (sleep)", &r.timer.wake_jitter_slept_us);
-    row(&format!("timer wake jitter (spin {} µs)", r.spin_margin_us), &r.timer_spin.wake_jitter_slept_us);
+    row(
+        &format!("timer wake jitter (spin {} µs)", r.spin_margin_us),
+        &r.timer_spin.wake_jitter_slept_us,
+    );
     row("loop: plant wake jitter", &r.loop_.wake_jitter_slept_us);
-    row("loop: plant wake, caught-up ticks too", &r.loop_.wake_jitter_us);
+    row(
+        "loop: plant wake, caught-up ticks too",
+        &r.loop_.wake_jitter_us,
+    );
     row("loop: state to command", &r.loop_.state_to_command_us);
     row("IPC floor: event one-way", &r.ipc_floor.one_way_us);
     match &r.cyclictest {
         Some(c) => row("OS floor: cyclictest", &c.latency_us),
-        None => println!("| OS floor: cyclictest | not installed (apt-get install rt-tests) | | | |"),
+        None => {
+            println!("| OS floor: cyclictest | not installed (apt-get install rt-tests) | | | |")
+        }
     }
     println!(
         "\ndeadline misses {} of {} ticks; CPU: timer {:.1} %, spin timer {:.1} %, plant in the loop {:.1} %",
@@ -396,10 +481,22 @@ fn print_report(r: &Report) {
         100.0 * r.loop_.plant_cpu_fraction
     );
     let opt = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
-    println!("ratios: loop wake p99 / cyclictest p99 = {} (goal ≤ 1.2)", opt(r.ratios.loop_wake_p99_over_cyclictest_p99));
-    println!("        timer p99 / cyclictest p99 = {}", opt(r.ratios.timer_p99_over_cyclictest_p99));
-    println!("        spin timer p99 / cyclictest p99 = {} (goal < 1)", opt(r.ratios.spin_p99_over_cyclictest_p99));
-    println!("        state-to-command p50 / IPC one-way p50 = {:.2} (goal ≤ 1.5)", r.ratios.state_to_command_p50_over_ipc_one_way_p50);
+    println!(
+        "ratios: loop wake p99 / cyclictest p99 = {} (goal ≤ 1.2)",
+        opt(r.ratios.loop_wake_p99_over_cyclictest_p99)
+    );
+    println!(
+        "        timer p99 / cyclictest p99 = {}",
+        opt(r.ratios.timer_p99_over_cyclictest_p99)
+    );
+    println!(
+        "        spin timer p99 / cyclictest p99 = {} (goal < 1)",
+        opt(r.ratios.spin_p99_over_cyclictest_p99)
+    );
+    println!(
+        "        state-to-command p50 / IPC one-way p50 = {:.2} (goal ≤ 1.5)",
+        r.ratios.state_to_command_p50_over_ipc_one_way_p50
+    );
 }
 
 #[cfg(test)]

@@ -7,12 +7,16 @@ use std::process::ExitCode;
 use std::ffi::OsString;
 
 use crate::sim;
-use asv_shared::cli::ConfigArgs;
 use asv_shared::DaemonError;
+use asv_shared::cli::ConfigArgs;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "asv", version, about = "MP-STSMC control stack for a 3-DOF autonomous surface vehicle")]
+#[command(
+    name = "asv",
+    version,
+    about = "MP-STSMC control stack for a 3-DOF autonomous surface vehicle"
+)]
 struct Cli {
     /// Log format on stderr
     #[arg(long, global = true, value_enum, default_value_t = LogFormat::Human)]
@@ -87,8 +91,11 @@ pub fn daemon_main(subcommand: &str) -> ExitCode {
 }
 
 fn init_logging(format: LogFormat) {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
-    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
     match format {
         LogFormat::Human => builder.init(),
         LogFormat::Json => builder.json().init(),
@@ -105,8 +112,12 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
-        Command::Bench(crate::bench::BenchCommand::Loop(a)) => crate::bench::run_loop(a).map(|()| ExitCode::SUCCESS),
-        Command::Bench(crate::bench::BenchCommand::Pong { config }) => crate::bench::pong(config).map(|()| ExitCode::SUCCESS),
+        Command::Bench(crate::bench::BenchCommand::Loop(a)) => {
+            crate::bench::run_loop(a).map(|()| ExitCode::SUCCESS)
+        }
+        Command::Bench(crate::bench::BenchCommand::Pong { config }) => {
+            crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
+        }
         Command::Log(LogCli::Tools(c)) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
         Command::Log(LogCli::Plot { file, out }) => crate::plot::log_plot(file, out.as_deref()),
     };
@@ -121,16 +132,37 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
 
 fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     let cfg = a.config.load()?;
-    let runs = if a.compare { sim::compare(&cfg) } else { vec![sim::simulate(&cfg)] };
+    let runs = if a.compare {
+        sim::compare(&cfg)
+    } else {
+        vec![sim::simulate(&cfg)]
+    };
     if a.json {
         let controllers: serde_json::Map<String, serde_json::Value> = runs
             .iter()
-            .map(|r| (r.law.name().to_owned(), serde_json::to_value(r.metrics).unwrap_or_default()))
+            .map(|r| {
+                (
+                    r.law.name().to_owned(),
+                    serde_json::to_value(r.metrics).unwrap_or_default(),
+                )
+            })
             .collect();
         let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
-        println!("{}", serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?
+        );
     } else {
-        print!("{}", crate::report::metrics_table(&cfg.name, &runs.iter().map(|r| (r.law.name(), r.metrics)).collect::<Vec<_>>()));
+        print!(
+            "{}",
+            crate::report::metrics_table(
+                &cfg.name,
+                &runs
+                    .iter()
+                    .map(|r| (r.law.name(), r.metrics))
+                    .collect::<Vec<_>>()
+            )
+        );
     }
     if let Some(dir) = &a.plot {
         crate::plot::sim_plot(&cfg.name, &runs, dir, a.json)?;

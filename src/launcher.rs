@@ -8,10 +8,10 @@ use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::READY_ENV;
 use asv_shared::timing::{install_stop_handler, stop_requested};
-use asv_shared::DaemonError;
 use tracing::{error, info, warn};
 
 /// Options of `asv run`.
@@ -98,7 +98,10 @@ impl Launcher {
 /// line's detail. Later stdout lines are passed through.
 pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), DaemonError> {
     use std::os::unix::process::CommandExt;
-    cmd.process_group(0).env(READY_ENV, "1").stdin(Stdio::null()).stdout(Stdio::piped());
+    cmd.process_group(0)
+        .env(READY_ENV, "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped());
     // If the supervisor itself dies (kill -9), its children get SIGTERM and stop cleanly
     // instead of running on unsupervised.
     // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
@@ -108,8 +111,13 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
             Ok(())
         });
     }
-    let mut child = cmd.spawn().map_err(|e| DaemonError::io(format!("starting {name}"), e))?;
-    let stdout = child.stdout.take().ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
+    let mut child = cmd
+        .spawn()
+        .map_err(|e| DaemonError::io(format!("starting {name}"), e))?;
+    let stdout = child
+        .stdout
+        .take()
+        .ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut lines = BufReader::new(stdout).lines();
@@ -128,15 +136,22 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
     loop {
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(detail) => return Ok((child, detail)),
-            Err(mpsc::RecvTimeoutError::Timeout) if Instant::now() < deadline && !stop_requested() => {
+            Err(mpsc::RecvTimeoutError::Timeout)
+                if Instant::now() < deadline && !stop_requested() =>
+            {
                 if let Ok(Some(status)) = child.try_wait() {
-                    return Err(DaemonError::Failed(format!("{name} exited during start-up ({})", describe(status))));
+                    return Err(DaemonError::Failed(format!(
+                        "{name} exited during start-up ({})",
+                        describe(status)
+                    )));
                 }
             }
             Err(_) => {
                 let _ = child.kill();
                 let status = child.wait().map(describe).unwrap_or_default();
-                return Err(DaemonError::Failed(format!("{name} did not become ready ({status})")));
+                return Err(DaemonError::Failed(format!(
+                    "{name} did not become ready ({status})"
+                )));
             }
         }
     }
@@ -170,13 +185,19 @@ pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitS
 pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     let cfg = args.config.load()?;
     install_stop_handler();
-    let exe = std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
+    let exe =
+        std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
     let mut common = args.config.to_args();
     let lockstep = args.lockstep || cfg.runtime.lockstep;
     if lockstep {
         common.push("--lockstep".into());
     }
-    let launcher = Launcher { exe, common, out: args.out.clone(), log_json };
+    let launcher = Launcher {
+        exe,
+        common,
+        out: args.out.clone(),
+        log_json,
+    };
     let started = Instant::now();
     let mut daemons: Vec<Daemon> = Vec::new();
     // Every log of the run: a restarted recorder starts a new file.
@@ -187,7 +208,12 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
                 if role == Role::Recorder {
                     logs.push(detail);
                 }
-                daemons.push(Daemon { role, child, restarts: 0, failed: false });
+                daemons.push(Daemon {
+                    role,
+                    child,
+                    restarts: 0,
+                    failed: false,
+                });
             }
             Err(e) => {
                 for d in daemons.iter_mut().rev() {
@@ -206,7 +232,9 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     let mut failure = false;
     while !finished && !stop_requested() {
         for d in daemons.iter_mut() {
-            let Ok(Some(status)) = d.child.try_wait() else { continue };
+            let Ok(Some(status)) = d.child.try_wait() else {
+                continue;
+            };
             if d.role == Role::Plant && status.success() {
                 finished = true;
                 continue;
@@ -228,7 +256,11 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
             break;
         }
         let now = Instant::now();
-        let due: Vec<Role> = respawn_at.iter().filter(|(_, t)| *t <= now).map(|(r, _)| *r).collect();
+        let due: Vec<Role> = respawn_at
+            .iter()
+            .filter(|(_, t)| *t <= now)
+            .map(|(r, _)| *r)
+            .collect();
         respawn_at.retain(|(_, t)| *t > now);
         for role in due {
             match launcher.spawn(role) {
@@ -250,7 +282,12 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
         }
         if progress && last_progress.elapsed() >= Duration::from_secs(1) {
             last_progress = Instant::now();
-            eprint!("\r  {:.0} s elapsed ({} s scenario{})   ", started.elapsed().as_secs_f64(), cfg.duration_s, if lockstep { ", lockstep" } else { "" });
+            eprint!(
+                "\r  {:.0} s elapsed ({} s scenario{})   ",
+                started.elapsed().as_secs_f64(),
+                cfg.duration_s,
+                if lockstep { ", lockstep" } else { "" }
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -275,9 +312,16 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
         }
     }
     let any_failed = daemons.iter().any(|d| d.failed);
-    info!(wall_s = started.elapsed().as_secs_f64(), "all daemons stopped");
+    info!(
+        wall_s = started.elapsed().as_secs_f64(),
+        "all daemons stopped"
+    );
     for log in &logs {
         crate::summary::print(log, &cfg, args.json)?;
     }
-    Ok(if any_failed || failure { ExitCode::from(1) } else { ExitCode::SUCCESS })
+    Ok(if any_failed || failure {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
 }

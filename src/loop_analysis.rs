@@ -21,7 +21,12 @@ impl Percentiles {
         }
         xs.sort_by(f64::total_cmp);
         let rank = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
-        Self { p50: rank(0.5), p99: rank(0.99), p999: rank(0.999), max: xs[xs.len() - 1] }
+        Self {
+            p50: rank(0.5),
+            p99: rank(0.99),
+            p999: rank(0.999),
+            max: xs[xs.len() - 1],
+        }
     }
 }
 
@@ -56,28 +61,56 @@ pub struct LoopAnalysis {
 /// Analyses the states and commands of one run with nominal period `period_ns`.
 pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u64) -> LoopAnalysis {
     let us = |ns: u64| ns as f64 / 1e3;
-    let mut a = LoopAnalysis { ticks: states.len(), ..LoopAnalysis::default() };
+    let mut a = LoopAnalysis {
+        ticks: states.len(),
+        ..LoopAnalysis::default()
+    };
     let Some(last) = states.last() else { return a };
     a.deadline_misses = u64::from(last.deadline_misses);
-    a.missing_ticks = states.windows(2).map(|w| w[1].seq.saturating_sub(w[0].seq + 1)).sum();
+    a.missing_ticks = states
+        .windows(2)
+        .map(|w| w[1].seq.saturating_sub(w[0].seq + 1))
+        .sum();
     a.irregular_deadlines = states
         .windows(2)
-        .filter(|w| w[1].tick_target_ns.wrapping_sub(w[0].tick_target_ns) != (w[1].seq - w[0].seq) * period_ns)
+        .filter(|w| {
+            w[1].tick_target_ns.wrapping_sub(w[0].tick_target_ns)
+                != (w[1].seq - w[0].seq) * period_ns
+        })
         .count();
-    a.wake_jitter_us = Percentiles::of(&mut states.iter().map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns))).collect::<Vec<_>>());
+    a.wake_jitter_us = Percentiles::of(
+        &mut states
+            .iter()
+            .map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns)))
+            .collect::<Vec<_>>(),
+    );
     a.wake_jitter_slept_us = Percentiles::of(
         &mut std::iter::once(&states[0])
-            .chain(states.windows(2).filter(|w| w[1].tick_target_ns > w[0].publish_ns).map(|w| &w[1]))
+            .chain(
+                states
+                    .windows(2)
+                    .filter(|w| w[1].tick_target_ns > w[0].publish_ns)
+                    .map(|w| &w[1]),
+            )
             .map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns)))
             .collect::<Vec<_>>(),
     );
     a.period_us = Percentiles::of(
-        &mut states.windows(2).filter(|w| w[1].seq == w[0].seq + 1).map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns)).collect::<Vec<_>>(),
+        &mut states
+            .windows(2)
+            .filter(|w| w[1].seq == w[0].seq + 1)
+            .map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns))
+            .collect::<Vec<_>>(),
     );
     // Slope of wake time over seq, relative to the first state to keep the numbers small.
     let (s0, w0) = (states[0].seq as f64, states[0].tick_wake_ns as f64);
     let n = states.len() as f64;
-    let (mx, my) = states.iter().fold((0.0, 0.0), |(x, y), s| (x + (s.seq as f64 - s0) / n, y + (s.tick_wake_ns as f64 - w0) / n));
+    let (mx, my) = states.iter().fold((0.0, 0.0), |(x, y), s| {
+        (
+            x + (s.seq as f64 - s0) / n,
+            y + (s.tick_wake_ns as f64 - w0) / n,
+        )
+    });
     let (sxy, sxx) = states.iter().fold((0.0, 0.0), |(sxy, sxx), s| {
         let (dx, dy) = (s.seq as f64 - s0 - mx, s.tick_wake_ns as f64 - w0 - my);
         (sxy + dx * dy, sxx + dx * dx)
@@ -91,7 +124,9 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
             ci += 1;
         }
         match commands.get(ci) {
-            Some(c) if c.state_seq == s.seq => latencies.push(us(c.publish_ns.saturating_sub(s.publish_ns))),
+            Some(c) if c.state_seq == s.seq => {
+                latencies.push(us(c.publish_ns.saturating_sub(s.publish_ns)))
+            }
             _ => a.unanswered += 1,
         }
     }
@@ -118,11 +153,21 @@ mod tests {
         let (mut target, period) = (1_000_000u64, 10_000_000u64);
         for seq in 0..100 {
             let wake = target + 60_000;
-            states.push(VesselState { seq, tick_target_ns: target, tick_wake_ns: wake, publish_ns: wake, ..Default::default() });
+            states.push(VesselState {
+                seq,
+                tick_target_ns: target,
+                tick_wake_ns: wake,
+                publish_ns: wake,
+                ..Default::default()
+            });
             target = wake + period;
         }
         let a = analyse(&states, &[], period);
-        assert!((a.period_slope_us - 10_060.0).abs() < 1e-6, "{}", a.period_slope_us);
+        assert!(
+            (a.period_slope_us - 10_060.0).abs() < 1e-6,
+            "{}",
+            a.period_slope_us
+        );
         assert_eq!(a.irregular_deadlines, 99);
         assert_eq!(a.unanswered, 100);
         assert!((a.wake_jitter_us.p50 - 60.0).abs() < 1e-9);
@@ -136,9 +181,19 @@ mod tests {
         let mut now = 0u64;
         for seq in 0..10u64 {
             let target = seq * period;
-            let wake = if seq == 3 { target + 5 * period } else { now.max(target) + 10_000 };
+            let wake = if seq == 3 {
+                target + 5 * period
+            } else {
+                now.max(target) + 10_000
+            };
             now = wake + 1_000;
-            states.push(VesselState { seq, tick_target_ns: target, tick_wake_ns: wake, publish_ns: now, ..Default::default() });
+            states.push(VesselState {
+                seq,
+                tick_target_ns: target,
+                tick_wake_ns: wake,
+                publish_ns: now,
+                ..Default::default()
+            });
         }
         let a = analyse(&states, &[], period);
         assert_eq!(a.wake_jitter_us.max, 5_000.0);

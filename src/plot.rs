@@ -13,13 +13,15 @@ use std::process::ExitCode;
 use std::sync::OnceLock;
 
 use asv_recorder::Log;
+use asv_shared::DaemonError;
 use asv_shared::config::LawKind;
 use asv_shared::metrics::STEADY_FROM_S;
-use asv_shared::DaemonError;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
-use plotters_backend::{BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingErrorKind};
+use plotters_backend::{
+    BackendColor, BackendCoord, BackendStyle, BackendTextStyle, DrawingErrorKind,
+};
 
 use crate::sim::SimRun;
 
@@ -27,7 +29,12 @@ use crate::sim::SimRun;
 pub const FONT_ENV: &str = "ASV_PLOT_FONT";
 
 /// The figures, as file stems (each is written as `.png` and `.svg`), in the paper's order.
-pub const FIGURES: [&str; 4] = ["fig3-path", "fig4-errors", "fig5-inputs", "fig6-inputs-zoom"];
+pub const FIGURES: [&str; 4] = [
+    "fig3-path",
+    "fig4-errors",
+    "fig5-inputs",
+    "fig6-inputs-zoom",
+];
 
 /// One time step of a trace: the pose, and the reference and thrust where known.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,11 +94,19 @@ impl PlotData {
                 samples: r
                     .samples
                     .iter()
-                    .map(|s| Sample { t: s.t_s, eta: s.eta, eta_d: Some(s.eta_d), tau: Some(s.tau) })
+                    .map(|s| Sample {
+                        t: s.t_s,
+                        eta: s.eta,
+                        eta_d: Some(s.eta_d),
+                        tau: Some(s.tau),
+                    })
                     .collect(),
             })
             .collect();
-        Self { subject: subject.to_owned(), traces }
+        Self {
+            subject: subject.to_owned(),
+            traces,
+        }
     }
 
     /// The trace of a log: each state of the last plant run (the plant's sequence restarts with
@@ -99,7 +114,9 @@ impl PlotData {
     /// Fails if the log has no state.
     pub fn from_log(subject: &str, log: &Log) -> Result<Self, DaemonError> {
         if log.states.is_empty() {
-            return Err(DaemonError::Failed(format!("{subject}: the log has no /asv/state messages: nothing to plot")));
+            return Err(DaemonError::Failed(format!(
+                "{subject}: the log has no /asv/state messages: nothing to plot"
+            )));
         }
         let state_start = last_run_start(log.states.iter().map(|s| s.seq));
         if state_start > 0 {
@@ -122,17 +139,35 @@ impl PlotData {
             taus.entry(c.state_seq).or_insert(c.tau);
             *law_counts.entry(c.controller_id).or_default() += 1;
         }
-        let law = law_counts.into_iter().max_by_key(|&(id, n)| (n, std::cmp::Reverse(id))).and_then(|(id, _)| LawKind::from_id(id));
+        let law = law_counts
+            .into_iter()
+            .max_by_key(|&(id, n)| (n, std::cmp::Reverse(id)))
+            .and_then(|(id, _)| LawKind::from_id(id));
         let (label, color) = match law {
             Some(l) => (law_label(l).to_owned(), law_color(l)),
-            None if commands.is_empty() => ("vessel (no commands in the log)".to_owned(), UNKNOWN_LAW_COLOR),
+            None if commands.is_empty() => (
+                "vessel (no commands in the log)".to_owned(),
+                UNKNOWN_LAW_COLOR,
+            ),
             None => ("unknown controller".to_owned(), UNKNOWN_LAW_COLOR),
         };
         let samples = states
             .iter()
-            .map(|s| Sample { t: s.t, eta: s.eta, eta_d: refs.get(&s.seq).copied(), tau: taus.get(&s.seq).copied() })
+            .map(|s| Sample {
+                t: s.t,
+                eta: s.eta,
+                eta_d: refs.get(&s.seq).copied(),
+                tau: taus.get(&s.seq).copied(),
+            })
             .collect();
-        Ok(Self { subject: subject.to_owned(), traces: vec![Trace { label, color, samples }] })
+        Ok(Self {
+            subject: subject.to_owned(),
+            traces: vec![Trace {
+                label,
+                color,
+                samples,
+            }],
+        })
     }
 }
 
@@ -181,7 +216,10 @@ const FONT_CANDIDATES: &[&str] = &[
 ];
 
 fn font_dirs() -> Vec<PathBuf> {
-    let mut dirs = vec![PathBuf::from("/usr/share/fonts"), PathBuf::from("/usr/local/share/fonts")];
+    let mut dirs = vec![
+        PathBuf::from("/usr/share/fonts"),
+        PathBuf::from("/usr/local/share/fonts"),
+    ];
     if let Some(home) = std::env::var_os("HOME") {
         let home = PathBuf::from(home);
         dirs.push(home.join(".local/share/fonts"));
@@ -195,21 +233,42 @@ fn scan_fonts(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) {
     if depth > 5 || out.len() > 2000 {
         return;
     }
-    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
     let mut entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
         if p.is_dir() {
             scan_fonts(&p, depth + 1, out);
-        } else if p.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("ttf") || e.eq_ignore_ascii_case("otf")) {
+        } else if p
+            .extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| e.eq_ignore_ascii_case("ttf") || e.eq_ignore_ascii_case("otf"))
+        {
             out.push(p);
         }
     }
 }
 
 fn font_rank(p: &Path) -> u32 {
-    let name = p.file_name().map(|n| n.to_string_lossy().to_lowercase()).unwrap_or_default();
-    let styled = ["bold", "italic", "oblique", "light", "thin", "black", "condensed", "mono", "math", "emoji", "symbol"];
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    let styled = [
+        "bold",
+        "italic",
+        "oblique",
+        "light",
+        "thin",
+        "black",
+        "condensed",
+        "mono",
+        "math",
+        "emoji",
+        "symbol",
+    ];
     u32::from(!name.contains("sans")) + 2 * u32::from(styled.iter().any(|s| name.contains(s)))
 }
 
@@ -225,14 +284,22 @@ fn load_font(path: &Path) -> Option<FontState> {
     // plotters keeps fonts for the life of the process; this is done once.
     let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
     plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).ok()?;
-    Some(FontState { path: Some(path.to_owned()), symbols })
+    Some(FontState {
+        path: Some(path.to_owned()),
+        symbols,
+    })
 }
 
 fn find_font() -> FontState {
-    let none = FontState { path: None, symbols: false };
+    let none = FontState {
+        path: None,
+        symbols: false,
+    };
     match std::env::var_os(FONT_ENV) {
         Some(v) if v == "none" => {
-            tracing::warn!("{FONT_ENV}=none: the PNG figures are drawn without text, the SVG figures keep theirs");
+            tracing::warn!(
+                "{FONT_ENV}=none: the PNG figures are drawn without text, the SVG figures keep theirs"
+            );
             return none;
         }
         Some(v) if !v.is_empty() => {
@@ -240,7 +307,10 @@ fn find_font() -> FontState {
             if let Some(f) = load_font(&p) {
                 return f;
             }
-            tracing::warn!("{FONT_ENV}={}: not a readable TrueType/OpenType font; looking in the system font folders", p.display());
+            tracing::warn!(
+                "{FONT_ENV}={}: not a readable TrueType/OpenType font; looking in the system font folders",
+                p.display()
+            );
         }
         _ => {}
     }
@@ -298,10 +368,19 @@ impl<B: DrawingBackend> DrawingBackend for TextSafe<B> {
     fn present(&mut self) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.present()
     }
-    fn draw_pixel(&mut self, point: BackendCoord, color: BackendColor) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn draw_pixel(
+        &mut self,
+        point: BackendCoord,
+        color: BackendColor,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.draw_pixel(point, color)
     }
-    fn draw_line<S: BackendStyle>(&mut self, from: BackendCoord, to: BackendCoord, style: &S) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn draw_line<S: BackendStyle>(
+        &mut self,
+        from: BackendCoord,
+        to: BackendCoord,
+        style: &S,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.draw_line(from, to, style)
     }
     fn draw_rect<S: BackendStyle>(
@@ -313,26 +392,61 @@ impl<B: DrawingBackend> DrawingBackend for TextSafe<B> {
     ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.draw_rect(upper_left, bottom_right, style, fill)
     }
-    fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, path: I, style: &S) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn draw_path<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+        &mut self,
+        path: I,
+        style: &S,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.draw_path(path, style)
     }
-    fn draw_circle<S: BackendStyle>(&mut self, center: BackendCoord, radius: u32, style: &S, fill: bool) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn draw_circle<S: BackendStyle>(
+        &mut self,
+        center: BackendCoord,
+        radius: u32,
+        style: &S,
+        fill: bool,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.draw_circle(center, radius, style, fill)
     }
-    fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(&mut self, vert: I, style: &S) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn fill_polygon<S: BackendStyle, I: IntoIterator<Item = BackendCoord>>(
+        &mut self,
+        vert: I,
+        style: &S,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.fill_polygon(vert, style)
     }
-    fn draw_text<S: BackendTextStyle>(&mut self, text: &str, style: &S, pos: BackendCoord) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
-        if self.draw_text { self.inner.draw_text(text, style, pos) } else { Ok(()) }
+    fn draw_text<S: BackendTextStyle>(
+        &mut self,
+        text: &str,
+        style: &S,
+        pos: BackendCoord,
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+        if self.draw_text {
+            self.inner.draw_text(text, style, pos)
+        } else {
+            Ok(())
+        }
     }
-    fn estimate_text_size<S: BackendTextStyle>(&self, text: &str, style: &S) -> Result<(u32, u32), DrawingErrorKind<Self::ErrorType>> {
+    fn estimate_text_size<S: BackendTextStyle>(
+        &self,
+        text: &str,
+        style: &S,
+    ) -> Result<(u32, u32), DrawingErrorKind<Self::ErrorType>> {
         if self.have_font {
             return self.inner.estimate_text_size(text, style);
         }
         let size = style.size();
-        Ok(((0.58 * size * text.chars().count() as f64).ceil() as u32, (0.9 * size).ceil() as u32))
+        Ok((
+            (0.58 * size * text.chars().count() as f64).ceil() as u32,
+            (0.9 * size).ceil() as u32,
+        ))
     }
-    fn blit_bitmap(&mut self, pos: BackendCoord, size: (u32, u32), src: &[u8]) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
+    fn blit_bitmap(
+        &mut self,
+        pos: BackendCoord,
+        size: (u32, u32),
+        src: &[u8],
+    ) -> Result<(), DrawingErrorKind<Self::ErrorType>> {
         self.inner.blit_bitmap(pos, size, src)
     }
 }
@@ -411,21 +525,37 @@ fn segments(points: impl Iterator<Item = Option<(f64, f64)>>) -> Vec<Vec<(f64, f
 
 /// The range of the values, widened by `pad` of its span on each side; never empty.
 fn data_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
-    let (lo, hi) = values.filter(|v| plottable(*v)).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values
+        .filter(|v| plottable(*v))
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
     if lo > hi {
         return (-1.0, 1.0);
     }
     let span = hi - lo;
     let min_span = (0.5 * (lo.abs() + hi.abs()) * 1e-6).max(1e-9);
     if span < min_span {
-        let half = (0.1 * lo.abs().max(hi.abs())).max(if lo.abs().max(hi.abs()) < 1e-9 { 1.0 } else { 0.0 }).max(min_span);
+        let half = (0.1 * lo.abs().max(hi.abs()))
+            .max(if lo.abs().max(hi.abs()) < 1e-9 {
+                1.0
+            } else {
+                0.0
+            })
+            .max(min_span);
         return (lo - half, hi + half);
     }
     (lo - pad * span, hi + pad * span)
 }
 
 fn curves_range(curves: &[Curve], axis: usize, pad: f64) -> (f64, f64) {
-    data_range(curves.iter().flat_map(|c| c.segments.iter().flatten()).map(|p| if axis == 0 { p.0 } else { p.1 }), pad)
+    data_range(
+        curves
+            .iter()
+            .flat_map(|c| c.segments.iter().flatten())
+            .map(|p| if axis == 0 { p.0 } else { p.1 }),
+        pad,
+    )
 }
 
 /// Labels, with ASCII stand-ins for a font without the symbols.
@@ -441,17 +571,49 @@ impl Labels {
 
 /// Builds the four figures of `data`.
 fn build_figures(data: &PlotData, labels: &Labels) -> Vec<Figure> {
-    let reference = data.traces.iter().find(|t| t.samples.iter().any(|s| s.eta_d.is_some()));
-    let ref_entry = LegendEntry { label: "reference".to_owned(), color: REFERENCE_COLOR, dashed: true };
-    let law_entries: Vec<LegendEntry> = data.traces.iter().map(|t| LegendEntry { label: t.label.clone(), color: t.color, dashed: false }).collect();
+    let reference = data
+        .traces
+        .iter()
+        .find(|t| t.samples.iter().any(|s| s.eta_d.is_some()));
+    let ref_entry = LegendEntry {
+        label: "reference".to_owned(),
+        color: REFERENCE_COLOR,
+        dashed: true,
+    };
+    let law_entries: Vec<LegendEntry> = data
+        .traces
+        .iter()
+        .map(|t| LegendEntry {
+            label: t.label.clone(),
+            color: t.color,
+            dashed: false,
+        })
+        .collect();
     // Drawn last to first: the first trace (MP-STSMC in a comparison) ends up on top.
     let law_curves = |f: &dyn Fn(&Sample) -> Option<(f64, f64)>| -> Vec<Curve> {
-        data.traces.iter().rev().map(|t| Curve { color: t.color, dashed: false, segments: segments(t.samples.iter().map(f)) }).collect()
+        data.traces
+            .iter()
+            .rev()
+            .map(|t| Curve {
+                color: t.color,
+                dashed: false,
+                segments: segments(t.samples.iter().map(f)),
+            })
+            .collect()
     };
     let ref_curve = |f: &dyn Fn(&Sample) -> Option<(f64, f64)>| -> Option<Curve> {
-        reference.map(|t| Curve { color: REFERENCE_COLOR, dashed: true, segments: segments(t.samples.iter().map(f)) })
+        reference.map(|t| Curve {
+            color: REFERENCE_COLOR,
+            dashed: true,
+            segments: segments(t.samples.iter().map(f)),
+        })
     };
-    let time_range = data_range(data.traces.iter().flat_map(|t| t.samples.iter().map(|s| s.t)), 0.0);
+    let time_range = data_range(
+        data.traces
+            .iter()
+            .flat_map(|t| t.samples.iter().map(|s| s.t)),
+        0.0,
+    );
     let dash = labels.s(" — ", " - ");
     let subject = &data.subject;
 
@@ -462,11 +624,18 @@ fn build_figures(data: &PlotData, labels: &Labels) -> Vec<Figure> {
         (labels.s("τ_r", "tau_r"), "yaw", labels.s("N·m", "N m")),
     ];
 
-    let panel = |x_label: &str, y_label: String, curves: Vec<Curve>, x_range: Option<(f64, f64)>| {
-        let x_range = x_range.unwrap_or_else(|| curves_range(&curves, 0, 0.05));
-        let y_range = curves_range(&curves, 1, 0.06);
-        Panel { x_label: x_label.to_owned(), y_label, x_range, y_range, curves }
-    };
+    let panel =
+        |x_label: &str, y_label: String, curves: Vec<Curve>, x_range: Option<(f64, f64)>| {
+            let x_range = x_range.unwrap_or_else(|| curves_range(&curves, 0, 0.05));
+            let y_range = curves_range(&curves, 1, 0.06);
+            Panel {
+                x_label: x_label.to_owned(),
+                y_label,
+                x_range,
+                y_range,
+                curves,
+            }
+        };
 
     // Fig. 3: the x–y path, and each pose component against its reference.
     let mut path_panels = Vec::new();
@@ -476,7 +645,12 @@ fn build_figures(data: &PlotData, labels: &Labels) -> Vec<Figure> {
     for (i, (name, unit)) in pose_names.iter().enumerate() {
         let mut c = law_curves(&|s| Some((s.t, s.eta[i])));
         c.extend(ref_curve(&|s| s.eta_d.map(|d| (s.t, d[i]))));
-        path_panels.push(panel("t (s)", format!("{name} ({unit})"), c, Some(time_range)));
+        path_panels.push(panel(
+            "t (s)",
+            format!("{name} ({unit})"),
+            c,
+            Some(time_range),
+        ));
     }
     let mut path_legend = law_entries.clone();
     if reference.is_some() {
@@ -497,23 +671,49 @@ fn build_figures(data: &PlotData, labels: &Labels) -> Vec<Figure> {
     let input_panels = (0..3)
         .map(|i| {
             let (name, what, unit) = thrust_names[i];
-            panel("t (s)", format!("{name} {what} ({unit})"), law_curves(&|s| s.tau.map(|u| (s.t, u[i]))), Some(time_range))
+            panel(
+                "t (s)",
+                format!("{name} {what} ({unit})"),
+                law_curves(&|s| s.tau.map(|u| (s.t, u[i]))),
+                Some(time_range),
+            )
         })
         .collect();
 
     // Fig. 6: the control inputs over the steady window, autoscaled to it.
     let (t0, t1) = time_range;
     let (zoom_from, zoom_what) = if t1 > STEADY_FROM_S {
-        (STEADY_FROM_S, format!("t {} {STEADY_FROM_S:.0} s, the steady window", labels.s("≥", ">=")))
+        (
+            STEADY_FROM_S,
+            format!(
+                "t {} {STEADY_FROM_S:.0} s, the steady window",
+                labels.s("≥", ">=")
+            ),
+        )
     } else {
         let from = t0 + 0.5 * (t1 - t0);
-        (from, format!("t {} {from:.2} s, the second half of a run shorter than {STEADY_FROM_S:.0} s", labels.s("≥", ">=")))
+        (
+            from,
+            format!(
+                "t {} {from:.2} s, the second half of a run shorter than {STEADY_FROM_S:.0} s",
+                labels.s("≥", ">=")
+            ),
+        )
     };
     let zoom_panels = (0..3)
         .map(|i| {
             let (name, what, unit) = thrust_names[i];
-            let c = law_curves(&|s| s.tau.filter(|_| s.t >= zoom_from - 1e-9).map(|u| (s.t, u[i])));
-            panel("t (s)", format!("{name} {what} ({unit})"), c, Some((zoom_from, t1.max(zoom_from + 1e-3))))
+            let c = law_curves(&|s| {
+                s.tau
+                    .filter(|_| s.t >= zoom_from - 1e-9)
+                    .map(|u| (s.t, u[i]))
+            });
+            panel(
+                "t (s)",
+                format!("{name} {what} ({unit})"),
+                c,
+                Some((zoom_from, t1.max(zoom_from + 1e-3))),
+            )
         })
         .collect();
 
@@ -561,7 +761,11 @@ const FONT: &str = "sans-serif";
 /// Tick labels with as many decimals as the tick spacing needs, trailing zeros dropped.
 fn tick_label(v: f64, lo: f64, hi: f64) -> String {
     let step = (hi - lo).abs() / 6.0;
-    let decimals = if step > 0.0 && step.is_finite() { ((-step.log10()).ceil() + 1.0).clamp(0.0, 10.0) as usize } else { 3 };
+    let decimals = if step > 0.0 && step.is_finite() {
+        ((-step.log10()).ceil() + 1.0).clamp(0.0, 10.0) as usize
+    } else {
+        3
+    };
     let mut s = format!("{v:.decimals$}");
     if s.contains('.') {
         s = s.trim_end_matches('0').trim_end_matches('.').to_owned();
@@ -571,14 +775,20 @@ fn tick_label(v: f64, lo: f64, hi: f64) -> String {
 
 type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
-fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, entries: &[LegendEntry]) -> DrawResult<DB> {
-    let style = TextStyle::from((FONT, 19).into_font()).color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[LegendEntry],
+) -> DrawResult<DB> {
+    let style = TextStyle::from((FONT, 19).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
     let (sample_w, gap, spacing) = (40i32, 8i32, 30i32);
     let mut widths = Vec::with_capacity(entries.len());
     for e in entries {
         widths.push(area.estimate_text_size(&e.label, &style)?.0 as i32);
     }
-    let total: i32 = widths.iter().map(|w| sample_w + gap + w).sum::<i32>() + spacing * (entries.len() as i32 - 1).max(0);
+    let total: i32 = widths.iter().map(|w| sample_w + gap + w).sum::<i32>()
+        + spacing * (entries.len() as i32 - 1).max(0);
     let (w, h) = area.dim_in_pixel();
     let mut x = ((w as i32 - total) / 2).max(5);
     let y = h as i32 / 2;
@@ -586,11 +796,18 @@ fn draw_legend<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, entries: &[Leg
         let line = Color::stroke_width(&e.color, 3);
         if e.dashed {
             area.draw(&PathElement::new(vec![(x, y), (x + 14, y)], line))?;
-            area.draw(&PathElement::new(vec![(x + 24, y), (x + sample_w, y)], line))?;
+            area.draw(&PathElement::new(
+                vec![(x + 24, y), (x + sample_w, y)],
+                line,
+            ))?;
         } else {
             area.draw(&PathElement::new(vec![(x, y), (x + sample_w, y)], line))?;
         }
-        area.draw(&Text::new(e.label.clone(), (x + sample_w + gap, y), style.clone()))?;
+        area.draw(&Text::new(
+            e.label.clone(),
+            (x + sample_w + gap, y),
+            style.clone(),
+        ))?;
         x += sample_w + gap + tw + spacing;
     }
     Ok(())
@@ -640,14 +857,24 @@ fn draw_figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) 
     root.fill(&WHITE)?;
     let (header, body) = root.split_vertically(96);
     let (title_area, legend_area) = header.split_vertically(48);
-    let title_style = TextStyle::from((FONT, 26).into_font()).color(&BLACK).pos(Pos::new(HPos::Center, VPos::Center));
+    let title_style = TextStyle::from((FONT, 26).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Center, VPos::Center));
     let (w, _) = title_area.dim_in_pixel();
-    title_area.draw(&Text::new(fig.title.clone(), (w as i32 / 2, 28), title_style))?;
+    title_area.draw(&Text::new(
+        fig.title.clone(),
+        (w as i32 / 2, 28),
+        title_style,
+    ))?;
     draw_legend(&legend_area, &fig.legend)?;
     let body = body.margin(0, 8, 8, 8);
     match fig.layout {
         Layout::Stack => {
-            for (area, p) in body.split_evenly((fig.panels.len().max(1), 1)).iter().zip(&fig.panels) {
+            for (area, p) in body
+                .split_evenly((fig.panels.len().max(1), 1))
+                .iter()
+                .zip(&fig.panels)
+            {
                 draw_panel(area, p)?;
             }
         }
@@ -669,7 +896,11 @@ fn draw_figure<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) 
 fn render_svg(fig: &Figure) -> Result<String, String> {
     let mut out = String::new();
     {
-        let backend = TextSafe { inner: SVGBackend::with_string(&mut out, fig.size), have_font: fonts().path.is_some(), draw_text: true };
+        let backend = TextSafe {
+            inner: SVGBackend::with_string(&mut out, fig.size),
+            have_font: fonts().path.is_some(),
+            draw_text: true,
+        };
         draw_figure(&backend.into_drawing_area(), fig).map_err(|e| e.to_string())?;
     }
     Ok(out)
@@ -680,7 +911,11 @@ fn render_png(fig: &Figure) -> Result<Vec<u8>, String> {
     let mut rgb = vec![255u8; w as usize * h as usize * 3];
     {
         let have_font = fonts().path.is_some();
-        let backend = TextSafe { inner: BitMapBackend::with_buffer(&mut rgb, fig.size), have_font, draw_text: have_font };
+        let backend = TextSafe {
+            inner: BitMapBackend::with_buffer(&mut rgb, fig.size),
+            have_font,
+            draw_text: have_font,
+        };
         draw_figure(&backend.into_drawing_area(), fig).map_err(|e| e.to_string())?;
     }
     let mut out = Vec::new();
@@ -696,9 +931,17 @@ fn render_png(fig: &Figure) -> Result<Vec<u8>, String> {
 /// Creates `dir` if needed; an existing non-directory is a usage error.
 fn prepare_dir(dir: &Path) -> Result<(), DaemonError> {
     if dir.exists() && !dir.is_dir() {
-        return Err(DaemonError::Usage(format!("{}: exists and is not a directory (the figures need a directory)", dir.display())));
+        return Err(DaemonError::Usage(format!(
+            "{}: exists and is not a directory (the figures need a directory)",
+            dir.display()
+        )));
     }
-    std::fs::create_dir_all(dir).map_err(|e| DaemonError::io(format!("creating the figure directory {}", dir.display()), e))
+    std::fs::create_dir_all(dir).map_err(|e| {
+        DaemonError::io(
+            format!("creating the figure directory {}", dir.display()),
+            e,
+        )
+    })
 }
 
 /// Draws the four figures of `data` into `dir` (created if needed) as PNG and SVG and returns
@@ -707,15 +950,22 @@ pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, Daemon
     prepare_dir(dir)?;
     let font = fonts();
     let svg_figures = build_figures(data, &Labels { symbols: true });
-    let png_figures = if font.symbols { svg_figures.clone() } else { build_figures(data, &Labels { symbols: false }) };
+    let png_figures = if font.symbols {
+        svg_figures.clone()
+    } else {
+        build_figures(data, &Labels { symbols: false })
+    };
     let mut written = Vec::with_capacity(2 * FIGURES.len());
     for (svg_fig, png_fig) in svg_figures.iter().zip(&png_figures) {
-        let failed = |fmt: &str, e: String| DaemonError::Failed(format!("drawing {}.{fmt}: {e}", svg_fig.stem));
+        let failed = |fmt: &str, e: String| {
+            DaemonError::Failed(format!("drawing {}.{fmt}: {e}", svg_fig.stem))
+        };
         let png_bytes = render_png(png_fig).map_err(|e| failed("png", e))?;
         let svg_text = render_svg(svg_fig).map_err(|e| failed("svg", e))?;
         for (ext, bytes) in [("png", png_bytes.as_slice()), ("svg", svg_text.as_bytes())] {
             let path = dir.join(format!("{}.{ext}", svg_fig.stem));
-            std::fs::write(&path, bytes).map_err(|e| DaemonError::io(format!("writing {}", path.display()), e))?;
+            std::fs::write(&path, bytes)
+                .map_err(|e| DaemonError::io(format!("writing {}", path.display()), e))?;
             written.push(path);
         }
     }
@@ -724,7 +974,10 @@ pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, Daemon
 
 /// The default figure directory of a log: `<log stem>-plots/` beside it.
 pub fn default_out_dir(file: &Path) -> PathBuf {
-    let stem = file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".to_owned());
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "log".to_owned());
     file.with_file_name(format!("{stem}-plots"))
 }
 
@@ -741,7 +994,10 @@ fn print_written(files: &[PathBuf], to_stderr: bool) {
 /// `asv log plot FILE [-o DIR]`.
 pub fn log_plot(file: &Path, out: Option<&Path>) -> Result<ExitCode, DaemonError> {
     let log = asv_recorder::read_log(file)?;
-    let subject = file.file_name().map_or_else(|| file.display().to_string(), |n| n.to_string_lossy().into_owned());
+    let subject = file.file_name().map_or_else(
+        || file.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     let data = PlotData::from_log(&subject, &log)?;
     let dir = out.map_or_else(|| default_out_dir(file), Path::to_path_buf);
     let files = write_figures(&data, &dir)?;
@@ -751,8 +1007,17 @@ pub fn log_plot(file: &Path, out: Option<&Path>) -> Result<ExitCode, DaemonError
 
 /// `asv sim [--compare] --plot DIR`: the figures of the simulated runs, every law overlaid. The
 /// file list goes to stderr when stdout carries JSON.
-pub fn sim_plot(scenario: &str, runs: &[SimRun], dir: &Path, json_on_stdout: bool) -> Result<(), DaemonError> {
-    let subject = if runs.len() > 1 { format!("scenario {scenario}, all laws") } else { format!("scenario {scenario}") };
+pub fn sim_plot(
+    scenario: &str,
+    runs: &[SimRun],
+    dir: &Path,
+    json_on_stdout: bool,
+) -> Result<(), DaemonError> {
+    let subject = if runs.len() > 1 {
+        format!("scenario {scenario}, all laws")
+    } else {
+        format!("scenario {scenario}")
+    };
     let files = write_figures(&PlotData::from_runs(&subject, runs), dir)?;
     print_written(&files, json_on_stdout);
     Ok(())
@@ -775,7 +1040,16 @@ mod tests {
 
     #[test]
     fn lines_break_at_gaps() {
-        let s = segments([Some((0.0, 1.0)), Some((1.0, 2.0)), None, Some((2.0, f64::NAN)), Some((3.0, 1.0))].into_iter());
+        let s = segments(
+            [
+                Some((0.0, 1.0)),
+                Some((1.0, 2.0)),
+                None,
+                Some((2.0, f64::NAN)),
+                Some((3.0, 1.0)),
+            ]
+            .into_iter(),
+        );
         assert_eq!(s, vec![vec![(0.0, 1.0), (1.0, 2.0)], vec![(3.0, 1.0)]]);
     }
 

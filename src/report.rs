@@ -6,7 +6,11 @@ use asv_shared::metrics::Metrics;
 
 /// A number with four decimals, or in scientific notation when that would hide it.
 fn num(x: f64) -> String {
-    if x == 0.0 || x.abs() >= 1e-3 || !x.is_finite() { format!("{x:.4}") } else { format!("{x:.2e}") }
+    if x == 0.0 || x.abs() >= 1e-3 || !x.is_finite() {
+        format!("{x:.4}")
+    } else {
+        format!("{x:.2e}")
+    }
 }
 
 const ERRORS: [&str; 3] = ["x", "y", "psi"];

@@ -43,10 +43,18 @@ pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
     for k in 0..cfg.control_steps() {
         let mut state = plant.state_message(k, tau_applied);
         state.cmd_seq = cmd_seq;
-        let input = ControlInput { t_s: state.t, eta: Vec3::from(state.eta), nu: Vec3::from(state.nu) };
+        let input = ControlInput {
+            t_s: state.t,
+            eta: Vec3::from(state.eta),
+            nu: Vec3::from(state.nu),
+        };
         let out = controller.step(&input);
         let command = controller.command_message(&out, k, k, state.t);
-        observe(StepRecord { state: &state, command: &command, eta_d: out.reference.eta_d });
+        observe(StepRecord {
+            state: &state,
+            command: &command,
+            eta_d: out.reference.eta_d,
+        });
         if let Ok(applied) = plant.set_thrust(out.tau) {
             tau_applied = applied;
             cmd_seq = command.seq;
@@ -64,10 +72,20 @@ pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 pub fn simulate(cfg: &Config) -> SimRun {
     let mut samples = Vec::with_capacity(cfg.control_steps() as usize);
     let diverged = run_lockstep(cfg, |r| {
-        samples.push(TrackingSample { t_s: r.state.t, eta: r.state.eta, eta_d: r.eta_d.into(), tau: r.command.tau });
+        samples.push(TrackingSample {
+            t_s: r.state.t,
+            eta: r.state.eta,
+            eta_d: r.eta_d.into(),
+            tau: r.command.tau,
+        });
     });
     let metrics = Metrics::compute(&samples, cfg.control_period_s(), diverged);
-    SimRun { law: cfg.controller.law, samples, diverged, metrics }
+    SimRun {
+        law: cfg.controller.law,
+        samples,
+        diverged,
+        metrics,
+    }
 }
 
 /// The message trace of a lockstep run, for comparison with the daemons' logs.

@@ -4,11 +4,11 @@
 
 use std::path::Path;
 
-use asv_recorder::{read_log, Log, LogStats};
+use asv_recorder::{Log, LogStats, read_log};
+use asv_shared::DaemonError;
 use asv_shared::config::Config;
 use asv_shared::messages::{Severity, Source};
 use asv_shared::metrics::Metrics;
-use asv_shared::DaemonError;
 use serde::Serialize;
 
 /// One daemon's `/asv/loop_stats` reports over the run.
@@ -44,7 +44,11 @@ fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
     [Source::Plant, Source::Controller]
         .into_iter()
         .filter_map(|src| {
-            let reports: Vec<_> = log.loop_stats.iter().filter(|s| s.source == src as u32).collect();
+            let reports: Vec<_> = log
+                .loop_stats
+                .iter()
+                .filter(|s| s.source == src as u32)
+                .collect();
             let last = reports.last()?;
             let l = DaemonLoop {
                 reports: reports.len() as u64,
@@ -62,12 +66,20 @@ fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
 
 /// Reads the log at `path` and summarises it.
 pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
-    let log = read_log(path).map_err(|e| DaemonError::Failed(format!("reading the run's log {}: {e}", path.display())))?;
+    let log = read_log(path).map_err(|e| {
+        DaemonError::Failed(format!("reading the run's log {}: {e}", path.display()))
+    })?;
     let warnings = log
         .events
         .iter()
         .filter(|e| e.severity >= Severity::Warning as u32)
-        .map(|e| format!("{}: {}", Source::from_u32(e.source).map_or("?", Source::name), e.text()))
+        .map(|e| {
+            format!(
+                "{}: {}",
+                Source::from_u32(e.source).map_or("?", Source::name),
+                e.text()
+            )
+        })
         .collect();
     Ok(RunSummary {
         log: path.display().to_string(),
@@ -82,16 +94,27 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
 pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
     let s = summarise(Path::new(path), cfg)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&s).map_err(|e| DaemonError::Failed(e.to_string()))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&s).map_err(|e| DaemonError::Failed(e.to_string()))?
+        );
         return Ok(());
     }
     println!("log: {}", s.log);
     print!("{}", s.stats.to_text());
-    println!("\nlive loop statistics        reports  iterations  period max µs  exec max µs  exec p99 max µs  misses  overruns");
+    println!(
+        "\nlive loop statistics        reports  iterations  period max µs  exec max µs  exec p99 max µs  misses  overruns"
+    );
     for (name, l) in &s.loops {
         println!(
             "{name:<27} {:>8} {:>11} {:>14.1} {:>12.1} {:>16.1} {:>7} {:>9}",
-            l.reports, l.iterations, l.period_max_us, l.exec_max_us, l.exec_p99_max_us, l.deadline_misses, l.overruns
+            l.reports,
+            l.iterations,
+            l.period_max_us,
+            l.exec_max_us,
+            l.exec_p99_max_us,
+            l.deadline_misses,
+            l.overruns
         );
     }
     if !s.warnings.is_empty() {
@@ -102,7 +125,13 @@ pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
     }
     if let Some(m) = &s.stats.tracking {
         println!();
-        print!("{}", crate::report::metrics_table(&format!("{} (this run vs asv sim)", cfg.name), &[("this run", *m), ("asv sim", s.sim)]));
+        print!(
+            "{}",
+            crate::report::metrics_table(
+                &format!("{} (this run vs asv sim)", cfg.name),
+                &[("this run", *m), ("asv sim", s.sim)]
+            )
+        );
     }
     Ok(())
 }

@@ -9,7 +9,7 @@ use asv_controller::{ControlInput, Controller};
 use asv_plant::Plant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::ipc::{Ipc, TopicSettings};
-use asv_shared::messages::{topic, ThrustCommand, VesselState};
+use asv_shared::messages::{ThrustCommand, VesselState, topic};
 use asv_shared::timing::LoopWindow;
 
 struct Counting;
@@ -61,7 +61,11 @@ fn control_and_physics_steps_do_not_allocate() {
         let mut plant = Plant::new(&c);
         let n = allocations_in(|| {
             for k in 0..1000u64 {
-                let input = ControlInput { t_s: plant.t_s(), eta: plant.eta(), nu: plant.nu() };
+                let input = ControlInput {
+                    t_s: plant.t_s(),
+                    eta: plant.eta(),
+                    nu: plant.nu(),
+                };
                 let out = controller.step(&input);
                 let _ = controller.command_message(&out, k, k, input.t_s);
                 let _ = plant.set_thrust(out.tau);
@@ -79,16 +83,35 @@ fn control_and_physics_steps_do_not_allocate() {
 fn loop_statistics_and_ipc_round_do_not_allocate() {
     let instance = format!("alloc-{}", std::process::id());
     let ipc = Ipc::open(&instance, "test", TopicSettings::for_mode(false), false).expect("ipc");
-    let states = ipc.publisher::<VesselState>(topic::STATE).expect("publisher");
-    let state_sub = ipc.subscriber::<VesselState>(topic::STATE, 64).expect("subscriber");
-    let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND).expect("publisher");
-    let command_sub = ipc.subscriber::<ThrustCommand>(topic::COMMAND, 64).expect("subscriber");
+    let states = ipc
+        .publisher::<VesselState>(topic::STATE)
+        .expect("publisher");
+    let state_sub = ipc
+        .subscriber::<VesselState>(topic::STATE, 64)
+        .expect("subscriber");
+    let commands = ipc
+        .publisher::<ThrustCommand>(topic::COMMAND)
+        .expect("publisher");
+    let command_sub = ipc
+        .subscriber::<ThrustCommand>(topic::COMMAND, 64)
+        .expect("subscriber");
     let mut window = LoopWindow::with_capacity(2000);
     let round = |k: u64, window: &mut LoopWindow| {
-        states.send(VesselState { seq: k, ..VesselState::default() }).expect("send");
+        states
+            .send(VesselState {
+                seq: k,
+                ..VesselState::default()
+            })
+            .expect("send");
         let s = state_sub.try_recv().expect("recv").expect("a state");
         state_sub.drain_wakeups().expect("drain");
-        commands.send(ThrustCommand { state_seq: s.seq, tau: [1.0; 3], ..ThrustCommand::default() }).expect("send");
+        commands
+            .send(ThrustCommand {
+                state_seq: s.seq,
+                tau: [1.0; 3],
+                ..ThrustCommand::default()
+            })
+            .expect("send");
         let c = command_sub.try_recv().expect("recv").expect("a command");
         command_sub.drain_wakeups().expect("drain");
         assert_eq!(c.state_seq, k);
@@ -107,7 +130,11 @@ fn loop_statistics_and_ipc_round_do_not_allocate() {
     // Publisher::loan_uninit; send_copy loans too) and frees it on send. Everything of ours —
     // receive, wake-up draining, loop statistics, message construction — allocates nothing, so
     // a round of two publishes costs exactly two.
-    assert_eq!(n, 2 * 1000, "{n} allocations in 1000 IPC rounds of two publishes");
+    assert_eq!(
+        n,
+        2 * 1000,
+        "{n} allocations in 1000 IPC rounds of two publishes"
+    );
     let receives = allocations_in(|| {
         for _ in 0..1000 {
             let _ = state_sub.try_recv().expect("recv");

@@ -12,9 +12,17 @@ use asv_shared::cli::ConfigArgs;
 use common::instance;
 
 fn run_at(rate_hz: u32, duration_s: f64) {
-    let config = ConfigArgs { rate: Some(f64::from(rate_hz)), ..ConfigArgs::default() };
-    let (a, cpu_s) = loop_phase(Path::new(common::asv()), &config, &instance(&format!("jitter{rate_hz}")), duration_s)
-        .expect("loop ran");
+    let config = ConfigArgs {
+        rate: Some(f64::from(rate_hz)),
+        ..ConfigArgs::default()
+    };
+    let (a, cpu_s) = loop_phase(
+        Path::new(common::asv()),
+        &config,
+        &instance(&format!("jitter{rate_hz}")),
+        duration_s,
+    )
+    .expect("loop ran");
     eprintln!("{rate_hz} Hz: {a:#?}\nplant CPU {cpu_s:.3} s over {duration_s} s");
 
     let period_ns = 1_000_000_000 / u64::from(rate_hz);
@@ -27,18 +35,46 @@ fn run_at(rate_hz: u32, duration_s: f64) {
     // adds its wake latency (≥ 50 µs timer slack) to every period: ≥ 0.5 % at 100 Hz, 5 % at 1 kHz.
     let period_us = period_ns as f64 / 1e3;
     let drift = (a.period_slope_us - period_us).abs() / period_us;
-    assert!(drift < 0.002, "mean period {} µs vs {} µs", a.period_slope_us, period_us);
+    assert!(
+        drift < 0.002,
+        "mean period {} µs vs {} µs",
+        a.period_slope_us,
+        period_us
+    );
     // Median period within 1 % (a timer off by a few percent fails).
-    assert!((a.period_us.p50 - period_us).abs() < 0.01 * period_us, "median period {}", a.period_us.p50);
+    assert!(
+        (a.period_us.p50 - period_us).abs() < 0.01 * period_us,
+        "median period {}",
+        a.period_us.p50
+    );
     // Loose bounds: on a loaded 2-core VM the daemons are descheduled for tens of ms at times
     // (measured while two compilers ran: wake p99 50 ms, 7 % of states unanswered). A broken
     // controller or timer is far outside them.
-    assert!(a.wake_jitter_us.p50 < 1_000.0, "wake jitter {:?}", a.wake_jitter_us);
-    assert!(a.state_to_command_us.p50 < 2_000.0, "latency {:?}", a.state_to_command_us);
-    assert!((a.unanswered as f64) < 0.5 * expected as f64, "{} states unanswered", a.unanswered);
-    assert!((a.deadline_misses as f64) < 0.5 * expected as f64, "{} deadline misses", a.deadline_misses);
+    assert!(
+        a.wake_jitter_us.p50 < 1_000.0,
+        "wake jitter {:?}",
+        a.wake_jitter_us
+    );
+    assert!(
+        a.state_to_command_us.p50 < 2_000.0,
+        "latency {:?}",
+        a.state_to_command_us
+    );
+    assert!(
+        (a.unanswered as f64) < 0.5 * expected as f64,
+        "{} states unanswered",
+        a.unanswered
+    );
+    assert!(
+        (a.deadline_misses as f64) < 0.5 * expected as f64,
+        "{} deadline misses",
+        a.deadline_misses
+    );
     // Sleeping, not spinning: a busy-waiting plant would use about one CPU second per second.
-    assert!(cpu_s < 0.3 * duration_s, "plant used {cpu_s:.2} s of CPU in {duration_s} s");
+    assert!(
+        cpu_s < 0.3 * duration_s,
+        "plant used {cpu_s:.2} s of CPU in {duration_s} s"
+    );
 }
 
 #[test]

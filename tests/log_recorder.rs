@@ -7,44 +7,66 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use asv_recorder::{read_log, LogError};
+use asv_recorder::{LogError, read_log};
 use asv_shared::messages::{EventCode, Source};
-use common::{instance, run_asv, Daemon, Probe, TempDir};
-
-fn the_log_in(dir: &Path) -> PathBuf {
-    let logs: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("out dir")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    assert_eq!(logs.len(), 1, "expected one log in {}: {logs:?}", dir.display());
-    logs[0].clone()
-}
+use common::{Daemon, Probe, TempDir, instance, run_asv, the_log_in};
 
 #[test]
 fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     let dir = TempDir::new("log-lockstep");
     let inst = instance("loglock");
     let out = dir.path().to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&["run", "--lockstep", "--duration", "3", "--instance", &inst, "--out", out]);
+    let (status, _, stderr) = run_asv(&[
+        "run",
+        "--lockstep",
+        "--duration",
+        "3",
+        "--instance",
+        &inst,
+        "--out",
+        out,
+    ]);
     assert!(status.success(), "asv run: {stderr}");
     let path = the_log_in(dir.path());
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_owned();
-    assert!(name.ends_with(&format!("_{inst}.mcap")) && name.len() > 17, "{name}");
+    let name = path
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or_default()
+        .to_owned();
+    assert!(
+        name.ends_with(&format!("_{inst}.mcap")) && name.len() > 17,
+        "{name}"
+    );
 
     let log = read_log(&path).expect("the log reads");
     // Counts are what the publishers' sequence numbers imply: 300 ticks, each answered.
     let n = log.states.len();
     assert_eq!(n, 300);
-    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64), "states in order, no gap");
+    assert!(
+        log.states
+            .iter()
+            .enumerate()
+            .all(|(k, s)| s.seq == k as u64),
+        "states in order, no gap"
+    );
     assert_eq!(log.commands.len(), n);
-    assert!(log.commands.iter().enumerate().all(|(k, c)| c.seq == k as u64 && c.state_seq == k as u64));
+    assert!(
+        log.commands
+            .iter()
+            .enumerate()
+            .all(|(k, c)| c.seq == k as u64 && c.state_seq == k as u64)
+    );
     assert_eq!(log.references.len(), n);
     assert_eq!(log.topic_counts["/asv/pose"], n as u64);
-    let recorder = |code: EventCode| log.events.iter().any(|e| e.source == Source::Recorder as u32 && e.code == code as u32);
+    let recorder = |code: EventCode| {
+        log.events
+            .iter()
+            .any(|e| e.source == Source::Recorder as u32 && e.code == code as u32)
+    };
     assert!(recorder(EventCode::Started) && recorder(EventCode::Stopped));
     assert!(!recorder(EventCode::MessageLoss));
-    let cfg = asv_shared::Config::from_toml(log.config_toml.as_deref().unwrap_or_default(), "log").expect("stored config");
+    let cfg = asv_shared::Config::from_toml(log.config_toml.as_deref().unwrap_or_default(), "log")
+        .expect("stored config");
     assert!(cfg.runtime.lockstep && cfg.runtime.instance == inst && cfg.duration_s == 3.0);
 
     // `asv log stats --json`: no gaps, and the tracking metrics of `asv sim` exactly.
@@ -59,7 +81,10 @@ fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     let (status, sim, stderr) = run_asv(&["sim", "--duration", "3", "--json"]);
     assert!(status.success(), "{stderr}");
     let sim: serde_json::Value = serde_json::from_str(&sim).expect("sim JSON");
-    assert_eq!(stats["tracking"], sim["controllers"]["mp-stsmc"], "log metrics differ from asv sim");
+    assert_eq!(
+        stats["tracking"], sim["controllers"]["mp-stsmc"],
+        "log metrics differ from asv sim"
+    );
     let (status, text, _) = run_asv(&["log", "stats", file]);
     assert!(status.success() && text.contains("/asv/state") && text.contains("p99"));
 
@@ -68,7 +93,8 @@ fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     assert!(status.success(), "{text} {stderr}");
     assert!(text.contains("bit for bit"), "{text}");
     // ... another law reports what it would have commanded ...
-    let (status, report, stderr) = run_asv(&["log", "resim", file, "--controller", "stsmc", "--json"]);
+    let (status, report, stderr) =
+        run_asv(&["log", "resim", file, "--controller", "stsmc", "--json"]);
     assert!(status.success(), "{stderr}");
     let report: serde_json::Value = serde_json::from_str(&report).expect("resim JSON");
     assert_eq!(report["controller"], "stsmc");
@@ -79,16 +105,35 @@ fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     let mut tampered = log.clone();
     tampered.commands[123].tau[1] += 1e-9;
     let altered = dir.path().join("altered.mcap");
-    let mut w = asv_recorder::LogWriter::create(&altered, &asv_recorder::RunInfo { config_toml: log.config_toml.clone().unwrap_or_default(), ..Default::default() }, 1.0).expect("create");
-    for ((s, c), r) in tampered.states.iter().zip(&tampered.commands).zip(&tampered.references) {
-        w.write_state(s, s.publish_wall_ns, s.publish_ns).expect("state");
-        w.write_command(c, c.publish_wall_ns, c.publish_ns).expect("command");
-        w.write_reference(r, r.publish_wall_ns, r.publish_ns).expect("reference");
+    let mut w = asv_recorder::LogWriter::create(
+        &altered,
+        &asv_recorder::RunInfo {
+            config_toml: log.config_toml.clone().unwrap_or_default(),
+            ..Default::default()
+        },
+        1.0,
+    )
+    .expect("create");
+    for ((s, c), r) in tampered
+        .states
+        .iter()
+        .zip(&tampered.commands)
+        .zip(&tampered.references)
+    {
+        w.write_state(s, s.publish_wall_ns, s.publish_ns)
+            .expect("state");
+        w.write_command(c, c.publish_wall_ns, c.publish_ns)
+            .expect("command");
+        w.write_reference(r, r.publish_wall_ns, r.publish_ns)
+            .expect("reference");
     }
     w.finish().expect("finish");
     let (status, _, stderr) = run_asv(&["log", "resim", altered.to_str().expect("utf-8")]);
     assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("command 123") && stderr.contains("tau[1]"), "{stderr}");
+    assert!(
+        stderr.contains("command 123") && stderr.contains("tau[1]"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -107,17 +152,41 @@ fn kill9_recorder_then_recover_loses_at_most_about_a_second() {
     assert!(controller.stop().success());
 
     let path = the_log_in(dir.path());
-    assert!(matches!(read_log(&path), Err(LogError::Truncated { .. })), "a killed recorder's log has no footer");
+    assert!(
+        matches!(read_log(&path), Err(LogError::Truncated { .. })),
+        "a killed recorder's log has no footer"
+    );
     let fixed = dir.path().join("fixed.mcap.out");
-    let (status, stdout, stderr) = run_asv(&["log", "recover", path.to_str().expect("utf-8"), fixed.to_str().expect("utf-8")]);
+    let (status, stdout, stderr) = run_asv(&[
+        "log",
+        "recover",
+        path.to_str().expect("utf-8"),
+        fixed.to_str().expect("utf-8"),
+    ]);
     assert!(status.success(), "{stderr}");
-    assert!(stdout.contains("kept") && stdout.contains("could not be recovered"), "{stdout}");
+    assert!(
+        stdout.contains("kept") && stdout.contains("could not be recovered"),
+        "{stdout}"
+    );
     let log = read_log(&fixed).expect("recovered log is valid");
     let last = log.states.last().expect("states recovered").seq;
-    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64), "recovered states contiguous from 0");
-    eprintln!("kill -9: state {at_kill} published at the kill, {last} recovered ({} ticks lost)", at_kill - last);
+    assert!(
+        log.states
+            .iter()
+            .enumerate()
+            .all(|(k, s)| s.seq == k as u64),
+        "recovered states contiguous from 0"
+    );
+    eprintln!(
+        "kill -9: state {at_kill} published at the kill, {last} recovered ({} ticks lost)",
+        at_kill - last
+    );
     // Chunks close every second: at most ~1 s (100 ticks) plus scheduling slack is lost.
-    assert!(at_kill - last <= 130, "lost {} ticks (state {last} recovered, {at_kill} published at the kill)", at_kill - last);
+    assert!(
+        at_kill - last <= 130,
+        "lost {} ticks (state {last} recovered, {at_kill} published at the kill)",
+        at_kill - last
+    );
     assert!(log.config_toml.is_some());
 }
 
@@ -125,9 +194,18 @@ fn kill9_recorder_then_recover_loses_at_most_about_a_second() {
 fn bad_inputs(dir: &Path) -> Vec<(&'static str, PathBuf)> {
     let good = dir.join("good.mcap");
     let _ = std::fs::remove_file(&good);
-    let mut w = asv_recorder::LogWriter::create(&good, &asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1), 1.0).expect("create");
+    let mut w = asv_recorder::LogWriter::create(
+        &good,
+        &asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1),
+        1.0,
+    )
+    .expect("create");
     for k in 0..500u64 {
-        let s = asv_shared::messages::VesselState { seq: k, t: k as f64 * 0.01, ..Default::default() };
+        let s = asv_shared::messages::VesselState {
+            seq: k,
+            t: k as f64 * 0.01,
+            ..Default::default()
+        };
         w.write_state(&s, k, k * 10_000_000).expect("write");
         if k % 100 == 99 {
             w.close_chunk().expect("chunk");
@@ -142,7 +220,10 @@ fn bad_inputs(dir: &Path) -> Vec<(&'static str, PathBuf)> {
     }
     let files: [(&str, Vec<u8>); 4] = [
         ("empty", Vec::new()),
-        ("not-mcap", b"# a TOML file, not a log\nname = \"x\"\n".to_vec()),
+        (
+            "not-mcap",
+            b"# a TOML file, not a log\nname = \"x\"\n".to_vec(),
+        ),
         ("truncated", bytes[..mid].to_vec()),
         ("corrupted", corrupted),
     ];
@@ -161,14 +242,25 @@ fn bad_inputs_to_every_log_command_fail_cleanly() {
     let dir = TempDir::new("log-bad");
     for (name, path) in bad_inputs(dir.path()) {
         let file = path.to_str().expect("utf-8");
-        for args in [vec!["log", "stats", file], vec!["log", "stats", file, "--json"]] {
+        for args in [
+            vec!["log", "stats", file],
+            vec!["log", "stats", file, "--json"],
+        ] {
             let (status, stdout, stderr) = run_asv(&args);
-            assert_eq!(status.code(), Some(1), "{args:?} on {name}: {stdout} {stderr}");
-            assert!(stderr.contains(file), "{args:?} on {name}: the error does not name the file: {stderr}");
+            assert_eq!(
+                status.code(),
+                Some(1),
+                "{args:?} on {name}: {stdout} {stderr}"
+            );
+            assert!(
+                stderr.contains(file),
+                "{args:?} on {name}: the error does not name the file: {stderr}"
+            );
             assert!(!stderr.contains("panicked"), "{stderr}");
         }
         let out = dir.path().join(format!("{name}.recovered"));
-        let (status, stdout, stderr) = run_asv(&["log", "recover", file, out.to_str().expect("utf-8")]);
+        let (status, stdout, stderr) =
+            run_asv(&["log", "recover", file, out.to_str().expect("utf-8")]);
         assert!(!stderr.contains("panicked"), "{stderr}");
         match name {
             // Nothing to recover from: an error, and no output left behind.
@@ -187,12 +279,21 @@ fn bad_inputs_to_every_log_command_fail_cleanly() {
     }
     for (name, path) in bad_inputs(dir.path()) {
         let inst = instance("logbadreplay");
-        let (status, stdout, stderr) = run_asv(&["log", "replay", path.to_str().expect("utf-8"), "--instance", &inst]);
+        let (status, stdout, stderr) = run_asv(&[
+            "log",
+            "replay",
+            path.to_str().expect("utf-8"),
+            "--instance",
+            &inst,
+        ]);
         assert_eq!(status.code(), Some(1), "replay {name}: {stdout} {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
         let (status, stdout, stderr) = run_asv(&["log", "resim", path.to_str().expect("utf-8")]);
         assert_eq!(status.code(), Some(1), "resim {name}: {stdout} {stderr}");
-        assert!(!stderr.contains("panicked") && stderr.contains(path.to_str().expect("utf-8")), "{stderr}");
+        assert!(
+            !stderr.contains("panicked") && stderr.contains(path.to_str().expect("utf-8")),
+            "{stderr}"
+        );
     }
     let (status, _, stderr) = run_asv(&["log", "stats", "/nonexistent/run.mcap"]);
     assert_eq!(status.code(), Some(1));
@@ -204,9 +305,15 @@ fn start_three(inst: &str, out: &str, duration: &str, extra: &[&str]) -> (Daemon
     fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
         base.iter().chain(extra).copied().collect()
     }
-    let recorder = Daemon::start("recorder", &with(&["--instance", inst, "--out", out], extra));
+    let recorder = Daemon::start(
+        "recorder",
+        &with(&["--instance", inst, "--out", out], extra),
+    );
     let controller = Daemon::start("controller", &with(&["--instance", inst], extra));
-    let plant = Daemon::start("plant", &with(&["--instance", inst, "--duration", duration], extra));
+    let plant = Daemon::start(
+        "plant",
+        &with(&["--instance", inst, "--duration", duration], extra),
+    );
     (recorder, controller, plant)
 }
 
@@ -227,13 +334,25 @@ fn a_recorder_stopped_for_two_seconds_catches_up_without_loss() {
     assert!(recorder.stop().success(), "recorder exits 0 on SIGTERM");
 
     let log = read_log(&the_log_in(dir.path())).expect("log");
-    assert_eq!(log.states.len(), 500, "every state of the 5 s run, the stopped 2 s included");
-    assert!(log.states.iter().enumerate().all(|(k, s)| s.seq == k as u64));
+    assert_eq!(
+        log.states.len(),
+        500,
+        "every state of the 5 s run, the stopped 2 s included"
+    );
+    assert!(
+        log.states
+            .iter()
+            .enumerate()
+            .all(|(k, s)| s.seq == k as u64)
+    );
     let answered = log.commands.len();
     assert_eq!(log.references.len(), answered);
     // The plant kept its schedule meanwhile (its own counter; informational on a loaded machine).
     let misses = |seq: u64| log.states[seq as usize].deadline_misses;
-    eprintln!("deadline misses while the recorder was stopped: {}", misses(after.seq) - misses(before.seq));
+    eprintln!(
+        "deadline misses while the recorder was stopped: {}",
+        misses(after.seq) - misses(before.seq)
+    );
 }
 
 /// The recorder keeps up with a 10 kHz loop (≈ 40 000 messages/s with the poses), no loss.
@@ -260,7 +379,11 @@ fn the_recorder_keeps_up_with_10_khz() {
     for topic in ["/asv/state", "/asv/command", "/asv/reference"] {
         assert_eq!(stats["topics"][topic]["gaps"], 0, "{topic}");
     }
-    assert!(!log.events.iter().any(|e| e.code == EventCode::MessageLoss as u32));
+    assert!(
+        !log.events
+            .iter()
+            .any(|e| e.code == EventCode::MessageLoss as u32)
+    );
 }
 
 #[test]
@@ -271,16 +394,40 @@ fn a_replayed_log_records_to_the_same_payloads() {
     std::fs::create_dir_all(&first).expect("dir");
     std::fs::create_dir_all(&second).expect("dir");
     let inst = instance("logrp1");
-    let (status, _, stderr) =
-        run_asv(&["run", "--lockstep", "--duration", "2", "--instance", &inst, "--out", first.to_str().expect("utf-8")]);
+    let (status, _, stderr) = run_asv(&[
+        "run",
+        "--lockstep",
+        "--duration",
+        "2",
+        "--instance",
+        &inst,
+        "--out",
+        first.to_str().expect("utf-8"),
+    ]);
     assert!(status.success(), "{stderr}");
     let original = the_log_in(&first);
 
     // Replay at 4x onto another instance while a recorder records it.
     let inst2 = instance("logrp2");
-    let recorder = Daemon::start("recorder", &["--instance", &inst2, "--out", second.to_str().expect("utf-8")]);
+    let recorder = Daemon::start(
+        "recorder",
+        &[
+            "--instance",
+            &inst2,
+            "--out",
+            second.to_str().expect("utf-8"),
+        ],
+    );
     let started = std::time::Instant::now();
-    let (status, _, stderr) = run_asv(&["log", "replay", original.to_str().expect("utf-8"), "--rate", "4", "--instance", &inst2]);
+    let (status, _, stderr) = run_asv(&[
+        "log",
+        "replay",
+        original.to_str().expect("utf-8"),
+        "--rate",
+        "4",
+        "--instance",
+        &inst2,
+    ]);
     assert!(status.success(), "{stderr}");
     let took = started.elapsed().as_secs_f64();
     assert!(recorder.stop().success());
@@ -291,6 +438,11 @@ fn a_replayed_log_records_to_the_same_payloads() {
     assert_eq!(a.commands, b.commands);
     assert_eq!(a.references, b.references);
     // A lockstep log's stamps span its (fast) wall-clock run; at rate 4 the replay is faster.
-    let span_s = (a.states[299.min(a.states.len() - 1)].publish_wall_ns - a.states[0].publish_wall_ns) as f64 * 1e-9;
-    assert!(took >= span_s / 4.0, "replay took {took:.3} s for a {span_s:.3} s log at rate 4");
+    let span_s = (a.states[299.min(a.states.len() - 1)].publish_wall_ns
+        - a.states[0].publish_wall_ns) as f64
+        * 1e-9;
+    assert!(
+        took >= span_s / 4.0,
+        "replay took {took:.3} s for a {span_s:.3} s log at rate 4"
+    );
 }

@@ -8,28 +8,60 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use asv_shared::messages::VesselState;
-use common::{instance, run_asv, TempDir};
+use common::{TempDir, instance, run_asv, the_log_in};
 
-const FIGURES: [&str; 4] = ["fig3-path", "fig4-errors", "fig5-inputs", "fig6-inputs-zoom"];
+const FIGURES: [&str; 4] = [
+    "fig3-path",
+    "fig4-errors",
+    "fig5-inputs",
+    "fig6-inputs-zoom",
+];
 /// The laws' legend names and colours (as `#RRGGBB` in the SVG).
-const LAWS: [(&str, &str); 4] = [("MP-STSMC", "#D62728"), ("SM-MPC", "#FF7F0E"), ("STSMC", "#1F77B4"), ("MPC (lmpc)", "#2CA02C")];
+const LAWS: [(&str, &str); 4] = [
+    ("MP-STSMC", "#D62728"),
+    ("SM-MPC", "#FF7F0E"),
+    ("STSMC", "#1F77B4"),
+    ("MPC (lmpc)", "#2CA02C"),
+];
 
 fn size_of(figure: &str) -> (u32, u32) {
-    if figure == "fig3-path" { (1600, 1000) } else { (1200, 1000) }
+    if figure == "fig3-path" {
+        (1600, 1000)
+    } else {
+        (1200, 1000)
+    }
 }
 
 /// Checks the signature and IHDR, decodes the whole image and returns its RGB pixels.
 fn check_png(path: &Path, (w, h): (u32, u32)) -> Vec<[u8; 3]> {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{}: PNG signature", path.display());
+    assert_eq!(
+        &bytes[..8],
+        b"\x89PNG\r\n\x1a\n",
+        "{}: PNG signature",
+        path.display()
+    );
     assert_eq!(&bytes[12..16], b"IHDR", "{}: first chunk", path.display());
     let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
-    assert_eq!((be(&bytes[16..20]), be(&bytes[20..24])), (w, h), "{}: IHDR size", path.display());
-    let mut reader = png::Decoder::new(std::io::Cursor::new(bytes)).read_info().expect("PNG header decodes");
+    assert_eq!(
+        (be(&bytes[16..20]), be(&bytes[20..24])),
+        (w, h),
+        "{}: IHDR size",
+        path.display()
+    );
+    let mut reader = png::Decoder::new(std::io::Cursor::new(bytes))
+        .read_info()
+        .expect("PNG header decodes");
     let mut buf = vec![0; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buf).expect("PNG image data decodes");
-    assert_eq!((info.width, info.height, info.color_type), (w, h, png::ColorType::Rgb));
-    buf[..info.buffer_size()].chunks_exact(3).map(|p| [p[0], p[1], p[2]]).collect()
+    assert_eq!(
+        (info.width, info.height, info.color_type),
+        (w, h, png::ColorType::Rgb)
+    );
+    buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .map(|p| [p[0], p[1], p[2]])
+        .collect()
 }
 
 fn rgb(hex: &str) -> [u8; 3] {
@@ -41,86 +73,156 @@ fn rgb(hex: &str) -> [u8; 3] {
 fn longest_polyline(svg: &str, color: &str) -> usize {
     svg.split("<polyline")
         .skip(1)
-        .filter(|el| el.split('>').next().is_some_and(|attrs| attrs.contains(&format!("stroke=\"{color}\""))))
-        .map(|el| el.split("points=\"").nth(1).and_then(|p| p.split('"').next()).map_or(0, |p| p.split_whitespace().count()))
+        .filter(|el| {
+            el.split('>')
+                .next()
+                .is_some_and(|attrs| attrs.contains(&format!("stroke=\"{color}\"")))
+        })
+        .map(|el| {
+            el.split("points=\"")
+                .nth(1)
+                .and_then(|p| p.split('"').next())
+                .map_or(0, |p| p.split_whitespace().count())
+        })
         .max()
         .unwrap_or(0)
 }
 
 fn check_svg(path: &Path, (w, h): (u32, u32)) -> String {
     let svg = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert!(svg.starts_with(&format!("<svg width=\"{w}\" height=\"{h}\"")), "{}: {}", path.display(), &svg[..svg.len().min(100)]);
-    assert!(svg.trim_end().ends_with("</svg>"), "{}: not closed", path.display());
+    assert!(
+        svg.starts_with(&format!("<svg width=\"{w}\" height=\"{h}\"")),
+        "{}: {}",
+        path.display(),
+        &svg[..svg.len().min(100)]
+    );
+    assert!(
+        svg.trim_end().ends_with("</svg>"),
+        "{}: not closed",
+        path.display()
+    );
     svg
-}
-
-fn the_log_in(dir: &Path) -> PathBuf {
-    let logs: Vec<PathBuf> = std::fs::read_dir(dir)
-        .expect("out dir")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    assert_eq!(logs.len(), 1, "expected one log in {}: {logs:?}", dir.display());
-    logs[0].clone()
 }
 
 fn lockstep_log(dir: &TempDir, name: &str) -> PathBuf {
     let out = dir.path().to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&["run", "--lockstep", "--duration", "2", "--instance", &instance(name), "--out", out]);
+    let (status, _, stderr) = run_asv(&[
+        "run",
+        "--lockstep",
+        "--duration",
+        "2",
+        "--instance",
+        &instance(name),
+        "--out",
+        out,
+    ]);
     assert!(status.success(), "asv run: {stderr}");
     the_log_in(dir.path())
 }
 
 fn listed(stdout: &str) -> Vec<PathBuf> {
-    stdout.lines().filter(|l| l.ends_with(".png") || l.ends_with(".svg")).map(PathBuf::from).collect()
+    stdout
+        .lines()
+        .filter(|l| l.ends_with(".png") || l.ends_with(".svg"))
+        .map(PathBuf::from)
+        .collect()
 }
 
 fn expected_files(dir: &Path) -> Vec<PathBuf> {
-    FIGURES.iter().flat_map(|f| [dir.join(format!("{f}.png")), dir.join(format!("{f}.svg"))]).collect()
+    FIGURES
+        .iter()
+        .flat_map(|f| [dir.join(format!("{f}.png")), dir.join(format!("{f}.svg"))])
+        .collect()
 }
 
 fn assert_clean_failure(args: &[&str], code: i32, needle: &str) {
     let (status, _, stderr) = run_asv(args);
     assert_eq!(status.code(), Some(code), "{args:?}: {stderr}");
     assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
-    assert!(stderr.contains(needle), "{args:?}: expected {needle:?} in {stderr}");
+    assert!(
+        stderr.contains(needle),
+        "{args:?}: expected {needle:?} in {stderr}"
+    );
 }
 
 #[test]
 fn sim_compare_plot_overlays_every_law_in_every_figure() {
     let tmp = TempDir::new("plot-sim");
     let dir = tmp.path().join("figures");
-    let (status, stdout, stderr) = run_asv(&["sim", "--compare", "--plot", dir.to_str().expect("utf-8")]);
+    let (status, stdout, stderr) =
+        run_asv(&["sim", "--compare", "--plot", dir.to_str().expect("utf-8")]);
     assert!(status.success(), "{stderr}");
-    assert!(stdout.contains("| metric |"), "the table is still printed: {stdout}");
-    assert_eq!(listed(&stdout), expected_files(&dir), "the files written are printed");
+    assert!(
+        stdout.contains("| metric |"),
+        "the table is still printed: {stdout}"
+    );
+    assert_eq!(
+        listed(&stdout),
+        expected_files(&dir),
+        "the files written are printed"
+    );
     for fig in FIGURES {
         let size = size_of(fig);
         let pixels = check_png(&dir.join(format!("{fig}.png")), size);
         let svg = check_svg(&dir.join(format!("{fig}.svg")), size);
         for (label, color) in LAWS {
             // 40 s at 100 Hz: 4000 samples (2000 in the zoomed steady window).
-            let min = if fig == "fig6-inputs-zoom" { 1900 } else { 3900 };
+            let min = if fig == "fig6-inputs-zoom" {
+                1900
+            } else {
+                3900
+            };
             let n = longest_polyline(&svg, color);
-            assert!(n >= min, "{fig}.svg: {label} ({color}) has a line of only {n} points");
-            assert!(svg.contains(&format!(">\n{label}\n</text>")), "{fig}.svg: no legend entry {label}");
-            assert!(pixels.contains(&rgb(color)), "{fig}.png: no pixel of {label}'s colour {color}");
+            assert!(
+                n >= min,
+                "{fig}.svg: {label} ({color}) has a line of only {n} points"
+            );
+            assert!(
+                svg.contains(&format!(">\n{label}\n</text>")),
+                "{fig}.svg: no legend entry {label}"
+            );
+            assert!(
+                pixels.contains(&rgb(color)),
+                "{fig}.png: no pixel of {label}'s colour {color}"
+            );
         }
         // Axes and grid are drawn, and text (anti-aliased: many greys) where a font was found.
-        assert!(pixels.contains(&[60, 60, 60]) && pixels.contains(&[205, 205, 205]), "{fig}.png: no axes or grid");
+        assert!(
+            pixels.contains(&[60, 60, 60]) && pixels.contains(&[205, 205, 205]),
+            "{fig}.png: no axes or grid"
+        );
         let mut colors = pixels.clone();
         colors.sort_unstable();
         colors.dedup();
-        let min_colors = if stderr.contains("without text") { 10 } else { 30 };
-        assert!(colors.len() > min_colors, "{fig}.png: only {} colours", colors.len());
-        assert!(svg.contains(">\nt (s)\n</text>"), "{fig}.svg: no time axis label");
+        let min_colors = if stderr.contains("without text") {
+            10
+        } else {
+            30
+        };
+        assert!(
+            colors.len() > min_colors,
+            "{fig}.png: only {} colours",
+            colors.len()
+        );
+        assert!(
+            svg.contains(">\nt (s)\n</text>"),
+            "{fig}.svg: no time axis label"
+        );
     }
     let path = std::fs::read_to_string(dir.join("fig3-path.svg")).expect("fig3");
-    assert!(path.contains(">\nreference\n</text>") && path.contains(">\nx (m)\n</text>") && path.contains(">\nψ (rad)\n</text>"));
+    assert!(
+        path.contains(">\nreference\n</text>")
+            && path.contains(">\nx (m)\n</text>")
+            && path.contains(">\nψ (rad)\n</text>")
+    );
     let errors = std::fs::read_to_string(dir.join("fig4-errors.svg")).expect("fig4");
     assert!(errors.contains(">\ne_ψ (rad)\n</text>"));
     let zoom = std::fs::read_to_string(dir.join("fig6-inputs-zoom.svg")).expect("fig6");
-    assert!(zoom.contains("t ≥ 20 s") && zoom.contains(">\nτ_u surge (N)\n</text>") && zoom.contains(">\nτ_r yaw (N·m)\n</text>"));
+    assert!(
+        zoom.contains("t ≥ 20 s")
+            && zoom.contains(">\nτ_u surge (N)\n</text>")
+            && zoom.contains(">\nτ_r yaw (N·m)\n</text>")
+    );
 }
 
 #[test]
@@ -128,23 +230,54 @@ fn sim_plot_without_a_font_still_writes_figures_and_keeps_json_on_stdout() {
     let tmp = TempDir::new("plot-nofont");
     let dir = tmp.path().join("figs");
     let out = Command::new(common::asv())
-        .args(["sim", "--compare", "--json", "--duration", "5", "--plot", dir.to_str().expect("utf-8")])
+        .args([
+            "sim",
+            "--compare",
+            "--json",
+            "--duration",
+            "5",
+            "--plot",
+            dir.to_str().expect("utf-8"),
+        ])
         .env("ASV_PLOT_FONT", "none")
         .stdin(Stdio::null())
         .output()
         .expect("run asv");
-    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
     assert!(out.status.success(), "{stderr}");
     let json: serde_json::Value = serde_json::from_str(&stdout).expect("stdout is only the JSON");
-    assert!(json["controllers"]["mp-stsmc"]["stable"].as_bool().unwrap_or(false));
-    assert!(stderr.contains("without text"), "a warning says the PNGs have no text: {stderr}");
-    assert_eq!(listed(&stderr), expected_files(&dir), "with --json the files are listed on stderr");
+    assert!(
+        json["controllers"]["mp-stsmc"]["stable"]
+            .as_bool()
+            .unwrap_or(false)
+    );
+    assert!(
+        stderr.contains("without text"),
+        "a warning says the PNGs have no text: {stderr}"
+    );
+    assert_eq!(
+        listed(&stderr),
+        expected_files(&dir),
+        "with --json the files are listed on stderr"
+    );
     for fig in FIGURES {
         let pixels = check_png(&dir.join(format!("{fig}.png")), size_of(fig));
-        assert!(pixels.contains(&rgb(LAWS[0].1)), "{fig}.png: the lines are drawn without a font");
+        assert!(
+            pixels.contains(&rgb(LAWS[0].1)),
+            "{fig}.png: the lines are drawn without a font"
+        );
         let svg = check_svg(&dir.join(format!("{fig}.svg")), size_of(fig));
-        assert!(svg.contains(">\nMP-STSMC\n</text>") && svg.contains(">\nt (s)\n</text>"), "{fig}.svg keeps its text");
-        assert!(longest_polyline(&svg, LAWS[2].1) >= 200, "{fig}.svg: STSMC line");
+        assert!(
+            svg.contains(">\nMP-STSMC\n</text>") && svg.contains(">\nt (s)\n</text>"),
+            "{fig}.svg keeps its text"
+        );
+        assert!(
+            longest_polyline(&svg, LAWS[2].1) >= 200,
+            "{fig}.svg: STSMC line"
+        );
     }
 }
 
@@ -166,20 +299,37 @@ fn log_plot_of_a_lockstep_run() {
         // 2 s at 100 Hz; the zoom of a run shorter than the steady window is its second half.
         let min = if fig == "fig6-inputs-zoom" { 95 } else { 195 };
         let n = longest_polyline(&svg, LAWS[0].1);
-        assert!(n >= min, "{fig}.svg: the recorded law's line has {n} points");
-        assert!(svg.contains(">\nMP-STSMC\n</text>"), "{fig}.svg names the recorded law");
+        assert!(
+            n >= min,
+            "{fig}.svg: the recorded law's line has {n} points"
+        );
+        assert!(
+            svg.contains(">\nMP-STSMC\n</text>"),
+            "{fig}.svg names the recorded law"
+        );
         for (_, other) in &LAWS[1..] {
-            assert_eq!(longest_polyline(&svg, other), 0, "{fig}.svg: a log has one law");
+            assert_eq!(
+                longest_polyline(&svg, other),
+                0,
+                "{fig}.svg: a log has one law"
+            );
         }
     }
     let path = std::fs::read_to_string(default_dir.join("fig3-path.svg")).expect("fig3");
-    assert!(path.contains(">\nreference\n</text>"), "the recorded reference is drawn");
+    assert!(
+        path.contains(">\nreference\n</text>"),
+        "the recorded reference is drawn"
+    );
     let zoom = std::fs::read_to_string(default_dir.join("fig6-inputs-zoom.svg")).expect("fig6");
-    assert!(zoom.contains("second half"), "the zoom says which window it shows");
+    assert!(
+        zoom.contains("second half"),
+        "the zoom says which window it shows"
+    );
 
     // -o DIR, created with its parents.
     let dir = tmp.path().join("a/b/figures");
-    let (status, stdout, stderr) = run_asv(&["log", "plot", file, "-o", dir.to_str().expect("utf-8")]);
+    let (status, stdout, stderr) =
+        run_asv(&["log", "plot", file, "-o", dir.to_str().expect("utf-8")]);
     assert!(status.success(), "{stderr}");
     assert_eq!(listed(&stdout), expected_files(&dir));
     assert!(expected_files(&dir).iter().all(|p| p.is_file()));
@@ -195,12 +345,25 @@ fn log_plot_with_states_only() {
     let mut w = asv_recorder::LogWriter::create(&path, &info, 1.0).expect("create");
     for k in 0..300u64 {
         let t = k as f64 * 0.01;
-        let s = VesselState { seq: k, t, eta: [0.1 * t, 0.05 * t, 0.2 * t], cmd_seq: u64::MAX, ..VesselState::default() };
-        w.write_state(&s, 1_000 + k * 10_000_000, k * 10_000_000).expect("state");
+        let s = VesselState {
+            seq: k,
+            t,
+            eta: [0.1 * t, 0.05 * t, 0.2 * t],
+            cmd_seq: u64::MAX,
+            ..VesselState::default()
+        };
+        w.write_state(&s, 1_000 + k * 10_000_000, k * 10_000_000)
+            .expect("state");
     }
     w.finish().expect("finish");
     let out = tmp.path().join("out");
-    let (status, stdout, stderr) = run_asv(&["log", "plot", path.to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8")]);
+    let (status, stdout, stderr) = run_asv(&[
+        "log",
+        "plot",
+        path.to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
     assert!(status.success(), "{stderr}");
     assert_eq!(listed(&stdout), expected_files(&out));
     let svg = check_svg(&out.join("fig3-path.svg"), size_of("fig3-path"));
@@ -231,18 +394,40 @@ fn bad_inputs_fail_cleanly() {
 
     // A valid log without states.
     let info = asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1);
-    asv_recorder::LogWriter::create(&p("nostates.mcap"), &info, 1.0).expect("create").finish().expect("finish");
-    assert_clean_failure(&["log", "plot", &s(&p("nostates.mcap"))], 1, "no /asv/state");
+    asv_recorder::LogWriter::create(&p("nostates.mcap"), &info, 1.0)
+        .expect("create")
+        .finish()
+        .expect("finish");
+    assert_clean_failure(
+        &["log", "plot", &s(&p("nostates.mcap"))],
+        1,
+        "no /asv/state",
+    );
     for stem in ["missing", "empty", "text", "cut", "nostates"] {
-        assert!(!p(&format!("{stem}-plots")).exists(), "no figure directory for a bad log ({stem})");
+        assert!(
+            !p(&format!("{stem}-plots")).exists(),
+            "no figure directory for a bad log ({stem})"
+        );
     }
 
     // -o: an existing file is a bad argument; a directory that cannot be created a failure.
     let good = s(&good);
     std::fs::write(p("a-file"), b"x").expect("write");
-    assert_clean_failure(&["log", "plot", &good, "-o", &s(&p("a-file"))], 2, "not a directory");
-    assert_clean_failure(&["log", "plot", &good, "-o", &s(&p("a-file/sub"))], 1, "a-file/sub");
-    assert_clean_failure(&["sim", "--compare", "--plot", &s(&p("a-file/sub"))], 1, "a-file/sub");
+    assert_clean_failure(
+        &["log", "plot", &good, "-o", &s(&p("a-file"))],
+        2,
+        "not a directory",
+    );
+    assert_clean_failure(
+        &["log", "plot", &good, "-o", &s(&p("a-file/sub"))],
+        1,
+        "a-file/sub",
+    );
+    assert_clean_failure(
+        &["sim", "--compare", "--plot", &s(&p("a-file/sub"))],
+        1,
+        "a-file/sub",
+    );
 
     // Arguments: clap's usage errors.
     assert_clean_failure(&["log", "plot"], 2, "FILE");

@@ -16,7 +16,13 @@ fn readme_tables_match_the_code_for_every_shipped_scenario() {
         }
         let cfg = Config::load(Some(&path)).expect("valid scenario");
         let runs = sim::compare(&cfg);
-        let table = report::metrics_table(&cfg.name, &runs.iter().map(|r| (r.law.name(), r.metrics)).collect::<Vec<_>>());
+        let table = report::metrics_table(
+            &cfg.name,
+            &runs
+                .iter()
+                .map(|r| (r.law.name(), r.metrics))
+                .collect::<Vec<_>>(),
+        );
         assert!(
             readme.contains(&table),
             "README.md's table for {} is stale or missing: run scripts/readme-tables.sh",

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use asv_shared::ipc::live_nodes;
 use asv_shared::messages::{EventCode, PlantMode};
-use common::{instance, run_asv, Daemon, Probe, TempDir};
+use common::{Daemon, Probe, TempDir, instance, run_asv};
 
 const WATCHDOG_NS: u64 = 100_000_000; // runtime.watchdog_s of the paper config
 const PERIOD_NS: u64 = 10_000_000; // 100 Hz
@@ -21,12 +21,19 @@ fn bad_config_exits_2_names_the_key_and_starts_nothing() {
     for cmd in ["run", "plant", "controller", "recorder"] {
         let (status, _, stderr) = run_asv(&[cmd, "--config", cfg, "--instance", &inst]);
         assert_eq!(status.code(), Some(2), "asv {cmd}: {stderr}");
-        assert!(stderr.contains("runtime.watchdog_s"), "asv {cmd} does not name the key: {stderr}");
+        assert!(
+            stderr.contains("runtime.watchdog_s"),
+            "asv {cmd} does not name the key: {stderr}"
+        );
     }
     let (status, _, stderr) = run_asv(&["run", "--controller", "pid", "--instance", &inst]);
     assert_eq!(status.code(), Some(2));
     assert!(stderr.contains("pid"), "{stderr}");
-    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+    assert!(
+        live_nodes(&inst).is_empty(),
+        "left running: {:?}",
+        live_nodes(&inst)
+    );
 }
 
 #[test]
@@ -35,7 +42,10 @@ fn a_second_plant_for_the_same_instance_is_refused() {
     let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
     let (status, _, stderr) = run_asv(&["plant", "--instance", &inst, "--duration", "1"]);
     assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("already running") && stderr.contains(&plant.pid().to_string()), "{stderr}");
+    assert!(
+        stderr.contains("already running") && stderr.contains(&plant.pid().to_string()),
+        "{stderr}"
+    );
     assert!(plant.stop().success());
 }
 
@@ -46,12 +56,21 @@ fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
     let controller = Daemon::start("controller", &["--instance", &inst]);
     let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
     let s = Duration::from_secs(10);
-    probe.state_where(s, |st| st.seq >= 100 && st.cmd_seq != u64::MAX && st.mode == PlantMode::Running as u32);
+    probe.state_where(s, |st| {
+        st.seq >= 100 && st.cmd_seq != u64::MAX && st.mode == PlantMode::Running as u32
+    });
     controller.kill9();
-    let last_cmd = *probe.drain_commands().last().expect("commands before the kill");
+    let last_cmd = *probe
+        .drain_commands()
+        .last()
+        .expect("commands before the kill");
     let safe = probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
     let delay = safe.tick_target_ns - last_cmd.publish_ns;
-    assert!((WATCHDOG_NS..=WATCHDOG_NS + 2 * PERIOD_NS).contains(&delay), "safe state {} ms after the last command", delay as f64 / 1e6);
+    assert!(
+        (WATCHDOG_NS..=WATCHDOG_NS + 2 * PERIOD_NS).contains(&delay),
+        "safe state {} ms after the last command",
+        delay as f64 / 1e6
+    );
     assert_eq!(safe.tau_applied, [0.0; 3], "safe state means zero thrust");
     probe.event_where(s, |e| e.code == EventCode::SafeStateEntered as u32);
 
@@ -62,7 +81,10 @@ fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
     assert_eq!(later.mode, PlantMode::Running as u32);
     assert!(later.cmd_seq != u64::MAX && later.tau_applied != [0.0; 3]);
     let misses = later.deadline_misses - back.deadline_misses;
-    assert!(misses <= 20, "{misses} deadline misses in 100 ticks after the restart");
+    assert!(
+        misses <= 20,
+        "{misses} deadline misses in 100 ticks after the restart"
+    );
     assert!(plant.stop().success());
     assert!(controller.stop().success());
 }
@@ -81,14 +103,20 @@ fn plant_killed_controller_reports_it_and_recovers() {
     let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
     probe.event_where(s, |e| e.code == EventCode::PlantRestarted as u32);
     probe.event_where(s, |e| e.code == EventCode::PlantResumed as u32);
-    let st = probe.state_where(s, |st| st.seq >= 50 && st.seq < 1000 && st.cmd_seq != u64::MAX);
+    let st = probe.state_where(s, |st| {
+        st.seq >= 50 && st.seq < 1000 && st.cmd_seq != u64::MAX
+    });
     assert_eq!(st.mode, PlantMode::Running as u32);
     assert!(plant.stop().success());
     assert!(controller.stop().success());
 }
 
 fn json_f64s(v: &serde_json::Value) -> Vec<f64> {
-    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
 }
 
 #[test]
@@ -96,18 +124,43 @@ fn asv_run_in_real_time_agrees_with_sim() {
     let dir = TempDir::new("run-rt");
     let inst = instance("runrt");
     let out = dir.path().to_str().expect("utf-8");
-    let (status, stdout, stderr) = run_asv(&["run", "--duration", "6", "--instance", &inst, "--out", out, "--json"]);
+    let (status, stdout, stderr) = run_asv(&[
+        "run",
+        "--duration",
+        "6",
+        "--instance",
+        &inst,
+        "--out",
+        out,
+        "--json",
+    ]);
     assert!(status.success(), "asv run failed: {stderr}");
     let s: serde_json::Value = serde_json::from_str(&stdout).expect("summary JSON");
-    assert_eq!(s["stats"]["topics"]["/asv/state"]["count"], 600, "{}", s["stats"]["topics"]);
-    let (run, sim) = (json_f64s(&s["stats"]["tracking"]["rms_error"]), json_f64s(&s["sim"]["rms_error"]));
+    assert_eq!(
+        s["stats"]["topics"]["/asv/state"]["count"], 600,
+        "{}",
+        s["stats"]["topics"]
+    );
+    let (run, sim) = (
+        json_f64s(&s["stats"]["tracking"]["rms_error"]),
+        json_f64s(&s["sim"]["rms_error"]),
+    );
     // Real time adds state-to-command latency (a fraction of the 10 ms period, more on a loaded
     // machine); over the first 6 s, where the errors are large, that moves RMS errors by a few
     // percent at most (measured: docs/realtime.md).
     for i in 0..3 {
-        assert!((run[i] - sim[i]).abs() <= 0.1 * sim[i], "axis {i}: run {} vs sim {}", run[i], sim[i]);
+        assert!(
+            (run[i] - sim[i]).abs() <= 0.1 * sim[i],
+            "axis {i}: run {} vs sim {}",
+            run[i],
+            sim[i]
+        );
     }
-    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+    assert!(
+        live_nodes(&inst).is_empty(),
+        "left running: {:?}",
+        live_nodes(&inst)
+    );
 }
 
 #[test]
@@ -116,7 +169,15 @@ fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
     let inst = instance("respawn");
     let probe = Probe::new(&inst);
     let mut run = std::process::Command::new(common::asv())
-        .args(["run", "--duration", "8", "--instance", &inst, "--out", dir.path().to_str().expect("utf-8")])
+        .args([
+            "run",
+            "--duration",
+            "8",
+            "--instance",
+            &inst,
+            "--out",
+            dir.path().to_str().expect("utf-8"),
+        ])
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
@@ -124,7 +185,8 @@ fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
         .expect("asv run");
     let s = Duration::from_secs(15);
     probe.state_where(s, |st| st.seq >= 100 && st.cmd_seq != u64::MAX);
-    let pid = asv_shared::ipc::live_node_pid(&format!("{inst}-controller")).expect("controller pid");
+    let pid =
+        asv_shared::ipc::live_node_pid(&format!("{inst}-controller")).expect("controller pid");
     // SAFETY: kill(2) on the controller that asv run started.
     unsafe { libc::kill(pid as i32, libc::SIGKILL) };
     probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
@@ -133,8 +195,19 @@ fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
     let status = run.wait().expect("wait");
     let mut stderr = String::new();
     std::io::Read::read_to_string(run.stderr.as_mut().expect("stderr"), &mut stderr).expect("read");
-    assert_eq!(status.code(), Some(1), "a daemon died, so the run fails: {stderr}");
-    assert!(stderr.contains("died") && stderr.contains("restarted"), "{stderr}");
+    assert_eq!(
+        status.code(),
+        Some(1),
+        "a daemon died, so the run fails: {stderr}"
+    );
+    assert!(
+        stderr.contains("died") && stderr.contains("restarted"),
+        "{stderr}"
+    );
     drop(probe);
-    assert!(live_nodes(&inst).is_empty(), "left running: {:?}", live_nodes(&inst));
+    assert!(
+        live_nodes(&inst).is_empty(),
+        "left running: {:?}",
+        live_nodes(&inst)
+    );
 }

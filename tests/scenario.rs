@@ -6,7 +6,10 @@ use asv_shared::config::{Config, LawKind};
 use asv_shared::metrics::Metrics;
 
 fn metrics(runs: &[sim::SimRun], law: LawKind) -> Metrics {
-    runs.iter().find(|r| r.law == law).map(|r| r.metrics).expect("law ran")
+    runs.iter()
+        .find(|r| r.law == law)
+        .map(|r| r.metrics)
+        .expect("law ran")
 }
 
 #[test]
@@ -16,23 +19,46 @@ fn paper_scenario_reproduces_the_papers_claims() {
         assert!(r.metrics.stable, "{} unstable", r.law);
         assert_eq!(r.samples.len(), 4000);
     }
-    let (mpst, st, mpc) = (metrics(&runs, LawKind::MpStsmc), metrics(&runs, LawKind::Stsmc), metrics(&runs, LawKind::Lmpc));
+    let (mpst, st, mpc) = (
+        metrics(&runs, LawKind::MpStsmc),
+        metrics(&runs, LawKind::Stsmc),
+        metrics(&runs, LawKind::Lmpc),
+    );
     // 1. Conventional MPC overshoots in surge; STSMC and MP-STSMC do not (1 mm tolerance).
     assert!(mpc.overshoot_x > 0.05, "lmpc overshoot {}", mpc.overshoot_x);
-    assert!(st.overshoot_x < 1e-3 && mpst.overshoot_x < 1e-3, "{} {}", st.overshoot_x, mpst.overshoot_x);
+    assert!(
+        st.overshoot_x < 1e-3 && mpst.overshoot_x < 1e-3,
+        "{} {}",
+        st.overshoot_x,
+        mpst.overshoot_x
+    );
     // 2. Conventional MPC keeps a larger steady-state error on every axis.
     for i in 0..3 {
-        assert!(mpc.rms_error_steady[i] > 10.0 * st.rms_error_steady[i].max(mpst.rms_error_steady[i]), "axis {i}");
-        assert!(mpc.max_error_steady[i] > st.max_error_steady[i].max(mpst.max_error_steady[i]), "axis {i}");
+        assert!(
+            mpc.rms_error_steady[i] > 10.0 * st.rms_error_steady[i].max(mpst.rms_error_steady[i]),
+            "axis {i}"
+        );
+        assert!(
+            mpc.max_error_steady[i] > st.max_error_steady[i].max(mpst.max_error_steady[i]),
+            "axis {i}"
+        );
     }
     // 3. MP-STSMC chatters less than STSMC, by both measures, on every thrust component.
     for i in 0..3 {
         assert!(mpst.tv_rate_steady[i] < st.tv_rate_steady[i], "tv axis {i}");
-        assert!(mpst.chatter_rms_steady[i] < st.chatter_rms_steady[i], "chatter axis {i}");
+        assert!(
+            mpst.chatter_rms_steady[i] < st.chatter_rms_steady[i],
+            "chatter axis {i}"
+        );
     }
     // 4. MP-STSMC uses no more control effort than STSMC.
     for i in 0..3 {
-        assert!(mpst.effort[i] <= st.effort[i], "effort axis {i}: {} > {}", mpst.effort[i], st.effort[i]);
+        assert!(
+            mpst.effort[i] <= st.effort[i],
+            "effort axis {i}: {} > {}",
+            mpst.effort[i],
+            st.effort[i]
+        );
     }
     // The paper's thrust-limit note: the reference needs ~5 N of sway force at peak or more.
     assert!(mpst.peak_thrust[1] > 5.0);
@@ -56,7 +82,10 @@ fn sm_mpc_sliding_variable_decays_at_the_design_rate() {
         let t = k as f64 * cfg.control_period_s();
         for i in 0..3 {
             let rate = -(sigmas[k][i] / s0[i]).ln() / t;
-            assert!((rate - k_mp).abs() < 0.01 * k_mp, "axis {i} at t={t}: rate {rate}, design {k_mp}");
+            assert!(
+                (rate - k_mp).abs() < 0.01 * k_mp,
+                "axis {i} at t={t}: rate {rate}, design {k_mp}"
+            );
         }
     }
 }

@@ -4,13 +4,17 @@
 
 use std::time::Duration;
 
+use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, TopicSettings};
-use asv_shared::messages::{topic, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
+};
 use asv_shared::model::Vec3;
-use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wall_ns, LoopWindow};
-use asv_shared::DaemonError;
+use asv_shared::timing::{
+    LoopWindow, apply_realtime, install_stop_handler, mono_ns, stop_requested, wall_ns,
+};
 use tracing::{info, warn};
 
 use crate::{ControlInput, Controller};
@@ -30,7 +34,12 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let mut cfg = args.config.load()?;
     cfg.runtime.lockstep |= args.lockstep;
     install_stop_handler();
-    let ipc = Ipc::open(&cfg.runtime.instance, "controller", TopicSettings::for_mode(cfg.runtime.lockstep), true)?;
+    let ipc = Ipc::open(
+        &cfg.runtime.instance,
+        "controller",
+        TopicSettings::for_mode(cfg.runtime.lockstep),
+        true,
+    )?;
     let states = ipc.subscriber::<VesselState>(topic::STATE, 64)?;
     let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND)?;
     let references = ipc.publisher::<ReferenceMsg>(topic::REFERENCE)?;
@@ -42,13 +51,22 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     }
     let mut controller = Controller::new(&cfg);
     info!(instance = %cfg.runtime.instance, law = %controller.law(), "controller started");
-    events.send(Severity::Info, EventCode::Started, &format!("controller started ({})", controller.law()));
+    events.send(
+        Severity::Info,
+        EventCode::Started,
+        &format!("controller started ({})", controller.law()),
+    );
     notify_ready(&cfg.runtime.instance);
 
     let silence = Duration::from_secs_f64(cfg.runtime.silence_timeout_s);
     let stats_ns = (cfg.runtime.stats_interval_s * 1e9) as u64;
-    let mut window = LoopWindow::with_capacity((cfg.runtime.stats_interval_s * cfg.rates.control_hz * 4.0) as usize + 64);
-    let mut stats = LoopStats { source: Source::Controller as u32, ..LoopStats::default() };
+    let mut window = LoopWindow::with_capacity(
+        (cfg.runtime.stats_interval_s * cfg.rates.control_hz * 4.0) as usize + 64,
+    );
+    let mut stats = LoopStats {
+        source: Source::Controller as u32,
+        ..LoopStats::default()
+    };
     let mut next_stats_ns = mono_ns() + stats_ns;
     let mut last_seq: Option<u64> = None;
     let mut last_state_ns = mono_ns();
@@ -68,15 +86,27 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             if last_seq.is_some_and(|prev| state.seq < prev) {
                 controller.reset();
                 warn!(seq = state.seq, "plant restarted; integrator reset");
-                events.send(Severity::Warning, EventCode::PlantRestarted, "plant sequence went back: plant restarted, integrator reset");
+                events.send(
+                    Severity::Warning,
+                    EventCode::PlantRestarted,
+                    "plant sequence went back: plant restarted, integrator reset",
+                );
             }
             if silent {
                 silent = false;
                 info!("plant states again");
-                events.send(Severity::Info, EventCode::PlantResumed, "plant states arriving again");
+                events.send(
+                    Severity::Info,
+                    EventCode::PlantResumed,
+                    "plant states arriving again",
+                );
             }
             let t0 = mono_ns();
-            let out = controller.step(&ControlInput { t_s: state.t, eta: Vec3::from(state.eta), nu: Vec3::from(state.nu) });
+            let out = controller.step(&ControlInput {
+                t_s: state.t,
+                eta: Vec3::from(state.eta),
+                nu: Vec3::from(state.nu),
+            });
             let t1 = mono_ns();
             let mut cmd = controller.command_message(&out, cmd_seq, state.seq, state.t);
             cmd.recv_ns = recv_ns;
@@ -97,21 +127,22 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             last_seq = Some(state.seq);
             last_state_ns = now;
             window.record(recv_ns, 0, mono_ns() - recv_ns);
-        } else if !woke && !silent && last_seq.is_some() && now - last_state_ns > silence.as_nanos() as u64 {
+        } else if !woke
+            && !silent
+            && last_seq.is_some()
+            && now - last_state_ns > silence.as_nanos() as u64
+        {
             silent = true;
             warn!("no plant state for {:?}", silence);
-            events.send(Severity::Warning, EventCode::PlantSilent, "plant silent: no state within the silence timeout");
+            events.send(
+                Severity::Warning,
+                EventCode::PlantSilent,
+                "plant silent: no state within the silence timeout",
+            );
         }
         if now >= next_stats_ns {
             next_stats_ns = now + stats_ns;
-            let (n, period, exec, _) = window.take();
-            stats.seq += 1;
-            stats.stamp_ns = now;
-            stats.stamp_wall_ns = wall_ns();
-            stats.iterations = n;
-            (stats.period_min_ns, stats.period_mean_ns, stats.period_max_ns, stats.period_p99_ns) =
-                (period.min, period.mean, period.max, period.p99);
-            (stats.exec_min_ns, stats.exec_mean_ns, stats.exec_max_ns, stats.exec_p99_ns) = (exec.min, exec.mean, exec.max, exec.p99);
+            window.report(&mut stats, now);
             stats_pub.send(stats)?;
         }
     }

@@ -6,7 +6,7 @@ pub mod daemon;
 
 use asv_shared::config::{Config, LawKind, SuperTwistingGains};
 use asv_shared::messages::ThrustCommand;
-use asv_shared::model::{rotation, skew_yaw, Vec3, VesselModel};
+use asv_shared::model::{Vec3, VesselModel, rotation, skew_yaw};
 use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
 use nalgebra::{Matrix2, Vector2};
 
@@ -181,14 +181,29 @@ impl Controller {
             None => (tau_unsaturated, false),
         };
         if let Some((_, k2)) = &self.st
-            && !saturated {
-                self.z = Vec3::from_fn(|i, _| z[i] - k2[i] * self.ts_s * sign(sigma[i]));
-            }
-        ControlOutput { tau, tau_unsaturated, error, sigma, z, saturated, reference }
+            && !saturated
+        {
+            self.z = Vec3::from_fn(|i, _| z[i] - k2[i] * self.ts_s * sign(sigma[i]));
+        }
+        ControlOutput {
+            tau,
+            tau_unsaturated,
+            error,
+            sigma,
+            z,
+            saturated,
+            reference,
+        }
     }
 
     /// The command message for `out` (stamps left zero for the caller).
-    pub fn command_message(&self, out: &ControlOutput, seq: u64, state_seq: u64, t_s: f64) -> ThrustCommand {
+    pub fn command_message(
+        &self,
+        out: &ControlOutput,
+        seq: u64,
+        state_seq: u64,
+        t_s: f64,
+    ) -> ThrustCommand {
         ThrustCommand {
             seq,
             state_seq,

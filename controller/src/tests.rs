@@ -21,7 +21,9 @@ fn sign_of_zero_is_zero() {
 fn integrator_frozen_while_saturated() {
     for law in [LawKind::Stsmc, LawKind::MpStsmc] {
         // The paper's first step needs far more than 0.01 N of thrust: saturated.
-        let mut c = controller(law, |cfg| cfg.actuator.thrust_limit = Some([0.01, 0.01, 0.01]));
+        let mut c = controller(law, |cfg| {
+            cfg.actuator.thrust_limit = Some([0.01, 0.01, 0.01])
+        });
         for _ in 0..10 {
             let out = c.step(&ControlInput::default());
             assert!(out.saturated);
@@ -42,8 +44,15 @@ fn integrator_frozen_while_saturated() {
 
 #[test]
 fn laws_differ_only_in_their_terms() {
-    let input = ControlInput { t_s: 3.0, eta: Vec3::new(0.2, 0.05, 1.0), nu: Vec3::new(0.1, -0.02, 0.05) };
-    let outs: Vec<ControlOutput> = LawKind::ALL.iter().map(|&l| controller(l, |_| {}).step(&input)).collect();
+    let input = ControlInput {
+        t_s: 3.0,
+        eta: Vec3::new(0.2, 0.05, 1.0),
+        nu: Vec3::new(0.1, -0.02, 0.05),
+    };
+    let outs: Vec<ControlOutput> = LawKind::ALL
+        .iter()
+        .map(|&l| controller(l, |_| {}).step(&input))
+        .collect();
     // Same error and sliding variable for all laws.
     for o in &outs[1..] {
         assert_eq!(o.error, outs[0].error);
@@ -58,7 +67,11 @@ fn laws_differ_only_in_their_terms() {
     assert!((tau - outs[1].tau).norm() < 1e-12);
     // e(3 s) for the paper reference: x - 0.5, y - 0.1 cos(3π/20), psi - π cos(3π/20).
     let w = std::f64::consts::PI / 20.0;
-    let e = Vec3::new(0.2 - 0.5, 0.05 - 0.1 * (3.0 * w).cos(), 1.0 - std::f64::consts::PI * (3.0 * w).cos());
+    let e = Vec3::new(
+        0.2 - 0.5,
+        0.05 - 0.1 * (3.0 * w).cos(),
+        1.0 - std::f64::consts::PI * (3.0 * w).cos(),
+    );
     assert!((outs[0].error - e).norm() < 1e-12);
 }
 
@@ -68,10 +81,19 @@ fn lmpc_gains_stabilise_the_double_integrator() {
     let (kp, kd) = lmpc_gains(ts, 100, 1.0, 0.0, 0.25);
     assert!(kp > 0.0 && kd > 0.0, "kp={kp} kd={kd}");
     // Closed loop x+ = (A - B K) x has spectral radius < 1.
-    let a = Matrix2::new(1.0 - ts * ts / 2.0 * kp, ts - ts * ts / 2.0 * kd, -ts * kp, 1.0 - ts * kd);
+    let a = Matrix2::new(
+        1.0 - ts * ts / 2.0 * kp,
+        ts - ts * ts / 2.0 * kd,
+        -ts * kp,
+        1.0 - ts * kd,
+    );
     let (tr, det) = (a.trace(), a.determinant());
     let disc = tr * tr - 4.0 * det;
-    let radius = if disc < 0.0 { det.sqrt() } else { (tr.abs() + disc.sqrt()) / 2.0 };
+    let radius = if disc < 0.0 {
+        det.sqrt()
+    } else {
+        (tr.abs() + disc.sqrt()) / 2.0
+    };
     assert!(radius < 1.0, "spectral radius {radius}");
     // A one-step horizon penalises only the next state: its gain is the one-step optimum.
     let (kp1, kd1) = lmpc_gains(ts, 1, 1.0, 0.0, 0.25);
@@ -93,15 +115,31 @@ fn heading_wrap_keeps_error_continuous() {
     for k in 0..200 {
         let t = k as f64 * 0.01;
         let psi = turns + 0.5 + 2.0 * t; // a fast turn through several wraps of ±π
-        let out = c.step(&ControlInput { t_s: t, eta: Vec3::new(0.0, 0.0, psi), nu: Vec3::new(0.0, 0.0, 2.0) });
-        assert!(out.error[2].abs() <= std::f64::consts::PI + 4.0, "error {}", out.error[2]);
+        let out = c.step(&ControlInput {
+            t_s: t,
+            eta: Vec3::new(0.0, 0.0, psi),
+            nu: Vec3::new(0.0, 0.0, 2.0),
+        });
+        assert!(
+            out.error[2].abs() <= std::f64::consts::PI + 4.0,
+            "error {}",
+            out.error[2]
+        );
         if let Some(p) = prev {
-            assert!((out.error[2] - p).abs() < 0.05, "jump from {p} to {} at k={k}", out.error[2]);
+            assert!(
+                (out.error[2] - p).abs() < 0.05,
+                "jump from {p} to {} at k={k}",
+                out.error[2]
+            );
         }
         prev = Some(out.error[2]);
     }
     // Without wrapping the error is the raw difference.
     let mut c = controller(LawKind::MpStsmc, |_| {});
-    let out = c.step(&ControlInput { t_s: 0.0, eta: Vec3::new(0.0, 0.0, turns), nu: Vec3::zeros() });
+    let out = c.step(&ControlInput {
+        t_s: 0.0,
+        eta: Vec3::new(0.0, 0.0, turns),
+        nu: Vec3::zeros(),
+    });
     assert!((out.error[2] - (turns - std::f64::consts::PI)).abs() < 1e-12);
 }

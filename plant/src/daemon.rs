@@ -4,14 +4,19 @@
 
 use std::time::Duration;
 
+use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::config::Config;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, Pub, Sub, TopicSettings};
-use asv_shared::messages::{topic, EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState, topic,
+};
 use asv_shared::model::Vec3;
-use asv_shared::timing::{apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns, wall_ns, LoopWindow};
-use asv_shared::DaemonError;
+use asv_shared::timing::{
+    LoopWindow, apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns,
+    wall_ns,
+};
 use tracing::{info, warn};
 
 use crate::{Health, Plant};
@@ -43,7 +48,10 @@ impl Pending {
     }
     /// Removes and returns the newest command published at or before `t_ns`.
     fn take_due(&mut self, t_ns: u64) -> Option<ThrustCommand> {
-        let due = self.cmds[..self.len].iter().take_while(|c| c.publish_ns <= t_ns).count();
+        let due = self.cmds[..self.len]
+            .iter()
+            .take_while(|c| c.publish_ns <= t_ns)
+            .count();
         if due == 0 {
             return None;
         }
@@ -71,7 +79,12 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     let mut cfg = args.config.load()?;
     cfg.runtime.lockstep |= args.lockstep;
     install_stop_handler();
-    let ipc = Ipc::open(&cfg.runtime.instance, "plant", TopicSettings::for_mode(cfg.runtime.lockstep), true)?;
+    let ipc = Ipc::open(
+        &cfg.runtime.instance,
+        "plant",
+        TopicSettings::for_mode(cfg.runtime.lockstep),
+        true,
+    )?;
     let ports = Ports {
         state: ipc.publisher(topic::STATE)?,
         command: ipc.subscriber(topic::COMMAND, 64)?,
@@ -80,13 +93,27 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     };
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
-        ports.events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
+        ports
+            .events
+            .send(Severity::Warning, EventCode::RealtimeSetup, &w);
     }
-    let mode = if cfg.runtime.lockstep { "lockstep" } else { "real time" };
+    let mode = if cfg.runtime.lockstep {
+        "lockstep"
+    } else {
+        "real time"
+    };
     info!(instance = %cfg.runtime.instance, mode, rate_hz = cfg.rates.control_hz, duration_s = cfg.duration_s, "plant started");
-    ports.events.send(Severity::Info, EventCode::Started, &format!("plant started ({mode})"));
+    ports.events.send(
+        Severity::Info,
+        EventCode::Started,
+        &format!("plant started ({mode})"),
+    );
     notify_ready(&cfg.runtime.instance);
-    let outcome = if cfg.runtime.lockstep { run_lockstep(&cfg, &ports) } else { run_realtime(&cfg, &ports) };
+    let outcome = if cfg.runtime.lockstep {
+        run_lockstep(&cfg, &ports)
+    } else {
+        run_realtime(&cfg, &ports)
+    };
     let text = match &outcome {
         Ok(()) if stop_requested() => "plant stopped by signal",
         Ok(()) => "plant finished its run",
@@ -143,13 +170,21 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                 tau_applied = applied;
                 cmd_seq = cmd.seq;
             }
-            Err(e) => ports.events.send(Severity::Error, EventCode::CommandRejected, &e.to_string()),
+            Err(e) => {
+                ports
+                    .events
+                    .send(Severity::Error, EventCode::CommandRejected, &e.to_string())
+            }
         }
         for _ in 0..cfg.substeps() {
             if plant.step() == Health::Diverged && !diverged_reported {
                 diverged_reported = true;
                 warn!(t = plant.t_s(), "plant state diverged");
-                ports.events.send(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
+                ports.events.send(
+                    Severity::Error,
+                    EventCode::Diverged,
+                    "state diverged; integration stopped",
+                );
             }
         }
     }
@@ -165,9 +200,15 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let spin_ns = cfg.runtime.spin_margin_us * 1000;
     let stats_every = ((cfg.runtime.stats_interval_s * cfg.rates.control_hz).round() as u64).max(1);
     let mut window = LoopWindow::with_capacity(stats_every as usize + 16);
-    let mut stats = LoopStats { source: Source::Plant as u32, ..LoopStats::default() };
+    let mut stats = LoopStats {
+        source: Source::Plant as u32,
+        ..LoopStats::default()
+    };
 
-    let mut pending = Pending { cmds: [ThrustCommand::default(); 16], len: 0 };
+    let mut pending = Pending {
+        cmds: [ThrustCommand::default(); 16],
+        len: 0,
+    };
     let mut cmd_seq = u64::MAX;
     let mut last_fresh_ns: Option<u64> = None;
     let mut mode = PlantMode::Running;
@@ -188,7 +229,11 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
             let mut answered = false;
             while let Some(c) = ports.command.try_recv()? {
                 if !finite(&c) {
-                    ports.events.send(Severity::Error, EventCode::CommandRejected, "non-finite thrust command rejected; holding the last good one");
+                    ports.events.send(
+                        Severity::Error,
+                        EventCode::CommandRejected,
+                        "non-finite thrust command rejected; holding the last good one",
+                    );
                     continue;
                 }
                 answered |= c.state_seq == k - 1 && c.publish_ns <= target;
@@ -206,24 +251,37 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                     cmd_seq = c.seq;
                     if mode == PlantMode::Safe {
                         mode = PlantMode::Running;
-                        ports.events.send(Severity::Info, EventCode::SafeStateLeft, "fresh commands again; leaving the safe state");
+                        ports.events.send(
+                            Severity::Info,
+                            EventCode::SafeStateLeft,
+                            "fresh commands again; leaving the safe state",
+                        );
                     }
                     if mode == PlantMode::Running {
                         // Finite was checked on arrival, so this cannot be rejected.
                         let _ = plant.set_thrust(Vec3::from(c.tau));
                     }
                 }
-                let stale = last_fresh_ns.is_none_or(|t| substep_start.saturating_sub(t) > watchdog_ns);
+                let stale =
+                    last_fresh_ns.is_none_or(|t| substep_start.saturating_sub(t) > watchdog_ns);
                 let waited = substep_start.saturating_sub(start_ns) > watchdog_ns;
                 if mode == PlantMode::Running && stale && waited {
                     mode = PlantMode::Safe;
                     let _ = plant.set_thrust(Vec3::zeros());
-                    ports.events.send(Severity::Warning, EventCode::SafeStateEntered, "no fresh command within the watchdog time; thrust zeroed");
+                    ports.events.send(
+                        Severity::Warning,
+                        EventCode::SafeStateEntered,
+                        "no fresh command within the watchdog time; thrust zeroed",
+                    );
                 }
                 if plant.step() == Health::Diverged && mode != PlantMode::Diverged {
                     mode = PlantMode::Diverged;
                     let _ = plant.set_thrust(Vec3::zeros());
-                    ports.events.send(Severity::Error, EventCode::Diverged, "state diverged; integration stopped");
+                    ports.events.send(
+                        Severity::Error,
+                        EventCode::Diverged,
+                        "state diverged; integration stopped",
+                    );
                 }
             }
         }
@@ -242,15 +300,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         }
         window.record(wake, wake.saturating_sub(target), end - wake);
         if (k + 1) % stats_every == 0 {
-            let (n, period, exec, wake_late) = window.take();
-            stats.seq += 1;
-            stats.stamp_ns = end;
-            stats.stamp_wall_ns = wall_ns();
-            stats.iterations = n;
-            (stats.period_min_ns, stats.period_mean_ns, stats.period_max_ns, stats.period_p99_ns) =
-                (period.min, period.mean, period.max, period.p99);
-            (stats.exec_min_ns, stats.exec_mean_ns, stats.exec_max_ns, stats.exec_p99_ns) = (exec.min, exec.mean, exec.max, exec.p99);
-            (stats.wake_mean_ns, stats.wake_max_ns, stats.wake_p99_ns) = (wake_late.mean, wake_late.max, wake_late.p99);
+            window.report(&mut stats, end);
             stats.deadline_misses = misses;
             stats.overruns = overruns;
             ports.stats.send(stats)?;

@@ -6,7 +6,7 @@ pub mod daemon;
 
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, VesselState};
-use asv_shared::model::{disturbance, disturbance_force_body, rotation, Vec3, VesselModel};
+use asv_shared::model::{Vec3, VesselModel, disturbance, disturbance_force_body, rotation};
 
 /// A thrust command the plant refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -102,7 +102,10 @@ impl Plant {
     /// Time derivative of `(η, ν)` at time `t_s` under the held thrust.
     fn derivative(&self, t_s: f64, eta: &Vec3, nu: &Vec3) -> (Vec3, Vec3) {
         let gamma = disturbance(t_s, nu, self.disturbance_scale);
-        (rotation(eta[2]) * nu, self.model.nu_dot(eta[2], nu, &self.thrust, &gamma))
+        (
+            rotation(eta[2]) * nu,
+            self.model.nu_dot(eta[2], nu, &self.thrust, &gamma),
+        )
     }
 
     /// One RK4 step of `dt_s`. After divergence the state is frozen and every step reports it.
@@ -113,12 +116,15 @@ impl Plant {
         let (h, t) = (self.dt_s, self.t_s());
         let (e, n) = (self.eta, self.nu);
         let (k1e, k1n) = self.derivative(t, &e, &n);
-        let (k2e, k2n) = self.derivative(t + h / 2.0, &(e + k1e * (h / 2.0)), &(n + k1n * (h / 2.0)));
-        let (k3e, k3n) = self.derivative(t + h / 2.0, &(e + k2e * (h / 2.0)), &(n + k2n * (h / 2.0)));
+        let (k2e, k2n) =
+            self.derivative(t + h / 2.0, &(e + k1e * (h / 2.0)), &(n + k1n * (h / 2.0)));
+        let (k3e, k3n) =
+            self.derivative(t + h / 2.0, &(e + k2e * (h / 2.0)), &(n + k2n * (h / 2.0)));
         let (k4e, k4n) = self.derivative(t + h, &(e + k3e * h), &(n + k3n * h));
         let eta = e + (k1e + 2.0 * k2e + 2.0 * k3e + k4e) * (h / 6.0);
         let nu = n + (k1n + 2.0 * k2n + 2.0 * k3n + k4n) * (h / 6.0);
-        let valid = eta.iter().chain(nu.iter()).all(|x| x.is_finite()) && nu.norm() <= self.max_speed;
+        let valid =
+            eta.iter().chain(nu.iter()).all(|x| x.is_finite()) && nu.norm() <= self.max_speed;
         if !valid {
             self.diverged = true;
             return Health::Diverged;
@@ -145,7 +151,11 @@ impl Plant {
             tau_applied: tau_applied.into(),
             tau_disturbance: self.disturbance_force().into(),
             cmd_seq: u64::MAX,
-            mode: if self.diverged { PlantMode::Diverged } else { PlantMode::Running } as u32,
+            mode: if self.diverged {
+                PlantMode::Diverged
+            } else {
+                PlantMode::Running
+            } as u32,
             ..VesselState::default()
         }
     }

@@ -18,7 +18,15 @@ fn kinetic_energy_never_increases_without_thrust() {
     let cfg = calm(ModelPreset::Cybership2);
     let dt = cfg.physics_dt_s();
     let mut rises_outside_dissipative_region = 0;
-    for &(u, v, r) in &[(1.0, 0.0, 0.0), (0.5, 0.3, 0.2), (-0.4, 0.5, -0.3), (0.8, -0.6, 0.4), (0.0, 0.0, 0.5), (1.5, 1.0, -0.8), (0.0, 0.1, -0.2)] {
+    for &(u, v, r) in &[
+        (1.0, 0.0, 0.0),
+        (0.5, 0.3, 0.2),
+        (-0.4, 0.5, -0.3),
+        (0.8, -0.6, 0.4),
+        (0.0, 0.0, 0.5),
+        (1.5, 1.0, -0.8),
+        (0.0, 0.1, -0.2),
+    ] {
         let mut p = Plant::new(&cfg);
         let nu0 = Vec3::new(u, v, r);
         p.set_state(Vec3::zeros(), nu0);
@@ -31,15 +39,25 @@ fn kinetic_energy_never_increases_without_thrust() {
             let (nu_b, d_b) = (p.nu(), dissipation(&p.nu()));
             let e = m.kinetic_energy(&nu_b);
             let expected = -0.5 * (d_a + d_b) * dt;
-            assert!((e - e_prev - expected).abs() <= 1e-2 * (d_a.abs() + d_b.abs()) * dt + 1e-12, "power balance at nu={nu_a:?}: dE={} expected {expected}", e - e_prev);
+            assert!(
+                (e - e_prev - expected).abs() <= 1e-2 * (d_a.abs() + d_b.abs()) * dt + 1e-12,
+                "power balance at nu={nu_a:?}: dE={} expected {expected}",
+                e - e_prev
+            );
             if d_a >= 0.0 && d_b >= 0.0 {
-                assert!(e <= e_prev + 1e-15, "energy rose from {e_prev} to {e} at nu={nu_b:?} (nu0={nu0:?})");
+                assert!(
+                    e <= e_prev + 1e-15,
+                    "energy rose from {e_prev} to {e} at nu={nu_b:?} (nu0={nu0:?})"
+                );
             } else if e > e_prev {
                 rises_outside_dissipative_region += 1;
             }
             e_prev = e;
         }
-        assert!(e_prev < 0.5 * m.kinetic_energy(&nu0), "energy should decay, still {e_prev} (nu0={nu0:?})");
+        assert!(
+            e_prev < 0.5 * m.kinetic_energy(&nu0),
+            "energy should decay, still {e_prev} (nu0={nu0:?})"
+        );
     }
     // The indefinite region is real for this parameter set, not an integration artefact.
     assert!(rises_outside_dissipative_region > 0);
@@ -65,18 +83,29 @@ fn rk4_is_fourth_order() {
     let exact = run(1e-4);
     let err = |dt: f64| {
         let x = run(dt);
-        x.iter().zip(&exact).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt()
+        x.iter()
+            .zip(&exact)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt()
     };
     let (e1, e2) = (err(0.04), err(0.02));
     let ratio = e1 / e2;
-    assert!((12.0..20.0).contains(&ratio), "error ratio {ratio} (errors {e1:e}, {e2:e})");
+    assert!(
+        (12.0..20.0).contains(&ratio),
+        "error ratio {ratio} (errors {e1:e}, {e2:e})"
+    );
 }
 
 #[test]
 fn earth_frame_form_matches_body_thrust() {
     // tau* in the earth frame with M* = R M Rᵀ etc. gives the same motion as tau = Rᵀ tau*.
     let m = VesselModel::preset(ModelPreset::Paper);
-    for &(psi, nu) in &[(0.3, Vec3::new(0.5, -0.2, 0.1)), (-2.0, Vec3::new(-0.1, 0.4, -0.3)), (3.0, Vec3::new(1.0, 0.0, 0.7))] {
+    for &(psi, nu) in &[
+        (0.3, Vec3::new(0.5, -0.2, 0.1)),
+        (-2.0, Vec3::new(-0.1, 0.4, -0.3)),
+        (3.0, Vec3::new(1.0, 0.0, 0.7)),
+    ] {
         let r = rotation(psi);
         let eta_dot = r * nu;
         let a = Vec3::new(0.3, -0.1, 0.05); // desired earth-frame acceleration
@@ -107,7 +136,10 @@ fn actuator_saturates() {
     let mut cfg = Config::paper();
     cfg.actuator.thrust_limit = Some([8.0, 6.0, 2.0]);
     let mut p = Plant::new(&cfg);
-    assert_eq!(p.set_thrust(Vec3::new(100.0, -100.0, 1.0)), Ok(Vec3::new(8.0, -6.0, 1.0)));
+    assert_eq!(
+        p.set_thrust(Vec3::new(100.0, -100.0, 1.0)),
+        Ok(Vec3::new(8.0, -6.0, 1.0))
+    );
 }
 
 #[test]
@@ -128,6 +160,8 @@ fn divergence_is_detected_and_state_frozen() {
     assert_eq!(p.step(), Health::Diverged);
     assert_eq!((p.eta(), p.nu()), frozen);
     assert!(p.nu().norm() <= 2.0);
-    assert_eq!(p.state_message(0, Vec3::zeros()).mode, PlantMode::Diverged as u32);
+    assert_eq!(
+        p.state_message(0, Vec3::zeros()).mode,
+        PlantMode::Diverged as u32
+    );
 }
-

@@ -30,7 +30,10 @@ impl<'a> CdrWriter<'a> {
     pub fn new(buf: &'a mut Vec<u8>) -> Self {
         buf.clear();
         buf.extend_from_slice(&HEADER_LE);
-        Self { buf, origin: HEADER_LE.len() }
+        Self {
+            buf,
+            origin: HEADER_LE.len(),
+        }
     }
 
     fn align(&mut self, n: usize) {
@@ -94,12 +97,18 @@ impl<'a> CdrReader<'a> {
     /// Checks the encapsulation header.
     pub fn new(data: &'a [u8]) -> Result<Self, CdrError> {
         if data.len() < 4 {
-            return Err(CdrError::Eof { at: 0, len: data.len() });
+            return Err(CdrError::Eof {
+                at: 0,
+                len: data.len(),
+            });
         }
         if data[0..2] != HEADER_LE[0..2] {
             return Err(CdrError::Encapsulation([data[0], data[1]]));
         }
-        Ok(Self { data: &data[4..], pos: 0 })
+        Ok(Self {
+            data: &data[4..],
+            pos: 0,
+        })
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], CdrError> {
@@ -111,7 +120,10 @@ impl<'a> CdrReader<'a> {
                 self.pos = end;
                 Ok(&self.data[start..end])
             }
-            None => Err(CdrError::Eof { at: start + 4, len: self.data.len() + 4 }),
+            None => Err(CdrError::Eof {
+                at: start + 4,
+                len: self.data.len() + 4,
+            }),
         }
     }
 
@@ -154,21 +166,36 @@ impl<'a> CdrReader<'a> {
         let len = self.u32()? as usize;
         let at = self.pos + 4;
         if len == 0 {
-            return Err(CdrError::BadString { at, reason: "length 0 (no terminating NUL)" });
+            return Err(CdrError::BadString {
+                at,
+                reason: "length 0 (no terminating NUL)",
+            });
         }
         if len - 1 > max {
-            return Err(CdrError::BadString { at, reason: "longer than the field allows" });
+            return Err(CdrError::BadString {
+                at,
+                reason: "longer than the field allows",
+            });
         }
         let end = self.pos.checked_add(len).filter(|&e| e <= self.data.len());
         let Some(end) = end else {
-            return Err(CdrError::Eof { at, len: self.data.len() + 4 });
+            return Err(CdrError::Eof {
+                at,
+                len: self.data.len() + 4,
+            });
         };
         let bytes = &self.data[self.pos..end - 1];
         if self.data[end - 1] != 0 {
-            return Err(CdrError::BadString { at, reason: "no terminating NUL" });
+            return Err(CdrError::BadString {
+                at,
+                reason: "no terminating NUL",
+            });
         }
         self.pos = end;
-        std::str::from_utf8(bytes).map_err(|_| CdrError::BadString { at, reason: "not UTF-8" })
+        std::str::from_utf8(bytes).map_err(|_| CdrError::BadString {
+            at,
+            reason: "not UTF-8",
+        })
     }
 }
 
@@ -198,10 +225,18 @@ mod tests {
     #[test]
     fn bad_input_is_an_error() {
         assert!(CdrReader::new(&[0, 1]).is_err());
-        assert!(matches!(CdrReader::new(&[0, 0, 0, 0]), Err(CdrError::Encapsulation(_))));
+        assert!(matches!(
+            CdrReader::new(&[0, 0, 0, 0]),
+            Err(CdrError::Encapsulation(_))
+        ));
         let mut buf = Vec::new();
         CdrWriter::new(&mut buf).u32(u32::MAX);
-        assert!(CdrReader::new(&buf).expect("header").string(usize::MAX).is_err());
+        assert!(
+            CdrReader::new(&buf)
+                .expect("header")
+                .string(usize::MAX)
+                .is_err()
+        );
         let mut buf = Vec::new();
         CdrWriter::new(&mut buf).u32(0);
         assert!(CdrReader::new(&buf).expect("header").string(10).is_err());
@@ -213,6 +248,9 @@ mod tests {
         CdrWriter::new(&mut buf).time(1_700_000_000_123_456_789);
         assert_eq!(&buf[4..8], &1_700_000_000i32.to_le_bytes());
         assert_eq!(&buf[8..12], &123_456_789u32.to_le_bytes());
-        assert_eq!(CdrReader::new(&buf).expect("header").time(), Ok(1_700_000_000_123_456_789));
+        assert_eq!(
+            CdrReader::new(&buf).expect("header").time(),
+            Ok(1_700_000_000_123_456_789)
+        );
     }
 }

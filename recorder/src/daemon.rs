@@ -10,19 +10,21 @@ use std::fmt::Debug;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Ipc, Sub, TopicSettings};
-use asv_shared::messages::{topic, Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
+};
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
-use asv_shared::DaemonError;
 use iceoryx2::prelude::ZeroCopySend;
 use tracing::{info, warn};
 
+use crate::LogError;
 use crate::format::LogMessage;
 use crate::seq::{AnswerTracker, SeqCounts, SeqEvent, TopicSeq};
 use crate::writer::{LogWriter, RunInfo};
-use crate::LogError;
 
 /// Options of `asv recorder` / `asv-recorder`.
 #[derive(Debug, Clone, clap::Args)]
@@ -71,7 +73,12 @@ pub fn utc_stamp(unix_s: u64) -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z", secs / 3600, secs / 60 % 60, secs % 60)
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
 }
 
 struct Subs {
@@ -101,7 +108,12 @@ const LOOP_STATS: usize = 3;
 
 impl Recorder {
     /// Writes an event of the recorder itself into the log (not onto IPC).
-    fn own_event(&mut self, severity: Severity, code: EventCode, text: &str) -> Result<(), LogError> {
+    fn own_event(
+        &mut self,
+        severity: Severity,
+        code: EventCode,
+        text: &str,
+    ) -> Result<(), LogError> {
         let mut e = Event::new(Source::Recorder, severity, code, text);
         e.seq = self.event_seq;
         self.event_seq += 1;
@@ -118,7 +130,10 @@ impl Recorder {
 
     fn on_seq_event<M: LogMessage>(&mut self, event: SeqEvent, seq: u64) -> Result<(), LogError> {
         match event {
-            SeqEvent::Gap { first_missing, missing } => {
+            SeqEvent::Gap {
+                first_missing,
+                missing,
+            } => {
                 self.unreported_loss += missing;
                 let text = format!(
                     "{}: {missing} message(s) lost, seq {first_missing}..={}",
@@ -128,7 +143,10 @@ impl Recorder {
                 self.own_event(Severity::Warning, EventCode::MessageLoss, &text)
             }
             SeqEvent::Restart { previous } => {
-                info!(topic = M::TOPIC, previous, seq, "sender restarted (sequence went back)");
+                info!(
+                    topic = M::TOPIC,
+                    previous, seq, "sender restarted (sequence went back)"
+                );
                 Ok(())
             }
             _ => Ok(()),
@@ -169,8 +187,12 @@ impl Recorder {
     fn housekeeping(&mut self) -> Result<(), LogError> {
         let now = mono_ns();
         self.writer.close_chunk_if_due(now)?;
-        if self.unreported_loss > 0 && now.saturating_sub(self.last_loss_report_ns) >= 1_000_000_000 {
-            warn!(lost = self.unreported_loss, "messages lost (sequence gaps) since the last report");
+        if self.unreported_loss > 0 && now.saturating_sub(self.last_loss_report_ns) >= 1_000_000_000
+        {
+            warn!(
+                lost = self.unreported_loss,
+                "messages lost (sequence gaps) since the last report"
+            );
             self.unreported_loss = 0;
             self.last_loss_report_ns = now;
         }
@@ -208,8 +230,12 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     let mut cfg = args.config.load()?;
     cfg.runtime.lockstep |= args.lockstep;
     install_stop_handler();
-    let dir = args.out.clone().unwrap_or_else(|| PathBuf::from(&cfg.recorder.out_dir));
-    std::fs::create_dir_all(&dir).map_err(|e| DaemonError::io(format!("creating the log directory {}", dir.display()), e))?;
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(&cfg.recorder.out_dir));
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| DaemonError::io(format!("creating the log directory {}", dir.display()), e))?;
 
     let settings = TopicSettings::for_mode(cfg.runtime.lockstep);
     let ipc = Ipc::open(&cfg.runtime.instance, "recorder", settings, true)?;
@@ -224,7 +250,11 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
 
     let start_wall_ns = wall_ns();
     let path = log_file_path(&dir, start_wall_ns, &cfg.runtime.instance);
-    let writer = LogWriter::create(&path, &RunInfo::new(&cfg, start_wall_ns), cfg.recorder.chunk_interval_s)?;
+    let writer = LogWriter::create(
+        &path,
+        &RunInfo::new(&cfg, start_wall_ns),
+        cfg.recorder.chunk_interval_s,
+    )?;
     let mut rec = Recorder {
         writer,
         seqs: Default::default(),
@@ -233,7 +263,18 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
         unreported_loss: 0,
         last_loss_report_ns: 0,
     };
-    rec.own_event(Severity::Info, EventCode::Started, &format!("recorder started ({})", if cfg.runtime.lockstep { "lockstep" } else { "real time" }))?;
+    rec.own_event(
+        Severity::Info,
+        EventCode::Started,
+        &format!(
+            "recorder started ({})",
+            if cfg.runtime.lockstep {
+                "lockstep"
+            } else {
+                "real time"
+            }
+        ),
+    )?;
     info!(file = %path.display(), instance = %cfg.runtime.instance, lockstep = cfg.runtime.lockstep, "recording");
     notify_ready(&path.display().to_string());
 
@@ -250,7 +291,15 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     let messages = rec.writer.messages();
     let finished = rec.writer.finish();
     for (topic, c) in &counts {
-        info!(topic, count = c.count, gaps = c.gaps, missing = c.missing, duplicates = c.duplicates, restarts = c.restarts, "recorded");
+        info!(
+            topic,
+            count = c.count,
+            gaps = c.gaps,
+            missing = c.missing,
+            duplicates = c.duplicates,
+            restarts = c.restarts,
+            "recorded"
+        );
     }
     drained?;
     finished?;

@@ -10,7 +10,11 @@ use asv_shared::DaemonError;
 pub enum LogError {
     /// The file could not be opened, read, created or written.
     #[error("{path}: {what}: {source}")]
-    Io { path: PathBuf, what: &'static str, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        what: &'static str,
+        source: std::io::Error,
+    },
     /// The file has no bytes at all.
     #[error("{path}: the file is empty (not an MCAP log)")]
     Empty { path: PathBuf },
@@ -27,10 +31,18 @@ pub enum LogError {
     /// A message does not decode with its schema (or the schema is not the one expected on
     /// that topic).
     #[error("{path}: {topic} message {index}: {reason}")]
-    Decode { path: PathBuf, topic: String, index: u64, reason: String },
+    Decode {
+        path: PathBuf,
+        topic: String,
+        index: u64,
+        reason: String,
+    },
     /// The MCAP library refused a write.
     #[error("{path}: writing MCAP: {source}")]
-    Write { path: PathBuf, source: mcap::McapError },
+    Write {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
     /// IPC failed (replay).
     #[error(transparent)]
     Ipc(#[from] asv_shared::ipc::IpcError),
@@ -41,13 +53,24 @@ pub enum LogError {
 
 impl LogError {
     pub(crate) fn io(path: &Path, what: &'static str, source: std::io::Error) -> Self {
-        Self::Io { path: path.to_owned(), what, source }
+        Self::Io {
+            path: path.to_owned(),
+            what,
+            source,
+        }
     }
 
     pub(crate) fn write(path: &Path, source: mcap::McapError) -> Self {
         match source {
-            mcap::McapError::Io(e) => Self::Io { path: path.to_owned(), what: "writing", source: e },
-            source => Self::Write { path: path.to_owned(), source },
+            mcap::McapError::Io(e) => Self::Io {
+                path: path.to_owned(),
+                what: "writing",
+                source: e,
+            },
+            source => Self::Write {
+                path: path.to_owned(),
+                source,
+            },
         }
     }
 }

@@ -3,7 +3,9 @@
 //! `builtin_interfaces/Time stamp` (the sender's wall clock) so that generic tools can place
 //! them in time. `docs/log-format.md` is the public description; keep the two in step.
 
-use asv_shared::messages::{topic, Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState, EVENT_TEXT_LEN};
+use asv_shared::messages::{
+    EVENT_TEXT_LEN, Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState, topic,
+};
 
 use crate::cdr::{CdrError, CdrReader, CdrWriter};
 
@@ -72,9 +74,15 @@ uint64 publish_wall_ns          # when the state was published (wall clock)
     fn encode(&self, buf: &mut Vec<u8>) {
         let mut w = CdrWriter::new(buf);
         w.time(self.publish_wall_ns).u64(self.seq).f64(self.t);
-        w.f64s(&self.eta).f64s(&self.nu).f64s(&self.tau_applied).f64s(&self.tau_disturbance);
+        w.f64s(&self.eta)
+            .f64s(&self.nu)
+            .f64s(&self.tau_applied)
+            .f64s(&self.tau_disturbance);
         w.u64(self.cmd_seq).u32(self.mode).u32(self.deadline_misses);
-        w.u64(self.tick_target_ns).u64(self.tick_wake_ns).u64(self.publish_ns).u64(self.publish_wall_ns);
+        w.u64(self.tick_target_ns)
+            .u64(self.tick_wake_ns)
+            .u64(self.publish_ns)
+            .u64(self.publish_wall_ns);
     }
 
     fn decode(data: &[u8]) -> Result<Self, CdrError> {
@@ -134,10 +142,20 @@ uint64 publish_wall_ns          # when the command was published (wall clock)
 
     fn encode(&self, buf: &mut Vec<u8>) {
         let mut w = CdrWriter::new(buf);
-        w.time(self.publish_wall_ns).u64(self.seq).u64(self.state_seq).f64(self.t);
+        w.time(self.publish_wall_ns)
+            .u64(self.seq)
+            .u64(self.state_seq)
+            .f64(self.t);
         w.u32(self.controller_id).u32(self.saturated);
-        w.f64s(&self.tau).f64s(&self.tau_unsaturated).f64s(&self.error).f64s(&self.sigma).f64s(&self.z);
-        w.u64(self.recv_ns).u64(self.publish_ns).u64(self.compute_ns).u64(self.publish_wall_ns);
+        w.f64s(&self.tau)
+            .f64s(&self.tau_unsaturated)
+            .f64s(&self.error)
+            .f64s(&self.sigma)
+            .f64s(&self.z);
+        w.u64(self.recv_ns)
+            .u64(self.publish_ns)
+            .u64(self.compute_ns)
+            .u64(self.publish_wall_ns);
     }
 
     fn decode(data: &[u8]) -> Result<Self, CdrError> {
@@ -188,7 +206,9 @@ uint64 publish_wall_ns          # when it was published (wall clock)
     fn encode(&self, buf: &mut Vec<u8>) {
         let mut w = CdrWriter::new(buf);
         w.time(self.publish_wall_ns).u64(self.seq).f64(self.t);
-        w.f64s(&self.eta_d).f64s(&self.eta_d_dot).f64s(&self.eta_d_ddot);
+        w.f64s(&self.eta_d)
+            .f64s(&self.eta_d_dot)
+            .f64s(&self.eta_d_ddot);
         w.u64(self.publish_ns).u64(self.publish_wall_ns);
     }
 
@@ -259,8 +279,15 @@ string text                     # UTF-8, at most 120 bytes
     fn encode(&self, buf: &mut Vec<u8>) {
         let text = self.text();
         let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns).u64(self.seq).u64(self.stamp_ns).u64(self.stamp_wall_ns);
-        w.u32(self.source).u32(self.severity).u32(self.code).u32(text.len() as u32).string(text);
+        w.time(self.stamp_wall_ns)
+            .u64(self.seq)
+            .u64(self.stamp_ns)
+            .u64(self.stamp_wall_ns);
+        w.u32(self.source)
+            .u32(self.severity)
+            .u32(self.code)
+            .u32(text.len() as u32)
+            .string(text);
     }
 
     fn decode(data: &[u8]) -> Result<Self, CdrError> {
@@ -338,11 +365,22 @@ uint64 overruns
 
     fn encode(&self, buf: &mut Vec<u8>) {
         let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns).u64(self.seq).u64(self.stamp_ns).u64(self.stamp_wall_ns);
+        w.time(self.stamp_wall_ns)
+            .u64(self.seq)
+            .u64(self.stamp_ns)
+            .u64(self.stamp_wall_ns);
         w.u32(self.source).u32(self.iterations);
-        w.u64(self.period_min_ns).u64(self.period_mean_ns).u64(self.period_max_ns).u64(self.period_p99_ns);
-        w.u64(self.exec_min_ns).u64(self.exec_mean_ns).u64(self.exec_max_ns).u64(self.exec_p99_ns);
-        w.u64(self.wake_mean_ns).u64(self.wake_max_ns).u64(self.wake_p99_ns);
+        w.u64(self.period_min_ns)
+            .u64(self.period_mean_ns)
+            .u64(self.period_max_ns)
+            .u64(self.period_p99_ns);
+        w.u64(self.exec_min_ns)
+            .u64(self.exec_mean_ns)
+            .u64(self.exec_max_ns)
+            .u64(self.exec_p99_ns);
+        w.u64(self.wake_mean_ns)
+            .u64(self.wake_max_ns)
+            .u64(self.wake_p99_ns);
         w.u64(self.deadline_misses).u64(self.overruns);
     }
 
@@ -436,7 +474,10 @@ float64 w
 
     fn encode(&self, buf: &mut Vec<u8>) {
         let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns).string(POSE_FRAME).f64s(&self.position).f64s(&self.orientation);
+        w.time(self.stamp_wall_ns)
+            .string(POSE_FRAME)
+            .f64s(&self.position)
+            .f64s(&self.orientation);
     }
 
     fn decode(data: &[u8]) -> Result<Self, CdrError> {
@@ -460,7 +501,14 @@ float64 w
 }
 
 /// The channels of a log, in the order the recorder creates them.
-pub const TOPICS: [&str; 6] = [topic::STATE, POSE_TOPIC, topic::COMMAND, topic::REFERENCE, topic::EVENTS, topic::LOOP_STATS];
+pub const TOPICS: [&str; 6] = [
+    topic::STATE,
+    POSE_TOPIC,
+    topic::COMMAND,
+    topic::REFERENCE,
+    topic::EVENTS,
+    topic::LOOP_STATS,
+];
 
 #[cfg(test)]
 mod tests {
@@ -517,7 +565,12 @@ mod tests {
 
     #[test]
     fn event_cdr_layout() {
-        let mut e = Event::new(Source::Recorder, Severity::Warning, EventCode::MessageLoss, "lost 3");
+        let mut e = Event::new(
+            Source::Recorder,
+            Severity::Warning,
+            EventCode::MessageLoss,
+            "lost 3",
+        );
         e.seq = 9;
         e.stamp_ns = 5;
         e.stamp_wall_ns = 3_000_000_007;
@@ -542,7 +595,12 @@ mod tests {
 
     #[test]
     fn pose_cdr_layout() {
-        let s = VesselState { seq: 4, eta: [1.0, -2.0, std::f64::consts::PI], publish_wall_ns: 2_000_000_001, ..Default::default() };
+        let s = VesselState {
+            seq: 4,
+            eta: [1.0, -2.0, std::f64::consts::PI],
+            publish_wall_ns: 2_000_000_001,
+            ..Default::default()
+        };
         let p = PoseStamped::of_state(&s);
         assert!((p.orientation[2] - 1.0).abs() < 1e-15 && p.orientation[3].abs() < 1e-15);
         let mut buf = Vec::new();
@@ -558,7 +616,10 @@ mod tests {
             put(&mut expect, 24 + 8 * i, &v.to_le_bytes());
         }
         assert_eq!(buf, expect);
-        assert_eq!(PoseStamped::decode(&buf).map(|d| d.position), Ok([1.0, -2.0, 0.0]));
+        assert_eq!(
+            PoseStamped::decode(&buf).map(|d| d.position),
+            Ok([1.0, -2.0, 0.0])
+        );
     }
 
     #[test]

@@ -20,7 +20,7 @@ pub mod tools;
 pub mod writer;
 
 pub use error::LogError;
-pub use reader::{read_log, read_log_bytes, Log};
-pub use recover::{recover, recover_bytes, RecoverReport};
+pub use reader::{Log, read_log, read_log_bytes};
+pub use recover::{RecoverReport, recover, recover_bytes};
 pub use stats::LogStats;
 pub use writer::{LogWriter, RunInfo};

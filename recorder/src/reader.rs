@@ -7,13 +7,13 @@ use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
-use mcap::records::{op, Record};
+use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use mcap::{McapError, MAGIC};
+use mcap::{MAGIC, McapError};
 
-use crate::format::{LogMessage, PoseStamped, CONFIG_ATTACHMENT, MESSAGE_ENCODING, METADATA_NAME};
-use crate::writer::RunInfo;
 use crate::LogError;
+use crate::format::{CONFIG_ATTACHMENT, LogMessage, MESSAGE_ENCODING, METADATA_NAME, PoseStamped};
+use crate::writer::RunInfo;
 
 /// The largest record accepted (the recorder's are a few kB); guards against corrupt lengths.
 pub(crate) const RECORD_LIMIT: usize = 64 << 20;
@@ -109,16 +109,23 @@ struct Scanner<'p> {
 }
 
 fn corrupt(path: &Path, detail: impl Into<String>) -> LogError {
-    LogError::Corrupt { path: path.to_owned(), detail: detail.into() }
+    LogError::Corrupt {
+        path: path.to_owned(),
+        detail: detail.into(),
+    }
 }
 
 fn classify(path: &Path, e: McapError, offset: u64) -> LogError {
     match e {
         McapError::UnexpectedEof => LogError::Truncated {
             path: path.to_owned(),
-            detail: format!("the file ends inside a record or before its footer, after {offset} bytes"),
+            detail: format!(
+                "the file ends inside a record or before its footer, after {offset} bytes"
+            ),
         },
-        McapError::BadMagic => LogError::NotMcap { path: path.to_owned() },
+        McapError::BadMagic => LogError::NotMcap {
+            path: path.to_owned(),
+        },
         McapError::Io(e) => LogError::io(path, "reading", e),
         e => corrupt(path, format!("{e} (near byte {offset})")),
     }
@@ -137,7 +144,12 @@ fn le_u64(b: &[u8]) -> u64 {
 }
 
 impl Scanner<'_> {
-    fn record(&mut self, opcode: u8, data: &[u8], on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>) -> Result<(), LogError> {
+    fn record(
+        &mut self,
+        opcode: u8,
+        data: &[u8],
+        on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>,
+    ) -> Result<(), LogError> {
         if opcode == op::MESSAGE {
             return self.message(data, on_message);
         }
@@ -145,7 +157,8 @@ impl Scanner<'_> {
             // The summary repeats definitions; the data section has been read.
             return Ok(());
         }
-        let rec = mcap::read::parse_record(opcode, data).map_err(|e| corrupt(self.path, format!("record 0x{opcode:02x}: {e}")))?;
+        let rec = mcap::read::parse_record(opcode, data)
+            .map_err(|e| corrupt(self.path, format!("record 0x{opcode:02x}: {e}")))?;
         match rec {
             Record::Schema { header, data } => {
                 if header.id == 0 {
@@ -156,7 +169,10 @@ impl Scanner<'_> {
                 if let Some(old) = self.schemas.insert(header.id, entry.clone())
                     && old != entry
                 {
-                    return Err(corrupt(self.path, format!("schema {} redefined differently", header.id)));
+                    return Err(corrupt(
+                        self.path,
+                        format!("schema {} redefined differently", header.id),
+                    ));
                 }
             }
             Record::Channel(ch) => {
@@ -176,15 +192,31 @@ impl Scanner<'_> {
                         });
                     }
                 } else if ch.schema_id != 0 && !self.schemas.contains_key(&ch.schema_id) {
-                    return Err(corrupt(self.path, format!("channel {} refers to unknown schema {}", ch.topic, ch.schema_id)));
+                    return Err(corrupt(
+                        self.path,
+                        format!(
+                            "channel {} refers to unknown schema {}",
+                            ch.topic, ch.schema_id
+                        ),
+                    ));
                 }
                 match self.channels.get(&ch.id) {
                     Some(old) if old.topic != ch.topic => {
-                        return Err(corrupt(self.path, format!("channel {} redefined as {}", old.topic, ch.topic)));
+                        return Err(corrupt(
+                            self.path,
+                            format!("channel {} redefined as {}", old.topic, ch.topic),
+                        ));
                     }
                     Some(_) => {}
                     None => {
-                        self.channels.insert(ch.id, ChannelInfo { kind, topic: ch.topic, count: 0 });
+                        self.channels.insert(
+                            ch.id,
+                            ChannelInfo {
+                                kind,
+                                topic: ch.topic,
+                                count: 0,
+                            },
+                        );
                     }
                 }
             }
@@ -200,7 +232,11 @@ impl Scanner<'_> {
         Ok(())
     }
 
-    fn message(&mut self, data: &[u8], on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>) -> Result<(), LogError> {
+    fn message(
+        &mut self,
+        data: &[u8],
+        on_message: &mut dyn FnMut(Timed) -> Result<(), LogError>,
+    ) -> Result<(), LogError> {
         const HEADER: usize = 2 + 4 + 8 + 8;
         if data.len() < HEADER {
             return Err(corrupt(self.path, "message record shorter than its header"));
@@ -211,7 +247,10 @@ impl Scanner<'_> {
         let publish_time_ns = le_u64(&data[14..]);
         let payload = &data[HEADER..];
         let Some(ch) = self.channels.get_mut(&channel_id) else {
-            return Err(corrupt(self.path, format!("message on unknown channel {channel_id}")));
+            return Err(corrupt(
+                self.path,
+                format!("message on unknown channel {channel_id}"),
+            ));
         };
         let index = ch.count;
         ch.count += 1;
@@ -233,7 +272,12 @@ impl Scanner<'_> {
             index,
             reason: e.to_string(),
         })?;
-        on_message(Timed { log_time_ns, publish_time_ns, sequence, payload })
+        on_message(Timed {
+            log_time_ns,
+            publish_time_ns,
+            sequence,
+            payload,
+        })
     }
 }
 
@@ -257,13 +301,20 @@ pub fn scan(
         }
     }
     if n == 0 {
-        return Err(LogError::Empty { path: path.to_owned() });
+        return Err(LogError::Empty {
+            path: path.to_owned(),
+        });
     }
     if head[..n] != MAGIC[..n] {
-        return Err(LogError::NotMcap { path: path.to_owned() });
+        return Err(LogError::NotMcap {
+            path: path.to_owned(),
+        });
     }
     if n < MAGIC.len() {
-        return Err(LogError::Truncated { path: path.to_owned(), detail: format!("only {n} bytes") });
+        return Err(LogError::Truncated {
+            path: path.to_owned(),
+            detail: format!("only {n} bytes"),
+        });
     }
     let mut input = (&head[..]).chain(input);
     let mut reader = LinearReader::new_with_options(
@@ -295,15 +346,21 @@ pub fn scan(
                 reader.notify_read(got);
                 offset += got as u64;
             }
-            Ok(LinearReadEvent::Record { data, opcode }) => scanner.record(opcode, data, &mut on_message)?,
+            Ok(LinearReadEvent::Record { data, opcode }) => {
+                scanner.record(opcode, data, &mut on_message)?
+            }
             Err(e) => return Err(classify(path, e, offset)),
         }
     }
     let mut summary = scanner.summary;
-    summary.topic_counts = scanner.channels.into_values().map(|c| (c.topic, c.count)).fold(BTreeMap::new(), |mut m, (t, c)| {
-        *m.entry(t).or_insert(0) += c;
-        m
-    });
+    summary.topic_counts = scanner
+        .channels
+        .into_values()
+        .map(|c| (c.topic, c.count))
+        .fold(BTreeMap::new(), |mut m, (t, c)| {
+            *m.entry(t).or_insert(0) += c;
+            m
+        });
     Ok(summary)
 }
 
@@ -321,7 +378,11 @@ impl Log {
 
     fn finish(mut self, summary: ScanSummary) -> Self {
         self.topic_counts = summary.topic_counts;
-        self.version = summary.info.as_ref().map(|i| i.version.clone()).filter(|v| !v.is_empty());
+        self.version = summary
+            .info
+            .as_ref()
+            .map(|i| i.version.clone())
+            .filter(|v| !v.is_empty());
         self.config_toml = summary
             .info
             .as_ref()

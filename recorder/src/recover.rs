@@ -11,14 +11,14 @@ use std::collections::BTreeMap;
 use std::io::{BufWriter, Read};
 use std::path::Path;
 
-use mcap::records::{op, Record};
+use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use mcap::{Attachment, McapError, MAGIC};
+use mcap::{Attachment, MAGIC, McapError};
 use serde::Serialize;
 
+use crate::LogError;
 use crate::reader::RECORD_LIMIT;
 use crate::writer::write_options;
-use crate::LogError;
 
 /// What `recover` kept and lost.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
@@ -69,13 +69,22 @@ impl<W: std::io::Write + std::io::Seek> Recovery<W> {
         match rec {
             Record::Schema { header, data } => {
                 // A schema that conflicts with an earlier one is dropped; its channels then are too.
-                match self.out.add_schema_with_id(header.id, &header.name, &header.encoding, &data) {
+                match self
+                    .out
+                    .add_schema_with_id(header.id, &header.name, &header.encoding, &data)
+                {
                     Ok(_) | Err(McapError::ConflictingSchemas(_) | McapError::InvalidSchemaId) => {}
                     Err(e) => return Err(err(e)),
                 }
             }
             Record::Channel(ch) => {
-                match self.out.add_channel_with_id(ch.id, ch.schema_id, &ch.topic, &ch.message_encoding, &ch.metadata) {
+                match self.out.add_channel_with_id(
+                    ch.id,
+                    ch.schema_id,
+                    &ch.topic,
+                    &ch.message_encoding,
+                    &ch.metadata,
+                ) {
                     Ok(_) => {
                         self.channels.insert(ch.id, ());
                     }
@@ -85,7 +94,9 @@ impl<W: std::io::Write + std::io::Seek> Recovery<W> {
             }
             Record::Message { header, data } => {
                 if self.channels.contains_key(&header.channel_id) {
-                    self.out.write_to_known_channel(&header, &data).map_err(err)?;
+                    self.out
+                        .write_to_known_channel(&header, &data)
+                        .map_err(err)?;
                     self.report.kept += 1;
                 } else {
                     self.report.lost += 1;
@@ -129,7 +140,9 @@ fn decode_chunk(record: &[u8]) -> Result<Vec<Record<'static>>, McapError> {
                 reader.notify_read(n);
                 rest = &rest[n..];
             }
-            LinearReadEvent::Record { data, opcode } => out.push(mcap::read::parse_record(opcode, data)?.into_owned()),
+            LinearReadEvent::Record { data, opcode } => {
+                out.push(mcap::read::parse_record(opcode, data)?.into_owned())
+            }
         }
     }
     Ok(out)
@@ -141,11 +154,19 @@ fn salvage_partial_chunk(rest: &[u8]) -> (Vec<Record<'static>>, bool) {
     // Chunk body: start u64, end u64, uncompressed size u64, crc u32, compression string
     // (u32 length + bytes), compressed size u64, then the compressed records.
     let body = &rest[OPCODE_LEN.min(rest.len())..];
-    let Some(clen) = u32_at(body, 28) else { return (Vec::new(), false) };
+    let Some(clen) = u32_at(body, 28) else {
+        return (Vec::new(), false);
+    };
     let name_end = 32usize.saturating_add(clen as usize);
-    let Some(name) = body.get(32..name_end) else { return (Vec::new(), false) };
-    let Some(uncompressed_size) = u64_at(body, 16) else { return (Vec::new(), false) };
-    let Some(data) = body.get(name_end.saturating_add(8)..) else { return (Vec::new(), false) };
+    let Some(name) = body.get(32..name_end) else {
+        return (Vec::new(), false);
+    };
+    let Some(uncompressed_size) = u64_at(body, 16) else {
+        return (Vec::new(), false);
+    };
+    let Some(data) = body.get(name_end.saturating_add(8)..) else {
+        return (Vec::new(), false);
+    };
     let limit = (uncompressed_size as usize).min(RECORD_LIMIT);
     let plain = match name {
         b"" => data[..data.len().min(limit)].to_vec(),
@@ -164,7 +185,10 @@ fn salvage_partial_chunk(rest: &[u8]) -> (Vec<Record<'static>>, bool) {
     let mut cut_message = false;
     while let (Some(&opcode), Some(len)) = (plain.get(at), u64_at(&plain, at + 1)) {
         let start = at + OPCODE_LEN;
-        let Some(body) = usize::try_from(len).ok().and_then(|l| plain.get(start..start.checked_add(l)?)) else {
+        let Some(body) = usize::try_from(len)
+            .ok()
+            .and_then(|l| plain.get(start..start.checked_add(l)?))
+        else {
             cut_message = opcode == op::MESSAGE;
             break;
         };
@@ -179,10 +203,14 @@ fn salvage_partial_chunk(rest: &[u8]) -> (Vec<Record<'static>>, bool) {
 
 fn check_start(bytes: &[u8], input: &Path) -> Result<(), LogError> {
     if bytes.is_empty() {
-        return Err(LogError::Empty { path: input.to_owned() });
+        return Err(LogError::Empty {
+            path: input.to_owned(),
+        });
     }
     if bytes.len() < MAGIC.len() || bytes[..MAGIC.len()] != *MAGIC {
-        return Err(LogError::NotMcap { path: input.to_owned() });
+        return Err(LogError::NotMcap {
+            path: input.to_owned(),
+        });
     }
     Ok(())
 }
@@ -193,18 +221,25 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
     let bytes = std::fs::read(input).map_err(|e| LogError::io(input, "reading", e))?;
     check_start(&bytes, input)?;
     if output.exists() {
-        return Err(LogError::Invalid(format!("{}: already exists; recover does not overwrite", output.display())));
+        return Err(LogError::Invalid(format!(
+            "{}: already exists; recover does not overwrite",
+            output.display()
+        )));
     }
     let file = std::fs::OpenOptions::new()
         .write(true)
         .create_new(true)
         .open(output)
         .map_err(|e| LogError::io(output, "creating", e))?;
-    let result = recover_into(&bytes, input, BufWriter::new(file), output).and_then(|(report, w)| {
-        let file = w.into_inner().map_err(|e| LogError::io(output, "flushing", e.into_error()))?;
-        file.sync_all().map_err(|e| LogError::io(output, "syncing", e))?;
-        Ok(report)
-    });
+    let result =
+        recover_into(&bytes, input, BufWriter::new(file), output).and_then(|(report, w)| {
+            let file = w
+                .into_inner()
+                .map_err(|e| LogError::io(output, "flushing", e.into_error()))?;
+            file.sync_all()
+                .map_err(|e| LogError::io(output, "syncing", e))?;
+            Ok(report)
+        });
     if result.is_err() {
         let _ = std::fs::remove_file(output);
     }
@@ -225,8 +260,16 @@ fn recover_into<W: std::io::Write + std::io::Seek>(
     w: W,
     output: &Path,
 ) -> Result<(RecoverReport, W), LogError> {
-    let out = write_options().disable_seeking(false).create(w).map_err(|e| LogError::write(output, e))?;
-    let mut r = Recovery { out, report: RecoverReport::default(), channels: BTreeMap::new(), after_damaged_chunk: false };
+    let out = write_options()
+        .disable_seeking(false)
+        .create(w)
+        .map_err(|e| LogError::write(output, e))?;
+    let mut r = Recovery {
+        out,
+        report: RecoverReport::default(),
+        channels: BTreeMap::new(),
+        after_damaged_chunk: false,
+    };
     let mut at = MAGIC.len();
     let mut records = 0u64;
     loop {

@@ -14,12 +14,18 @@ use asv_shared::messages::topic;
 use asv_shared::timing::{mono_ns, sleep_until_ns, stop_requested};
 use serde::Serialize;
 
-use crate::format::POSE_TOPIC;
-use crate::reader::{scan, Payload, Timed};
 use crate::LogError;
+use crate::format::POSE_TOPIC;
+use crate::reader::{Payload, Timed, scan};
 
 /// The topics a replay can publish (`/asv/pose` is derived by the recorder, not an IPC topic).
-pub const REPLAY_TOPICS: [&str; 5] = [topic::STATE, topic::COMMAND, topic::REFERENCE, topic::EVENTS, topic::LOOP_STATS];
+pub const REPLAY_TOPICS: [&str; 5] = [
+    topic::STATE,
+    topic::COMMAND,
+    topic::REFERENCE,
+    topic::EVENTS,
+    topic::LOOP_STATS,
+];
 
 /// How to replay.
 #[derive(Debug, Clone, PartialEq)]
@@ -42,7 +48,15 @@ pub struct ReplayOptions {
 
 impl Default for ReplayOptions {
     fn default() -> Self {
-        Self { rate: 1.0, topics: Vec::new(), looped: false, instance: None, lockstep: false, from_s: None, to_s: None }
+        Self {
+            rate: 1.0,
+            topics: Vec::new(),
+            looped: false,
+            instance: None,
+            lockstep: false,
+            from_s: None,
+            to_s: None,
+        }
     }
 }
 
@@ -71,12 +85,22 @@ pub struct Schedule {
 /// The messages of `path` to replay.
 pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError> {
     if !(opts.rate.is_finite() && opts.rate > 0.0) {
-        return Err(LogError::Invalid(format!("--rate {}: must be a positive number", opts.rate)));
+        return Err(LogError::Invalid(format!(
+            "--rate {}: must be a positive number",
+            opts.rate
+        )));
     }
     for t in &opts.topics {
         if !REPLAY_TOPICS.contains(&t.as_str()) {
-            let hint = if t == POSE_TOPIC { " (derived from /asv/state by the recorder)" } else { "" };
-            return Err(LogError::Invalid(format!("--topics: cannot replay {t}{hint}; choose from {}", REPLAY_TOPICS.join(", "))));
+            let hint = if t == POSE_TOPIC {
+                " (derived from /asv/state by the recorder)"
+            } else {
+                ""
+            };
+            return Err(LogError::Invalid(format!(
+                "--topics: cannot replay {t}{hint}; choose from {}",
+                REPLAY_TOPICS.join(", ")
+            )));
         }
     }
     let wanted = |p: &Payload| {
@@ -107,13 +131,19 @@ pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError>
     };
     msgs.retain(in_window);
     if msgs.is_empty() {
-        return Err(LogError::Invalid(format!("{}: no messages to replay on the chosen topics and window", path.display())));
+        return Err(LogError::Invalid(format!(
+            "{}: no messages to replay on the chosen topics and window",
+            path.display()
+        )));
     }
     // Stable: equal stamps keep file order.
     msgs.sort_by_key(|m| m.publish_time_ns);
     let first = msgs[0].publish_time_ns;
     Ok(Schedule {
-        messages: msgs.into_iter().map(|m| (m.publish_time_ns - first, m)).collect(),
+        messages: msgs
+            .into_iter()
+            .map(|m| (m.publish_time_ns - first, m))
+            .collect(),
         recorded_instance: summary.info.map(|i| i.instance).filter(|i| !i.is_empty()),
     })
 }
@@ -126,8 +156,17 @@ struct Publishers {
     loop_stats: Option<Pub<asv_shared::messages::LoopStats>>,
 }
 
-fn open<T: Message>(ipc: &Ipc, name: &'static str, msgs: &[(u64, Timed)], has: impl Fn(&Payload) -> bool) -> Result<Option<Pub<T>>, LogError> {
-    if msgs.iter().any(|(_, m)| has(&m.payload)) { Ok(Some(ipc.publisher::<T>(name)?)) } else { Ok(None) }
+fn open<T: Message>(
+    ipc: &Ipc,
+    name: &'static str,
+    msgs: &[(u64, Timed)],
+    has: impl Fn(&Payload) -> bool,
+) -> Result<Option<Pub<T>>, LogError> {
+    if msgs.iter().any(|(_, m)| has(&m.payload)) {
+        Ok(Some(ipc.publisher::<T>(name)?))
+    } else {
+        Ok(None)
+    }
 }
 
 fn send<T: Message>(p: &Option<Pub<T>>, v: T) -> Result<(), LogError> {
@@ -140,18 +179,43 @@ fn send<T: Message>(p: &Option<Pub<T>>, v: T) -> Result<(), LogError> {
 /// Replays `path` until its end (or forever with `looped`), or until SIGINT/SIGTERM (install
 /// the stop handler first).
 pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogError> {
-    let Schedule { messages: msgs, recorded_instance } = schedule(path, opts)?;
-    let instance = opts.instance.clone().or(recorded_instance).unwrap_or_else(|| "asv".to_owned());
-    let ipc = Ipc::open(&instance, "replay", TopicSettings::for_mode(opts.lockstep), true)?;
+    let Schedule {
+        messages: msgs,
+        recorded_instance,
+    } = schedule(path, opts)?;
+    let instance = opts
+        .instance
+        .clone()
+        .or(recorded_instance)
+        .unwrap_or_else(|| "asv".to_owned());
+    let ipc = Ipc::open(
+        &instance,
+        "replay",
+        TopicSettings::for_mode(opts.lockstep),
+        true,
+    )?;
     let pubs = Publishers {
-        state: open(&ipc, topic::STATE, &msgs, |p| matches!(p, Payload::State(_)))?,
-        command: open(&ipc, topic::COMMAND, &msgs, |p| matches!(p, Payload::Command(_)))?,
-        reference: open(&ipc, topic::REFERENCE, &msgs, |p| matches!(p, Payload::Reference(_)))?,
-        events: open(&ipc, topic::EVENTS, &msgs, |p| matches!(p, Payload::Event(_)))?,
-        loop_stats: open(&ipc, topic::LOOP_STATS, &msgs, |p| matches!(p, Payload::LoopStats(_)))?,
+        state: open(&ipc, topic::STATE, &msgs, |p| {
+            matches!(p, Payload::State(_))
+        })?,
+        command: open(&ipc, topic::COMMAND, &msgs, |p| {
+            matches!(p, Payload::Command(_))
+        })?,
+        reference: open(&ipc, topic::REFERENCE, &msgs, |p| {
+            matches!(p, Payload::Reference(_))
+        })?,
+        events: open(&ipc, topic::EVENTS, &msgs, |p| {
+            matches!(p, Payload::Event(_))
+        })?,
+        loop_stats: open(&ipc, topic::LOOP_STATS, &msgs, |p| {
+            matches!(p, Payload::LoopStats(_))
+        })?,
     };
     // Offsets at the replay rate, computed once.
-    let offsets: Vec<u64> = msgs.iter().map(|(off, _)| (*off as f64 / opts.rate) as u64).collect();
+    let offsets: Vec<u64> = msgs
+        .iter()
+        .map(|(off, _)| (*off as f64 / opts.rate) as u64)
+        .collect();
     let span = offsets.last().copied().unwrap_or(0);
     // A loop restarts one mean message interval after the last message.
     let gap = span / (msgs.len() as u64).max(1);
@@ -183,7 +247,11 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
             report.published += 1;
             if progress && now >= next_progress {
                 next_progress = now + 1_000_000_000;
-                eprint!("\rreplay pass {}: {:>5.1} % ", report.passes, 100.0 * (*off as f64) / (span.max(1) as f64));
+                eprint!(
+                    "\rreplay pass {}: {:>5.1} % ",
+                    report.passes,
+                    100.0 * (*off as f64) / (span.max(1) as f64)
+                );
             }
         }
         if !opts.looped {

@@ -17,9 +17,9 @@ use asv_shared::metrics::{Metrics, TrackingSample};
 use asv_shared::model::Vec3;
 use serde::Serialize;
 
+use crate::LogError;
 use crate::reader::Log;
 use crate::stats::segments;
-use crate::LogError;
 
 /// The first field in which a re-simulated command differs from the recorded one.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -60,10 +60,25 @@ pub struct ResimReport {
 
 fn compare(rec: &ThrustCommand, sim: &ThrustCommand) -> Option<(String, f64, f64)> {
     let scalars = [
-        ("state_seq", rec.state_seq as f64, sim.state_seq as f64, rec.state_seq == sim.state_seq),
+        (
+            "state_seq",
+            rec.state_seq as f64,
+            sim.state_seq as f64,
+            rec.state_seq == sim.state_seq,
+        ),
         ("t", rec.t, sim.t, rec.t.to_bits() == sim.t.to_bits()),
-        ("controller_id", f64::from(rec.controller_id), f64::from(sim.controller_id), rec.controller_id == sim.controller_id),
-        ("saturated", f64::from(rec.saturated), f64::from(sim.saturated), rec.saturated == sim.saturated),
+        (
+            "controller_id",
+            f64::from(rec.controller_id),
+            f64::from(sim.controller_id),
+            rec.controller_id == sim.controller_id,
+        ),
+        (
+            "saturated",
+            f64::from(rec.saturated),
+            f64::from(sim.saturated),
+            rec.saturated == sim.saturated,
+        ),
     ];
     if let Some((name, a, b, _)) = scalars.into_iter().find(|x| !x.3) {
         return Some((name.to_owned(), a, b));
@@ -91,10 +106,14 @@ fn diff_json(a: &serde_json::Value, b: &serde_json::Value) -> serde_json::Value 
         (Value::Number(x), Value::Number(y)) => {
             serde_json::json!(x.as_f64().unwrap_or(f64::NAN) - y.as_f64().unwrap_or(f64::NAN))
         }
-        (Value::Array(x), Value::Array(y)) => Value::Array(x.iter().zip(y).map(|(p, q)| diff_json(p, q)).collect()),
-        (Value::Object(x), Value::Object(y)) => {
-            Value::Object(x.iter().filter_map(|(k, v)| y.get(k).map(|w| (k.clone(), diff_json(v, w)))).collect())
+        (Value::Array(x), Value::Array(y)) => {
+            Value::Array(x.iter().zip(y).map(|(p, q)| diff_json(p, q)).collect())
         }
+        (Value::Object(x), Value::Object(y)) => Value::Object(
+            x.iter()
+                .filter_map(|(k, v)| y.get(k).map(|w| (k.clone(), diff_json(v, w))))
+                .collect(),
+        ),
         (Value::Bool(x), Value::Bool(y)) => Value::Bool(x != y),
         _ => Value::Null,
     }
@@ -120,7 +139,10 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
         let command_runs = segments(log.commands.len(), |i| log.commands[i].state_seq);
         let skip = command_runs.len().saturating_sub(state_runs.len());
         let mut missing: u64 = command_runs.iter().take(skip).map(|r| r.len() as u64).sum();
-        let pairs = state_runs.iter().skip(state_runs.len().saturating_sub(command_runs.len())).zip(command_runs.iter().skip(skip));
+        let pairs = state_runs
+            .iter()
+            .skip(state_runs.len().saturating_sub(command_runs.len()))
+            .zip(command_runs.iter().skip(skip));
         for (sr, cr) in pairs {
             let mut by_seq: HashMap<u64, &VesselState> = HashMap::with_capacity(sr.len());
             for s in &log.states[sr.clone()] {
@@ -134,17 +156,26 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
             }
         }
         if steps.is_empty() {
-            return Err(LogError::Invalid(format!("none of the {} commands' states is in the log ({missing} missing)", log.commands.len())));
+            return Err(LogError::Invalid(format!(
+                "none of the {} commands' states is in the log ({missing} missing)",
+                log.commands.len()
+            )));
         }
     }
     if steps.is_empty() {
-        return Err(LogError::Invalid("the log has no states to re-simulate".into()));
+        return Err(LogError::Invalid(
+            "the log has no states to re-simulate".into(),
+        ));
     }
 
     let mut controller = Controller::new(cfg);
     let mut report = ResimReport {
         controller: cfg.controller.law.name().to_owned(),
-        recorded_controller: log.commands.first().and_then(|c| LawKind::from_id(c.controller_id)).map(|l| l.name().to_owned()),
+        recorded_controller: log
+            .commands
+            .first()
+            .and_then(|c| LawKind::from_id(c.controller_id))
+            .map(|l| l.name().to_owned()),
         reproduce,
         steps: 0,
         differing: 0,
@@ -169,7 +200,11 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
             diverged = false;
         }
         last_seq = Some(s.seq);
-        let out = controller.step(&ControlInput { t_s: s.t, eta: Vec3::from(s.eta), nu: Vec3::from(s.nu) });
+        let out = controller.step(&ControlInput {
+            t_s: s.t,
+            eta: Vec3::from(s.eta),
+            nu: Vec3::from(s.nu),
+        });
         let seq = recorded.map_or(k as u64, |c| c.seq);
         let sim = controller.command_message(&out, seq, s.seq, s.t);
         report.steps += 1;
@@ -180,20 +215,41 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
             if let Some((field, a, b)) = compare(rec, &sim) {
                 report.differing += 1;
                 if report.first_difference.is_none() {
-                    report.first_difference = Some(Difference { command_seq: rec.seq, state_seq: rec.state_seq, field, recorded: a, resim: b });
+                    report.first_difference = Some(Difference {
+                        command_seq: rec.seq,
+                        state_seq: rec.state_seq,
+                        field,
+                        recorded: a,
+                        resim: b,
+                    });
                 }
             }
-            for ((max, sq), (a, b)) in report.max_abs_tau_difference.iter_mut().zip(&mut sum_sq).zip(sim.tau.iter().zip(&rec.tau)) {
+            for ((max, sq), (a, b)) in report
+                .max_abs_tau_difference
+                .iter_mut()
+                .zip(&mut sum_sq)
+                .zip(sim.tau.iter().zip(&rec.tau))
+            {
                 let d = a - b;
                 *max = max.max(d.abs());
                 *sq += d * d;
             }
             if !diverged {
-                rec_samples.push(TrackingSample { t_s: s.t, eta: s.eta, eta_d, tau: rec.tau });
+                rec_samples.push(TrackingSample {
+                    t_s: s.t,
+                    eta: s.eta,
+                    eta_d,
+                    tau: rec.tau,
+                });
             }
         }
         if !diverged {
-            sim_samples.push(TrackingSample { t_s: s.t, eta: s.eta, eta_d, tau: sim.tau });
+            sim_samples.push(TrackingSample {
+                t_s: s.t,
+                eta: s.eta,
+                eta_d,
+                tau: sim.tau,
+            });
         }
     }
     if compared > 0 {
@@ -218,7 +274,11 @@ impl ResimReport {
     pub fn to_text(&self) -> String {
         let mut s = String::new();
         let recorded = self.recorded_controller.as_deref().unwrap_or("none");
-        let _ = writeln!(s, "re-simulated {} over {} recorded states (recorded controller: {recorded})", self.controller, self.steps);
+        let _ = writeln!(
+            s,
+            "re-simulated {} over {} recorded states (recorded controller: {recorded})",
+            self.controller, self.steps
+        );
         if self.reproduce {
             match &self.first_difference {
                 None => {
@@ -234,16 +294,30 @@ impl ResimReport {
             }
         }
         let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);
-        let _ = writeln!(s, "thrust difference             surge        sway         yaw");
-        let _ = writeln!(s, "max |Δτ|                {}", ax(self.max_abs_tau_difference));
+        let _ = writeln!(
+            s,
+            "thrust difference             surge        sway         yaw"
+        );
+        let _ = writeln!(
+            s,
+            "max |Δτ|                {}",
+            ax(self.max_abs_tau_difference)
+        );
         let _ = writeln!(s, "rms Δτ                  {}", ax(self.rms_tau_difference));
         if let (Some(a), Some(b)) = (&self.metrics_recorded, &self.metrics_resim) {
-            let _ = writeln!(s, "\nmetrics (open loop)     recorded → re-simulated, per axis");
+            let _ = writeln!(
+                s,
+                "\nmetrics (open loop)     recorded → re-simulated, per axis"
+            );
             for (name, x, y) in [
                 ("effort", a.effort, b.effort),
                 ("peak_thrust", a.peak_thrust, b.peak_thrust),
                 ("tv_rate_steady", a.tv_rate_steady, b.tv_rate_steady),
-                ("chatter_rms_steady", a.chatter_rms_steady, b.chatter_rms_steady),
+                (
+                    "chatter_rms_steady",
+                    a.chatter_rms_steady,
+                    b.chatter_rms_steady,
+                ),
             ] {
                 let _ = writeln!(s, "{name:<22} {} → {}", ax(x), ax(y));
             }

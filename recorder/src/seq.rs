@@ -62,7 +62,10 @@ impl TopicSeq {
             let missing = seq - prev - 1;
             self.counts.gaps += 1;
             self.counts.missing += missing;
-            SeqEvent::Gap { first_missing: prev + 1, missing }
+            SeqEvent::Gap {
+                first_missing: prev + 1,
+                missing,
+            }
         } else {
             self.counts.restarts += 1;
             SeqEvent::Restart { previous: prev }
@@ -149,7 +152,10 @@ impl AnswerTracker {
             Some(first_missing) => {
                 self.counts.gaps += 1;
                 self.counts.missing += missing;
-                SeqEvent::Gap { first_missing, missing }
+                SeqEvent::Gap {
+                    first_missing,
+                    missing,
+                }
             }
             None if prev.is_none() => SeqEvent::First,
             None => SeqEvent::Next,
@@ -164,20 +170,35 @@ mod tests {
     #[test]
     fn gaps_duplicates_restarts() {
         let mut t = TopicSeq::default();
-        let events: Vec<_> = [5, 6, 6, 9, 10, 0, 1].iter().map(|&s| t.observe(0, s)).collect();
+        let events: Vec<_> = [5, 6, 6, 9, 10, 0, 1]
+            .iter()
+            .map(|&s| t.observe(0, s))
+            .collect();
         assert_eq!(
             events,
             [
                 SeqEvent::First,
                 SeqEvent::Next,
                 SeqEvent::Duplicate,
-                SeqEvent::Gap { first_missing: 7, missing: 2 },
+                SeqEvent::Gap {
+                    first_missing: 7,
+                    missing: 2
+                },
                 SeqEvent::Next,
                 SeqEvent::Restart { previous: 10 },
                 SeqEvent::Next
             ]
         );
-        assert_eq!(t.counts, SeqCounts { count: 7, gaps: 1, missing: 2, duplicates: 1, restarts: 1 });
+        assert_eq!(
+            t.counts,
+            SeqCounts {
+                count: 7,
+                gaps: 1,
+                missing: 2,
+                duplicates: 1,
+                restarts: 1
+            }
+        );
     }
 
     #[test]
@@ -190,12 +211,27 @@ mod tests {
         }
         t.expect(4);
         t.expect(5);
-        assert_eq!(t.observe(5), SeqEvent::Gap { first_missing: 4, missing: 1 });
+        assert_eq!(
+            t.observe(5),
+            SeqEvent::Gap {
+                first_missing: 4,
+                missing: 1
+            }
+        );
         // A plant restart: awaited references of the old run are not counted.
         t.expect(6);
         t.expect(0);
         assert_eq!(t.observe(0), SeqEvent::Next);
-        assert_eq!(t.counts, SeqCounts { count: 5, gaps: 1, missing: 1, duplicates: 0, restarts: 1 });
+        assert_eq!(
+            t.counts,
+            SeqCounts {
+                count: 5,
+                gaps: 1,
+                missing: 1,
+                duplicates: 0,
+                restarts: 1
+            }
+        );
     }
 
     #[test]
@@ -218,6 +254,12 @@ mod tests {
             t.observe(src, seq);
         }
         assert_eq!(t.counts.gaps, 0);
-        assert_eq!(t.observe(1, 4), SeqEvent::Gap { first_missing: 3, missing: 1 });
+        assert_eq!(
+            t.observe(1, 4),
+            SeqEvent::Gap {
+                first_missing: 3,
+                missing: 1
+            }
+        );
     }
 }

@@ -34,7 +34,9 @@ struct NsHistogram {
 
 impl NsHistogram {
     fn new() -> Self {
-        Self { h: Histogram::new_with_bounds(1, 3_600_000_000_000, 3).ok() }
+        Self {
+            h: Histogram::new_with_bounds(1, 3_600_000_000_000, 3).ok(),
+        }
     }
 
     fn record(&mut self, ns: u64) {
@@ -119,10 +121,16 @@ impl LogStats {
     /// Computes the statistics of `log`.
     pub fn compute(log: &Log) -> Self {
         let mut notes = Vec::new();
-        let cfg = match log.config_toml.as_deref().map(|t| Config::from_toml(t, "the stored config")) {
+        let cfg = match log
+            .config_toml
+            .as_deref()
+            .map(|t| Config::from_toml(t, "the stored config"))
+        {
             Some(Ok(c)) => Some(c),
             Some(Err(e)) => {
-                notes.push(format!("stored config not usable ({e}); control period inferred from the states"));
+                notes.push(format!(
+                    "stored config not usable ({e}); control period inferred from the states"
+                ));
                 None
             }
             None => {
@@ -140,17 +148,35 @@ impl LogStats {
             }
             topics.insert(topic.to_owned(), t.counts);
         };
-        track(VesselState::TOPIC, &mut log.states.iter().map(|m| (0, m.seq)));
-        track(ThrustCommand::TOPIC, &mut log.commands.iter().map(|m| (0, m.seq)));
-        track(asv_shared::messages::topic::EVENTS, &mut log.events.iter().map(|m| (m.source, m.seq)));
-        track(asv_shared::messages::topic::LOOP_STATS, &mut log.loop_stats.iter().map(|m| (m.source, m.seq)));
-        topics.insert(asv_shared::messages::topic::REFERENCE.to_owned(), reference_counts(log));
+        track(
+            VesselState::TOPIC,
+            &mut log.states.iter().map(|m| (0, m.seq)),
+        );
+        track(
+            ThrustCommand::TOPIC,
+            &mut log.commands.iter().map(|m| (0, m.seq)),
+        );
+        track(
+            asv_shared::messages::topic::EVENTS,
+            &mut log.events.iter().map(|m| (m.source, m.seq)),
+        );
+        track(
+            asv_shared::messages::topic::LOOP_STATS,
+            &mut log.loop_stats.iter().map(|m| (m.source, m.seq)),
+        );
+        topics.insert(
+            asv_shared::messages::topic::REFERENCE.to_owned(),
+            reference_counts(log),
+        );
         for (topic, &count) in &log.topic_counts {
             let entry = topics.entry(topic.clone()).or_default();
             if topic == POSE_TOPIC {
                 // A pose per state: its loss is the state's.
                 let s = log.states.len() as u64;
-                *entry = SeqCounts { count, ..topics_state_counts(&log.states) };
+                *entry = SeqCounts {
+                    count,
+                    ..topics_state_counts(&log.states)
+                };
                 if count != s {
                     notes.push(format!("{POSE_TOPIC} has {count} messages for {s} states"));
                 }
@@ -164,7 +190,10 @@ impl LogStats {
         let mut wake = NsHistogram::new();
         let state_segments = segments(log.states.len(), |i| log.states[i].seq);
         if state_segments.len() > 1 {
-            notes.push(format!("the plant restarted {} times; tracking metrics cover its last run", state_segments.len() - 1));
+            notes.push(format!(
+                "the plant restarted {} times; tracking metrics cover its last run",
+                state_segments.len() - 1
+            ));
         }
         let mut deadline_misses = 0u64;
         for seg in &state_segments {
@@ -181,7 +210,11 @@ impl LogStats {
                 }
                 last_seq = Some(s.seq);
             }
-            deadline_misses += states.iter().map(|s| u64::from(s.deadline_misses)).max().unwrap_or(0);
+            deadline_misses += states
+                .iter()
+                .map(|s| u64::from(s.deadline_misses))
+                .max()
+                .unwrap_or(0);
         }
         if log.states.is_empty() {
             deadline_misses = log
@@ -200,31 +233,45 @@ impl LogStats {
             compute.record(c.compute_ns);
         }
         let command_segments = segments(log.commands.len(), |i| log.commands[i].state_seq);
-        let pairs: Vec<_> = state_segments.iter().rev().zip(command_segments.iter().rev()).collect();
+        let pairs: Vec<_> = state_segments
+            .iter()
+            .rev()
+            .zip(command_segments.iter().rev())
+            .collect();
         let mut unmatched = 0u64;
         for (ss, cs) in &pairs {
             let states = &log.states[(*ss).clone()];
             let by_seq = state_index(states);
             for c in &log.commands[(*cs).clone()] {
                 match by_seq.get(&c.state_seq) {
-                    Some(&i) if c.publish_ns >= states[i].publish_ns => latency.record(c.publish_ns - states[i].publish_ns),
+                    Some(&i) if c.publish_ns >= states[i].publish_ns => {
+                        latency.record(c.publish_ns - states[i].publish_ns)
+                    }
                     _ => unmatched += 1,
                 }
             }
         }
         if unmatched > 0 {
-            notes.push(format!("{unmatched} commands answer a state that is not in the log"));
+            notes.push(format!(
+                "{unmatched} commands answer a state that is not in the log"
+            ));
         }
 
         // Tracking metrics over the last segment.
-        let ts_s = cfg.as_ref().map(Config::control_period_s).or_else(|| median_dt(&log.states));
+        let ts_s = cfg
+            .as_ref()
+            .map(Config::control_period_s)
+            .or_else(|| median_dt(&log.states));
         let (tracking, tracking_samples) = match (pairs.first(), ts_s) {
             (Some((ss, cs)), Some(ts)) => {
                 let (samples, diverged) = tracking_samples(log, ss, cs);
                 if samples.is_empty() {
                     (None, 0)
                 } else {
-                    (Some(Metrics::compute(&samples, ts, diverged)), samples.len() as u64)
+                    (
+                        Some(Metrics::compute(&samples, ts, diverged)),
+                        samples.len() as u64,
+                    )
                 }
             }
             _ => (None, 0),
@@ -261,12 +308,22 @@ impl LogStats {
     /// A human-readable report.
     pub fn to_text(&self) -> String {
         let mut s = String::new();
-        let _ = writeln!(s, "topic                    messages   gaps  missing  duplicates  restarts");
+        let _ = writeln!(
+            s,
+            "topic                    messages   gaps  missing  duplicates  restarts"
+        );
         for (topic, c) in &self.topics {
-            let _ = writeln!(s, "{topic:<22} {:>10} {:>6} {:>8} {:>11} {:>9}", c.count, c.gaps, c.missing, c.duplicates, c.restarts);
+            let _ = writeln!(
+                s,
+                "{topic:<22} {:>10} {:>6} {:>8} {:>11} {:>9}",
+                c.count, c.gaps, c.missing, c.duplicates, c.restarts
+            );
         }
         let _ = writeln!(s);
-        let _ = writeln!(s, "timing (µs)                 count       p50       p90       p99     p99.9       max      mean");
+        let _ = writeln!(
+            s,
+            "timing (µs)                 count       p50       p90       p99     p99.9       max      mean"
+        );
         for (name, p) in [
             ("plant period", &self.period_us),
             ("wake jitter", &self.wake_jitter_us),
@@ -294,7 +351,12 @@ impl LogStats {
         }
         if let Some(m) = &self.tracking {
             let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);
-            let _ = writeln!(s, "\ntracking (SPEC §5, {} samples, Ts = {} s)   x / surge   y / sway   psi / yaw", self.tracking_samples, self.ts_s.unwrap_or(0.0));
+            let _ = writeln!(
+                s,
+                "\ntracking (SPEC §5, {} samples, Ts = {} s)   x / surge   y / sway   psi / yaw",
+                self.tracking_samples,
+                self.ts_s.unwrap_or(0.0)
+            );
             let _ = writeln!(s, "stable: {}", m.stable);
             let _ = writeln!(s, "rms_error              {}", ax(m.rms_error));
             let _ = writeln!(s, "rms_error_steady       {}", ax(m.rms_error_steady));
@@ -318,12 +380,16 @@ impl LogStats {
 /// References carry the seq of the state they were computed for, and one follows each
 /// command: the ones missing are the commands' states without a reference (per plant run).
 fn reference_counts(log: &Log) -> SeqCounts {
-    let mut counts = SeqCounts { count: log.references.len() as u64, ..SeqCounts::default() };
+    let mut counts = SeqCounts {
+        count: log.references.len() as u64,
+        ..SeqCounts::default()
+    };
     let refs = segments(log.references.len(), |i| log.references[i].seq);
     let cmds = segments(log.commands.len(), |i| log.commands[i].state_seq);
     counts.restarts = refs.len().saturating_sub(1) as u64;
     for (rs, cs) in refs.iter().rev().zip(cmds.iter().rev()) {
-        let have: std::collections::HashSet<u64> = log.references[rs.clone()].iter().map(|r| r.seq).collect();
+        let have: std::collections::HashSet<u64> =
+            log.references[rs.clone()].iter().map(|r| r.seq).collect();
         let mut in_gap = false;
         let mut last = None;
         for c in &log.commands[cs.clone()] {
@@ -355,7 +421,12 @@ fn topics_state_counts(states: &[VesselState]) -> SeqCounts {
 
 /// The median time step of the states (s), if there are two distinct ones.
 fn median_dt(states: &[VesselState]) -> Option<f64> {
-    let mut dts: Vec<f64> = states.windows(2).filter(|w| w[1].seq == w[0].seq + 1).map(|w| w[1].t - w[0].t).filter(|d| *d > 0.0).collect();
+    let mut dts: Vec<f64> = states
+        .windows(2)
+        .filter(|w| w[1].seq == w[0].seq + 1)
+        .map(|w| w[1].t - w[0].t)
+        .filter(|d| *d > 0.0)
+        .collect();
     if dts.is_empty() {
         return None;
     }
@@ -366,7 +437,11 @@ fn median_dt(states: &[VesselState]) -> Option<f64> {
 
 /// The tracking samples of one plant run: each state (once, in seq order, until divergence)
 /// with the reference of the same seq and the command answering it.
-fn tracking_samples(log: &Log, states: &std::ops::Range<usize>, commands: &std::ops::Range<usize>) -> (Vec<TrackingSample>, bool) {
+fn tracking_samples(
+    log: &Log,
+    states: &std::ops::Range<usize>,
+    commands: &std::ops::Range<usize>,
+) -> (Vec<TrackingSample>, bool) {
     let mut sts: Vec<&VesselState> = log.states[states.clone()].iter().collect();
     sts.sort_by_key(|s| s.seq);
     sts.dedup_by_key(|s| s.seq);
@@ -375,7 +450,9 @@ fn tracking_samples(log: &Log, states: &std::ops::Range<usize>, commands: &std::
         cmd_by_state.entry(c.state_seq).or_insert(c);
     }
     // References restart with the plant too: the last run's are those after the last decrease.
-    let ref_start = segments(log.references.len(), |i| log.references[i].seq).last().map_or(0, |r| r.start);
+    let ref_start = segments(log.references.len(), |i| log.references[i].seq)
+        .last()
+        .map_or(0, |r| r.start);
     let mut ref_by_seq = HashMap::with_capacity(log.references.len() - ref_start);
     for r in &log.references[ref_start..] {
         ref_by_seq.entry(r.seq).or_insert(r);
@@ -388,7 +465,12 @@ fn tracking_samples(log: &Log, states: &std::ops::Range<usize>, commands: &std::
         .filter_map(|s| {
             let r = ref_by_seq.get(&s.seq)?;
             let c = cmd_by_state.get(&s.seq)?;
-            Some(TrackingSample { t_s: s.t, eta: s.eta, eta_d: r.eta_d, tau: c.tau })
+            Some(TrackingSample {
+                t_s: s.t,
+                eta: s.eta,
+                eta_d: r.eta_d,
+                tau: c.tau,
+            })
         })
         .collect();
     (samples, diverged)

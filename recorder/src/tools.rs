@@ -6,7 +6,7 @@ use asv_shared::DaemonError;
 
 use crate::reader::read_log;
 use crate::recover::recover;
-use crate::replay::{replay, ReplayOptions};
+use crate::replay::{ReplayOptions, replay};
 use crate::resim::resim;
 use crate::stats::LogStats;
 
@@ -72,13 +72,17 @@ pub enum LogCommand {
 }
 
 fn json<T: serde::Serialize>(v: &T) -> Result<String, DaemonError> {
-    serde_json::to_string_pretty(v).map_err(|e| DaemonError::Failed(format!("serialising JSON: {e}")))
+    serde_json::to_string_pretty(v)
+        .map_err(|e| DaemonError::Failed(format!("serialising JSON: {e}")))
 }
 
 /// Runs one `asv log` subcommand.
 pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
     match cmd {
-        LogCommand::Stats { file, json: as_json } => {
+        LogCommand::Stats {
+            file,
+            json: as_json,
+        } => {
             let log = read_log(file)?;
             let stats = LogStats::compute(&log);
             if *as_json {
@@ -89,7 +93,11 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             }
             Ok(())
         }
-        LogCommand::Recover { input, output, json: as_json } => {
+        LogCommand::Recover {
+            input,
+            output,
+            json: as_json,
+        } => {
             let r = recover(input, output)?;
             if *as_json {
                 println!("{}", json(&r)?);
@@ -99,13 +107,20 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                     output.display(),
                     r.kept,
                     r.lost,
-                    if r.input_complete { " (the input was complete)" } else { "" }
+                    if r.input_complete {
+                        " (the input was complete)"
+                    } else {
+                        ""
+                    }
                 );
                 if r.damaged_chunks > 0 {
                     println!("  {} damaged chunk(s) skipped", r.damaged_chunks);
                 }
                 if r.salvaged_from_partial_chunk > 0 {
-                    println!("  {} message(s) salvaged from the chunk cut off at the end", r.salvaged_from_partial_chunk);
+                    println!(
+                        "  {} message(s) salvaged from the chunk cut off at the end",
+                        r.salvaged_from_partial_chunk
+                    );
                 }
                 if r.unreadable_tail_bytes > 0 {
                     println!(
@@ -116,21 +131,35 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             }
             Ok(())
         }
-        LogCommand::Resim { file, controller, config, json: as_json } => {
+        LogCommand::Resim {
+            file,
+            controller,
+            config,
+            json: as_json,
+        } => {
             let log = read_log(file)?;
             let mut cfg = match config {
                 Some(path) => asv_shared::Config::load(Some(path))?,
                 None => {
                     let text = log.config_toml.as_deref().ok_or_else(|| {
-                        DaemonError::Usage(format!("{}: the log stores no configuration; pass --config FILE", file.display()))
+                        DaemonError::Usage(format!(
+                            "{}: the log stores no configuration; pass --config FILE",
+                            file.display()
+                        ))
                     })?;
-                    asv_shared::Config::from_toml(text, &format!("the configuration stored in {}", file.display()))?
+                    asv_shared::Config::from_toml(
+                        text,
+                        &format!("the configuration stored in {}", file.display()),
+                    )?
                 }
             };
             if let Some(law) = controller {
                 cfg.controller.law = *law;
             }
-            let recorded = log.commands.first().and_then(|c| asv_shared::LawKind::from_id(c.controller_id));
+            let recorded = log
+                .commands
+                .first()
+                .and_then(|c| asv_shared::LawKind::from_id(c.controller_id));
             let reproduce = config.is_none() && recorded == Some(cfg.controller.law);
             let r = resim(&log, &cfg, reproduce)?;
             if *as_json {
@@ -153,7 +182,16 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 _ => Ok(()),
             }
         }
-        LogCommand::Replay { file, rate, topics, looped, instance, lockstep, from, to } => {
+        LogCommand::Replay {
+            file,
+            rate,
+            topics,
+            looped,
+            instance,
+            lockstep,
+            from,
+            to,
+        } => {
             asv_shared::timing::install_stop_handler();
             let opts = ReplayOptions {
                 rate: *rate,

@@ -7,13 +7,14 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
 use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
-use mcap::records::{Metadata, MessageHeader};
+use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions};
 
-use crate::format::{
-    LogMessage, PoseStamped, CONFIG_ATTACHMENT, MESSAGE_ENCODING, METADATA_NAME, PROFILE, SCHEMA_ENCODING,
-};
 use crate::LogError;
+use crate::format::{
+    CONFIG_ATTACHMENT, LogMessage, MESSAGE_ENCODING, METADATA_NAME, PROFILE, PoseStamped,
+    SCHEMA_ENCODING,
+};
 
 /// What a log records about the run besides its messages (the `asv` metadata record).
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -45,8 +46,14 @@ impl RunInfo {
         m.insert("version".to_owned(), self.version.clone());
         m.insert("instance".to_owned(), self.instance.clone());
         m.insert("start_wall_ns".to_owned(), self.start_wall_ns.to_string());
-        m.insert("writer".to_owned(), format!("asv-recorder {}", self.version));
-        Metadata { name: METADATA_NAME.to_owned(), metadata: m }
+        m.insert(
+            "writer".to_owned(),
+            format!("asv-recorder {}", self.version),
+        );
+        Metadata {
+            name: METADATA_NAME.to_owned(),
+            metadata: m,
+        }
     }
 
     pub(crate) fn from_metadata(m: &BTreeMap<String, String>) -> Self {
@@ -55,7 +62,10 @@ impl RunInfo {
             config_toml: get("config_toml"),
             version: get("version"),
             instance: get("instance"),
-            start_wall_ns: m.get("start_wall_ns").and_then(|s| s.parse().ok()).unwrap_or(0),
+            start_wall_ns: m
+                .get("start_wall_ns")
+                .and_then(|s| s.parse().ok())
+                .unwrap_or(0),
         }
     }
 }
@@ -90,7 +100,11 @@ pub(crate) fn write_options() -> WriteOptions {
     WriteOptions::new()
         .compression(Some(Compression::Zstd))
         .profile(PROFILE)
-        .library(format!("asv-recorder {} / {}", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER))
+        .library(format!(
+            "asv-recorder {} / {}",
+            env!("CARGO_PKG_VERSION"),
+            mcap::LIBRARY_IDENTIFIER
+        ))
         .disable_seeking(true)
         .compression_threads(0)
 }
@@ -104,7 +118,12 @@ impl LogWriter<BufWriter<File>> {
             .create_new(true)
             .open(path)
             .map_err(|e| LogError::io(path, "creating the log", e))?;
-        Self::new(BufWriter::with_capacity(256 * 1024, file), path, info, chunk_interval_s)
+        Self::new(
+            BufWriter::with_capacity(256 * 1024, file),
+            path,
+            info,
+            chunk_interval_s,
+        )
     }
 
     /// Finishes the file (summary, index, footer) and syncs it to disk.
@@ -112,8 +131,11 @@ impl LogWriter<BufWriter<File>> {
         let path = self.path.clone();
         let messages = self.messages;
         let inner = self.finish_inner()?;
-        let file = inner.into_inner().map_err(|e| LogError::io(&path, "flushing the log", e.into_error()))?;
-        file.sync_all().map_err(|e| LogError::io(&path, "syncing the log", e))?;
+        let file = inner
+            .into_inner()
+            .map_err(|e| LogError::io(&path, "flushing the log", e.into_error()))?;
+        file.sync_all()
+            .map_err(|e| LogError::io(&path, "syncing the log", e))?;
         Ok(messages)
     }
 }
@@ -125,16 +147,44 @@ impl<W: Write + Seek> LogWriter<W> {
         let mut mcap = write_options().create(w).map_err(err)?;
         let no_meta = BTreeMap::new();
         let channel = |mcap: &mut mcap::Writer<W>, topic: &str, name: &str, schema: &str| {
-            let schema_id = mcap.add_schema(name, SCHEMA_ENCODING, schema.as_bytes()).map_err(err)?;
-            mcap.add_channel(schema_id, topic, MESSAGE_ENCODING, &no_meta).map_err(err)
+            let schema_id = mcap
+                .add_schema(name, SCHEMA_ENCODING, schema.as_bytes())
+                .map_err(err)?;
+            mcap.add_channel(schema_id, topic, MESSAGE_ENCODING, &no_meta)
+                .map_err(err)
         };
         let ids = ChannelIds {
-            state: channel(&mut mcap, VesselState::TOPIC, VesselState::SCHEMA_NAME, VesselState::SCHEMA)?,
-            pose: channel(&mut mcap, PoseStamped::TOPIC, PoseStamped::SCHEMA_NAME, PoseStamped::SCHEMA)?,
-            command: channel(&mut mcap, ThrustCommand::TOPIC, ThrustCommand::SCHEMA_NAME, ThrustCommand::SCHEMA)?,
-            reference: channel(&mut mcap, ReferenceMsg::TOPIC, ReferenceMsg::SCHEMA_NAME, ReferenceMsg::SCHEMA)?,
+            state: channel(
+                &mut mcap,
+                VesselState::TOPIC,
+                VesselState::SCHEMA_NAME,
+                VesselState::SCHEMA,
+            )?,
+            pose: channel(
+                &mut mcap,
+                PoseStamped::TOPIC,
+                PoseStamped::SCHEMA_NAME,
+                PoseStamped::SCHEMA,
+            )?,
+            command: channel(
+                &mut mcap,
+                ThrustCommand::TOPIC,
+                ThrustCommand::SCHEMA_NAME,
+                ThrustCommand::SCHEMA,
+            )?,
+            reference: channel(
+                &mut mcap,
+                ReferenceMsg::TOPIC,
+                ReferenceMsg::SCHEMA_NAME,
+                ReferenceMsg::SCHEMA,
+            )?,
             events: channel(&mut mcap, Event::TOPIC, Event::SCHEMA_NAME, Event::SCHEMA)?,
-            loop_stats: channel(&mut mcap, LoopStats::TOPIC, LoopStats::SCHEMA_NAME, LoopStats::SCHEMA)?,
+            loop_stats: channel(
+                &mut mcap,
+                LoopStats::TOPIC,
+                LoopStats::SCHEMA_NAME,
+                LoopStats::SCHEMA,
+            )?,
         };
         // The metadata record closes the chunk holding schemas and channels, so a crash at any
         // later point leaves a file whose definitions and run info are complete.
@@ -170,7 +220,13 @@ impl<W: Write + Seek> LogWriter<W> {
         self.messages
     }
 
-    fn put<M: LogMessage>(&mut self, channel_id: u16, m: &M, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    fn put<M: LogMessage>(
+        &mut self,
+        channel_id: u16,
+        m: &M,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         m.encode(&mut self.buf);
         let header = MessageHeader {
             channel_id,
@@ -179,7 +235,9 @@ impl<W: Write + Seek> LogWriter<W> {
             log_time: log_time_ns,
             publish_time: m.publish_wall_ns(),
         };
-        self.mcap.write_to_known_channel(&header, &self.buf).map_err(|e| LogError::write(&self.path, e))?;
+        self.mcap
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|e| LogError::write(&self.path, e))?;
         self.chunk_opened_ns.get_or_insert(now_mono_ns);
         self.messages += 1;
         Ok(())
@@ -187,24 +245,54 @@ impl<W: Write + Seek> LogWriter<W> {
 
     /// Writes a state and its pose. `log_time_ns`: when the recorder received it (wall clock);
     /// `now_mono_ns`: the monotonic time, for the chunk interval.
-    pub fn write_state(&mut self, s: &VesselState, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    pub fn write_state(
+        &mut self,
+        s: &VesselState,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         self.put(self.ids.state, s, log_time_ns, now_mono_ns)?;
-        self.put(self.ids.pose, &PoseStamped::of_state(s), log_time_ns, now_mono_ns)
+        self.put(
+            self.ids.pose,
+            &PoseStamped::of_state(s),
+            log_time_ns,
+            now_mono_ns,
+        )
     }
 
-    pub fn write_command(&mut self, c: &ThrustCommand, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    pub fn write_command(
+        &mut self,
+        c: &ThrustCommand,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         self.put(self.ids.command, c, log_time_ns, now_mono_ns)
     }
 
-    pub fn write_reference(&mut self, r: &ReferenceMsg, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    pub fn write_reference(
+        &mut self,
+        r: &ReferenceMsg,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         self.put(self.ids.reference, r, log_time_ns, now_mono_ns)
     }
 
-    pub fn write_event(&mut self, e: &Event, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    pub fn write_event(
+        &mut self,
+        e: &Event,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         self.put(self.ids.events, e, log_time_ns, now_mono_ns)
     }
 
-    pub fn write_loop_stats(&mut self, l: &LoopStats, log_time_ns: u64, now_mono_ns: u64) -> Result<(), LogError> {
+    pub fn write_loop_stats(
+        &mut self,
+        l: &LoopStats,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
         self.put(self.ids.loop_stats, l, log_time_ns, now_mono_ns)
     }
 
@@ -222,14 +310,18 @@ impl<W: Write + Seek> LogWriter<W> {
 
     /// Closes the open chunk (if any) and flushes it to the operating system.
     pub fn close_chunk(&mut self) -> Result<(), LogError> {
-        self.mcap.flush().map_err(|e| LogError::write(&self.path, e))?;
+        self.mcap
+            .flush()
+            .map_err(|e| LogError::write(&self.path, e))?;
         self.chunk_opened_ns = None;
         Ok(())
     }
 
     /// Finishes the file and hands back the underlying writer.
     pub fn finish_inner(mut self) -> Result<W, LogError> {
-        self.mcap.finish().map_err(|e| LogError::write(&self.path, e))?;
+        self.mcap
+            .finish()
+            .map_err(|e| LogError::write(&self.path, e))?;
         Ok(self.mcap.into_inner())
     }
 }

@@ -4,7 +4,7 @@
 mod common;
 
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
-use asv_recorder::{read_log, read_log_bytes, LogError, LogStats};
+use asv_recorder::{LogError, LogStats, read_log, read_log_bytes};
 use asv_shared::messages::topic;
 use common::*;
 
@@ -24,9 +24,15 @@ fn every_message_type_round_trips_field_exact() {
     let log = read_log(&path).expect("read");
     same(&log.states, &(0..1000).map(state).collect::<Vec<_>>());
     same(&log.commands, &(0..1000).map(command).collect::<Vec<_>>());
-    same(&log.references, &(0..1000).map(reference).collect::<Vec<_>>());
+    same(
+        &log.references,
+        &(0..1000).map(reference).collect::<Vec<_>>(),
+    );
     same(&log.events, &(0..10).map(event).collect::<Vec<_>>());
-    same(&log.loop_stats, &(0..20).map(loop_stats).collect::<Vec<_>>());
+    same(
+        &log.loop_stats,
+        &(0..20).map(loop_stats).collect::<Vec<_>>(),
+    );
     assert_eq!(log.events[3].text(), "event 3 — ünïcode");
     assert!(log.states[5].nu[1].is_nan() && log.states[5].tau_disturbance[2].is_sign_negative());
 
@@ -35,7 +41,8 @@ fn every_message_type_round_trips_field_exact() {
     assert_eq!(log.version.as_deref(), Some(env!("CARGO_PKG_VERSION")));
     let run = log.info.as_ref().expect("run info");
     assert_eq!((run.instance.as_str(), run.start_wall_ns), ("asv", T0_WALL));
-    let cfg = asv_shared::Config::from_toml(log.config_toml.as_deref().unwrap_or_default(), "log").expect("config parses");
+    let cfg = asv_shared::Config::from_toml(log.config_toml.as_deref().unwrap_or_default(), "log")
+        .expect("config parses");
     assert_eq!(cfg, asv_shared::Config::paper());
 
     let counts = &log.topic_counts;
@@ -53,17 +60,31 @@ fn the_file_is_a_standard_indexed_mcap() {
     let path = dir.path("run.mcap");
     write_run(&path, 500, 100, &[]);
     let bytes = std::fs::read(&path).expect("read");
-    let summary = mcap::read::Summary::read(&bytes).expect("summary").expect("has a summary");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary")
+        .expect("has a summary");
     let stats = summary.stats.as_ref().expect("statistics");
     assert_eq!(stats.message_count, 500 * 4 + 5 + 10);
     assert_eq!(stats.metadata_count, 1);
     assert_eq!(stats.attachment_count, 1);
-    assert!(summary.chunk_indexes.len() >= 5, "{} chunks", summary.chunk_indexes.len());
-    assert!(summary.chunk_indexes.iter().all(|c| c.compression == "zstd"));
+    assert!(
+        summary.chunk_indexes.len() >= 5,
+        "{} chunks",
+        summary.chunk_indexes.len()
+    );
+    assert!(
+        summary
+            .chunk_indexes
+            .iter()
+            .all(|c| c.compression == "zstd")
+    );
     let mut by_topic = std::collections::BTreeMap::new();
     for ch in summary.channels.values() {
         let schema = ch.schema.as_ref().expect("schema");
-        assert_eq!((schema.encoding.as_str(), ch.message_encoding.as_str()), ("ros2msg", "cdr"));
+        assert_eq!(
+            (schema.encoding.as_str(), ch.message_encoding.as_str()),
+            ("ros2msg", "cdr")
+        );
         by_topic.insert(ch.topic.clone(), schema.name.clone());
     }
     assert_eq!(by_topic[topic::STATE], "asv_msgs/msg/VesselState");
@@ -73,11 +94,20 @@ fn the_file_is_a_standard_indexed_mcap() {
     assert_eq!(by_topic[topic::LOOP_STATS], "asv_msgs/msg/LoopStats");
     assert_eq!(by_topic[POSE_TOPIC], "geometry_msgs/msg/PoseStamped");
     // The message times and sequence: log_time = receive, publish_time = the sender's stamp.
-    let msgs: Vec<_> = mcap::MessageStream::new(&bytes).expect("stream").collect::<Result<_, _>>().expect("messages");
-    let s7 = msgs.iter().find(|m| m.channel.topic == topic::STATE && m.sequence == 7).expect("state 7");
+    let msgs: Vec<_> = mcap::MessageStream::new(&bytes)
+        .expect("stream")
+        .collect::<Result<_, _>>()
+        .expect("messages");
+    let s7 = msgs
+        .iter()
+        .find(|m| m.channel.topic == topic::STATE && m.sequence == 7)
+        .expect("state 7");
     assert_eq!(s7.publish_time, state(7).publish_wall_ns);
     assert_eq!(s7.log_time, T0_WALL + 7 * PERIOD_NS + 100_000);
-    let c7 = msgs.iter().find(|m| m.channel.topic == topic::COMMAND && m.sequence == 7).expect("command 7");
+    let c7 = msgs
+        .iter()
+        .find(|m| m.channel.topic == topic::COMMAND && m.sequence == 7)
+        .expect("command 7");
     assert_eq!(c7.publish_time, command(7).publish_wall_ns);
     let mut buf = Vec::new();
     state(7).encode(&mut buf);
@@ -88,7 +118,10 @@ fn expect_err(bytes: &[u8], what: &str) -> LogError {
     match read_log_bytes(bytes, what) {
         Ok(_) => panic!("{what}: read_log accepted it"),
         Err(e) => {
-            assert!(e.to_string().contains(what), "{what}: error does not name the input: {e}");
+            assert!(
+                e.to_string().contains(what),
+                "{what}: error does not name the input: {e}"
+            );
             e
         }
     }
@@ -101,23 +134,46 @@ fn bad_inputs_are_clear_errors() {
     write_run(&path, 300, 50, &[]);
     let good = std::fs::read(&path).expect("read");
 
-    assert!(matches!(expect_err(b"", "empty.mcap"), LogError::Empty { .. }));
-    assert!(matches!(expect_err(b"hello, this is not an mcap file", "text.mcap"), LogError::NotMcap { .. }));
-    assert!(matches!(expect_err(&good[..5], "prefix.mcap"), LogError::Truncated { .. }));
-    assert!(matches!(expect_err(&good[..good.len() / 2], "half.mcap"), LogError::Truncated { .. }));
-    assert!(matches!(expect_err(&good[..good.len() - 1], "lastbyte.mcap"), LogError::Truncated { .. } | LogError::Corrupt { .. }));
+    assert!(matches!(
+        expect_err(b"", "empty.mcap"),
+        LogError::Empty { .. }
+    ));
+    assert!(matches!(
+        expect_err(b"hello, this is not an mcap file", "text.mcap"),
+        LogError::NotMcap { .. }
+    ));
+    assert!(matches!(
+        expect_err(&good[..5], "prefix.mcap"),
+        LogError::Truncated { .. }
+    ));
+    assert!(matches!(
+        expect_err(&good[..good.len() / 2], "half.mcap"),
+        LogError::Truncated { .. }
+    ));
+    assert!(matches!(
+        expect_err(&good[..good.len() - 1], "lastbyte.mcap"),
+        LogError::Truncated { .. } | LogError::Corrupt { .. }
+    ));
     let mut garbage = good[..8].to_vec();
     garbage.extend((0..4000u32).map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8));
     let e = expect_err(&garbage, "garbage.mcap");
-    assert!(matches!(e, LogError::Corrupt { .. } | LogError::Truncated { .. }), "{e}");
+    assert!(
+        matches!(e, LogError::Corrupt { .. } | LogError::Truncated { .. }),
+        "{e}"
+    );
 
     // A flipped byte inside a compressed chunk fails its CRC (or its decompression).
-    let summary = mcap::read::Summary::read(&good).expect("summary").expect("some");
+    let summary = mcap::read::Summary::read(&good)
+        .expect("summary")
+        .expect("some");
     let chunk = &summary.chunk_indexes[2];
     let mut flipped = good.clone();
     let at = (chunk.chunk_start_offset + chunk.chunk_length - 20) as usize;
     flipped[at] ^= 0x55;
-    assert!(matches!(expect_err(&flipped, "flipped.mcap"), LogError::Corrupt { .. }));
+    assert!(matches!(
+        expect_err(&flipped, "flipped.mcap"),
+        LogError::Corrupt { .. }
+    ));
 
     // A missing file is an I/O error naming it.
     let missing = dir.path("missing.mcap");
@@ -144,7 +200,10 @@ fn every_truncation_and_byte_flip_is_an_error() {
             let mut b = good.clone();
             b[at] ^= mask;
             // Chunk, data-section and summary CRCs leave no byte unchecked.
-            assert!(read_log_bytes(&b, "flip").is_err(), "byte {at} ^ {mask:#x} went unnoticed");
+            assert!(
+                read_log_bytes(&b, "flip").is_err(),
+                "byte {at} ^ {mask:#x} went unnoticed"
+            );
         }
     }
 }

@@ -3,32 +3,43 @@
 
 mod common;
 
-use asv_recorder::{read_log, recover, LogError};
+use asv_recorder::{LogError, read_log, recover};
 use common::*;
 
 /// (end offset, messages, start offset) of each chunk of a complete log.
 fn chunk_ends(bytes: &[u8]) -> Vec<(u64, u64, u64)> {
-    let summary = mcap::read::Summary::read(bytes).expect("summary").expect("some");
+    let summary = mcap::read::Summary::read(bytes)
+        .expect("summary")
+        .expect("some");
     summary
         .chunk_indexes
         .iter()
         .map(|c| {
             let n = summary.stream_chunk(bytes, c).expect("chunk").count() as u64;
-            (c.chunk_start_offset + c.chunk_length, n, c.chunk_start_offset)
+            (
+                c.chunk_start_offset + c.chunk_length,
+                n,
+                c.chunk_start_offset,
+            )
         })
         .collect()
 }
 
 fn check_valid(out: &std::path::Path, kept: u64, with_config: bool) {
     let bytes = std::fs::read(out).expect("output");
-    let summary = mcap::read::Summary::read(&bytes).expect("valid summary").expect("indexed");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("valid summary")
+        .expect("indexed");
     assert_eq!(summary.stats.as_ref().map(|s| s.message_count), Some(kept));
     let log = read_log(out).expect("recovered log reads");
     let total: u64 = log.topic_counts.values().sum();
     assert_eq!(total, kept);
     // The stored config survives (if the cut came after it).
     if with_config {
-        assert_eq!(log.config_toml.as_deref(), Some(info().config_toml.as_str()));
+        assert_eq!(
+            log.config_toml.as_deref(),
+            Some(info().config_toml.as_str())
+        );
     }
 }
 
@@ -50,8 +61,16 @@ fn truncated_logs_recover_every_complete_chunk() {
         std::fs::write(&input, &good[..cut]).expect("write cut");
         let out = dir.path(&format!("cut{i}.recovered.mcap"));
         let r = recover(&input, &out).unwrap_or_else(|e| panic!("cut at {cut}: {e}"));
-        let complete: u64 = ends.iter().filter(|(end, _, _)| *end as usize <= cut).map(|(_, n, _)| n).sum();
-        assert!(r.kept >= complete, "cut at {cut}: kept {} < {complete} in complete chunks", r.kept);
+        let complete: u64 = ends
+            .iter()
+            .filter(|(end, _, _)| *end as usize <= cut)
+            .map(|(_, n, _)| n)
+            .sum();
+        assert!(
+            r.kept >= complete,
+            "cut at {cut}: kept {} < {complete} in complete chunks",
+            r.kept
+        );
         assert!(r.kept <= 2000 * 4 + 20 + 40);
         assert_eq!(r.damaged_chunks, 0);
         check_valid(&out, r.kept, cut as u64 >= ends[1].2);
@@ -78,7 +97,11 @@ fn a_cut_inside_a_chunk_salvages_its_complete_messages() {
     std::fs::write(&input, &good[..cut]).expect("write");
     let out = dir.path("out.mcap");
     let r = recover(&input, &out).expect("recover");
-    let complete: u64 = ends.iter().filter(|(end, _, _)| *end as usize <= cut).map(|(_, n, _)| n).sum();
+    let complete: u64 = ends
+        .iter()
+        .filter(|(end, _, _)| *end as usize <= cut)
+        .map(|(_, n, _)| n)
+        .sum();
     assert!(r.salvaged_from_partial_chunk > 100, "{r:?}");
     assert_eq!(r.kept, complete + r.salvaged_from_partial_chunk);
     assert!(r.unreadable_tail_bytes > 0);
@@ -97,7 +120,9 @@ fn a_damaged_chunk_is_skipped_and_counted() {
     write_run(&path, 1000, 100, &[]);
     let mut bytes = std::fs::read(&path).expect("read");
     let ends = chunk_ends(&bytes);
-    let summary = mcap::read::Summary::read(&bytes).expect("summary").expect("some");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary")
+        .expect("some");
     let c = &summary.chunk_indexes[4];
     let at = (c.chunk_start_offset + c.chunk_length - 40) as usize;
     bytes[at] ^= 0xa5;
@@ -118,16 +143,28 @@ fn bad_inputs_to_recover_are_errors() {
     let dir = Scratch::new("recover-bad");
     let empty = dir.path("empty.mcap");
     std::fs::write(&empty, b"").expect("write");
-    assert!(matches!(recover(&empty, &dir.path("o1.mcap")), Err(LogError::Empty { .. })));
+    assert!(matches!(
+        recover(&empty, &dir.path("o1.mcap")),
+        Err(LogError::Empty { .. })
+    ));
     let text = dir.path("text.mcap");
     std::fs::write(&text, b"definitely not an mcap file").expect("write");
-    assert!(matches!(recover(&text, &dir.path("o2.mcap")), Err(LogError::NotMcap { .. })));
+    assert!(matches!(
+        recover(&text, &dir.path("o2.mcap")),
+        Err(LogError::NotMcap { .. })
+    ));
     assert!(!dir.path("o2.mcap").exists());
     let magic_only = dir.path("magic.mcap");
     std::fs::write(&magic_only, mcap::MAGIC).expect("write");
-    assert!(matches!(recover(&magic_only, &dir.path("o3.mcap")), Err(LogError::Truncated { .. })));
+    assert!(matches!(
+        recover(&magic_only, &dir.path("o3.mcap")),
+        Err(LogError::Truncated { .. })
+    ));
     assert!(!dir.path("o3.mcap").exists());
-    assert!(matches!(recover(&dir.path("none.mcap"), &dir.path("o4.mcap")), Err(LogError::Io { .. })));
+    assert!(matches!(
+        recover(&dir.path("none.mcap"), &dir.path("o4.mcap")),
+        Err(LogError::Io { .. })
+    ));
     // The output is never overwritten.
     let path = dir.path("run.mcap");
     write_run(&path, 10, 5, &[]);
@@ -156,6 +193,8 @@ fn bad_inputs_to_recover_are_errors() {
 
 fn check_kept(out: &std::path::Path, kept: u64) {
     let bytes = std::fs::read(out).expect("output");
-    let summary = mcap::read::Summary::read(&bytes).expect("valid").expect("indexed");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("valid")
+        .expect("indexed");
     assert_eq!(summary.stats.map(|s| s.message_count), Some(kept));
 }

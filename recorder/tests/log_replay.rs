@@ -5,10 +5,10 @@ mod common;
 
 use std::time::{Duration, Instant};
 
-use asv_recorder::replay::{replay, schedule, ReplayOptions};
 use asv_recorder::LogError;
+use asv_recorder::replay::{ReplayOptions, replay, schedule};
 use asv_shared::ipc::{Ipc, TopicSettings};
-use asv_shared::messages::{topic, VesselState};
+use asv_shared::messages::{VesselState, topic};
 use common::*;
 
 #[test]
@@ -18,8 +18,15 @@ fn states_come_back_in_order_on_the_scaled_schedule() {
     write_run(&path, 200, 50, &[]);
     let instance = format!("rp{}", std::process::id());
     let ipc = Ipc::open(&instance, "probe", TopicSettings::for_mode(false), false).expect("ipc");
-    let states = ipc.subscriber::<VesselState>(topic::STATE, 1024).expect("sub");
-    let opts = ReplayOptions { rate: 10.0, topics: vec![topic::STATE.into()], instance: Some(instance.clone()), ..Default::default() };
+    let states = ipc
+        .subscriber::<VesselState>(topic::STATE, 1024)
+        .expect("sub");
+    let opts = ReplayOptions {
+        rate: 10.0,
+        topics: vec![topic::STATE.into()],
+        instance: Some(instance.clone()),
+        ..Default::default()
+    };
     let (p, o) = (path.clone(), opts.clone());
     let player = std::thread::spawn(move || replay(&p, &o));
     let mut got = Vec::new();
@@ -42,7 +49,9 @@ fn states_come_back_in_order_on_the_scaled_schedule() {
         assert_eq!(format!("{s:?}"), format!("{:?}", state(k as u64)));
     }
     // 199 intervals of 10 ms at rate 10: 0.199 s (scheduling slack on a shared machine).
-    let span = last_at.duration_since(first_at.unwrap_or(last_at)).as_secs_f64();
+    let span = last_at
+        .duration_since(first_at.unwrap_or(last_at))
+        .as_secs_f64();
     assert!((0.18..0.5).contains(&span), "replay took {span:.3} s");
 }
 
@@ -57,16 +66,39 @@ fn schedule_orders_by_publish_time_and_checks_options() {
     assert_eq!(msgs.len(), 300 + 1 + 2);
     assert!(msgs.windows(2).all(|w| w[0].0 <= w[1].0));
     assert_eq!(msgs[0].0, 0);
-    let window = schedule(&path, &ReplayOptions { from_s: Some(0.5), to_s: Some(0.7), topics: vec![topic::STATE.into()], ..Default::default() })
-        .expect("window")
-        .messages;
+    let window = schedule(
+        &path,
+        &ReplayOptions {
+            from_s: Some(0.5),
+            to_s: Some(0.7),
+            topics: vec![topic::STATE.into()],
+            ..Default::default()
+        },
+    )
+    .expect("window")
+    .messages;
     assert!((19..=21).contains(&window.len()), "{}", window.len());
     for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-        assert!(matches!(schedule(&path, &ReplayOptions { rate: bad, ..Default::default() }), Err(LogError::Invalid(_))));
+        assert!(matches!(
+            schedule(
+                &path,
+                &ReplayOptions {
+                    rate: bad,
+                    ..Default::default()
+                }
+            ),
+            Err(LogError::Invalid(_))
+        ));
     }
-    let pose = ReplayOptions { topics: vec!["/asv/pose".into()], ..Default::default() };
+    let pose = ReplayOptions {
+        topics: vec!["/asv/pose".into()],
+        ..Default::default()
+    };
     assert!(matches!(schedule(&path, &pose), Err(LogError::Invalid(m)) if m.contains("derived")));
     let empty = dir.path("empty.mcap");
     std::fs::write(&empty, b"").expect("write");
-    assert!(matches!(schedule(&empty, &ReplayOptions::default()), Err(LogError::Empty { .. })));
+    assert!(matches!(
+        schedule(&empty, &ReplayOptions::default()),
+        Err(LogError::Empty { .. })
+    ));
 }

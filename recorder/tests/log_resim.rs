@@ -6,7 +6,7 @@ mod common;
 
 use asv_controller::{ControlInput, Controller};
 use asv_recorder::resim::resim;
-use asv_recorder::{read_log, LogWriter};
+use asv_recorder::{LogWriter, read_log};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::model::Vec3;
 use common::*;
@@ -29,7 +29,11 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
             if (30..=32).contains(&k) && cmd_seq < 150 {
                 continue;
             }
-            let out = ctl.step(&ControlInput { t_s: s.t, eta: Vec3::from(s.eta), nu: Vec3::from(s.nu) });
+            let out = ctl.step(&ControlInput {
+                t_s: s.t,
+                eta: Vec3::from(s.eta),
+                nu: Vec3::from(s.nu),
+            });
             let c = ctl.command_message(&out, cmd_seq, s.seq, s.t);
             cmd_seq += 1;
             w.write_command(&c, now, now).expect("command");
@@ -59,14 +63,21 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
     assert_eq!(r.controller, "lmpc");
     assert_eq!(r.recorded_controller.as_deref(), Some("mp-stsmc"));
     assert!(r.differing > 0 && r.max_abs_tau_difference.iter().any(|d| *d > 0.0));
-    assert!(r.metrics_difference.as_ref().is_some_and(|v| v["effort"].is_array()));
+    assert!(
+        r.metrics_difference
+            .as_ref()
+            .is_some_and(|v| v["effort"].is_array())
+    );
 }
 
 #[test]
 fn a_log_without_states_is_an_error() {
     let dir = Scratch::new("resim-empty");
     let path = dir.path("run.mcap");
-    LogWriter::create(&path, &info(), 1.0).expect("create").finish().expect("finish");
+    LogWriter::create(&path, &info(), 1.0)
+        .expect("create")
+        .finish()
+        .expect("finish");
     let log = read_log(&path).expect("read");
     assert!(resim(&log, &Config::paper(), true).is_err());
 }

@@ -6,7 +6,7 @@ mod common;
 use std::time::Instant;
 
 use asv_recorder::format::POSE_TOPIC;
-use asv_recorder::{read_log, LogStats, LogWriter};
+use asv_recorder::{LogStats, LogWriter, read_log};
 use asv_shared::messages::topic;
 use asv_shared::metrics::{Metrics, TrackingSample};
 use common::*;
@@ -25,11 +25,29 @@ fn stats_of_a_known_log() {
     let s = LogStats::compute(&log);
 
     let st = &s.topics[topic::STATE];
-    assert_eq!((st.count, st.gaps, st.missing, st.duplicates, st.restarts), (997, 2, 3, 0, 0));
-    assert_eq!((s.topics[POSE_TOPIC].count, s.topics[POSE_TOPIC].gaps), (997, 2));
-    assert_eq!((s.topics[topic::COMMAND].count, s.topics[topic::COMMAND].gaps), (1000, 0));
+    assert_eq!(
+        (st.count, st.gaps, st.missing, st.duplicates, st.restarts),
+        (997, 2, 3, 0, 0)
+    );
+    assert_eq!(
+        (s.topics[POSE_TOPIC].count, s.topics[POSE_TOPIC].gaps),
+        (997, 2)
+    );
+    assert_eq!(
+        (
+            s.topics[topic::COMMAND].count,
+            s.topics[topic::COMMAND].gaps
+        ),
+        (1000, 0)
+    );
     assert_eq!(s.topics[topic::EVENTS].count, 10);
-    assert_eq!((s.topics[topic::LOOP_STATS].count, s.topics[topic::LOOP_STATS].gaps), (20, 0));
+    assert_eq!(
+        (
+            s.topics[topic::LOOP_STATS].count,
+            s.topics[topic::LOOP_STATS].gaps
+        ),
+        (20, 0)
+    );
 
     // Period: consecutive states only; wake offsets 20 + (k mod 7) µs make it 10.001 ms six
     // times in seven and 9.994 ms once.
@@ -40,21 +58,36 @@ fn stats_of_a_known_log() {
     assert!(close(p.mean, 10_000.0, 1e-3), "{p:?}");
     let j = s.wake_jitter_us.expect("jitter");
     assert_eq!(j.count, 997);
-    assert!(close(j.max, 26.0, 1e-3) && close(j.mean, 23.0, 2e-2), "{j:?}");
+    assert!(
+        close(j.max, 26.0, 1e-3) && close(j.mean, 23.0, 2e-2),
+        "{j:?}"
+    );
     let l = s.state_to_command_us.expect("latency");
     assert_eq!(l.count, 997);
-    assert!(close(l.p50, 300.0, 1e-3) && close(l.max, 300.0, 1e-3), "{l:?}");
+    assert!(
+        close(l.p50, 300.0, 1e-3) && close(l.max, 300.0, 1e-3),
+        "{l:?}"
+    );
     let c = s.compute_us.expect("compute");
     assert_eq!(c.count, 1000);
     assert!(close(c.p99, 50.0, 1e-3));
     assert_eq!(s.deadline_misses, 9);
-    assert!(s.notes.iter().any(|n| n.contains("3 commands")), "{:?}", s.notes);
+    assert!(
+        s.notes.iter().any(|n| n.contains("3 commands")),
+        "{:?}",
+        s.notes
+    );
 
     // Tracking: the SPEC metrics of the matched samples, with Ts from the stored config.
     assert_eq!(s.ts_s, Some(0.01));
     let samples: Vec<TrackingSample> = (0..1000)
         .filter(|k| !dropped.contains(k))
-        .map(|k| TrackingSample { t_s: state(k).t, eta: state(k).eta, eta_d: reference(k).eta_d, tau: command(k).tau })
+        .map(|k| TrackingSample {
+            t_s: state(k).t,
+            eta: state(k).eta,
+            eta_d: reference(k).eta_d,
+            tau: command(k).tau,
+        })
         .collect();
     assert_eq!(s.tracking_samples, 997);
     assert_eq!(s.tracking, Some(Metrics::compute(&samples, 0.01, false)));
@@ -64,13 +97,29 @@ fn stats_of_a_known_log() {
     let v = serde_json::to_value(&s).expect("json");
     assert_eq!(v["topics"]["/asv/state"]["count"], 997);
     assert_eq!(v["topics"]["/asv/state"]["gaps"], 2);
-    for key in ["period_us", "wake_jitter_us", "state_to_command_us", "compute_us"] {
+    for key in [
+        "period_us",
+        "wake_jitter_us",
+        "state_to_command_us",
+        "compute_us",
+    ] {
         for q in ["p50", "p90", "p99", "p999", "max", "mean"] {
             assert!(v[key][q].is_number(), "{key}.{q}");
         }
     }
     assert_eq!(v["deadline_misses"], 9);
-    for key in ["stable", "rms_error", "rms_error_steady", "max_error_steady", "overshoot_x", "settling_time", "effort", "peak_thrust", "tv_rate_steady", "chatter_rms_steady"] {
+    for key in [
+        "stable",
+        "rms_error",
+        "rms_error_steady",
+        "max_error_steady",
+        "overshoot_x",
+        "settling_time",
+        "effort",
+        "peak_thrust",
+        "tv_rate_steady",
+        "chatter_rms_steady",
+    ] {
         assert!(!v["tracking"][key].is_null(), "tracking.{key}");
     }
     assert!(!s.to_text().is_empty());
@@ -85,7 +134,8 @@ fn a_plant_restart_splits_the_run() {
         let now = T0_MONO + k as u64 * PERIOD_NS;
         w.write_state(&state(seq), now, now).expect("state");
         w.write_command(&command(seq), now, now).expect("command");
-        w.write_reference(&reference(seq), now, now).expect("reference");
+        w.write_reference(&reference(seq), now, now)
+            .expect("reference");
     }
     w.finish().expect("finish");
     let s = LogStats::compute(&read_log(&path).expect("read"));
@@ -99,7 +149,10 @@ fn a_plant_restart_splits_the_run() {
 fn an_empty_log_has_no_timing() {
     let dir = Scratch::new("emptylog");
     let path = dir.path("run.mcap");
-    LogWriter::create(&path, &info(), 1.0).expect("create").finish().expect("finish");
+    LogWriter::create(&path, &info(), 1.0)
+        .expect("create")
+        .finish()
+        .expect("finish");
     let s = LogStats::compute(&read_log(&path).expect("read"));
     assert!(s.period_us.is_none() && s.tracking.is_none());
     assert_eq!(s.topics[topic::STATE].count, 0);
@@ -149,12 +202,19 @@ fn references_are_expected_per_command_not_per_state() {
         c.seq = k - if k > 21 { 2 } else { 0 };
         w.write_command(&c, now, now).expect("command");
         if k != 50 && !(70..=72).contains(&k) {
-            w.write_reference(&reference(k), now, now).expect("reference");
+            w.write_reference(&reference(k), now, now)
+                .expect("reference");
         }
     }
     w.finish().expect("finish");
     let s = LogStats::compute(&read_log(&path).expect("read"));
     let r = &s.topics[topic::REFERENCE];
     assert_eq!((r.count, r.gaps, r.missing), (94, 2, 4));
-    assert_eq!((s.topics[topic::COMMAND].count, s.topics[topic::COMMAND].gaps), (98, 0));
+    assert_eq!(
+        (
+            s.topics[topic::COMMAND].count,
+            s.topics[topic::COMMAND].gaps
+        ),
+        (98, 0)
+    );
 }

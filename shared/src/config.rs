@@ -28,7 +28,12 @@ pub enum LawKind {
 
 impl LawKind {
     /// Every law, in the order reports list them.
-    pub const ALL: [LawKind; 4] = [LawKind::MpStsmc, LawKind::SmMpc, LawKind::Stsmc, LawKind::Lmpc];
+    pub const ALL: [LawKind; 4] = [
+        LawKind::MpStsmc,
+        LawKind::SmMpc,
+        LawKind::Stsmc,
+        LawKind::Lmpc,
+    ];
 
     /// The name used in configs, on the command line and in reports.
     pub fn name(self) -> &'static str {
@@ -65,9 +70,12 @@ impl fmt::Display for LawKind {
 impl std::str::FromStr for LawKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|l| l.name() == s).ok_or_else(|| {
-            format!("unknown controller '{s}' (expected one of sm-mpc, stsmc, mp-stsmc, lmpc)")
-        })
+        Self::ALL
+            .into_iter()
+            .find(|l| l.name() == s)
+            .ok_or_else(|| {
+                format!("unknown controller '{s}' (expected one of sm-mpc, stsmc, mp-stsmc, lmpc)")
+            })
     }
 }
 
@@ -254,7 +262,10 @@ impl Default for Config {
 
 impl Default for Rates {
     fn default() -> Self {
-        Self { physics_hz: 1000.0, control_hz: 100.0 }
+        Self {
+            physics_hz: 1000.0,
+            control_hz: 100.0,
+        }
     }
 }
 
@@ -303,8 +314,14 @@ impl Default for ControllerConfig {
             lambda: [1.0; 3],
             t_d_s: 2.0,
             wrap_heading: false,
-            stsmc: SuperTwistingGains { k1: [1.0; 3], k2: [0.2; 3] },
-            mp_stsmc: SuperTwistingGains { k1: [0.35; 3], k2: [0.07; 3] },
+            stsmc: SuperTwistingGains {
+                k1: [1.0; 3],
+                k2: [0.2; 3],
+            },
+            mp_stsmc: SuperTwistingGains {
+                k1: [0.35; 3],
+                k2: [0.07; 3],
+            },
             lmpc: LmpcConfig::default(),
         }
     }
@@ -312,7 +329,12 @@ impl Default for ControllerConfig {
 
 impl Default for LmpcConfig {
     fn default() -> Self {
-        Self { q: 1.0, qd: 0.0, r_w: 0.25, horizon_s: 1.0 }
+        Self {
+            q: 1.0,
+            qd: 0.0,
+            r_w: 0.25,
+            horizon_s: 1.0,
+        }
     }
 }
 
@@ -335,7 +357,10 @@ impl Default for RuntimeConfig {
 
 impl Default for RecorderConfig {
     fn default() -> Self {
-        Self { out_dir: "logs".into(), chunk_interval_s: 1.0 }
+        Self {
+            out_dir: "logs".into(),
+            chunk_interval_s: 1.0,
+        }
     }
 }
 
@@ -350,7 +375,11 @@ pub enum ConfigError {
     Parse { origin: String, reason: String },
     /// A value is out of range; `key` is its dotted path.
     #[error("invalid config value {key} = {value}: {reason}")]
-    Invalid { key: String, value: String, reason: String },
+    Invalid {
+        key: String,
+        value: String,
+        reason: String,
+    },
 }
 
 impl ConfigError {
@@ -364,24 +393,44 @@ impl ConfigError {
 }
 
 fn invalid(key: impl Into<String>, value: impl fmt::Display, reason: &str) -> ConfigError {
-    ConfigError::Invalid { key: key.into(), value: value.to_string(), reason: reason.into() }
+    ConfigError::Invalid {
+        key: key.into(),
+        value: value.to_string(),
+        reason: reason.into(),
+    }
 }
 
 fn finite(key: &str, x: f64) -> Result<f64, ConfigError> {
-    if x.is_finite() { Ok(x) } else { Err(invalid(key, x, "must be a finite number")) }
+    if x.is_finite() {
+        Ok(x)
+    } else {
+        Err(invalid(key, x, "must be a finite number"))
+    }
 }
 
 fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
     finite(key, x)?;
-    if x > 0.0 { Ok(x) } else { Err(invalid(key, x, "must be positive")) }
+    if x > 0.0 {
+        Ok(x)
+    } else {
+        Err(invalid(key, x, "must be positive"))
+    }
 }
 
 fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
     finite(key, x)?;
-    if x >= 0.0 { Ok(x) } else { Err(invalid(key, x, "must not be negative")) }
+    if x >= 0.0 {
+        Ok(x)
+    } else {
+        Err(invalid(key, x, "must not be negative"))
+    }
 }
 
-fn each(key: &str, xs: &[f64; 3], check: fn(&str, f64) -> Result<f64, ConfigError>) -> Result<(), ConfigError> {
+fn each(
+    key: &str,
+    xs: &[f64; 3],
+    check: fn(&str, f64) -> Result<f64, ConfigError>,
+) -> Result<(), ConfigError> {
     for (i, &x) in xs.iter().enumerate() {
         check(&format!("{key}[{i}]"), x)?;
     }
@@ -403,7 +452,12 @@ impl ModelConfig {
     pub fn build(&self, key: &str) -> Result<VesselModel, ConfigError> {
         positive(&format!("{key}.inertia_scale"), self.inertia_scale)?;
         positive(&format!("{key}.damping_scale"), self.damping_scale)?;
-        for (name, v) in [("m11", self.m11), ("m22", self.m22), ("m23", self.m23), ("m33", self.m33)] {
+        for (name, v) in [
+            ("m11", self.m11),
+            ("m22", self.m22),
+            ("m23", self.m23),
+            ("m33", self.m33),
+        ] {
             if let Some(v) = v {
                 finite(&format!("{key}.{name}"), v)?;
             }
@@ -411,11 +465,19 @@ impl ModelConfig {
         let p = self.params();
         for (name, v) in [("m11", p.m11), ("m22", p.m22), ("m33", p.m33)] {
             if v <= 0.0 {
-                return Err(invalid(format!("{key}.{name}"), v, "inertia must be positive"));
+                return Err(invalid(
+                    format!("{key}.{name}"),
+                    v,
+                    "inertia must be positive",
+                ));
             }
         }
         VesselModel::new(p).map_err(|e| {
-            invalid(format!("{key}.m23"), format_args!("{} (m22={}, m33={})", p.m23, p.m22, p.m33), &e.to_string())
+            invalid(
+                format!("{key}.m23"),
+                format_args!("{} (m22={}, m33={})", p.m23, p.m22, p.m33),
+                &e.to_string(),
+            )
         })
     }
 }
@@ -424,15 +486,20 @@ impl ReferenceConfig {
     /// The trajectory this configures.
     pub fn build(&self) -> Reference {
         match *self {
-            Self::Paper { x_d_m, y_amplitude_m, psi_amplitude_rad, period_s } => Reference::Paper(PaperTrajectory {
+            Self::Paper {
+                x_d_m,
+                y_amplitude_m,
+                psi_amplitude_rad,
+                period_s,
+            } => Reference::Paper(PaperTrajectory {
                 x_d_m,
                 y_amplitude_m,
                 psi_amplitude_rad,
                 omega_rad_s: 2.0 * PI / period_s,
             }),
-            Self::StationKeeping { eta_d } => {
-                Reference::StationKeeping(StationKeeping { eta_d: Vec3::from(eta_d) })
-            }
+            Self::StationKeeping { eta_d } => Reference::StationKeeping(StationKeeping {
+                eta_d: Vec3::from(eta_d),
+            }),
         }
     }
 }
@@ -440,8 +507,10 @@ impl ReferenceConfig {
 impl Config {
     /// Parses TOML (strict) and validates it. `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Config = toml::from_str(text)
-            .map_err(|e| ConfigError::Parse { origin: origin.into(), reason: e.to_string().trim_end().into() })?;
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.into(),
+            reason: e.to_string().trim_end().into(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -451,8 +520,10 @@ impl Config {
         match path {
             None => Self::from_toml(PAPER_TOML, "(embedded configs/paper.toml)"),
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|e| ConfigError::Read { path: p.display().to_string(), reason: e.to_string() })?;
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+                    path: p.display().to_string(),
+                    reason: e.to_string(),
+                })?;
                 Self::from_toml(&text, &p.display().to_string())
             }
         }
@@ -485,12 +556,18 @@ impl Config {
 
     /// The controller's nominal model (validated configs only).
     pub fn nominal_model(&self) -> VesselModel {
-        self.controller.nominal.build("controller.nominal").unwrap_or_else(|_| VesselModel::preset(self.controller.nominal.preset))
+        self.controller
+            .nominal
+            .build("controller.nominal")
+            .unwrap_or_else(|_| VesselModel::preset(self.controller.nominal.preset))
     }
 
     /// The simulated vessel (validated configs only).
     pub fn plant_model(&self) -> VesselModel {
-        self.plant.model.build("plant.model").unwrap_or_else(|_| VesselModel::preset(self.plant.model.preset))
+        self.plant
+            .model
+            .build("plant.model")
+            .unwrap_or_else(|_| VesselModel::preset(self.plant.model.preset))
     }
 
     /// Checks every value; the error names the first offending key.
@@ -506,11 +583,19 @@ impl Config {
             return Err(invalid(
                 "rates.control_hz",
                 self.rates.control_hz,
-                &format!("physics rate {} Hz must be a whole multiple of the control rate", self.rates.physics_hz),
+                &format!(
+                    "physics rate {} Hz must be a whole multiple of the control rate",
+                    self.rates.physics_hz
+                ),
             ));
         }
         match self.reference {
-            ReferenceConfig::Paper { x_d_m, y_amplitude_m, psi_amplitude_rad, period_s } => {
+            ReferenceConfig::Paper {
+                x_d_m,
+                y_amplitude_m,
+                psi_amplitude_rad,
+                period_s,
+            } => {
                 finite("reference.x_d_m", x_d_m)?;
                 finite("reference.y_amplitude_m", y_amplitude_m)?;
                 finite("reference.psi_amplitude_rad", psi_amplitude_rad)?;
@@ -531,7 +616,10 @@ impl Config {
         c.nominal.build("controller.nominal")?;
         each("controller.lambda", &c.lambda, positive)?;
         positive("controller.t_d_s", c.t_d_s)?;
-        for (key, g) in [("controller.stsmc", &c.stsmc), ("controller.mp_stsmc", &c.mp_stsmc)] {
+        for (key, g) in [
+            ("controller.stsmc", &c.stsmc),
+            ("controller.mp_stsmc", &c.mp_stsmc),
+        ] {
             each(&format!("{key}.k1"), &g.k1, positive)?;
             each(&format!("{key}.k2"), &g.k2, positive)?;
         }
@@ -540,24 +628,42 @@ impl Config {
         positive("controller.lmpc.r_w", c.lmpc.r_w)?;
         positive("controller.lmpc.horizon_s", c.lmpc.horizon_s)?;
         if c.lmpc.horizon_s < self.control_period_s() {
-            return Err(invalid("controller.lmpc.horizon_s", c.lmpc.horizon_s, "must be at least one control period"));
+            return Err(invalid(
+                "controller.lmpc.horizon_s",
+                c.lmpc.horizon_s,
+                "must be at least one control period",
+            ));
         }
         let r = &self.runtime;
         let valid_instance = !r.instance.is_empty()
             && r.instance.len() <= 64
-            && r.instance.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+            && r.instance
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
         if !valid_instance {
-            return Err(invalid("runtime.instance", format!("{:?}", r.instance), "must be 1-64 characters of [A-Za-z0-9_-]"));
+            return Err(invalid(
+                "runtime.instance",
+                format!("{:?}", r.instance),
+                "must be 1-64 characters of [A-Za-z0-9_-]",
+            ));
         }
         positive("runtime.watchdog_s", r.watchdog_s)?;
         positive("runtime.silence_timeout_s", r.silence_timeout_s)?;
         positive("runtime.stats_interval_s", r.stats_interval_s)?;
         let period_us = 1e6 / self.rates.control_hz;
         if r.spin_margin_us as f64 >= period_us {
-            return Err(invalid("runtime.spin_margin_us", r.spin_margin_us, "must be shorter than the control period"));
+            return Err(invalid(
+                "runtime.spin_margin_us",
+                r.spin_margin_us,
+                "must be shorter than the control period",
+            ));
         }
         if !(0..=99).contains(&r.sched_fifo_priority) {
-            return Err(invalid("runtime.sched_fifo_priority", r.sched_fifo_priority, "must be 0 (off) or 1-99"));
+            return Err(invalid(
+                "runtime.sched_fifo_priority",
+                r.sched_fifo_priority,
+                "must be 0 (off) or 1-99",
+            ));
         }
         if self.recorder.out_dir.is_empty() {
             return Err(invalid("recorder.out_dir", "\"\"", "must not be empty"));

@@ -16,7 +16,10 @@ pub enum DaemonError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     #[error("{what}: {source}")]
-    Io { what: String, source: std::io::Error },
+    Io {
+        what: String,
+        source: std::io::Error,
+    },
     /// Any other runtime failure, described.
     #[error("{0}")]
     Failed(String),
@@ -33,7 +36,10 @@ impl DaemonError {
 
     /// An I/O error with what was being done.
     pub fn io(what: impl Into<String>, source: std::io::Error) -> Self {
-        Self::Io { what: what.into(), source }
+        Self::Io {
+            what: what.into(),
+            source,
+        }
     }
 }
 

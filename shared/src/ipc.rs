@@ -14,7 +14,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::messages::{topic, Event, EventCode, Severity, Source};
+use crate::messages::{Event, EventCode, Severity, Source, topic};
 
 /// A payload that can travel over a topic: fixed-size, `#[repr(C)]`, copyable.
 pub trait Message: Debug + ZeroCopySend + Copy + 'static {}
@@ -31,7 +31,10 @@ pub enum IpcError {
 }
 
 fn fail(what: impl Into<String>, e: impl Debug) -> IpcError {
-    IpcError::Failed { what: what.into(), reason: format!("{e:?}") }
+    IpcError::Failed {
+        what: what.into(),
+        reason: format!("{e:?}"),
+    }
 }
 
 /// How a topic's services are configured; every process must agree (see [`TopicSettings::for_mode`]).
@@ -47,7 +50,10 @@ pub struct TopicSettings {
 impl TopicSettings {
     /// The settings for real-time or lockstep mode.
     pub fn for_mode(lockstep: bool) -> Self {
-        Self { subscriber_max_buffer: 4096, lossless: lockstep }
+        Self {
+            subscriber_max_buffer: 4096,
+            lossless: lockstep,
+        }
     }
 }
 
@@ -62,22 +68,34 @@ impl Ipc {
     /// Creates the node `<instance>-<role>` after cleaning up nodes of crashed processes. With
     /// `exclusive`, fails if a live process already has this node name (one plant per instance).
     /// iceoryx2's own signal handling is disabled: the daemons handle SIGINT/SIGTERM themselves.
-    pub fn open(instance: &str, role: &str, settings: TopicSettings, exclusive: bool) -> Result<Self, IpcError> {
+    pub fn open(
+        instance: &str,
+        role: &str,
+        settings: TopicSettings,
+        exclusive: bool,
+    ) -> Result<Self, IpcError> {
         let node_name = format!("{instance}-{role}");
         // iceoryx2 warns on stdout that it runs without a config file; that is intended here.
         set_log_level_from_env_or(LogLevel::Error);
         cleanup_dead_nodes();
-        if exclusive
-            && let Some(pid) = live_node_pid(&node_name) {
-                return Err(IpcError::AlreadyRunning { name: node_name, pid });
-            }
-        let name = NodeName::new(&node_name).map_err(|e| fail(format!("node name {node_name}"), e))?;
+        if exclusive && let Some(pid) = live_node_pid(&node_name) {
+            return Err(IpcError::AlreadyRunning {
+                name: node_name,
+                pid,
+            });
+        }
+        let name =
+            NodeName::new(&node_name).map_err(|e| fail(format!("node name {node_name}"), e))?;
         let node = NodeBuilder::new()
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| fail("creating iceoryx2 node", e))?;
-        Ok(Self { node, instance: instance.to_owned(), settings })
+        Ok(Self {
+            node,
+            instance: instance.to_owned(),
+            settings,
+        })
     }
 
     fn service_name(&self, topic: &str) -> Result<ServiceName, IpcError> {
@@ -88,7 +106,10 @@ impl Ipc {
     fn pubsub<T: Message>(
         &self,
         topic: &str,
-    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, IpcError> {
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        IpcError,
+    > {
         let name = self.service_name(topic)?;
         let mut last = None;
         // A crashed publisher may still be counted until its node is cleaned: clean and retry.
@@ -116,7 +137,10 @@ impl Ipc {
         Err(fail(format!("opening topic {topic}"), last))
     }
 
-    fn event(&self, topic: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    fn event(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
         let name = self.service_name(topic)?;
         self.node
             .service_builder(&name)
@@ -130,13 +154,21 @@ impl Ipc {
 
     /// A notifier on the event service of `topic` (wake-ups without data).
     pub fn notifier(&self, topic: &'static str) -> Result<Notify, IpcError> {
-        let notifier = self.event(topic)?.notifier_builder().create().map_err(|e| fail(format!("notifier on {topic}"), e))?;
+        let notifier = self
+            .event(topic)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| fail(format!("notifier on {topic}"), e))?;
         Ok(Notify { notifier, topic })
     }
 
     /// A listener on the event service of `topic`.
     pub fn listener(&self, topic: &'static str) -> Result<Listen, IpcError> {
-        let listener = self.event(topic)?.listener_builder().create().map_err(|e| fail(format!("listener on {topic}"), e))?;
+        let listener = self
+            .event(topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| fail(format!("listener on {topic}"), e))?;
         Ok(Listen { listener, topic })
     }
 
@@ -153,18 +185,30 @@ impl Ipc {
             .backpressure_strategy(strategy)
             .create()
             .map_err(|e| fail(format!("publisher on {topic}"), e))?;
-        Ok(Pub { publisher, notify: self.notifier(topic)?, topic })
+        Ok(Pub {
+            publisher,
+            notify: self.notifier(topic)?,
+            topic,
+        })
     }
 
     /// A subscriber of `T` on `topic` queuing up to `buffer` samples, with a listener for wake-ups.
-    pub fn subscriber<T: Message>(&self, topic: &'static str, buffer: usize) -> Result<Sub<T>, IpcError> {
+    pub fn subscriber<T: Message>(
+        &self,
+        topic: &'static str,
+        buffer: usize,
+    ) -> Result<Sub<T>, IpcError> {
         let subscriber = self
             .pubsub::<T>(topic)?
             .subscriber_builder()
             .buffer_size(buffer.min(self.settings.subscriber_max_buffer))
             .create()
             .map_err(|e| fail(format!("subscriber on {topic}"), e))?;
-        Ok(Sub { subscriber, listen: self.listener(topic)?, topic })
+        Ok(Sub {
+            subscriber,
+            listen: self.listener(topic)?,
+            topic,
+        })
     }
 
     /// The instance prefix.
@@ -189,10 +233,11 @@ pub fn live_node_pid(name: &str) -> Option<i64> {
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
-                && d.name().as_str() == name {
-                    pid = Some(i64::from(d.process_id().value()));
-                    return CallbackProgression::Stop;
-                }
+            && d.name().as_str() == name
+        {
+            pid = Some(i64::from(d.process_id().value()));
+            return CallbackProgression::Stop;
+        }
         CallbackProgression::Continue
     });
     pid
@@ -207,7 +252,10 @@ pub struct Notify {
 impl Notify {
     /// Wakes every listener.
     pub fn notify(&self) -> Result<(), IpcError> {
-        self.notifier.notify().map(|_| ()).map_err(|e| fail(format!("notify on {}", self.topic), e))
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| fail(format!("notify on {}", self.topic), e))
     }
 }
 
@@ -232,7 +280,10 @@ impl Listen {
 
     /// Consumes pending wake-ups without blocking.
     pub fn drain(&self) -> Result<(), IpcError> {
-        self.listener.try_wait(|_| {}).map(|_| ()).map_err(|e| fail(format!("wait on {}", self.topic), e))
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| fail(format!("wait on {}", self.topic), e))
     }
 
     /// The underlying listener (to attach it to a WaitSet).
@@ -251,8 +302,14 @@ pub struct Pub<T: Debug + ZeroCopySend + 'static> {
 impl<T: Message> Pub<T> {
     /// Publishes `value` (written straight into shared memory) and wakes the listeners.
     pub fn send(&self, value: T) -> Result<(), IpcError> {
-        let sample = self.publisher.loan_uninit().map_err(|e| fail(format!("loan on {}", self.topic), e))?;
-        sample.write_payload(value).send().map_err(|e| fail(format!("send on {}", self.topic), e))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| fail(format!("loan on {}", self.topic), e))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| fail(format!("send on {}", self.topic), e))?;
         self.notify.notify()
     }
 }
@@ -292,9 +349,10 @@ pub fn live_nodes(instance: &str) -> Vec<String> {
     let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
-                && d.name().as_str().starts_with(&prefix) {
-                    names.push(d.name().as_str().to_owned());
-                }
+            && d.name().as_str().starts_with(&prefix)
+        {
+            names.push(d.name().as_str().to_owned());
+        }
         CallbackProgression::Continue
     });
     names
@@ -310,7 +368,11 @@ pub struct Events {
 impl Events {
     /// The events publisher of `source`.
     pub fn open(ipc: &Ipc, source: Source) -> Result<Self, IpcError> {
-        Ok(Self { publisher: ipc.publisher(topic::EVENTS)?, source, seq: std::cell::Cell::new(0) })
+        Ok(Self {
+            publisher: ipc.publisher(topic::EVENTS)?,
+            source,
+            seq: std::cell::Cell::new(0),
+        })
     }
 
     /// Publishes an event; a failure to publish is logged, never fatal.

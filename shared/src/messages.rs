@@ -21,7 +21,9 @@ pub enum PlantMode {
 
 impl PlantMode {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Self::Running, Self::Safe, Self::Diverged].into_iter().find(|m| *m as u32 == v)
+        [Self::Running, Self::Safe, Self::Diverged]
+            .into_iter()
+            .find(|m| *m as u32 == v)
     }
     pub fn name(self) -> &'static str {
         match self {
@@ -125,9 +127,15 @@ pub enum Source {
 
 impl Source {
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Self::Plant, Self::Controller, Self::Recorder, Self::Launcher, Self::Replay]
-            .into_iter()
-            .find(|s| *s as u32 == v)
+        [
+            Self::Plant,
+            Self::Controller,
+            Self::Recorder,
+            Self::Launcher,
+            Self::Replay,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == v)
     }
     pub fn name(self) -> &'static str {
         match self {
@@ -186,14 +194,28 @@ pub struct Event {
 
 impl Default for Event {
     fn default() -> Self {
-        Self { seq: 0, stamp_ns: 0, stamp_wall_ns: 0, source: 0, severity: 0, code: 0, text_len: 0, text: [0; EVENT_TEXT_LEN] }
+        Self {
+            seq: 0,
+            stamp_ns: 0,
+            stamp_wall_ns: 0,
+            source: 0,
+            severity: 0,
+            code: 0,
+            text_len: 0,
+            text: [0; EVENT_TEXT_LEN],
+        }
     }
 }
 
 impl Event {
     /// An event with `text` truncated to [`EVENT_TEXT_LEN`] bytes (no allocation).
     pub fn new(source: Source, severity: Severity, code: EventCode, text: &str) -> Self {
-        let mut e = Self { source: source as u32, severity: severity as u32, code: code as u32, ..Self::default() };
+        let mut e = Self {
+            source: source as u32,
+            severity: severity as u32,
+            code: code as u32,
+            ..Self::default()
+        };
         let mut n = text.len().min(EVENT_TEXT_LEN);
         while !text.is_char_boundary(n) {
             n -= 1;
@@ -268,6 +290,9 @@ mod tests {
         let e = Event::new(Source::Plant, Severity::Info, EventCode::Started, &long);
         assert_eq!(e.text().len(), EVENT_TEXT_LEN);
         assert!(e.text().chars().all(|c| c == 'é'));
-        assert_eq!(Event::new(Source::Plant, Severity::Info, EventCode::Started, "hi").text(), "hi");
+        assert_eq!(
+            Event::new(Source::Plant, Severity::Info, EventCode::Started, "hi").text(),
+            "hi"
+        );
     }
 }

@@ -52,18 +52,34 @@ impl Metrics {
     /// plant stopped because its state left the valid range.
     pub fn compute(samples: &[TrackingSample], ts_s: f64, diverged: bool) -> Self {
         let err = |s: &TrackingSample, i: usize| s.eta[i] - s.eta_d[i];
-        let steady_start = samples.iter().position(|s| s.t_s >= STEADY_FROM_S - 1e-9).unwrap_or(samples.len());
+        let steady_start = samples
+            .iter()
+            .position(|s| s.t_s >= STEADY_FROM_S - 1e-9)
+            .unwrap_or(samples.len());
         let steady = &samples[steady_start..];
-        let finite = samples.iter().all(|s| s.eta.iter().chain(&s.tau).all(|x| x.is_finite()));
+        let finite = samples
+            .iter()
+            .all(|s| s.eta.iter().chain(&s.tau).all(|x| x.is_finite()));
 
         let overshoot_x = samples.iter().map(|s| err(s, 0)).fold(0.0, f64::max);
         let settling_time = per_axis(|i| {
-            samples.iter().rev().find(|s| err(s, i).abs() > SETTLING_BAND[i]).map_or(0.0, |s| s.t_s)
+            samples
+                .iter()
+                .rev()
+                .find(|s| err(s, i).abs() > SETTLING_BAND[i])
+                .map_or(0.0, |s| s.t_s)
         });
         let steady_duration = steady.len() as f64 * ts_s;
         let tv_rate_steady = per_axis(|i| {
-            let tv: f64 = steady.windows(2).map(|w| (w[1].tau[i] - w[0].tau[i]).abs()).sum();
-            if steady_duration > 0.0 { tv / steady_duration } else { 0.0 }
+            let tv: f64 = steady
+                .windows(2)
+                .map(|w| (w[1].tau[i] - w[0].tau[i]).abs())
+                .sum();
+            if steady_duration > 0.0 {
+                tv / steady_duration
+            } else {
+                0.0
+            }
         });
         let half = ((0.2 / ts_s) / 2.0).round().max(1.0) as usize;
         let chatter_rms_steady = per_axis(|i| {
@@ -77,7 +93,9 @@ impl Metrics {
             stable: !diverged && finite,
             rms_error: per_axis(|i| rms(samples.iter().map(|s| err(s, i)))),
             rms_error_steady: per_axis(|i| rms(steady.iter().map(|s| err(s, i)))),
-            max_error_steady: per_axis(|i| steady.iter().map(|s| err(s, i).abs()).fold(0.0, f64::max)),
+            max_error_steady: per_axis(|i| {
+                steady.iter().map(|s| err(s, i).abs()).fold(0.0, f64::max)
+            }),
             overshoot_x,
             settling_time,
             effort: per_axis(|i| samples.iter().map(|s| s.tau[i].abs()).sum::<f64>() * ts_s),
@@ -97,7 +115,12 @@ mod tests {
             .map(|k| {
                 let t = k as f64 * 0.01;
                 let (eta, tau) = f(t);
-                TrackingSample { t_s: t, eta, eta_d: [0.5, 0.0, 0.0], tau }
+                TrackingSample {
+                    t_s: t,
+                    eta,
+                    eta_d: [0.5, 0.0, 0.0],
+                    tau,
+                }
             })
             .collect()
     }
@@ -120,10 +143,31 @@ mod tests {
     #[test]
     fn alternating_thrust_is_chatter() {
         // ±1 at every sample: total variation 2 per sample, and the 21-sample mean is ±1/21.
-        let s = run(|t| ([0.5, 0.0, 0.0], [if ((t / 0.01).round() as i64) % 2 == 0 { 1.0 } else { -1.0 }, 0.0, 0.0]));
+        let s = run(|t| {
+            (
+                [0.5, 0.0, 0.0],
+                [
+                    if ((t / 0.01).round() as i64) % 2 == 0 {
+                        1.0
+                    } else {
+                        -1.0
+                    },
+                    0.0,
+                    0.0,
+                ],
+            )
+        });
         let m = Metrics::compute(&s, 0.01, false);
-        assert!((m.tv_rate_steady[0] - 2.0 * 1999.0 / 20.0).abs() < 1e-6, "{}", m.tv_rate_steady[0]);
-        assert!((m.chatter_rms_steady[0] - 20.0 / 21.0).abs() < 1e-9, "{}", m.chatter_rms_steady[0]);
+        assert!(
+            (m.tv_rate_steady[0] - 2.0 * 1999.0 / 20.0).abs() < 1e-6,
+            "{}",
+            m.tv_rate_steady[0]
+        );
+        assert!(
+            (m.chatter_rms_steady[0] - 20.0 / 21.0).abs() < 1e-9,
+            "{}",
+            m.chatter_rms_steady[0]
+        );
         // A slow ramp has variation but no chatter.
         let s = run(|t| ([0.5, 0.0, 0.0], [t, 0.0, 0.0]));
         let m = Metrics::compute(&s, 0.01, false);

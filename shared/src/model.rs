@@ -106,7 +106,9 @@ pub struct VesselModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum ModelError {
     /// M is not symmetric positive definite (needs m11 > 0, m22 > 0, m22 m33 - m23² > 0).
-    #[error("inertia matrix M is not positive definite (need m11 > 0, m22 > 0, m22*m33 - m23^2 > 0)")]
+    #[error(
+        "inertia matrix M is not positive definite (need m11 > 0, m22 > 0, m22*m33 - m23^2 > 0)"
+    )]
     InertiaNotPositiveDefinite,
 }
 
@@ -118,7 +120,11 @@ impl VesselModel {
         let positive_definite = p.m11 > 0.0 && p.m22 > 0.0 && p.m22 * p.m33 - p.m23 * p.m23 > 0.0;
         let mass_inv = mass.try_inverse().filter(|_| positive_definite);
         match mass_inv {
-            Some(mass_inv) => Ok(Self { params, mass, mass_inv }),
+            Some(mass_inv) => Ok(Self {
+                params,
+                mass,
+                mass_inv,
+            }),
             None => Err(ModelError::InertiaNotPositiveDefinite),
         }
     }
@@ -156,7 +162,17 @@ impl VesselModel {
         let (u, v, r) = (nu_body[0].abs(), nu_body[1].abs(), nu_body[2].abs());
         let lin = |c: &Coeff| c[0] + c[1] * v + c[2] * r;
         let d11 = d.d11[0] + d.d11[1] * u + d.d11[2] * u * u;
-        Mat3::new(d11, 0.0, 0.0, 0.0, lin(&d.d22), lin(&d.d23), 0.0, lin(&d.d32), lin(&d.d33))
+        Mat3::new(
+            d11,
+            0.0,
+            0.0,
+            0.0,
+            lin(&d.d22),
+            lin(&d.d23),
+            0.0,
+            lin(&d.d32),
+            lin(&d.d33),
+        )
     }
 
     /// `C(ν) ν + D(ν) ν`: the velocity-dependent forces the thrust works against (body frame).
@@ -192,7 +208,12 @@ pub fn skew_yaw(r: f64) -> Mat3 {
 pub fn disturbance(t_s: f64, nu_body: &Vec3, scale: f64) -> Vec3 {
     let (u, v, r) = (nu_body[0], nu_body[1], nu_body[2]);
     let s = 0.01 * t_s.sin();
-    scale * Vec3::new(0.1 * v * v * v + 0.06 * u + s, u * r + 0.1 * u + s, 0.4 * u * r + v * v + s)
+    scale
+        * Vec3::new(
+            0.1 * v * v * v + 0.06 * u + s,
+            u * r + 0.1 * u + s,
+            0.4 * u * r + v * v + s,
+        )
 }
 
 /// Body-frame disturbance force `M Rᵀ Γ` (N, N, N·m).
@@ -203,7 +224,11 @@ pub fn disturbance_force_body(model: &VesselModel, psi: f64, gamma_earth: &Vec3)
 /// Wraps an angle to (-π, π].
 pub fn wrap_angle(a: f64) -> f64 {
     let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI { w - std::f64::consts::TAU } else { w }
+    if w > std::f64::consts::PI {
+        w - std::f64::consts::TAU
+    } else {
+        w
+    }
 }
 
 #[cfg(test)]
@@ -213,7 +238,8 @@ mod tests {
     fn velocities() -> impl Iterator<Item = Vec3> {
         let vals = [-1.3, -0.2, 0.0, 0.05, 0.7, 2.0];
         vals.into_iter().flat_map(move |u| {
-            vals.into_iter().flat_map(move |v| vals.into_iter().map(move |r| Vec3::new(u, v, r)))
+            vals.into_iter()
+                .flat_map(move |v| vals.into_iter().map(move |r| Vec3::new(u, v, r)))
         })
     }
 
@@ -235,10 +261,16 @@ mod tests {
     fn inertia_must_be_positive_definite() {
         let mut p = VesselParams::preset(ModelPreset::Paper);
         p.m23 = 10.0; // m22 m33 = 93.3 < m23² = 100
-        assert_eq!(VesselModel::new(p), Err(ModelError::InertiaNotPositiveDefinite));
+        assert_eq!(
+            VesselModel::new(p),
+            Err(ModelError::InertiaNotPositiveDefinite)
+        );
         p.m23 = 1.0;
         p.m11 = -1.0;
-        assert_eq!(VesselModel::new(p), Err(ModelError::InertiaNotPositiveDefinite));
+        assert_eq!(
+            VesselModel::new(p),
+            Err(ModelError::InertiaNotPositiveDefinite)
+        );
     }
 
     #[test]

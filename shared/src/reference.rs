@@ -29,7 +29,12 @@ pub struct PaperTrajectory {
 
 impl Default for PaperTrajectory {
     fn default() -> Self {
-        Self { x_d_m: 0.5, y_amplitude_m: 0.1, psi_amplitude_rad: PI, omega_rad_s: PI / 20.0 }
+        Self {
+            x_d_m: 0.5,
+            y_amplitude_m: 0.1,
+            psi_amplitude_rad: PI,
+            omega_rad_s: PI / 20.0,
+        }
     }
 }
 
@@ -54,7 +59,10 @@ pub struct StationKeeping {
 
 impl Trajectory for StationKeeping {
     fn sample(&self, _t_s: f64) -> ReferenceSample {
-        ReferenceSample { eta_d: self.eta_d, ..ReferenceSample::default() }
+        ReferenceSample {
+            eta_d: self.eta_d,
+            ..ReferenceSample::default()
+        }
     }
 }
 

@@ -3,7 +3,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 fn clock_ns(clock: libc::clockid_t) -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec.
     unsafe { libc::clock_gettime(clock, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -29,7 +32,14 @@ pub fn sleep_until_ns(target_ns: u64) {
     };
     loop {
         // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with TIMER_ABSTIME.
-        let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
         if rc != libc::EINTR || stop_requested() {
             return;
         }
@@ -109,7 +119,11 @@ pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
                 libc::CPU_SET(cpu, &mut set);
             }
             if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                warnings.push(format!("CPU affinity {:?} not applied: {}", rt.cpu_affinity, errno()));
+                warnings.push(format!(
+                    "CPU affinity {:?} not applied: {}",
+                    rt.cpu_affinity,
+                    errno()
+                ));
             }
         }
     }
@@ -117,7 +131,10 @@ pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
         // The limit holds while the file stays open: keep it open for the life of the process.
         use std::io::Write;
         let limit = i32::try_from(us).unwrap_or(i32::MAX);
-        match std::fs::OpenOptions::new().write(true).open("/dev/cpu_dma_latency") {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+        {
             Ok(mut f) => match f.write_all(&limit.to_ne_bytes()) {
                 Ok(()) => std::mem::forget(f),
                 Err(e) => warnings.push(format!("cpu_dma_latency {us} µs not applied: {e}")),
@@ -126,10 +143,16 @@ pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
         }
     }
     if rt.sched_fifo_priority > 0 {
-        let param = libc::sched_param { sched_priority: rt.sched_fifo_priority };
+        let param = libc::sched_param {
+            sched_priority: rt.sched_fifo_priority,
+        };
         // SAFETY: valid sched_param for the calling thread.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            warnings.push(format!("SCHED_FIFO priority {} not permitted: {}", rt.sched_fifo_priority, errno()));
+            warnings.push(format!(
+                "SCHED_FIFO priority {} not permitted: {}",
+                rt.sched_fifo_priority,
+                errno()
+            ));
         }
     }
     warnings
@@ -195,6 +218,30 @@ impl LoopWindow {
         self.last_start_ns = start_ns;
     }
 
+    /// Summarises and clears the window into `stats` (next seq, stamps, iterations, period,
+    /// execution and wake figures); the caller fills the totals it keeps itself.
+    pub fn report(&mut self, stats: &mut crate::messages::LoopStats, stamp_ns: u64) {
+        let (n, period, exec, wake) = self.take();
+        stats.seq += 1;
+        stats.stamp_ns = stamp_ns;
+        stats.stamp_wall_ns = wall_ns();
+        stats.iterations = n;
+        (
+            stats.period_min_ns,
+            stats.period_mean_ns,
+            stats.period_max_ns,
+            stats.period_p99_ns,
+        ) = (period.min, period.mean, period.max, period.p99);
+        (
+            stats.exec_min_ns,
+            stats.exec_mean_ns,
+            stats.exec_max_ns,
+            stats.exec_p99_ns,
+        ) = (exec.min, exec.mean, exec.max, exec.p99);
+        (stats.wake_mean_ns, stats.wake_max_ns, stats.wake_p99_ns) =
+            (wake.mean, wake.max, wake.p99);
+    }
+
     /// Summarises and clears the window: (iterations, period, execution, wake latency).
     pub fn take(&mut self) -> (u32, WindowSummary, WindowSummary, WindowSummary) {
         let n = self.n;
@@ -229,7 +276,10 @@ mod tests {
         }
         let (n, period, exec, wake) = w.take();
         assert_eq!(n, 100);
-        assert_eq!((period.min, period.max, period.mean), (10_000, 10_000, 10_000));
+        assert_eq!(
+            (period.min, period.max, period.mean),
+            (10_000, 10_000, 10_000)
+        );
         assert_eq!((exec.min, exec.max, exec.p99), (501, 600, 599));
         assert_eq!(wake.max, 100);
         assert_eq!(w.take().0, 0);

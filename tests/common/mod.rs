@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use asv_shared::daemon::READY_ENV;
 use asv_shared::ipc::{Ipc, Message, Sub, TopicSettings};
-use asv_shared::messages::{topic, Event, ThrustCommand, VesselState};
+use asv_shared::messages::{Event, ThrustCommand, VesselState, topic};
 
 pub fn asv() -> &'static str {
     env!("CARGO_BIN_EXE_asv")
@@ -76,7 +76,9 @@ impl Daemon {
                 eprintln!("[{role_name}] {line}");
             }
         });
-        let ready = rx.recv_timeout(Duration::from_secs(30)).unwrap_or_else(|_| panic!("{role} did not become ready"));
+        let ready = rx
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|_| panic!("{role} did not become ready"));
         Self { child, ready }
     }
 
@@ -102,7 +104,10 @@ impl Daemon {
             if let Some(s) = self.child.try_wait().expect("try_wait") {
                 return s;
             }
-            assert!(Instant::now() < deadline, "daemon did not exit within {timeout:?}");
+            assert!(
+                Instant::now() < deadline,
+                "daemon did not exit within {timeout:?}"
+            );
             std::thread::sleep(Duration::from_millis(10));
         }
     }
@@ -133,7 +138,8 @@ pub struct Probe {
 
 impl Probe {
     pub fn new(instance: &str) -> Self {
-        let ipc = Ipc::open(instance, "probe", TopicSettings::for_mode(false), false).expect("probe ipc");
+        let ipc =
+            Ipc::open(instance, "probe", TopicSettings::for_mode(false), false).expect("probe ipc");
         Self {
             states: ipc.subscriber(topic::STATE, 4096).expect("states"),
             commands: ipc.subscriber(topic::COMMAND, 4096).expect("commands"),
@@ -143,13 +149,19 @@ impl Probe {
     }
 
     /// Receives states until `pred` holds for one (returned), or panics after `timeout`.
-    pub fn state_where(&self, timeout: Duration, mut pred: impl FnMut(&VesselState) -> bool) -> VesselState {
-        wait_for(&self.states, timeout, &mut pred).unwrap_or_else(|| panic!("no matching state within {timeout:?}"))
+    pub fn state_where(
+        &self,
+        timeout: Duration,
+        mut pred: impl FnMut(&VesselState) -> bool,
+    ) -> VesselState {
+        wait_for(&self.states, timeout, &mut pred)
+            .unwrap_or_else(|| panic!("no matching state within {timeout:?}"))
     }
 
     /// Receives events until `pred` holds for one (returned), or panics after `timeout`.
     pub fn event_where(&self, timeout: Duration, mut pred: impl FnMut(&Event) -> bool) -> Event {
-        wait_for(&self.events, timeout, &mut pred).unwrap_or_else(|| panic!("no matching event within {timeout:?}"))
+        wait_for(&self.events, timeout, &mut pred)
+            .unwrap_or_else(|| panic!("no matching event within {timeout:?}"))
     }
 
     /// Every command received so far.
@@ -177,6 +189,30 @@ fn wait_for<T: Message>(
 
 /// Runs `asv <args>` to completion: (status, stdout, stderr).
 pub fn run_asv(args: &[&str]) -> (ExitStatus, String, String) {
-    let out = Command::new(asv()).args(args).stdin(Stdio::null()).output().expect("run asv");
-    (out.status, String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(asv())
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("run asv");
+    (
+        out.status,
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// The one MCAP log in `dir` (panics unless there is exactly one).
+pub fn the_log_in(dir: &Path) -> PathBuf {
+    let logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("out dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(
+        logs.len(),
+        1,
+        "expected one log in {}: {logs:?}",
+        dir.display()
+    );
+    logs[0].clone()
 }

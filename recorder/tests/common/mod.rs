@@ -6,7 +6,9 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use asv_recorder::{LogWriter, RunInfo};
 use asv_shared::config::Config;
-use asv_shared::messages::{Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState,
+};
 
 /// A fresh, empty directory under the system temp dir, removed when dropped.
 pub struct Scratch(pub PathBuf);
@@ -14,7 +16,11 @@ pub struct Scratch(pub PathBuf);
 impl Scratch {
     pub fn new(name: &str) -> Self {
         static N: AtomicU32 = AtomicU32::new(0);
-        let dir = std::env::temp_dir().join(format!("asv-rec-{name}-{}-{}", std::process::id(), N.fetch_add(1, Ordering::SeqCst)));
+        let dir = std::env::temp_dir().join(format!(
+            "asv-rec-{name}-{}-{}",
+            std::process::id(),
+            N.fetch_add(1, Ordering::SeqCst)
+        ));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("scratch dir");
         Self(dir)
@@ -41,7 +47,11 @@ pub fn state(k: u64) -> VesselState {
     VesselState {
         seq: k,
         t,
-        eta: [0.5 - 0.5 * (-t).exp(), 0.1 * (t * 0.3).sin(), 0.2 * (t * 0.1).cos()],
+        eta: [
+            0.5 - 0.5 * (-t).exp(),
+            0.1 * (t * 0.3).sin(),
+            0.2 * (t * 0.1).cos(),
+        ],
         nu: [t.sin(), f64::NAN, f64::MIN_POSITIVE],
         tau_applied: [1.0 + t, -1e-300, 3.25],
         tau_disturbance: [0.1, f64::MAX, -0.0],
@@ -89,7 +99,12 @@ pub fn reference(k: u64) -> ReferenceMsg {
 }
 
 pub fn event(k: u64) -> Event {
-    let mut e = Event::new(Source::Plant, Severity::Warning, EventCode::SafeStateEntered, &format!("event {k} — ünïcode"));
+    let mut e = Event::new(
+        Source::Plant,
+        Severity::Warning,
+        EventCode::SafeStateEntered,
+        &format!("event {k} — ünïcode"),
+    );
     e.seq = k;
     e.stamp_ns = T0_MONO + k;
     e.stamp_wall_ns = T0_WALL + k;
@@ -133,13 +148,17 @@ pub fn write_run(path: &std::path::Path, ticks: u64, chunk_every: u64, drop_stat
         if !drop_states.contains(&k) {
             w.write_state(&state(k), wall, now).expect("state");
         }
-        w.write_command(&command(k), wall + 1, now).expect("command");
-        w.write_reference(&reference(k), wall + 2, now).expect("reference");
+        w.write_command(&command(k), wall + 1, now)
+            .expect("command");
+        w.write_reference(&reference(k), wall + 2, now)
+            .expect("reference");
         if k % 100 == 0 {
-            w.write_event(&event(k / 100), wall + 3, now).expect("event");
+            w.write_event(&event(k / 100), wall + 3, now)
+                .expect("event");
         }
         if k % 50 == 0 {
-            w.write_loop_stats(&loop_stats(k / 50), wall + 4, now).expect("stats");
+            w.write_loop_stats(&loop_stats(k / 50), wall + 4, now)
+                .expect("stats");
         }
         if (k + 1) % chunk_every == 0 {
             w.close_chunk().expect("chunk");
