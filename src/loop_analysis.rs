@@ -47,8 +47,8 @@ pub struct LoopAnalysis {
     pub wake_jitter_slept_us: Percentiles,
     /// Time between consecutive wakes (µs).
     pub period_us: Percentiles,
-    /// Least-squares slope of wake time against tick number (µs): the mean period, which a
-    /// relative sleep inflates by its wake latency.
+    /// Least-squares slope of wake time against tick number over the slept ticks (µs): the
+    /// mean period, which a relative sleep inflates by its wake latency.
     pub period_slope_us: f64,
     /// Command publication minus the publication of the state it answers (µs).
     pub state_to_command_us: Percentiles,
@@ -56,6 +56,22 @@ pub struct LoopAnalysis {
     pub unanswered: usize,
     /// The plant's count at the last state.
     pub deadline_misses: u64,
+}
+
+/// Least-squares line through `points`: (slope, intercept); (0, 0) when undefined.
+fn fit(points: &[(f64, f64)]) -> (f64, f64) {
+    let n = points.len() as f64;
+    let (mx, my) = points
+        .iter()
+        .fold((0.0, 0.0), |(x, y), p| (x + p.0 / n, y + p.1 / n));
+    let (sxy, sxx) = points.iter().fold((0.0, 0.0), |(sxy, sxx), p| {
+        (sxy + (p.0 - mx) * (p.1 - my), sxx + (p.0 - mx).powi(2))
+    });
+    if sxx > 0.0 {
+        (sxy / sxx, my - sxy / sxx * mx)
+    } else {
+        (0.0, 0.0)
+    }
 }
 
 /// Analyses the states and commands of one run with nominal period `period_ns`.
@@ -84,14 +100,18 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
             .map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns)))
             .collect::<Vec<_>>(),
     );
+    // The ticks the plant slept for: its deadline was after the previous publication.
+    let slept: Vec<&VesselState> = std::iter::once(&states[0])
+        .chain(
+            states
+                .windows(2)
+                .filter(|w| w[1].tick_target_ns > w[0].publish_ns)
+                .map(|w| &w[1]),
+        )
+        .collect();
     a.wake_jitter_slept_us = Percentiles::of(
-        &mut std::iter::once(&states[0])
-            .chain(
-                states
-                    .windows(2)
-                    .filter(|w| w[1].tick_target_ns > w[0].publish_ns)
-                    .map(|w| &w[1]),
-            )
+        &mut slept
+            .iter()
             .map(|s| us(s.tick_wake_ns.saturating_sub(s.tick_target_ns)))
             .collect::<Vec<_>>(),
     );
@@ -102,20 +122,27 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
             .map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns))
             .collect::<Vec<_>>(),
     );
-    // Slope of wake time over seq, relative to the first state to keep the numbers small.
-    let (s0, w0) = (states[0].seq as f64, states[0].tick_wake_ns as f64);
-    let n = states.len() as f64;
-    let (mx, my) = states.iter().fold((0.0, 0.0), |(x, y), s| {
-        (
-            x + (s.seq as f64 - s0) / n,
-            y + (s.tick_wake_ns as f64 - w0) / n,
-        )
-    });
-    let (sxy, sxx) = states.iter().fold((0.0, 0.0), |(sxy, sxx), s| {
-        let (dx, dy) = (s.seq as f64 - s0 - mx, s.tick_wake_ns as f64 - w0 - my);
-        (sxy + dx * dy, sxx + dx * dx)
-    });
-    a.period_slope_us = if sxx > 0.0 { sxy / sxx / 1e3 } else { 0.0 };
+    // Slope of wake time over seq over the slept ticks (the back-to-back catch-up after a
+    // stall would tilt it), fitted twice: the second fit leaves out ticks more than 1 ms off the
+    // first, so that a few stalls cannot tilt it either while a drift, which moves every tick,
+    // stays in.
+    let (s0, w0) = (states[0].seq, states[0].tick_wake_ns);
+    let points: Vec<(f64, f64)> = slept
+        .iter()
+        .map(|s| {
+            (
+                (s.seq - s0) as f64,
+                s.tick_wake_ns.saturating_sub(w0) as f64,
+            )
+        })
+        .collect();
+    let (slope, intercept) = fit(&points);
+    let inliers: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|&(x, y)| (y - intercept - slope * x).abs() < 1e6)
+        .collect();
+    a.period_slope_us = fit(&inliers).0 / 1e3;
     // Match commands to states by state_seq (both sorted by seq).
     let mut latencies = Vec::with_capacity(states.len());
     let mut ci = 0;
@@ -200,5 +227,11 @@ mod tests {
         // Ticks 4..=7 had deadlines already past: not counted in the slept figure.
         assert_eq!(a.wake_jitter_slept_us.max, 5_000.0);
         assert!(a.wake_jitter_us.p50 > a.wake_jitter_slept_us.p50);
+        // The stall does not tilt the fitted period.
+        assert!(
+            (a.period_slope_us - 1_000.0).abs() < 1.0,
+            "{}",
+            a.period_slope_us
+        );
     }
 }
