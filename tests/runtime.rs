@@ -211,3 +211,54 @@ fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
         live_nodes(&inst)
     );
 }
+
+#[test]
+fn lockstep_run_publishes_exactly_the_payloads_of_asv_sim() {
+    let dir = TempDir::new("lockstep-payloads");
+    let inst = instance("lockpay");
+    let out = dir.path().to_str().expect("utf-8");
+    let (status, _, stderr) = run_asv(&[
+        "run",
+        "--lockstep",
+        "--duration",
+        "2",
+        "--controller",
+        "stsmc",
+        "--instance",
+        &inst,
+        "--out",
+        out,
+    ]);
+    assert!(status.success(), "asv run: {stderr}");
+    let log = asv_recorder::read_log(&common::the_log_in(dir.path())).expect("log");
+    let mut cfg = asv_shared::Config::paper();
+    cfg.duration_s = 2.0;
+    cfg.controller.law = asv_shared::LawKind::Stsmc;
+    let trace = asv::sim::trace(&cfg);
+    // Everything but the clock stamps, which no two runs share.
+    let unstamped_states: Vec<_> = log
+        .states
+        .iter()
+        .map(|s| asv_shared::messages::VesselState {
+            tick_target_ns: 0,
+            tick_wake_ns: 0,
+            publish_ns: 0,
+            publish_wall_ns: 0,
+            ..*s
+        })
+        .collect();
+    let unstamped_commands: Vec<_> = log
+        .commands
+        .iter()
+        .map(|c| asv_shared::messages::ThrustCommand {
+            recv_ns: 0,
+            publish_ns: 0,
+            compute_ns: 0,
+            publish_wall_ns: 0,
+            ..*c
+        })
+        .collect();
+    assert_eq!(unstamped_states.len(), 200);
+    assert_eq!(unstamped_states, trace.states);
+    assert_eq!(unstamped_commands, trace.commands);
+}
