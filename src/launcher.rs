@@ -59,6 +59,9 @@ struct Daemon {
     failed: bool,
 }
 
+/// Restarts of one daemon before `asv run` gives up and stops the run.
+const MAX_RESTARTS: u32 = 5;
+
 /// How long a daemon may take to set up its IPC.
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
 
@@ -157,11 +160,6 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
     }
 }
 
-/// Sends SIGTERM and waits up to `grace` for the exit, then SIGKILL. Returns the exit status.
-fn stop(d: &mut Daemon, grace: Duration) -> Option<ExitStatus> {
-    terminate(&mut d.child, d.role.name(), grace)
-}
-
 /// Sends SIGTERM to `child` and waits up to `grace` for the exit, then SIGKILL.
 pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitStatus> {
     if let Ok(Some(s)) = child.try_wait() {
@@ -217,7 +215,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
             }
             Err(e) => {
                 for d in daemons.iter_mut().rev() {
-                    stop(d, Duration::from_secs(5));
+                    terminate(&mut d.child, d.role.name(), Duration::from_secs(5));
                 }
                 return Err(e);
             }
@@ -245,6 +243,13 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
             error!(daemon = d.role.name(), "died ({})", describe(status));
             d.failed = true;
             if args.no_respawn {
+                failure = true;
+            } else if d.restarts >= MAX_RESTARTS {
+                error!(
+                    daemon = d.role.name(),
+                    "died {} times; giving up",
+                    d.restarts + 1
+                );
                 failure = true;
             } else {
                 let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
@@ -301,7 +306,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     for role in [Role::Plant, Role::Controller, Role::Recorder] {
         if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
             let grace = Duration::from_secs(if role == Role::Recorder { 30 } else { 5 });
-            match stop(d, grace) {
+            match terminate(&mut d.child, role.name(), grace) {
                 Some(s) if s.success() => {}
                 Some(s) => {
                     error!(daemon = role.name(), "ended with {}", describe(s));
@@ -316,10 +321,14 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
         wall_s = started.elapsed().as_secs_f64(),
         "all daemons stopped"
     );
+    let mut unreadable = false;
     for log in &logs {
-        crate::summary::print(log, &cfg, args.json)?;
+        if let Err(e) = crate::summary::print(log, &cfg, args.json) {
+            error!("{e}; if the recorder was killed, `asv log recover` repairs the file");
+            unreadable = true;
+        }
     }
-    Ok(if any_failed || failure {
+    Ok(if any_failed || failure || unreadable {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

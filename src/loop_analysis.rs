@@ -85,13 +85,13 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
     a.deadline_misses = u64::from(last.deadline_misses);
     a.missing_ticks = states
         .windows(2)
-        .map(|w| w[1].seq.saturating_sub(w[0].seq + 1))
+        .map(|w| w[1].seq.saturating_sub(w[0].seq.saturating_add(1)))
         .sum();
     a.irregular_deadlines = states
         .windows(2)
         .filter(|w| {
             w[1].tick_target_ns.wrapping_sub(w[0].tick_target_ns)
-                != (w[1].seq - w[0].seq) * period_ns
+                != w[1].seq.wrapping_sub(w[0].seq).wrapping_mul(period_ns)
         })
         .count();
     a.wake_jitter_us = Percentiles::of(
@@ -118,7 +118,7 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
     a.period_us = Percentiles::of(
         &mut states
             .windows(2)
-            .filter(|w| w[1].seq == w[0].seq + 1)
+            .filter(|w| w[0].seq.checked_add(1) == Some(w[1].seq))
             .map(|w| us(w[1].tick_wake_ns - w[0].tick_wake_ns))
             .collect::<Vec<_>>(),
     );
@@ -131,7 +131,7 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
         .iter()
         .map(|s| {
             (
-                (s.seq - s0) as f64,
+                s.seq.wrapping_sub(s0) as f64,
                 s.tick_wake_ns.saturating_sub(w0) as f64,
             )
         })

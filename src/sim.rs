@@ -70,7 +70,7 @@ pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 
 /// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.
 pub fn simulate(cfg: &Config) -> SimRun {
-    let mut samples = Vec::with_capacity(cfg.control_steps() as usize);
+    let mut samples = Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize);
     let diverged = run_lockstep(cfg, |r| {
         samples.push(TrackingSample {
             t_s: r.state.t,

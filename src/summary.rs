@@ -81,10 +81,15 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
             )
         })
         .collect();
+    let stats = LogStats::compute(&log);
+    // Simulate what ran: a run stopped early is compared over the plant time it covered.
+    let mut sim_cfg = cfg.clone();
+    sim_cfg.duration_s =
+        (stats.duration_s + cfg.control_period_s()).clamp(cfg.control_period_s(), cfg.duration_s);
     Ok(RunSummary {
         log: path.display().to_string(),
-        stats: LogStats::compute(&log),
-        sim: crate::sim::simulate(cfg).metrics,
+        stats,
+        sim: crate::sim::simulate(&sim_cfg).metrics,
         loops: loops(&log),
         warnings,
     })

@@ -156,3 +156,15 @@ fn missing_file_is_a_read_error() {
     let e = Config::load(Some(std::path::Path::new("/nonexistent/x.toml"))).expect_err("missing");
     assert!(matches!(e, ConfigError::Read { .. }), "{e}");
 }
+
+#[test]
+fn timeouts_never_trip_between_commands_at_a_slow_rate() {
+    let mut cfg = Config::paper();
+    assert_eq!(cfg.watchdog_ns(), 100_000_000);
+    assert_eq!(cfg.silence_timeout_s(), 0.05);
+    cfg.rates.control_hz = 5.0;
+    cfg.validate().expect("5 Hz is valid");
+    // Two 200 ms periods plus a physics step, however short the configured times.
+    assert_eq!(cfg.watchdog_ns(), 401_000_000);
+    assert!((cfg.silence_timeout_s() - 0.4).abs() < 1e-12);
+}

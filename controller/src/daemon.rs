@@ -58,7 +58,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     );
     notify_ready(&cfg.runtime.instance);
 
-    let silence = Duration::from_secs_f64(cfg.runtime.silence_timeout_s);
+    let silence = Duration::from_secs_f64(cfg.silence_timeout_s());
     let stats_ns = (cfg.runtime.stats_interval_s * 1e9) as u64;
     let mut window = LoopWindow::with_capacity(
         (cfg.runtime.stats_interval_s * cfg.rates.control_hz * 4.0) as usize + 64,
@@ -68,7 +68,10 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         ..LoopStats::default()
     };
     let mut next_stats_ns = mono_ns() + stats_ns;
-    let mut last_seq: Option<u64> = None;
+    // The last state answered: (seq, tick_target_ns). A state with the same pair is a repeat
+    // (a lockstep plant republishes while it waits); a lower seq, or the same seq with another
+    // deadline, is a plant that restarted.
+    let mut last: Option<(u64, u64)> = None;
     let mut last_state_ns = mono_ns();
     let mut silent = false;
     let mut cmd_seq: u64 = 0;
@@ -81,9 +84,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             newest = Some(s);
         }
         let now = mono_ns();
-        if let Some(state) = newest.filter(|s| last_seq != Some(s.seq)) {
+        if let Some(state) = newest.filter(|s| last != Some((s.seq, s.tick_target_ns))) {
             let recv_ns = now;
-            if last_seq.is_some_and(|prev| state.seq < prev) {
+            if last.is_some_and(|(prev, _)| state.seq <= prev) {
                 controller.reset();
                 warn!(seq = state.seq, "plant restarted; integrator reset");
                 events.send(
@@ -124,12 +127,12 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 publish_wall_ns: wall_ns(),
             })?;
             cmd_seq += 1;
-            last_seq = Some(state.seq);
+            last = Some((state.seq, state.tick_target_ns));
             last_state_ns = now;
             window.record(recv_ns, 0, mono_ns() - recv_ns);
         } else if !woke
             && !silent
-            && last_seq.is_some()
+            && last.is_some()
             && now - last_state_ns > silence.as_nanos() as u64
         {
             silent = true;
@@ -146,6 +149,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             stats_pub.send(stats)?;
         }
     }
+    // The last, partial window of statistics.
+    window.report(&mut stats, mono_ns());
+    stats_pub.send(stats)?;
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())

@@ -196,7 +196,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
     let substeps = u64::from(cfg.substeps());
     let sub_ns = period_ns / substeps;
-    let watchdog_ns = (cfg.runtime.watchdog_s * 1e9) as u64;
+    let watchdog_ns = cfg.watchdog_ns();
     let spin_ns = cfg.runtime.spin_margin_us * 1000;
     let stats_every = ((cfg.runtime.stats_interval_s * cfg.rates.control_hz).round() as u64).max(1);
     let mut window = LoopWindow::with_capacity(stats_every as usize + 16);
@@ -221,7 +221,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         let target = start_ns + k * period_ns;
         wait_until_ns(target, spin_ns);
         if stop_requested() {
-            return Ok(());
+            break;
         }
         let wake = mono_ns();
         if k > 0 {
@@ -248,7 +248,6 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                 let substep_start = prev_target + j * sub_ns;
                 if let Some(c) = pending.take_due(substep_start) {
                     last_fresh_ns = Some(c.publish_ns);
-                    cmd_seq = c.seq;
                     if mode == PlantMode::Safe {
                         mode = PlantMode::Running;
                         ports.events.send(
@@ -257,9 +256,8 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                             "fresh commands again; leaving the safe state",
                         );
                     }
-                    if mode == PlantMode::Running {
-                        // Finite was checked on arrival, so this cannot be rejected.
-                        let _ = plant.set_thrust(Vec3::from(c.tau));
+                    if mode == PlantMode::Running && plant.set_thrust(Vec3::from(c.tau)).is_ok() {
+                        cmd_seq = c.seq;
                     }
                 }
                 let stale =
@@ -306,5 +304,10 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
             ports.stats.send(stats)?;
         }
     }
+    // The last, partial window: the totals of the run are in it.
+    window.report(&mut stats, mono_ns());
+    stats.deadline_misses = misses;
+    stats.overruns = overruns;
+    ports.stats.send(stats)?;
     Ok(())
 }

@@ -76,9 +76,6 @@ impl Plant {
     pub fn thrust(&self) -> Vec3 {
         self.thrust
     }
-    pub fn diverged(&self) -> bool {
-        self.diverged
-    }
 
     /// Sets the state directly (tests, restarts).
     pub fn set_state(&mut self, eta: Vec3, nu: Vec3) {

@@ -84,9 +84,9 @@ pub struct Schedule {
 
 /// The messages of `path` to replay.
 pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError> {
-    if !(opts.rate.is_finite() && opts.rate > 0.0) {
+    if !(opts.rate.is_finite() && (1e-3..=1e6).contains(&opts.rate)) {
         return Err(LogError::Invalid(format!(
-            "--rate {}: must be a positive number",
+            "--rate {}: must be a number from 0.001 to 1000000",
             opts.rate
         )));
     }
@@ -228,7 +228,7 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
         report.passes += 1;
         let mut next_progress = mono_ns() + 1_000_000_000;
         for ((_, m), off) in msgs.iter().zip(&offsets) {
-            let target = t0 + off;
+            let target = t0.saturating_add(*off);
             sleep_until_ns(target);
             if stop_requested() {
                 report.interrupted = true;

@@ -199,7 +199,9 @@ impl LogStats {
         for seg in &state_segments {
             let states = &log.states[seg.clone()];
             for w in states.windows(2) {
-                if w[1].seq == w[0].seq + 1 && w[1].tick_wake_ns >= w[0].tick_wake_ns {
+                if w[0].seq.checked_add(1) == Some(w[1].seq)
+                    && w[1].tick_wake_ns >= w[0].tick_wake_ns
+                {
                     period.record(w[1].tick_wake_ns - w[0].tick_wake_ns);
                 }
             }
@@ -423,7 +425,7 @@ fn topics_state_counts(states: &[VesselState]) -> SeqCounts {
 fn median_dt(states: &[VesselState]) -> Option<f64> {
     let mut dts: Vec<f64> = states
         .windows(2)
-        .filter(|w| w[1].seq == w[0].seq + 1)
+        .filter(|w| w[0].seq.checked_add(1) == Some(w[1].seq))
         .map(|w| w[1].t - w[0].t)
         .filter(|d| *d > 0.0)
         .collect();

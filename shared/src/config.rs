@@ -16,6 +16,9 @@ use crate::reference::{PaperTrajectory, Reference, StationKeeping};
 /// The embedded default scenario (`configs/paper.toml`).
 pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
 
+/// CPU numbers must be below this (the size of the kernel's CPU set).
+pub const MAX_CPUS: usize = 1024;
+
 /// The four control laws of SPEC §3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -417,6 +420,16 @@ fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
     }
 }
 
+/// A positive number of at most `max`.
+fn bounded(key: &str, x: f64, max: f64) -> Result<f64, ConfigError> {
+    positive(key, x)?;
+    if x <= max {
+        Ok(x)
+    } else {
+        Err(invalid(key, x, &format!("must be at most {max}")))
+    }
+}
+
 fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
     finite(key, x)?;
     if x >= 0.0 {
@@ -549,6 +562,21 @@ impl Config {
         1.0 / self.rates.physics_hz
     }
 
+    /// The watchdog time in use (ns): the configured one, but never less than two control
+    /// periods plus a physics step, so a slow control rate does not trip it between commands.
+    pub fn watchdog_ns(&self) -> u64 {
+        let floor = 2.0 * self.control_period_s() + self.physics_dt_s();
+        (self.runtime.watchdog_s.max(floor) * 1e9) as u64
+    }
+
+    /// The controller's plant-silence timeout in use (s): the configured one, but never less than
+    /// two control periods.
+    pub fn silence_timeout_s(&self) -> f64 {
+        self.runtime
+            .silence_timeout_s
+            .max(2.0 * self.control_period_s())
+    }
+
     /// Number of control steps in a run.
     pub fn control_steps(&self) -> u64 {
         (self.duration_s * self.rates.control_hz).round() as u64
@@ -575,8 +603,8 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(invalid("name", "\"\"", "must not be empty"));
         }
-        positive("duration_s", self.duration_s)?;
-        positive("rates.physics_hz", self.rates.physics_hz)?;
+        bounded("duration_s", self.duration_s, 1e9)?;
+        bounded("rates.physics_hz", self.rates.physics_hz, 1e6)?;
         positive("rates.control_hz", self.rates.control_hz)?;
         let ratio = self.rates.physics_hz / self.rates.control_hz;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
@@ -647,9 +675,18 @@ impl Config {
                 "must be 1-64 characters of [A-Za-z0-9_-]",
             ));
         }
-        positive("runtime.watchdog_s", r.watchdog_s)?;
-        positive("runtime.silence_timeout_s", r.silence_timeout_s)?;
-        positive("runtime.stats_interval_s", r.stats_interval_s)?;
+        bounded("runtime.watchdog_s", r.watchdog_s, 3600.0)?;
+        bounded("runtime.silence_timeout_s", r.silence_timeout_s, 3600.0)?;
+        bounded("runtime.stats_interval_s", r.stats_interval_s, 3600.0)?;
+        for (i, &cpu) in r.cpu_affinity.iter().enumerate() {
+            if cpu >= MAX_CPUS {
+                return Err(invalid(
+                    format!("runtime.cpu_affinity[{i}]"),
+                    cpu,
+                    &format!("must be a CPU number below {MAX_CPUS}"),
+                ));
+            }
+        }
         let period_us = 1e6 / self.rates.control_hz;
         if r.spin_margin_us as f64 >= period_us {
             return Err(invalid(

@@ -210,11 +210,6 @@ impl Ipc {
             topic,
         })
     }
-
-    /// The instance prefix.
-    pub fn instance(&self) -> &str {
-        &self.instance
-    }
 }
 
 /// Removes the resources of nodes whose processes died (after `kill -9`).
@@ -284,11 +279,6 @@ impl Listen {
             .try_wait(|_| {})
             .map(|_| ())
             .map_err(|e| fail(format!("wait on {}", self.topic), e))
-    }
-
-    /// The underlying listener (to attach it to a WaitSet).
-    pub fn listener(&self) -> &Listener<ipc::Service> {
-        &self.listener
     }
 }
 

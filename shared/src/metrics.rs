@@ -81,7 +81,8 @@ impl Metrics {
                 0.0
             }
         });
-        let half = ((0.2 / ts_s) / 2.0).round().max(1.0) as usize;
+        // The odd window nearest 0.2 s, ties up (21 samples at 100 Hz, 5 at 25 Hz).
+        let half = ((0.2 / ts_s + 1e-9) / 2.0).floor().max(1.0) as usize;
         let chatter_rms_steady = per_axis(|i| {
             let w = 2 * half + 1;
             rms(steady.windows(w).map(|win| {

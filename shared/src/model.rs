@@ -221,16 +221,6 @@ pub fn disturbance_force_body(model: &VesselModel, psi: f64, gamma_earth: &Vec3)
     model.mass() * (rotation(psi).transpose() * gamma_earth)
 }
 
-/// Wraps an angle to (-π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    let w = a.rem_euclid(std::f64::consts::TAU);
-    if w > std::f64::consts::PI {
-        w - std::f64::consts::TAU
-    } else {
-        w
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -271,15 +261,5 @@ mod tests {
             VesselModel::new(p),
             Err(ModelError::InertiaNotPositiveDefinite)
         );
-    }
-
-    #[test]
-    fn wrap_angle_range() {
-        for k in -5..=5 {
-            let a = 0.3 + f64::from(k) * std::f64::consts::TAU;
-            assert!((wrap_angle(a) - 0.3).abs() < 1e-9);
-        }
-        assert!((wrap_angle(std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
-        assert!((wrap_angle(-std::f64::consts::PI) - std::f64::consts::PI).abs() < 1e-12);
     }
 }

@@ -85,11 +85,6 @@ pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
 
-/// Requests a stop from inside the process (as a signal would).
-pub fn request_stop() {
-    STOP.store(true, Ordering::SeqCst);
-}
-
 /// Sets the calling thread's timer slack to 1 ns: by default Linux may delay a sleeping
 /// SCHED_OTHER thread's wake-up by up to 50 µs to batch timers, which shows up as wake jitter.
 pub fn minimise_timer_slack() {
