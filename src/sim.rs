@@ -59,10 +59,8 @@ pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
             tau_applied = applied;
             cmd_seq = command.seq;
         }
-        for _ in 0..substeps {
-            if plant.step() == Health::Diverged {
-                return true;
-            }
+        if plant.run_steps(substeps) == Health::Diverged {
+            return true;
         }
     }
     false

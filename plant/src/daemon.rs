@@ -176,16 +176,14 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
                     .send(Severity::Error, EventCode::CommandRejected, &e.to_string())
             }
         }
-        for _ in 0..cfg.substeps() {
-            if plant.step() == Health::Diverged && !diverged_reported {
-                diverged_reported = true;
-                warn!(t = plant.t_s(), "plant state diverged");
-                ports.events.send(
-                    Severity::Error,
-                    EventCode::Diverged,
-                    "state diverged; integration stopped",
-                );
-            }
+        if plant.run_steps(cfg.substeps()) == Health::Diverged && !diverged_reported {
+            diverged_reported = true;
+            warn!(t = plant.t_s(), "plant state diverged");
+            ports.events.send(
+                Severity::Error,
+                EventCode::Diverged,
+                "state diverged; integration stopped",
+            );
         }
     }
     Ok(())

@@ -132,6 +132,16 @@ impl Plant {
         Health::Ok
     }
 
+    /// `n` RK4 steps with the held thrust, stopping at a divergence.
+    pub fn run_steps(&mut self, n: u32) -> Health {
+        for _ in 0..n {
+            if self.step() == Health::Diverged {
+                return Health::Diverged;
+            }
+        }
+        Health::Ok
+    }
+
     /// Body-frame disturbance force `M Rᵀ Γ` at the current state (simulator ground truth).
     pub fn disturbance_force(&self) -> Vec3 {
         let gamma = disturbance(self.t_s(), &self.nu, self.disturbance_scale);
