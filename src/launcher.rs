@@ -19,9 +19,6 @@ use tracing::{error, info, warn};
 pub struct RunArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Lockstep: the plant waits for each command (deterministic, as fast as possible)
-    #[arg(long)]
-    pub lockstep: bool,
     /// Directory for the MCAP log (overrides recorder.out_dir)
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
@@ -185,11 +182,9 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     install_stop_handler();
     let exe =
         std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
-    let mut common = args.config.to_args();
-    let lockstep = args.lockstep || cfg.runtime.lockstep;
-    if lockstep {
-        common.push("--lockstep".into());
-    }
+    // The daemons load the same config with the same overrides.
+    let common = args.config.to_args();
+    let lockstep = cfg.runtime.lockstep;
     let launcher = Launcher {
         exe,
         common,

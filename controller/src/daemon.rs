@@ -24,15 +24,11 @@ use crate::{ControlInput, Controller};
 pub struct ControllerArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Lossless topics as for a lockstep plant (overrides runtime.lockstep; must match the plant)
-    #[arg(long)]
-    pub lockstep: bool,
 }
 
 /// Runs the controller until SIGINT/SIGTERM.
 pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
-    let mut cfg = args.config.load()?;
-    cfg.runtime.lockstep |= args.lockstep;
+    let cfg = args.config.load()?;
     install_stop_handler();
     let ipc = Ipc::open(
         &cfg.runtime.instance,

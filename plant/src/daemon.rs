@@ -26,9 +26,6 @@ use crate::{Health, Plant};
 pub struct PlantArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Wait for the command answering each state before advancing (overrides runtime.lockstep)
-    #[arg(long)]
-    pub lockstep: bool,
 }
 
 /// Commands received but not yet in effect, oldest first (fixed capacity: no allocation).
@@ -76,8 +73,7 @@ fn finite(c: &ThrustCommand) -> bool {
 
 /// Runs the plant for the configured duration or until SIGINT/SIGTERM.
 pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
-    let mut cfg = args.config.load()?;
-    cfg.runtime.lockstep |= args.lockstep;
+    let cfg = args.config.load()?;
     install_stop_handler();
     let ipc = Ipc::open(
         &cfg.runtime.instance,

@@ -34,12 +34,9 @@ pub struct RecorderArgs {
     /// Directory for the MCAP file (overrides recorder.out_dir)
     #[arg(long, value_name = "DIR")]
     pub out: Option<std::path::PathBuf>,
-    /// Lossless topics as for a lockstep plant (overrides runtime.lockstep; must match the plant)
-    #[arg(long)]
-    pub lockstep: bool,
 }
 
-/// How long the loop waits for a state notification when there was nothing to read.
+/// How long the loop waits for a reference notification when there was nothing to read.
 const IDLE_WAIT: Duration = Duration::from_millis(2);
 /// Samples taken from one subscriber before the others get their turn.
 const BATCH: usize = 1024;
@@ -227,8 +224,7 @@ fn take<T: Debug + ZeroCopySend + Copy + 'static>(
 
 /// Runs the recorder until SIGINT/SIGTERM.
 pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
-    let mut cfg = args.config.load()?;
-    cfg.runtime.lockstep |= args.lockstep;
+    let cfg = args.config.load()?;
     install_stop_handler();
     let dir = args
         .out

@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use crate::config::{Config, ConfigError, LawKind};
 
-/// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`.
+/// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`,
+/// `--lockstep`.
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct ConfigArgs {
     /// Scenario TOML (default: the embedded paper scenario, configs/paper.toml)
@@ -22,6 +23,10 @@ pub struct ConfigArgs {
     /// IPC instance prefix (overrides runtime.instance)
     #[arg(long, value_name = "NAME")]
     pub instance: Option<String>,
+    /// Lockstep: the plant waits for the command answering each state, topics are lossless
+    /// (sets runtime.lockstep; every daemon of a run must agree)
+    #[arg(long)]
+    pub lockstep: bool,
 }
 
 impl ConfigArgs {
@@ -40,6 +45,7 @@ impl ConfigArgs {
         if let Some(i) = &self.instance {
             cfg.runtime.instance = i.clone();
         }
+        cfg.runtime.lockstep |= self.lockstep;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -61,6 +67,9 @@ impl ConfigArgs {
         }
         if let Some(i) = &self.instance {
             a.extend(["--instance".into(), i.clone()]);
+        }
+        if self.lockstep {
+            a.push("--lockstep".into());
         }
         a
     }
