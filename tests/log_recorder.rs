@@ -347,12 +347,13 @@ fn a_recorder_stopped_for_two_seconds_catches_up_without_loss() {
     );
     let answered = log.commands.len();
     assert_eq!(log.references.len(), answered);
-    // The plant kept its schedule meanwhile (its own counter; informational on a loaded machine).
+    // The plant kept its schedule meanwhile. A recorder that blocked its publishers would stop
+    // the loop and cost a miss on nearly every one of the ~200 ticks; the bound leaves room for
+    // the host's occasional stalls of this VM (tens of ms, a few ticks each).
     let misses = |seq: u64| log.states[seq as usize].deadline_misses;
-    eprintln!(
-        "deadline misses while the recorder was stopped: {}",
-        misses(after.seq) - misses(before.seq)
-    );
+    let window = misses(after.seq) - misses(before.seq);
+    eprintln!("deadline misses while the recorder was stopped: {window}");
+    assert!(window < 50, "{window} deadline misses while the recorder was stopped");
 }
 
 /// The recorder keeps up with a 10 kHz loop (≈ 40 000 messages/s with the poses), no loss.
