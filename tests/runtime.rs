@@ -145,12 +145,13 @@ fn asv_run_in_real_time_agrees_with_sim() {
         json_f64s(&s["stats"]["tracking"]["rms_error"]),
         json_f64s(&s["sim"]["rms_error"]),
     );
-    // Real time adds state-to-command latency (a fraction of the 10 ms period, more on a loaded
-    // machine); over the first 6 s, where the errors are large, that moves RMS errors by a few
-    // percent at most (measured: docs/realtime.md).
+    // Real time adds state-to-command latency and, on this VM, host stalls that hold a command
+    // or trip the watchdog. Measured over 40 s (docs/realtime.md): RMS errors within 1.5 % on a
+    // quiet run, 6.3 % on one with four watchdog trips. A law that lost its commands would be off
+    // by far more (zero thrust leaves e_x at 0.5 m).
     for i in 0..3 {
         assert!(
-            (run[i] - sim[i]).abs() <= 0.1 * sim[i],
+            (run[i] - sim[i]).abs() <= 0.15 * sim[i],
             "axis {i}: run {} vs sim {}",
             run[i],
             sim[i]
