@@ -15,19 +15,7 @@ use common::{Daemon, Probe, TempDir, instance, run_asv, the_log_in};
 fn lockstep_run_log_has_every_message_and_reproduces_sim() {
     let dir = TempDir::new("log-lockstep");
     let inst = instance("loglock");
-    let out = dir.path().to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&[
-        "run",
-        "--lockstep",
-        "--duration",
-        "3",
-        "--instance",
-        &inst,
-        "--out",
-        out,
-    ]);
-    assert!(status.success(), "asv run: {stderr}");
-    let path = the_log_in(dir.path());
+    let path = common::lockstep_log(dir.path(), &inst, "3", &[]);
     let name = path
         .file_name()
         .and_then(|n| n.to_str())
@@ -353,7 +341,10 @@ fn a_recorder_stopped_for_two_seconds_catches_up_without_loss() {
     let misses = |seq: u64| log.states[seq as usize].deadline_misses;
     let window = misses(after.seq) - misses(before.seq);
     eprintln!("deadline misses while the recorder was stopped: {window}");
-    assert!(window < 50, "{window} deadline misses while the recorder was stopped");
+    assert!(
+        window < 50,
+        "{window} deadline misses while the recorder was stopped"
+    );
 }
 
 /// The recorder keeps up with a 10 kHz loop (≈ 40 000 messages/s with the poses), no loss.
@@ -395,18 +386,7 @@ fn a_replayed_log_records_to_the_same_payloads() {
     std::fs::create_dir_all(&first).expect("dir");
     std::fs::create_dir_all(&second).expect("dir");
     let inst = instance("logrp1");
-    let (status, _, stderr) = run_asv(&[
-        "run",
-        "--lockstep",
-        "--duration",
-        "2",
-        "--instance",
-        &inst,
-        "--out",
-        first.to_str().expect("utf-8"),
-    ]);
-    assert!(status.success(), "{stderr}");
-    let original = the_log_in(&first);
+    let original = common::lockstep_log(&first, &inst, "2", &[]);
 
     // Replay at 4x onto another instance while a recorder records it.
     let inst2 = instance("logrp2");

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use asv_shared::messages::VesselState;
-use common::{TempDir, instance, run_asv, the_log_in};
+use common::{TempDir, instance, run_asv};
 
 const FIGURES: [&str; 4] = [
     "fig3-path",
@@ -105,19 +105,7 @@ fn check_svg(path: &Path, (w, h): (u32, u32)) -> String {
 }
 
 fn lockstep_log(dir: &TempDir, name: &str) -> PathBuf {
-    let out = dir.path().to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&[
-        "run",
-        "--lockstep",
-        "--duration",
-        "2",
-        "--instance",
-        &instance(name),
-        "--out",
-        out,
-    ]);
-    assert!(status.success(), "asv run: {stderr}");
-    the_log_in(dir.path())
+    common::lockstep_log(dir.path(), &instance(name), "2", &[])
 }
 
 fn listed(stdout: &str) -> Vec<PathBuf> {

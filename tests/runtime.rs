@@ -217,21 +217,8 @@ fn asv_run_restarts_a_daemon_that_died_and_reports_it() {
 fn lockstep_run_publishes_exactly_the_payloads_of_asv_sim() {
     let dir = TempDir::new("lockstep-payloads");
     let inst = instance("lockpay");
-    let out = dir.path().to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&[
-        "run",
-        "--lockstep",
-        "--duration",
-        "2",
-        "--controller",
-        "stsmc",
-        "--instance",
-        &inst,
-        "--out",
-        out,
-    ]);
-    assert!(status.success(), "asv run: {stderr}");
-    let log = asv_recorder::read_log(&common::the_log_in(dir.path())).expect("log");
+    let path = common::lockstep_log(dir.path(), &inst, "2", &["--controller", "stsmc"]);
+    let log = asv_recorder::read_log(&path).expect("log");
     let mut cfg = asv_shared::Config::paper();
     cfg.duration_s = 2.0;
     cfg.controller.law = asv_shared::LawKind::Stsmc;

@@ -216,3 +216,23 @@ pub fn the_log_in(dir: &Path) -> PathBuf {
     );
     logs[0].clone()
 }
+
+/// Runs `asv run --lockstep --duration <duration_s> --instance <instance> --out <dir> <extra>`,
+/// asserts it succeeded, and returns its one log.
+pub fn lockstep_log(dir: &Path, instance: &str, duration_s: &str, extra: &[&str]) -> PathBuf {
+    let out = dir.to_str().expect("utf-8 path");
+    let mut args = vec![
+        "run",
+        "--lockstep",
+        "--duration",
+        duration_s,
+        "--instance",
+        instance,
+        "--out",
+        out,
+    ];
+    args.extend_from_slice(extra);
+    let (status, _, stderr) = run_asv(&args);
+    assert!(status.success(), "asv run: {stderr}");
+    the_log_in(dir)
+}
