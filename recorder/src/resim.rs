@@ -7,7 +7,6 @@
 //! `state_seq`, in order), so a real-time log, where the controller may skip states, is
 //! reproduced as well as a lockstep one. A plant restart resets the law, as the daemon does.
 
-use std::collections::HashMap;
 use std::fmt::Write as _;
 
 use asv_controller::{ControlInput, Controller};
@@ -19,7 +18,7 @@ use serde::Serialize;
 
 use crate::LogError;
 use crate::reader::Log;
-use crate::stats::segments;
+use crate::stats::answers;
 
 /// The first field in which a re-simulated command differs from the recorded one.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -135,26 +134,14 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
         }
     } else {
         // Plant runs (split at restarts) paired from the end, as in the statistics.
-        let state_runs = segments(log.states.len(), |i| log.states[i].seq);
-        let command_runs = segments(log.commands.len(), |i| log.commands[i].state_seq);
-        let skip = command_runs.len().saturating_sub(state_runs.len());
-        let mut missing: u64 = command_runs.iter().take(skip).map(|r| r.len() as u64).sum();
-        let pairs = state_runs
-            .iter()
-            .skip(state_runs.len().saturating_sub(command_runs.len()))
-            .zip(command_runs.iter().skip(skip));
-        for (sr, cr) in pairs {
-            let mut by_seq: HashMap<u64, &VesselState> = HashMap::with_capacity(sr.len());
-            for s in &log.states[sr.clone()] {
-                by_seq.entry(s.seq).or_insert(s);
-            }
-            for c in &log.commands[cr.clone()] {
-                match by_seq.get(&c.state_seq) {
-                    Some(s) => steps.push((s, Some(c))),
-                    None => missing += 1,
-                }
-            }
-        }
+        let answered = answers(log);
+        let missing = answered.unpaired + answered.unmatched;
+        steps.extend(
+            answered
+                .pairs
+                .iter()
+                .map(|&(i, j)| (&log.states[i], Some(&log.commands[j]))),
+        );
         if steps.is_empty() {
             return Err(LogError::Invalid(format!(
                 "none of the {} commands' states is in the log ({missing} missing)",

@@ -109,12 +109,44 @@ pub(crate) fn segments(len: usize, seq: impl Fn(usize) -> u64) -> Vec<std::ops::
     out
 }
 
-fn state_index(states: &[VesselState]) -> HashMap<u64, usize> {
-    let mut m = HashMap::with_capacity(states.len());
-    for (i, s) in states.iter().enumerate() {
-        m.entry(s.seq).or_insert(i);
+/// Each command matched to the state it answers. Plant runs (states split where seq goes back)
+/// are paired with the controller's runs (commands split where state_seq goes back) from the
+/// end, so the latest runs always pair.
+pub(crate) struct Answers {
+    /// (state index, command index) into the log, in log order.
+    pub pairs: Vec<(usize, usize)>,
+    /// Commands of runs with no plant run to pair with.
+    pub unpaired: u64,
+    /// Commands of paired runs whose state is not in the log.
+    pub unmatched: u64,
+}
+
+pub(crate) fn answers(log: &Log) -> Answers {
+    let state_runs = segments(log.states.len(), |i| log.states[i].seq);
+    let command_runs = segments(log.commands.len(), |i| log.commands[i].state_seq);
+    let skip = command_runs.len().saturating_sub(state_runs.len());
+    let mut a = Answers {
+        pairs: Vec::new(),
+        unpaired: command_runs.iter().take(skip).map(|r| r.len() as u64).sum(),
+        unmatched: 0,
+    };
+    let runs = state_runs
+        .iter()
+        .skip(state_runs.len().saturating_sub(command_runs.len()))
+        .zip(command_runs.iter().skip(skip));
+    for (sr, cr) in runs {
+        let mut by_seq: HashMap<u64, usize> = HashMap::with_capacity(sr.len());
+        for i in sr.clone() {
+            by_seq.entry(log.states[i].seq).or_insert(i);
+        }
+        for j in cr.clone() {
+            match by_seq.get(&log.commands[j].state_seq) {
+                Some(&i) => a.pairs.push((i, j)),
+                None => a.unmatched += 1,
+            }
+        }
     }
-    m
+    a
 }
 
 impl LogStats {
@@ -234,23 +266,13 @@ impl LogStats {
         for c in &log.commands {
             compute.record(c.compute_ns);
         }
-        let command_segments = segments(log.commands.len(), |i| log.commands[i].state_seq);
-        let pairs: Vec<_> = state_segments
-            .iter()
-            .rev()
-            .zip(command_segments.iter().rev())
-            .collect();
-        let mut unmatched = 0u64;
-        for (ss, cs) in &pairs {
-            let states = &log.states[(*ss).clone()];
-            let by_seq = state_index(states);
-            for c in &log.commands[(*cs).clone()] {
-                match by_seq.get(&c.state_seq) {
-                    Some(&i) if c.publish_ns >= states[i].publish_ns => {
-                        latency.record(c.publish_ns - states[i].publish_ns)
-                    }
-                    _ => unmatched += 1,
-                }
+        let answered = answers(log);
+        let mut unmatched = answered.unmatched;
+        for &(i, j) in &answered.pairs {
+            let (s, c) = (&log.states[i], &log.commands[j]);
+            match c.publish_ns.checked_sub(s.publish_ns) {
+                Some(ns) => latency.record(ns),
+                None => unmatched += 1,
             }
         }
         if unmatched > 0 {
@@ -264,7 +286,9 @@ impl LogStats {
             .as_ref()
             .map(Config::control_period_s)
             .or_else(|| median_dt(&log.states));
-        let (tracking, tracking_samples) = match (pairs.first(), ts_s) {
+        let command_segments = segments(log.commands.len(), |i| log.commands[i].state_seq);
+        let last_runs = state_segments.last().zip(command_segments.last());
+        let (tracking, tracking_samples) = match (last_runs, ts_s) {
             (Some((ss, cs)), Some(ts)) => {
                 let (samples, diverged) = tracking_samples(log, ss, cs);
                 if samples.is_empty() {
