@@ -51,10 +51,19 @@ pub fn sign(x: f64) -> f64 {
     }
 }
 
-/// The constant gains `(Kp, Kd)` of the unconstrained linear MPC (SPEC §3): a backward Riccati
-/// recursion over `n` steps of the double integrator discretised at `ts`, started from the
-/// state weight, first move applied.
-pub fn lmpc_gains(ts: f64, n: usize, q: f64, qd: f64, r_w: f64) -> (f64, f64) {
+/// The constant feedback gains of the unconstrained linear MPC: `a = ẍ_d - kp e - kd ė`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LmpcGains {
+    /// Position gain (1/s²).
+    pub kp: f64,
+    /// Velocity gain (1/s).
+    pub kd: f64,
+}
+
+/// The gains of the unconstrained linear MPC (SPEC §3): a backward Riccati recursion over `n`
+/// steps of the double integrator discretised at `ts`, started from the state weight, first
+/// move applied.
+pub fn lmpc_gains(ts: f64, n: usize, q: f64, qd: f64, r_w: f64) -> LmpcGains {
     let a = Matrix2::new(1.0, ts, 0.0, 1.0);
     let b = Vector2::new(ts * ts / 2.0, ts);
     let q_m = Matrix2::new(q, 0.0, 0.0, qd);
@@ -66,19 +75,63 @@ pub fn lmpc_gains(ts: f64, n: usize, q: f64, qd: f64, r_w: f64) -> (f64, f64) {
         p = q_m + a.transpose() * p * a - a.transpose() * p * b * k;
     }
     let k = gain(&p);
-    (k[0], k[1])
+    LmpcGains { kp: k[0], kd: k[1] }
+}
+
+/// The super-twisting gains of one law (earth-frame acceleration units, per axis).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Twisting {
+    k1: Vec3,
+    k2: Vec3,
+}
+
+impl From<&SuperTwistingGains> for Twisting {
+    fn from(g: &SuperTwistingGains) -> Self {
+        Self {
+            k1: Vec3::from(g.k1),
+            k2: Vec3::from(g.k2),
+        }
+    }
+}
+
+/// A law with the parameters only it uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Law {
+    /// Eq. 19: `a = base - k_mp σ`.
+    SmMpc { k_mp: f64 },
+    /// Eq. 23: `a = base + twisting`.
+    Stsmc(Twisting),
+    /// Eqs. 24–25: `a = base - k_mp σ + twisting`.
+    MpStsmc { k_mp: f64, twisting: Twisting },
+    /// The unconstrained linear MPC.
+    Lmpc(LmpcGains),
+}
+
+impl Law {
+    fn kind(&self) -> LawKind {
+        match self {
+            Self::SmMpc { .. } => LawKind::SmMpc,
+            Self::Stsmc(_) => LawKind::Stsmc,
+            Self::MpStsmc { .. } => LawKind::MpStsmc,
+            Self::Lmpc(_) => LawKind::Lmpc,
+        }
+    }
+
+    fn twisting(&self) -> Option<&Twisting> {
+        match self {
+            Self::Stsmc(t) | Self::MpStsmc { twisting: t, .. } => Some(t),
+            Self::SmMpc { .. } | Self::Lmpc(_) => None,
+        }
+    }
 }
 
 /// A control law with its state (the super-twisting integrator and the heading unwrap).
 #[derive(Debug, Clone)]
 pub struct Controller {
-    law: LawKind,
+    law: Law,
     nominal: VesselModel,
     reference: Reference,
     lambda: Vec3,
-    k_mp: f64,
-    st: Option<(Vec3, Vec3)>,
-    lmpc: (f64, f64),
     ts_s: f64,
     limit: Option<Vec3>,
     wrap_heading: bool,
@@ -91,21 +144,24 @@ impl Controller {
     pub fn new(cfg: &Config) -> Self {
         let c = &cfg.controller;
         let ts = cfg.control_period_s();
-        let gains = |g: &SuperTwistingGains| (Vec3::from(g.k1), Vec3::from(g.k2));
-        let st = match c.law {
-            LawKind::Stsmc => Some(gains(&c.stsmc)),
-            LawKind::MpStsmc => Some(gains(&c.mp_stsmc)),
-            LawKind::SmMpc | LawKind::Lmpc => None,
+        let k_mp = 3.0 / (2.0 * c.t_d_s);
+        let law = match c.law {
+            LawKind::SmMpc => Law::SmMpc { k_mp },
+            LawKind::Stsmc => Law::Stsmc((&c.stsmc).into()),
+            LawKind::MpStsmc => Law::MpStsmc {
+                k_mp,
+                twisting: (&c.mp_stsmc).into(),
+            },
+            LawKind::Lmpc => {
+                let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
+                Law::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
+            }
         };
-        let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
         Self {
-            law: c.law,
+            law,
             nominal: cfg.nominal_model(),
             reference: cfg.reference.build(),
             lambda: Vec3::from(c.lambda),
-            k_mp: 3.0 / (2.0 * c.t_d_s),
-            st,
-            lmpc: lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w),
             ts_s: ts,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             wrap_heading: c.wrap_heading,
@@ -116,12 +172,7 @@ impl Controller {
 
     /// The law this controller runs.
     pub fn law(&self) -> LawKind {
-        self.law
-    }
-
-    /// `(Kp, Kd)` of `lmpc`.
-    pub fn lmpc_gains(&self) -> (f64, f64) {
-        self.lmpc
+        self.law.kind()
     }
 
     /// The super-twisting integrator (earth-frame acceleration).
@@ -162,15 +213,11 @@ impl Controller {
         let twisting = |k1: &Vec3| {
             Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
         };
-        let a = match (self.law, &self.st) {
-            (LawKind::SmMpc, _) => base - self.k_mp * sigma,
-            (LawKind::Stsmc, Some((k1, _))) => base + twisting(k1),
-            (LawKind::MpStsmc, Some((k1, _))) => base - self.k_mp * sigma + twisting(k1),
-            (LawKind::Lmpc, _) => {
-                let (kp, kd) = self.lmpc;
-                reference.eta_d_ddot - kp * error - kd * e_dot
-            }
-            (LawKind::Stsmc | LawKind::MpStsmc, None) => base,
+        let a = match &self.law {
+            Law::SmMpc { k_mp } => base - *k_mp * sigma,
+            Law::Stsmc(t) => base + twisting(&t.k1),
+            Law::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
+            Law::Lmpc(g) => reference.eta_d_ddot - g.kp * error - g.kd * e_dot,
         };
         let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
         let (tau, saturated) = match &self.limit {
@@ -180,10 +227,10 @@ impl Controller {
             }
             None => (tau_unsaturated, false),
         };
-        if let Some((_, k2)) = &self.st
+        if let Some(t) = self.law.twisting()
             && !saturated
         {
-            self.z = Vec3::from_fn(|i, _| z[i] - k2[i] * self.ts_s * sign(sigma[i]));
+            self.z = Vec3::from_fn(|i, _| z[i] - t.k2[i] * self.ts_s * sign(sigma[i]));
         }
         ControlOutput {
             tau,
@@ -208,7 +255,7 @@ impl Controller {
             seq,
             state_seq,
             t: t_s,
-            controller_id: self.law.id(),
+            controller_id: self.law().id(),
             saturated: u32::from(out.saturated),
             tau: out.tau.into(),
             tau_unsaturated: out.tau_unsaturated.into(),

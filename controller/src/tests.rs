@@ -78,7 +78,7 @@ fn laws_differ_only_in_their_terms() {
 #[test]
 fn lmpc_gains_stabilise_the_double_integrator() {
     let ts = 0.01;
-    let (kp, kd) = lmpc_gains(ts, 100, 1.0, 0.0, 0.25);
+    let LmpcGains { kp, kd } = lmpc_gains(ts, 100, 1.0, 0.0, 0.25);
     assert!(kp > 0.0 && kd > 0.0, "kp={kp} kd={kd}");
     // Closed loop x+ = (A - B K) x has spectral radius < 1.
     let a = Matrix2::new(
@@ -96,13 +96,13 @@ fn lmpc_gains_stabilise_the_double_integrator() {
     };
     assert!(radius < 1.0, "spectral radius {radius}");
     // A one-step horizon penalises only the next state: its gain is the one-step optimum.
-    let (kp1, kd1) = lmpc_gains(ts, 1, 1.0, 0.0, 0.25);
+    let LmpcGains { kp: kp1, kd: kd1 } = lmpc_gains(ts, 1, 1.0, 0.0, 0.25);
     let b1 = ts * ts / 2.0;
     assert!((kp1 - b1 / (0.25 + b1 * b1)).abs() < 1e-12);
     assert!((kd1 - b1 * ts / (0.25 + b1 * b1)).abs() < 1e-12);
     // Longer horizons converge to the infinite-horizon gain.
-    let (kp_a, _) = lmpc_gains(ts, 2000, 1.0, 0.0, 0.25);
-    let (kp_b, _) = lmpc_gains(ts, 4000, 1.0, 0.0, 0.25);
+    let kp_a = lmpc_gains(ts, 2000, 1.0, 0.0, 0.25).kp;
+    let kp_b = lmpc_gains(ts, 4000, 1.0, 0.0, 0.25).kp;
     assert!((kp_a - kp_b).abs() < 1e-6 * kp_b);
 }
 
