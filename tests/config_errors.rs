@@ -168,3 +168,113 @@ fn timeouts_never_trip_between_commands_at_a_slow_rate() {
     assert_eq!(cfg.watchdog_ns(), 401_000_000);
     assert!((cfg.silence_timeout_s() - 0.4).abs() < 1e-12);
 }
+
+/// A config with `pairs` (dotted key path → value) set and everything else at its default (a
+/// `[reference]` table is the paper trajectory's).
+fn config_with(pairs: &[(&str, f64)]) -> String {
+    let mut top = String::new();
+    let mut sections: Vec<(&str, String)> = Vec::new();
+    for &(path, value) in pairs {
+        let line = |key: &str| format!("{key} = {value:?}\n");
+        match path.rsplit_once('.') {
+            None => top.push_str(&line(path)),
+            Some((section, key)) => match sections.iter_mut().find(|(s, _)| *s == section) {
+                Some((_, body)) => body.push_str(&line(key)),
+                None if section == "reference" => {
+                    sections.push((section, format!("kind = \"paper\"\n{}", line(key))))
+                }
+                None => sections.push((section, line(key))),
+            },
+        }
+    }
+    for (section, body) in sections {
+        top.push_str(&format!("[{section}]\n{body}"));
+    }
+    top
+}
+
+fn assert_refused(pairs: &[(&str, f64)], key: &str) {
+    let toml = config_with(pairs);
+    match Config::from_toml(&toml, "case.toml") {
+        Ok(_) => panic!("accepted out-of-bounds config:\n{toml}"),
+        Err(e) => assert_eq!(e.key(), Some(key), "for\n{toml}: {e}"),
+    }
+}
+
+fn assert_accepted(pairs: &[(&str, f64)]) {
+    let toml = config_with(pairs);
+    if let Err(e) = Config::from_toml(&toml, "case.toml") {
+        panic!("refused in-bounds config:\n{toml}: {e}");
+    }
+}
+
+#[test]
+fn every_configured_bound_is_enforced_at_both_ends() {
+    use asv_shared::config::limits::*;
+    const FAST: &[(&str, f64)] = &[
+        ("rates.physics_hz", 10_000.0),
+        ("rates.control_hz", 10_000.0),
+    ];
+    // (key, limit, config the lower end needs, config the upper end needs)
+    let cases: &[(&str, _, &[(&str, f64)], &[(&str, f64)])] = &[
+        (
+            "duration_s",
+            DURATION_S,
+            &[("rates.control_hz", 1000.0)],
+            &[],
+        ),
+        (
+            "rates.control_hz",
+            CONTROL_HZ,
+            &[],
+            &[("rates.physics_hz", 10_000.0)],
+        ),
+        (
+            "rates.physics_hz",
+            PHYSICS_HZ,
+            &[("rates.control_hz", 1.0)],
+            &[],
+        ),
+        ("reference.period_s", REFERENCE_PERIOD_S, &[], &[]),
+        ("controller.t_d_s", T_D_S, FAST, &[]),
+        ("controller.lmpc.horizon_s", LMPC_HORIZON_S, FAST, &[]),
+        ("runtime.watchdog_s", WATCHDOG_S, &[], &[]),
+        ("runtime.silence_timeout_s", SILENCE_TIMEOUT_S, &[], &[]),
+        ("runtime.stats_interval_s", STATS_INTERVAL_S, &[], &[]),
+        ("recorder.chunk_interval_s", CHUNK_INTERVAL_S, &[], &[]),
+    ];
+    for &(key, limit, low_ctx, high_ctx) in cases {
+        fn with<'a>(ctx: &[(&'a str, f64)], key: &'a str, v: f64) -> Vec<(&'a str, f64)> {
+            [ctx, &[(key, v)]].concat()
+        }
+        assert_accepted(&with(low_ctx, key, limit.min));
+        assert_refused(&with(low_ctx, key, limit.min * (1.0 - 1e-6)), key);
+        assert_accepted(&with(high_ctx, key, limit.max));
+        assert_refused(&with(high_ctx, key, limit.max * (1.0 + 1e-6)), key);
+    }
+}
+
+#[test]
+fn combinations_that_size_buffers_or_steps_are_bounded() {
+    // Shorter than one control period: a run of zero steps, or a horizon the law cannot have.
+    assert_refused(&[("duration_s", 0.005)], "duration_s");
+    assert_accepted(&[("duration_s", 0.01)]);
+    assert_refused(&[("controller.t_d_s", 0.005)], "controller.t_d_s");
+    // The lmpc Riccati recursion at start-up: 600 s at 1 kHz is 600,000 steps.
+    let khz = ("rates.control_hz", 1000.0);
+    assert_refused(
+        &[khz, ("controller.lmpc.horizon_s", 600.0)],
+        "controller.lmpc.horizon_s",
+    );
+    assert_accepted(&[khz, ("controller.lmpc.horizon_s", 100.0)]);
+    // The loop-statistics window buffer: 60 s at 10 kHz is 600,000 ticks, 10 s is 100,000.
+    let fast = [
+        ("rates.physics_hz", 10_000.0),
+        ("rates.control_hz", 10_000.0),
+    ];
+    assert_refused(
+        &[fast[0], fast[1], ("runtime.stats_interval_s", 60.0)],
+        "runtime.stats_interval_s",
+    );
+    assert_accepted(&[fast[0], fast[1], ("runtime.stats_interval_s", 10.0)]);
+}

@@ -19,6 +19,73 @@ pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
 /// CPU numbers must be below this (the size of the kernel's CPU set).
 pub const MAX_CPUS: usize = 1024;
 
+/// An inclusive range a configured number must lie in.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limit {
+    pub min: f64,
+    pub max: f64,
+}
+
+/// The bounds [`Config::validate`] enforces on every rate, interval and duration, and on the
+/// combinations that size buffers or start-up work. Each is named in its error and documented
+/// beside its key in `configs/paper.toml`.
+pub mod limits {
+    use super::Limit;
+
+    /// `duration_s` (s); also at least one control period.
+    pub const DURATION_S: Limit = Limit {
+        min: 1e-3,
+        max: 1e9,
+    };
+    /// `rates.control_hz` (Hz).
+    pub const CONTROL_HZ: Limit = Limit {
+        min: 1.0,
+        max: 10_000.0,
+    };
+    /// `rates.physics_hz` (Hz); also a whole multiple of the control rate.
+    pub const PHYSICS_HZ: Limit = Limit {
+        min: 1.0,
+        max: 100_000.0,
+    };
+    /// `reference.period_s` (s).
+    pub const REFERENCE_PERIOD_S: Limit = Limit { min: 0.1, max: 1e7 };
+    /// `controller.t_d_s` (s); also at least one control period.
+    pub const T_D_S: Limit = Limit {
+        min: 1e-4,
+        max: 3600.0,
+    };
+    /// `controller.lmpc.horizon_s` (s); also at least one control period.
+    pub const LMPC_HORIZON_S: Limit = Limit {
+        min: 1e-4,
+        max: 600.0,
+    };
+    /// Steps of the lmpc horizon (`horizon_s × control_hz`): the Riccati recursion at start-up.
+    pub const LMPC_HORIZON_STEPS: f64 = 100_000.0;
+    /// `runtime.watchdog_s` (s); at least two control periods are used whatever is configured.
+    pub const WATCHDOG_S: Limit = Limit {
+        min: 1e-4,
+        max: 10.0,
+    };
+    /// `runtime.silence_timeout_s` (s); at least two control periods are used.
+    pub const SILENCE_TIMEOUT_S: Limit = Limit {
+        min: 1e-4,
+        max: 10.0,
+    };
+    /// `runtime.stats_interval_s` (s).
+    pub const STATS_INTERVAL_S: Limit = Limit {
+        min: 0.01,
+        max: 60.0,
+    };
+    /// Ticks in one loop-statistics window (`stats_interval_s × control_hz`): the size of the
+    /// daemons' timing buffer.
+    pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
+    /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
+    pub const CHUNK_INTERVAL_S: Limit = Limit {
+        min: 0.01,
+        max: 1.0,
+    };
+}
+
 /// The four control laws of SPEC §3.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -420,14 +487,30 @@ fn positive(key: &str, x: f64) -> Result<f64, ConfigError> {
     }
 }
 
-/// A positive number of at most `max`.
-fn bounded(key: &str, x: f64, max: f64) -> Result<f64, ConfigError> {
-    positive(key, x)?;
-    if x <= max {
+/// A finite number within `limit` (inclusive).
+fn within(key: &str, x: f64, limit: Limit) -> Result<f64, ConfigError> {
+    finite(key, x)?;
+    if (limit.min..=limit.max).contains(&x) {
         Ok(x)
     } else {
-        Err(invalid(key, x, &format!("must be at most {max}")))
+        Err(invalid(
+            key,
+            x,
+            &format!("must be between {} and {}", limit.min, limit.max),
+        ))
     }
+}
+
+/// `x` is at least one control period of `period_s`.
+fn at_least_one_period(key: &str, x: f64, period_s: f64) -> Result<(), ConfigError> {
+    if x < period_s * (1.0 - 1e-9) {
+        return Err(invalid(
+            key,
+            x,
+            &format!("must be at least one control period ({period_s} s)"),
+        ));
+    }
+    Ok(())
 }
 
 fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
@@ -603,9 +686,19 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(invalid("name", "\"\"", "must not be empty"));
         }
-        bounded("duration_s", self.duration_s, 1e9)?;
-        bounded("rates.physics_hz", self.rates.physics_hz, 1e6)?;
-        positive("rates.control_hz", self.rates.control_hz)?;
+        within("duration_s", self.duration_s, limits::DURATION_S)?;
+        within(
+            "rates.physics_hz",
+            self.rates.physics_hz,
+            limits::PHYSICS_HZ,
+        )?;
+        within(
+            "rates.control_hz",
+            self.rates.control_hz,
+            limits::CONTROL_HZ,
+        )?;
+        let period_s = self.control_period_s();
+        at_least_one_period("duration_s", self.duration_s, period_s)?;
         let ratio = self.rates.physics_hz / self.rates.control_hz;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
             return Err(invalid(
@@ -627,7 +720,7 @@ impl Config {
                 finite("reference.x_d_m", x_d_m)?;
                 finite("reference.y_amplitude_m", y_amplitude_m)?;
                 finite("reference.psi_amplitude_rad", psi_amplitude_rad)?;
-                positive("reference.period_s", period_s)?;
+                within("reference.period_s", period_s, limits::REFERENCE_PERIOD_S)?;
             }
             ReferenceConfig::StationKeeping { eta_d } => each("reference.eta_d", &eta_d, finite)?,
         }
@@ -643,7 +736,8 @@ impl Config {
         let c = &self.controller;
         c.nominal.build("controller.nominal")?;
         each("controller.lambda", &c.lambda, positive)?;
-        positive("controller.t_d_s", c.t_d_s)?;
+        within("controller.t_d_s", c.t_d_s, limits::T_D_S)?;
+        at_least_one_period("controller.t_d_s", c.t_d_s, period_s)?;
         for (key, g) in [
             ("controller.stsmc", &c.stsmc),
             ("controller.mp_stsmc", &c.mp_stsmc),
@@ -654,12 +748,20 @@ impl Config {
         positive("controller.lmpc.q", c.lmpc.q)?;
         non_negative("controller.lmpc.qd", c.lmpc.qd)?;
         positive("controller.lmpc.r_w", c.lmpc.r_w)?;
-        positive("controller.lmpc.horizon_s", c.lmpc.horizon_s)?;
-        if c.lmpc.horizon_s < self.control_period_s() {
+        within(
+            "controller.lmpc.horizon_s",
+            c.lmpc.horizon_s,
+            limits::LMPC_HORIZON_S,
+        )?;
+        at_least_one_period("controller.lmpc.horizon_s", c.lmpc.horizon_s, period_s)?;
+        if c.lmpc.horizon_s / period_s > limits::LMPC_HORIZON_STEPS {
             return Err(invalid(
                 "controller.lmpc.horizon_s",
                 c.lmpc.horizon_s,
-                "must be at least one control period",
+                &format!(
+                    "spans more than {} control periods",
+                    limits::LMPC_HORIZON_STEPS
+                ),
             ));
         }
         let r = &self.runtime;
@@ -675,9 +777,27 @@ impl Config {
                 "must be 1-64 characters of [A-Za-z0-9_-]",
             ));
         }
-        bounded("runtime.watchdog_s", r.watchdog_s, 3600.0)?;
-        bounded("runtime.silence_timeout_s", r.silence_timeout_s, 3600.0)?;
-        bounded("runtime.stats_interval_s", r.stats_interval_s, 3600.0)?;
+        within("runtime.watchdog_s", r.watchdog_s, limits::WATCHDOG_S)?;
+        within(
+            "runtime.silence_timeout_s",
+            r.silence_timeout_s,
+            limits::SILENCE_TIMEOUT_S,
+        )?;
+        within(
+            "runtime.stats_interval_s",
+            r.stats_interval_s,
+            limits::STATS_INTERVAL_S,
+        )?;
+        if r.stats_interval_s / period_s > limits::STATS_WINDOW_TICKS {
+            return Err(invalid(
+                "runtime.stats_interval_s",
+                r.stats_interval_s,
+                &format!(
+                    "spans more than {} control periods (the timing buffer)",
+                    limits::STATS_WINDOW_TICKS
+                ),
+            ));
+        }
         for (i, &cpu) in r.cpu_affinity.iter().enumerate() {
             if cpu >= MAX_CPUS {
                 return Err(invalid(
@@ -687,8 +807,7 @@ impl Config {
                 ));
             }
         }
-        let period_us = 1e6 / self.rates.control_hz;
-        if r.spin_margin_us as f64 >= period_us {
+        if r.spin_margin_us as f64 >= period_s * 1e6 {
             return Err(invalid(
                 "runtime.spin_margin_us",
                 r.spin_margin_us,
@@ -705,7 +824,11 @@ impl Config {
         if self.recorder.out_dir.is_empty() {
             return Err(invalid("recorder.out_dir", "\"\"", "must not be empty"));
         }
-        positive("recorder.chunk_interval_s", self.recorder.chunk_interval_s)?;
+        within(
+            "recorder.chunk_interval_s",
+            self.recorder.chunk_interval_s,
+            limits::CHUNK_INTERVAL_S,
+        )?;
         Ok(())
     }
 
