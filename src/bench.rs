@@ -3,7 +3,7 @@
 //! ping-pong between two processes (the IPC floor), and cyclictest when installed (the OS floor).
 
 use std::path::Path;
-use std::process::{Child, Command};
+use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use asv_shared::DaemonError;
@@ -111,8 +111,9 @@ pub fn timer_phase(period_ns: u64, ticks: u64, spin_ns: u64) -> TimerResult {
     }
 }
 
-/// Waits for `child` without blocking; on exit returns (exit code, CPU seconds).
-fn try_reap(child: &Child) -> Option<(Option<i32>, f64)> {
+/// Waits for `child` without blocking; on exit returns (exit status, CPU seconds).
+fn try_reap(child: &Child) -> Option<(ExitStatus, f64)> {
+    use std::os::unix::process::ExitStatusExt;
     let pid = child.id() as libc::pid_t;
     let mut status = 0;
     // SAFETY: rusage is plain data; wait4 on our own child without blocking.
@@ -121,8 +122,10 @@ fn try_reap(child: &Child) -> Option<(Option<i32>, f64)> {
         return None;
     }
     let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
-    let code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
-    Some((code, secs(ru.ru_utime) + secs(ru.ru_stime)))
+    Some((
+        ExitStatus::from_raw(status),
+        secs(ru.ru_utime) + secs(ru.ru_stime),
+    ))
 }
 
 /// Runs controller and plant (`exe` is the asv binary) in real time for `duration_s` on
@@ -144,12 +147,7 @@ pub fn loop_phase(
         c.arg(role).args(&args).args(extra);
         c
     };
-    let probe = Ipc::open(
-        instance,
-        "bench-probe",
-        TopicSettings::for_mode(false),
-        false,
-    )?;
+    let probe = Ipc::open(instance, "bench-probe", TopicSettings::real_time())?;
     let state_sub = probe.subscriber::<VesselState>(topic::STATE, 4096)?;
     let command_sub = probe.subscriber::<ThrustCommand>(topic::COMMAND, 4096)?;
     let (mut controller, _) = spawn_ready(with("controller", &[]), "controller")?;
@@ -165,7 +163,8 @@ pub fn loop_phase(
         }
     };
     let (mut states, mut commands) = (Vec::new(), Vec::new());
-    let deadline = Instant::now() + Duration::from_secs_f64(duration_s + 30.0);
+    let allowed = Duration::from_secs_f64(duration_s + 30.0);
+    let deadline = Instant::now() + allowed;
     let outcome = loop {
         // Collect while the plant runs: a publisher's queued samples go with it when it exits.
         while let Some(s) = state_sub.try_recv()? {
@@ -179,7 +178,10 @@ pub fn loop_phase(
         }
         if Instant::now() > deadline || stop_requested() {
             terminate(&mut plant, "plant", Duration::from_secs(5));
-            break Err(DaemonError::Failed("plant did not finish its run".into()));
+            break Err(DaemonError::ChildTimedOut {
+                name: "plant".into(),
+                waited: allowed,
+            });
         }
         // Poll rather than wake on every state: a watcher woken by the plant's notification
         // would compete with the controller for a CPU at the moment that matters.
@@ -189,9 +191,12 @@ pub fn loop_phase(
         commands.push(c);
     }
     terminate(&mut controller, "controller", Duration::from_secs(5));
-    let (code, cpu_s) = outcome?;
-    if code != Some(0) {
-        return Err(DaemonError::Failed(format!("plant ended with {code:?}")));
+    let (status, cpu_s) = outcome?;
+    if !status.success() {
+        return Err(DaemonError::ChildFailed {
+            name: "plant".into(),
+            status,
+        });
     }
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
     Ok((analyse(&states, &commands, period_ns), cpu_s))
@@ -206,7 +211,7 @@ pub fn pong(config: &ConfigArgs) -> Result<(), DaemonError> {
         tracing::warn!("{w}");
     }
     let instance = &cfg.runtime.instance;
-    let ipc = Ipc::open(instance, "pong", TopicSettings::for_mode(false), false)?;
+    let ipc = Ipc::open(instance, "pong", TopicSettings::real_time())?;
     let ping = ipc.listener("/bench/ping")?;
     let pong = ipc.notifier("/bench/pong")?;
     notify_ready(instance);
@@ -229,7 +234,7 @@ pub fn ipc_phase(
     period_ns: u64,
     rounds: u64,
 ) -> Result<Percentiles, DaemonError> {
-    let ipc = Ipc::open(instance, "ping", TopicSettings::for_mode(false), false)?;
+    let ipc = Ipc::open(instance, "ping", TopicSettings::real_time())?;
     let ping = ipc.notifier("/bench/ping")?;
     let pong = ipc.listener("/bench/pong")?;
     let mut cmd = Command::new(exe);
@@ -431,11 +436,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
     };
     if args.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&report)
-                .map_err(|e| DaemonError::Failed(e.to_string()))?
-        );
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         print_report(&report);
     }

@@ -8,7 +8,8 @@ use std::ffi::OsString;
 
 use crate::sim;
 use asv_shared::DaemonError;
-use asv_shared::cli::ConfigArgs;
+use asv_shared::cli::{ConfigArgs, LogFormat};
+use asv_shared::daemon::{process_name, set_process_name};
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -23,12 +24,6 @@ struct Cli {
     log_format: LogFormat,
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum LogFormat {
-    Human,
-    Json,
 }
 
 #[derive(Subcommand)]
@@ -90,6 +85,18 @@ pub fn daemon_main(subcommand: &str) -> ExitCode {
     main(std::iter::once(program).chain(args))
 }
 
+impl Command {
+    /// The process name of a daemon subcommand (also when started as `asv <daemon>`).
+    fn process_name(&self) -> Option<&'static str> {
+        match self {
+            Self::Plant(_) => Some(process_name::PLANT),
+            Self::Controller(_) => Some(process_name::CONTROLLER),
+            Self::Recorder(_) => Some(process_name::RECORDER),
+            _ => None,
+        }
+    }
+}
+
 fn init_logging(format: LogFormat) {
     let filter =
         tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
@@ -106,9 +113,12 @@ fn init_logging(format: LogFormat) {
 pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     let cli = Cli::parse_from(args);
     init_logging(cli.log_format);
+    if let Some(name) = cli.command.process_name() {
+        set_process_name(name);
+    }
     let result = match &cli.command {
         Command::Sim(a) => cmd_sim(a),
-        Command::Run(a) => crate::launcher::run(a, matches!(cli.log_format, LogFormat::Json)),
+        Command::Run(a) => crate::launcher::run(a, cli.log_format),
         Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Recorder(a) => asv_recorder::daemon::run(a).map(|()| ExitCode::SUCCESS),
@@ -148,10 +158,7 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
             })
             .collect();
         let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&out).map_err(|e| DaemonError::Failed(e.to_string()))?
-        );
+        println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print!(
             "{}",

@@ -9,8 +9,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use asv_shared::DaemonError;
-use asv_shared::cli::ConfigArgs;
-use asv_shared::daemon::READY_ENV;
+use asv_shared::cli::{ConfigArgs, LogFormat};
+use asv_shared::daemon::{READY_ENV, process_name};
 use asv_shared::timing::{install_stop_handler, stop_requested};
 use tracing::{error, info, warn};
 
@@ -46,6 +46,15 @@ impl Role {
             Self::Plant => "plant",
         }
     }
+
+    /// The daemon's process name, also the name of its binary beside `asv`.
+    fn process_name(self) -> &'static str {
+        match self {
+            Self::Recorder => process_name::RECORDER,
+            Self::Controller => process_name::CONTROLLER,
+            Self::Plant => process_name::PLANT,
+        }
+    }
 }
 
 struct Daemon {
@@ -75,17 +84,33 @@ struct Launcher {
     exe: PathBuf,
     common: Vec<String>,
     out: Option<PathBuf>,
-    log_json: bool,
+    log_format: LogFormat,
 }
 
 impl Launcher {
-    /// Starts one daemon and waits for its `READY` line; returns it with the line's detail.
-    fn spawn(&self, role: Role) -> Result<(Child, String), DaemonError> {
-        let mut cmd = Command::new(&self.exe);
-        if self.log_json {
+    /// The command line of one daemon: its own binary (`asv-plant`, ...) when installed beside
+    /// `asv`, so `ps` and `top` show its name; otherwise `asv <role>` under that name (argv[0],
+    /// and the daemon names its process at start).
+    fn command(&self, role: Role) -> Command {
+        use std::os::unix::process::CommandExt;
+        let own_binary = self.exe.with_file_name(role.process_name());
+        let mut cmd = if own_binary.is_file() {
+            Command::new(own_binary)
+        } else {
+            let mut cmd = Command::new(&self.exe);
+            cmd.arg0(role.process_name()).arg(role.name());
+            cmd
+        };
+        if self.log_format == LogFormat::Json {
             cmd.args(["--log-format", "json"]);
         }
-        cmd.arg(role.name()).args(&self.common);
+        cmd
+    }
+
+    /// Starts one daemon and waits for its `READY` line; returns it with the line's detail.
+    fn spawn(&self, role: Role) -> Result<(Child, String), DaemonError> {
+        let mut cmd = self.command(role);
+        cmd.args(&self.common);
         if let (Role::Recorder, Some(out)) = (role, &self.out) {
             cmd.arg("--out").arg(out);
         }
@@ -117,7 +142,7 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
     let stdout = child
         .stdout
         .take()
-        .ok_or_else(|| DaemonError::Failed("no stdout pipe".into()))?;
+        .ok_or_else(|| DaemonError::ChildNoStdout { name: name.into() })?;
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut lines = BufReader::new(stdout).lines();
@@ -132,7 +157,8 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
             println!("{line}");
         }
     });
-    let deadline = Instant::now() + READY_TIMEOUT;
+    let started = Instant::now();
+    let deadline = started + READY_TIMEOUT;
     loop {
         match rx.recv_timeout(Duration::from_millis(50)) {
             Ok(detail) => return Ok((child, detail)),
@@ -140,18 +166,19 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
                 if Instant::now() < deadline && !stop_requested() =>
             {
                 if let Ok(Some(status)) = child.try_wait() {
-                    return Err(DaemonError::Failed(format!(
-                        "{name} exited during start-up ({})",
-                        describe(status)
-                    )));
+                    return Err(DaemonError::ChildExitedEarly {
+                        name: name.into(),
+                        status,
+                    });
                 }
             }
             Err(_) => {
                 let _ = child.kill();
-                let status = child.wait().map(describe).unwrap_or_default();
-                return Err(DaemonError::Failed(format!(
-                    "{name} did not become ready ({status})"
-                )));
+                return Err(DaemonError::ChildNotReady {
+                    name: name.into(),
+                    waited: started.elapsed(),
+                    status: child.wait().ok(),
+                });
             }
         }
     }
@@ -176,8 +203,8 @@ pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitS
     child.wait().ok()
 }
 
-/// Runs `asv run`. `log_json` is forwarded to the daemons.
-pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
+/// Runs `asv run`. `log_format` is forwarded to the daemons.
+pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonError> {
     let cfg = args.config.load()?;
     install_stop_handler();
     let exe =
@@ -189,7 +216,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
         exe,
         common,
         out: args.out.clone(),
-        log_json,
+        log_format,
     };
     let started = Instant::now();
     let mut daemons: Vec<Daemon> = Vec::new();

@@ -82,7 +82,7 @@ fn control_and_physics_steps_do_not_allocate() {
 #[test]
 fn loop_statistics_and_ipc_round_do_not_allocate() {
     let instance = format!("alloc-{}", std::process::id());
-    let ipc = Ipc::open(&instance, "test", TopicSettings::for_mode(false), false).expect("ipc");
+    let ipc = Ipc::open(&instance, "test", TopicSettings::real_time()).expect("ipc");
     let states = ipc
         .publisher::<VesselState>(topic::STATE)
         .expect("publisher");

@@ -30,11 +30,10 @@ pub struct ControllerArgs {
 pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let cfg = args.config.load()?;
     install_stop_handler();
-    let ipc = Ipc::open(
+    let ipc = Ipc::open_exclusive(
         &cfg.runtime.instance,
         "controller",
-        TopicSettings::for_mode(cfg.runtime.lockstep),
-        true,
+        TopicSettings::for_runtime(&cfg.runtime),
     )?;
     let states = ipc.subscriber::<VesselState>(topic::STATE, 64)?;
     let commands = ipc.publisher::<ThrustCommand>(topic::COMMAND)?;

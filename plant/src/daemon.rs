@@ -75,11 +75,10 @@ fn finite(c: &ThrustCommand) -> bool {
 pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     let cfg = args.config.load()?;
     install_stop_handler();
-    let ipc = Ipc::open(
+    let ipc = Ipc::open_exclusive(
         &cfg.runtime.instance,
         "plant",
-        TopicSettings::for_mode(cfg.runtime.lockstep),
-        true,
+        TopicSettings::for_runtime(&cfg.runtime),
     )?;
     let ports = Ports {
         state: ipc.publisher(topic::STATE)?,

@@ -233,8 +233,8 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     std::fs::create_dir_all(&dir)
         .map_err(|e| DaemonError::io(format!("creating the log directory {}", dir.display()), e))?;
 
-    let settings = TopicSettings::for_mode(cfg.runtime.lockstep);
-    let ipc = Ipc::open(&cfg.runtime.instance, "recorder", settings, true)?;
+    let settings = TopicSettings::for_runtime(&cfg.runtime);
+    let ipc = Ipc::open_exclusive(&cfg.runtime.instance, "recorder", settings)?;
     let buffer = settings.subscriber_max_buffer;
     let subs = Subs {
         state: ipc.subscriber(topic::STATE, buffer)?,

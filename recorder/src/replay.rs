@@ -188,12 +188,12 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
         .clone()
         .or(recorded_instance)
         .unwrap_or_else(|| "asv".to_owned());
-    let ipc = Ipc::open(
-        &instance,
-        "replay",
-        TopicSettings::for_mode(opts.lockstep),
-        true,
-    )?;
+    let settings = if opts.lockstep {
+        TopicSettings::lockstep()
+    } else {
+        TopicSettings::real_time()
+    };
+    let ipc = Ipc::open_exclusive(&instance, "replay", settings)?;
     let pubs = Publishers {
         state: open(&ipc, topic::STATE, &msgs, |p| {
             matches!(p, Payload::State(_))

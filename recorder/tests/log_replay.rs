@@ -17,7 +17,7 @@ fn states_come_back_in_order_on_the_scaled_schedule() {
     let path = dir.path("run.mcap");
     write_run(&path, 200, 50, &[]);
     let instance = format!("rp{}", std::process::id());
-    let ipc = Ipc::open(&instance, "probe", TopicSettings::for_mode(false), false).expect("ipc");
+    let ipc = Ipc::open(&instance, "probe", TopicSettings::real_time()).expect("ipc");
     let states = ipc
         .subscriber::<VesselState>(topic::STATE, 1024)
         .expect("sub");

@@ -4,6 +4,15 @@ use std::path::PathBuf;
 
 use crate::config::{Config, ConfigError, LawKind};
 
+/// How a process writes its log lines on stderr (`--log-format`): human-readable lines, or one
+/// JSON object a line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    #[default]
+    Human,
+    Json,
+}
+
 /// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`,
 /// `--lockstep`.
 #[derive(Debug, Clone, Default, clap::Args)]

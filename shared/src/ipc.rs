@@ -7,52 +7,231 @@
 use std::fmt::Debug;
 use std::time::Duration;
 
-use iceoryx2::node::NodeView;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::node::{NodeCreationFailure, NodeView};
+use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::service_name::ServiceNameError;
 
+use crate::config::RuntimeConfig;
 use crate::messages::{Event, EventCode, Severity, Source, topic};
 
 /// A payload that can travel over a topic: fixed-size, `#[repr(C)]`, copyable.
 pub trait Message: Debug + ZeroCopySend + Copy + 'static {}
 impl<T: Debug + ZeroCopySend + Copy + 'static> Message for T {}
 
-/// An IPC failure, with what was being done.
+/// An IPC failure: one variant per iceoryx2 operation, each keeping iceoryx2's own error as its
+/// source and naming the node or topic it concerns.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
-    #[error("{what}: {reason}")]
-    Failed { what: String, reason: String },
+    /// `<instance>-<role>` is not a valid iceoryx2 node name (too long, or characters iceoryx2
+    /// does not allow): choose a shorter or plainer instance name.
+    #[error("invalid node name {name:?}: {source}")]
+    NodeName {
+        name: String,
+        source: SemanticStringError,
+    },
+    /// iceoryx2 could not create the node (permissions on /tmp/iceoryx2 or /dev/shm, or
+    /// resources removed by another process).
+    #[error("creating iceoryx2 node {name}: {source}")]
+    NodeCreate {
+        name: String,
+        source: NodeCreationFailure,
+    },
     /// Another live process already holds this node name.
     #[error("another {name} is already running for this instance (pid {pid}); stop it first")]
     AlreadyRunning { name: String, pid: i64 },
+    /// `<instance><topic>` is not a valid iceoryx2 service name.
+    #[error("invalid service name {name:?}: {source}")]
+    ServiceName {
+        name: String,
+        source: ServiceNameError,
+    },
+    /// The publish-subscribe service of a topic could neither be opened nor created (transient
+    /// errors were retried, see [`is_transient_topic_error`]). Incompatible settings or payload
+    /// types mean processes of different builds or modes share the instance.
+    #[error("opening topic {topic}: {source}")]
+    TopicOpen {
+        topic: &'static str,
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// The event service of a topic could neither be opened nor created (transient errors were
+    /// retried, see [`is_transient_event_error`]).
+    #[error("opening event service {topic}: {source}")]
+    EventOpen {
+        topic: &'static str,
+        source: EventOpenOrCreateError,
+    },
+    /// No publisher could be created on a topic (for example, the service's maximum of
+    /// publishers is reached: another process of the same role is running).
+    #[error("publisher on {topic}: {source}")]
+    PublisherCreate {
+        topic: &'static str,
+        source: PublisherCreateError,
+    },
+    /// No subscriber could be created on a topic (for example, its maximum is reached).
+    #[error("subscriber on {topic}: {source}")]
+    SubscriberCreate {
+        topic: &'static str,
+        source: SubscriberCreateError,
+    },
+    /// No listener could be created on a topic's event service.
+    #[error("listener on {topic}: {source}")]
+    ListenerCreate {
+        topic: &'static str,
+        source: ListenerCreateError,
+    },
+    /// No notifier could be created on a topic's event service.
+    #[error("notifier on {topic}: {source}")]
+    NotifierCreate {
+        topic: &'static str,
+        source: NotifierCreateError,
+    },
+    /// No sample could be loaned from the publisher's shared memory (every sample in use).
+    #[error("loan on {topic}: {source}")]
+    Loan {
+        topic: &'static str,
+        source: LoanError,
+    },
+    /// A sample could not be delivered to the subscribers.
+    #[error("send on {topic}: {source}")]
+    Send {
+        topic: &'static str,
+        source: SendError,
+    },
+    /// The listeners of a topic could not be woken.
+    #[error("notify on {topic}: {source}")]
+    Notify {
+        topic: &'static str,
+        source: NotifierNotifyError,
+    },
+    /// A sample could not be received (too many borrowed, or the connection to a publisher
+    /// failed).
+    #[error("receive on {topic}: {source}")]
+    Receive {
+        topic: &'static str,
+        source: ReceiveError,
+    },
+    /// Waiting for a wake-up failed (other than by a signal, which ends the wait normally).
+    #[error("wait on {topic}: {source}")]
+    Wait {
+        topic: &'static str,
+        source: ListenerWaitError,
+    },
 }
 
-fn fail(what: impl Into<String>, e: impl Debug) -> IpcError {
-    IpcError::Failed {
-        what: what.into(),
-        reason: format!("{e:?}"),
+/// Attempts at opening a service when the error is transient, and the pause between them.
+const OPEN_ATTEMPTS: u32 = 3;
+const OPEN_RETRY_PAUSE: Duration = Duration::from_millis(20);
+
+/// Whether opening a topic's publish-subscribe service may succeed if retried after cleaning
+/// dead nodes: iceoryx2 documents these as passing conditions.
+/// - `ExceedsMaxNumberOfNodes`: a crashed process's node is still counted against `max_nodes`
+///   until [`cleanup_dead_nodes`] removes it.
+/// - `HangsInCreation` "can be caused by a process that crashed during service creation"; the
+///   dead creator's resources are removed by the same cleanup.
+/// - `IsMarkedForDestruction`: "when the creation call is repeated with a little delay the
+///   service should be recreatable".
+///
+/// Every other error (permissions, incompatible types or settings, corruption) is final.
+pub fn is_transient_topic_error(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use PublishSubscribeOpenError as Open;
+    matches!(
+        e,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            Open::ExceedsMaxNumberOfNodes | Open::HangsInCreation | Open::IsMarkedForDestruction
+        ) | PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(
+            PublishSubscribeCreateError::HangsInCreation
+        )
+    )
+}
+
+/// [`is_transient_topic_error`] for event services (the same three conditions).
+pub fn is_transient_event_error(e: &EventOpenOrCreateError) -> bool {
+    use EventOpenError as Open;
+    matches!(
+        e,
+        EventOpenOrCreateError::EventOpenError(
+            Open::ExceedsMaxNumberOfNodes | Open::HangsInCreation | Open::IsMarkedForDestruction
+        )
+    )
+}
+
+/// Calls `open` up to [`OPEN_ATTEMPTS`] times while it fails with an error `transient` accepts,
+/// calling `before_retry` (dead-node cleanup and a short pause) between attempts.
+fn retry_transient<S, E>(
+    mut open: impl FnMut() -> Result<S, E>,
+    transient: fn(&E) -> bool,
+    mut before_retry: impl FnMut(),
+) -> Result<S, E> {
+    let mut attempt = 1;
+    loop {
+        match open() {
+            Err(e) if attempt < OPEN_ATTEMPTS && transient(&e) => {
+                before_retry();
+                attempt += 1;
+            }
+            result => return result,
+        }
     }
 }
 
-/// How a topic's services are configured; every process must agree (see [`TopicSettings::for_mode`]).
+fn clean_and_pause() {
+    cleanup_dead_nodes();
+    std::thread::sleep(OPEN_RETRY_PAUSE);
+}
+
+/// How a topic's services are configured; every process must agree (see
+/// [`TopicSettings::for_runtime`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TopicSettings {
     /// Samples a subscriber may queue (the recorder sizes for its worst stall).
     pub subscriber_max_buffer: usize,
-    /// Lockstep: never drop; a publisher waits for a full subscriber (nothing is lost).
-    /// Real time: a full subscriber loses its oldest sample; the publisher never blocks.
-    pub lossless: bool,
+    /// What a publisher does when a subscriber's queue is full.
+    pub delivery: Delivery,
+}
+
+/// What a publisher does when a subscriber's queue is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Delivery {
+    /// Real time: the full subscriber loses its oldest sample; the publisher never blocks.
+    Lossy,
+    /// Lockstep: never drop; the publisher waits for the full subscriber (nothing is lost).
+    Lossless,
 }
 
 impl TopicSettings {
-    /// The settings for real-time or lockstep mode.
-    pub fn for_mode(lockstep: bool) -> Self {
+    const SUBSCRIBER_MAX_BUFFER: usize = 4096;
+
+    /// The settings of a real-time run: lossy, publishers never block.
+    pub fn real_time() -> Self {
         Self {
-            subscriber_max_buffer: 4096,
-            lossless: lockstep,
+            subscriber_max_buffer: Self::SUBSCRIBER_MAX_BUFFER,
+            delivery: Delivery::Lossy,
+        }
+    }
+
+    /// The settings of a lockstep run: lossless.
+    pub fn lockstep() -> Self {
+        Self {
+            delivery: Delivery::Lossless,
+            ..Self::real_time()
+        }
+    }
+
+    /// The settings for the configured timing mode ([`RuntimeConfig::lockstep`]).
+    pub fn for_runtime(runtime: &RuntimeConfig) -> Self {
+        if runtime.lockstep {
+            Self::lockstep()
+        } else {
+            Self::real_time()
         }
     }
 }
@@ -64,33 +243,66 @@ pub struct Ipc {
     settings: TopicSettings,
 }
 
+/// Whether a node name may be held by several live processes at once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum NodeClaim {
+    Shared,
+    Exclusive,
+}
+
 impl Ipc {
-    /// Creates the node `<instance>-<role>` after cleaning up nodes of crashed processes. With
-    /// `exclusive`, fails if a live process already has this node name (one plant per instance).
+    /// Creates the node `<instance>-<role>` after cleaning up nodes of crashed processes; other
+    /// live processes may use the same name (probes, tools).
     /// iceoryx2's own signal handling is disabled: the daemons handle SIGINT/SIGTERM themselves.
-    pub fn open(
+    pub fn open(instance: &str, role: &str, settings: TopicSettings) -> Result<Self, IpcError> {
+        Self::open_node(instance, role, settings, NodeClaim::Shared)
+    }
+
+    /// [`Ipc::open`] for a role that runs once per instance (plant, controller, recorder):
+    /// fails with [`IpcError::AlreadyRunning`] if a live process already has this node name.
+    pub fn open_exclusive(
         instance: &str,
         role: &str,
         settings: TopicSettings,
-        exclusive: bool,
+    ) -> Result<Self, IpcError> {
+        Self::open_node(instance, role, settings, NodeClaim::Exclusive)
+    }
+
+    fn open_node(
+        instance: &str,
+        role: &str,
+        settings: TopicSettings,
+        claim: NodeClaim,
     ) -> Result<Self, IpcError> {
         let node_name = format!("{instance}-{role}");
         // iceoryx2 warns on stdout that it runs without a config file; that is intended here.
         set_log_level_from_env_or(LogLevel::Error);
         cleanup_dead_nodes();
-        if exclusive && let Some(pid) = live_node_pid(&node_name) {
+        if claim == NodeClaim::Exclusive
+            && let Some(pid) = live_node_pid(&node_name)
+        {
             return Err(IpcError::AlreadyRunning {
                 name: node_name,
                 pid,
             });
         }
-        let name =
-            NodeName::new(&node_name).map_err(|e| fail(format!("node name {node_name}"), e))?;
+        let name = match NodeName::new(&node_name) {
+            Ok(name) => name,
+            Err(source) => {
+                return Err(IpcError::NodeName {
+                    name: node_name,
+                    source,
+                });
+            }
+        };
         let node = NodeBuilder::new()
             .name(&name)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| fail("creating iceoryx2 node", e))?;
+            .map_err(|source| IpcError::NodeCreate {
+                name: node_name,
+                source,
+            })?;
         Ok(Self {
             node,
             instance: instance.to_owned(),
@@ -100,22 +312,19 @@ impl Ipc {
 
     fn service_name(&self, topic: &str) -> Result<ServiceName, IpcError> {
         let name = format!("{}{}", self.instance, topic);
-        ServiceName::new(&name).map_err(|e| fail(format!("service name {name}"), e))
+        ServiceName::new(&name).map_err(|source| IpcError::ServiceName { name, source })
     }
 
     fn pubsub<T: Message>(
         &self,
-        topic: &str,
+        topic: &'static str,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
         IpcError,
     > {
         let name = self.service_name(topic)?;
-        let mut last = None;
-        // A crashed publisher may still be counted until its node is cleaned: clean and retry.
-        for _ in 0..3 {
-            match self
-                .node
+        let open = || {
+            self.node
                 .service_builder(&name)
                 .publish_subscribe::<T>()
                 .max_publishers(4)
@@ -123,33 +332,29 @@ impl Ipc {
                 .max_nodes(32)
                 .history_size(0)
                 .subscriber_max_buffer_size(self.settings.subscriber_max_buffer)
-                .enable_safe_overflow(!self.settings.lossless)
+                .enable_safe_overflow(self.settings.delivery == Delivery::Lossy)
                 .open_or_create()
-            {
-                Ok(s) => return Ok(s),
-                Err(e) => {
-                    last = Some(e);
-                    cleanup_dead_nodes();
-                    std::thread::sleep(Duration::from_millis(20));
-                }
-            }
-        }
-        Err(fail(format!("opening topic {topic}"), last))
+        };
+        retry_transient(open, is_transient_topic_error, clean_and_pause)
+            .map_err(|source| IpcError::TopicOpen { topic, source })
     }
 
     fn event(
         &self,
-        topic: &str,
+        topic: &'static str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
         let name = self.service_name(topic)?;
-        self.node
-            .service_builder(&name)
-            .event()
-            .max_notifiers(16)
-            .max_listeners(16)
-            .max_nodes(32)
-            .open_or_create()
-            .map_err(|e| fail(format!("opening event service {topic}"), e))
+        let open = || {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(16)
+                .max_listeners(16)
+                .max_nodes(32)
+                .open_or_create()
+        };
+        retry_transient(open, is_transient_event_error, clean_and_pause)
+            .map_err(|source| IpcError::EventOpen { topic, source })
     }
 
     /// A notifier on the event service of `topic` (wake-ups without data).
@@ -158,7 +363,7 @@ impl Ipc {
             .event(topic)?
             .notifier_builder()
             .create()
-            .map_err(|e| fail(format!("notifier on {topic}"), e))?;
+            .map_err(|source| IpcError::NotifierCreate { topic, source })?;
         Ok(Notify { notifier, topic })
     }
 
@@ -168,23 +373,22 @@ impl Ipc {
             .event(topic)?
             .listener_builder()
             .create()
-            .map_err(|e| fail(format!("listener on {topic}"), e))?;
+            .map_err(|source| IpcError::ListenerCreate { topic, source })?;
         Ok(Listen { listener, topic })
     }
 
     /// A publisher of `T` on `topic`, with a notifier to wake subscribers.
     pub fn publisher<T: Message>(&self, topic: &'static str) -> Result<Pub<T>, IpcError> {
-        let strategy = if self.settings.lossless {
-            BackpressureStrategy::RetryUntilDelivered
-        } else {
-            BackpressureStrategy::DiscardData
+        let strategy = match self.settings.delivery {
+            Delivery::Lossless => BackpressureStrategy::RetryUntilDelivered,
+            Delivery::Lossy => BackpressureStrategy::DiscardData,
         };
         let publisher = self
             .pubsub::<T>(topic)?
             .publisher_builder()
             .backpressure_strategy(strategy)
             .create()
-            .map_err(|e| fail(format!("publisher on {topic}"), e))?;
+            .map_err(|source| IpcError::PublisherCreate { topic, source })?;
         Ok(Pub {
             publisher,
             notify: self.notifier(topic)?,
@@ -203,7 +407,7 @@ impl Ipc {
             .subscriber_builder()
             .buffer_size(buffer.min(self.settings.subscriber_max_buffer))
             .create()
-            .map_err(|e| fail(format!("subscriber on {topic}"), e))?;
+            .map_err(|source| IpcError::SubscriberCreate { topic, source })?;
         Ok(Sub {
             subscriber,
             listen: self.listener(topic)?,
@@ -250,7 +454,10 @@ impl Notify {
         self.notifier
             .notify()
             .map(|_| ())
-            .map_err(|e| fail(format!("notify on {}", self.topic), e))
+            .map_err(|source| IpcError::Notify {
+                topic: self.topic,
+                source,
+            })
     }
 }
 
@@ -269,7 +476,10 @@ impl Listen {
             Ok(_) => Ok(woke),
             // A signal (SIGTERM, SIGINT) interrupted the wait: the caller checks for a stop.
             Err(ListenerWaitError::InterruptSignal) => Ok(woke),
-            Err(e) => Err(fail(format!("wait on {}", self.topic), e)),
+            Err(source) => Err(IpcError::Wait {
+                topic: self.topic,
+                source,
+            }),
         }
     }
 
@@ -278,7 +488,10 @@ impl Listen {
         self.listener
             .try_wait(|_| {})
             .map(|_| ())
-            .map_err(|e| fail(format!("wait on {}", self.topic), e))
+            .map_err(|source| IpcError::Wait {
+                topic: self.topic,
+                source,
+            })
     }
 }
 
@@ -295,11 +508,17 @@ impl<T: Message> Pub<T> {
         let sample = self
             .publisher
             .loan_uninit()
-            .map_err(|e| fail(format!("loan on {}", self.topic), e))?;
+            .map_err(|source| IpcError::Loan {
+                topic: self.topic,
+                source,
+            })?;
         sample
             .write_payload(value)
             .send()
-            .map_err(|e| fail(format!("send on {}", self.topic), e))?;
+            .map_err(|source| IpcError::Send {
+                topic: self.topic,
+                source,
+            })?;
         self.notify.notify()
     }
 }
@@ -317,7 +536,10 @@ impl<T: Message> Sub<T> {
         match self.subscriber.receive() {
             Ok(Some(sample)) => Ok(Some(*sample)),
             Ok(None) => Ok(None),
-            Err(e) => Err(fail(format!("receive on {}", self.topic), e)),
+            Err(source) => Err(IpcError::Receive {
+                topic: self.topic,
+                source,
+            }),
         }
     }
 
@@ -375,5 +597,125 @@ impl Events {
         if let Err(err) = self.publisher.send(e) {
             tracing::warn!("event not published: {err}");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_documented_passing_conditions_are_transient() {
+        use PublishSubscribeOpenOrCreateError as Topic;
+        for open in [
+            PublishSubscribeOpenError::ExceedsMaxNumberOfNodes,
+            PublishSubscribeOpenError::HangsInCreation,
+            PublishSubscribeOpenError::IsMarkedForDestruction,
+        ] {
+            assert!(is_transient_topic_error(&Topic::PublishSubscribeOpenError(
+                open
+            )));
+        }
+        for open in [
+            PublishSubscribeOpenError::IncompatibleTypes,
+            PublishSubscribeOpenError::IncompatibleOverflowBehavior,
+            PublishSubscribeOpenError::InsufficientPermissions,
+            PublishSubscribeOpenError::ServiceInCorruptedState,
+            PublishSubscribeOpenError::DoesNotSupportRequestedAmountOfPublishers,
+        ] {
+            assert!(!is_transient_topic_error(
+                &Topic::PublishSubscribeOpenError(open)
+            ));
+        }
+        assert!(is_transient_topic_error(
+            &Topic::PublishSubscribeCreateError(PublishSubscribeCreateError::HangsInCreation)
+        ));
+        assert!(!is_transient_topic_error(
+            &Topic::PublishSubscribeCreateError(
+                PublishSubscribeCreateError::InsufficientPermissions
+            )
+        ));
+        assert!(!is_transient_topic_error(&Topic::SystemInFlux));
+
+        use EventOpenOrCreateError as Ev;
+        assert!(is_transient_event_error(&Ev::EventOpenError(
+            EventOpenError::ExceedsMaxNumberOfNodes
+        )));
+        assert!(!is_transient_event_error(&Ev::EventOpenError(
+            EventOpenError::IncompatibleAttributes
+        )));
+    }
+
+    /// Opens that fail with the errors in `errors`, in order, then succeed.
+    fn scripted(
+        errors: Vec<PublishSubscribeOpenError>,
+    ) -> (
+        impl FnMut() -> Result<(), PublishSubscribeOpenOrCreateError>,
+        std::rc::Rc<std::cell::Cell<u32>>,
+    ) {
+        let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+        let counter = calls.clone();
+        let open = move || {
+            let k = counter.get();
+            counter.set(k + 1);
+            match errors.get(k as usize) {
+                Some(&e) => Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(e)),
+                None => Ok(()),
+            }
+        };
+        (open, calls)
+    }
+
+    #[test]
+    fn transient_open_errors_are_retried_a_bounded_number_of_times() {
+        let dead_node = PublishSubscribeOpenError::ExceedsMaxNumberOfNodes;
+        let mut cleanups = 0;
+        let (open, calls) = scripted(vec![dead_node]);
+        let r = retry_transient(open, is_transient_topic_error, || cleanups += 1);
+        assert!(r.is_ok());
+        assert_eq!((calls.get(), cleanups), (2, 1));
+
+        let (open, calls) = scripted(vec![dead_node; 10]);
+        let r = retry_transient(open, is_transient_topic_error, || {});
+        assert!(r.is_err());
+        assert_eq!(calls.get(), OPEN_ATTEMPTS);
+    }
+
+    #[test]
+    fn final_open_errors_are_not_retried() {
+        let mut cleanups = 0;
+        let (open, calls) = scripted(vec![PublishSubscribeOpenError::IncompatibleTypes]);
+        let r = retry_transient(open, is_transient_topic_error, || cleanups += 1);
+        assert_eq!(
+            r,
+            Err(
+                PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                    PublishSubscribeOpenError::IncompatibleTypes
+                )
+            )
+        );
+        assert_eq!((calls.get(), cleanups), (1, 0));
+    }
+
+    #[test]
+    fn errors_keep_the_iceoryx2_source_and_name_the_topic() {
+        use std::error::Error;
+        let e = IpcError::Send {
+            topic: topic::STATE,
+            source: SendError::ConnectionCorrupted,
+        };
+        assert!(e.to_string().contains(topic::STATE));
+        let source = e.source().and_then(|s| s.downcast_ref::<SendError>());
+        assert_eq!(source, Some(&SendError::ConnectionCorrupted));
+    }
+
+    #[test]
+    fn settings_follow_the_timing_mode() {
+        let mut rt = crate::config::Config::default().runtime;
+        rt.lockstep = false;
+        assert_eq!(TopicSettings::for_runtime(&rt).delivery, Delivery::Lossy);
+        rt.lockstep = true;
+        assert_eq!(TopicSettings::for_runtime(&rt), TopicSettings::lockstep());
+        assert_eq!(TopicSettings::lockstep().delivery, Delivery::Lossless);
     }
 }

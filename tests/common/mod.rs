@@ -138,8 +138,7 @@ pub struct Probe {
 
 impl Probe {
     pub fn new(instance: &str) -> Self {
-        let ipc =
-            Ipc::open(instance, "probe", TopicSettings::for_mode(false), false).expect("probe ipc");
+        let ipc = Ipc::open(instance, "probe", TopicSettings::real_time()).expect("probe ipc");
         Self {
             states: ipc.subscriber(topic::STATE, 4096).expect("states"),
             commands: ipc.subscriber(topic::COMMAND, 4096).expect("commands"),
