@@ -169,6 +169,9 @@ fn timeouts_never_trip_between_commands_at_a_slow_rate() {
     assert!((cfg.silence_timeout_s() - 0.4).abs() < 1e-12);
 }
 
+/// Dotted key paths and the values set there.
+type Pairs<'a> = &'a [(&'a str, f64)];
+
 /// A config with `pairs` (dotted key path → value) set and everything else at its default (a
 /// `[reference]` table is the paper trajectory's).
 fn config_with(pairs: &[(&str, f64)]) -> String {
@@ -216,7 +219,7 @@ fn every_configured_bound_is_enforced_at_both_ends() {
         ("rates.control_hz", 10_000.0),
     ];
     // (key, limit, config the lower end needs, config the upper end needs)
-    let cases: &[(&str, _, &[(&str, f64)], &[(&str, f64)])] = &[
+    let cases: &[(&str, _, Pairs, Pairs)] = &[
         (
             "duration_s",
             DURATION_S,
