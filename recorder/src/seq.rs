@@ -2,6 +2,11 @@
 //! a jump forward is a gap (messages lost between sender and recorder), a repeat is a duplicate
 //! (the lockstep plant republishes a state nobody answered), a jump back is a restart of the
 //! sender. Topics with several senders (events, loop statistics) are tracked per sender.
+//!
+//! Every observation is O(1) (amortised) in time whatever the input, and memory is bounded: a
+//! crafted log or a flood of messages with made-up sources cannot slow the recorder down.
+
+use std::collections::{HashMap, HashSet, VecDeque};
 
 use serde::Serialize;
 
@@ -33,10 +38,14 @@ pub struct SeqCounts {
     pub restarts: u64,
 }
 
+/// Senders tracked per topic. Our topics have at most a handful; a message from a sender beyond
+/// this many counts as that sender's first and is not tracked further.
+pub const MAX_SENDERS: usize = 256;
+
 /// Sequence tracking of one topic, per sender.
 #[derive(Debug, Clone, Default)]
 pub struct TopicSeq {
-    last: Vec<(u32, u64)>,
+    last: HashMap<u32, u64>,
     pub counts: SeqCounts,
 }
 
@@ -44,10 +53,13 @@ impl TopicSeq {
     /// Records message `seq` from `source` (0 for single-sender topics).
     pub fn observe(&mut self, source: u32, seq: u64) -> SeqEvent {
         self.counts.count += 1;
-        let slot = match self.last.iter().position(|(s, _)| *s == source) {
-            Some(i) => &mut self.last[i].1,
+        let full = self.last.len() >= MAX_SENDERS;
+        let slot = match self.last.get_mut(&source) {
+            Some(slot) => slot,
             None => {
-                self.last.push((source, seq));
+                if !full {
+                    self.last.insert(source, seq);
+                }
                 return SeqEvent::First;
             }
         };
@@ -81,10 +93,12 @@ impl TopicSeq {
 /// its command: references not yet expected are remembered for a while.
 #[derive(Debug, Clone, Default)]
 pub struct AnswerTracker {
-    /// State seqs of commands whose reference has not arrived, oldest first.
-    pending: std::collections::VecDeque<u64>,
-    /// Recent references that arrived before their command.
-    early: std::collections::VecDeque<u64>,
+    /// State seqs of commands whose reference has not arrived, ascending.
+    pending: VecDeque<u64>,
+    /// Recent references that arrived before their command ...
+    early: HashSet<u64>,
+    /// ... in arrival order, to forget the oldest (may hold seqs no longer in `early`).
+    early_order: VecDeque<u64>,
     last: Option<u64>,
     pub counts: SeqCounts,
 }
@@ -96,8 +110,7 @@ const EARLY_MAX: usize = 1 << 12;
 impl AnswerTracker {
     /// A command answering state `state_seq` was received: a reference for it is expected.
     pub fn expect(&mut self, state_seq: u64) {
-        if let Some(i) = self.early.iter().position(|&s| s == state_seq) {
-            self.early.remove(i);
+        if self.early.remove(&state_seq) {
             return;
         }
         if self.pending.back().is_some_and(|&b| state_seq < b) {
@@ -121,9 +134,10 @@ impl AnswerTracker {
                 return SeqEvent::Duplicate;
             }
             Some(p) if seq < p => {
+                // Everything still awaited is above the previous reference, so above `seq`.
                 self.counts.restarts += 1;
-                self.pending.retain(|&s| s >= seq);
                 self.early.clear();
+                self.early_order.clear();
             }
             _ => {}
         }
@@ -142,11 +156,13 @@ impl AnswerTracker {
             first_missing.get_or_insert(f);
             missing += 1;
         }
-        if !matched {
-            if self.early.len() == EARLY_MAX {
-                self.early.pop_front();
+        if !matched && self.early.insert(seq) {
+            if self.early_order.len() == EARLY_MAX
+                && let Some(oldest) = self.early_order.pop_front()
+            {
+                self.early.remove(&oldest);
             }
-            self.early.push_back(seq);
+            self.early_order.push_back(seq);
         }
         match first_missing {
             Some(first_missing) => {
@@ -261,5 +277,55 @@ mod tests {
                 missing: 1
             }
         );
+    }
+
+    #[test]
+    fn made_up_senders_are_bounded() {
+        let mut t = TopicSeq::default();
+        for src in 0..10_000u32 {
+            assert_eq!(t.observe(src, 7), SeqEvent::First);
+        }
+        assert_eq!(t.last.len(), MAX_SENDERS);
+        // The senders tracked first are still tracked.
+        assert_eq!(t.observe(3, 8), SeqEvent::Next);
+        assert_eq!(t.counts.count, 10_001);
+    }
+
+    #[test]
+    fn early_references_are_bounded_and_forgotten_oldest_first() {
+        let mut t = AnswerTracker::default();
+        // References with no command yet: only the newest EARLY_MAX are remembered.
+        let n = EARLY_MAX as u64 + 10;
+        for s in 0..n {
+            t.observe(s);
+        }
+        assert_eq!(t.early.len(), EARLY_MAX);
+        assert!(t.early_order.len() <= EARLY_MAX);
+        assert!(!t.early.contains(&0) && t.early.contains(&(n - 1)));
+        // A remembered one is matched by its command and not awaited.
+        t.expect(n - 1);
+        assert!(t.pending.is_empty());
+        assert!(!t.early.contains(&(n - 1)));
+    }
+
+    #[test]
+    fn a_restart_keeps_what_is_still_awaited() {
+        let mut t = AnswerTracker::default();
+        for s in [5, 6, 7, 8] {
+            t.expect(s);
+        }
+        assert_eq!(
+            t.observe(7),
+            SeqEvent::Gap {
+                first_missing: 5,
+                missing: 2
+            }
+        );
+        // The reference number goes back: the sender restarted. What was early is forgotten;
+        // the command still awaited stays awaited.
+        assert_eq!(t.observe(3), SeqEvent::Next);
+        assert_eq!(t.counts.restarts, 1);
+        assert_eq!(t.pending, [8]);
+        assert_eq!(t.early, HashSet::from([3]));
     }
 }
