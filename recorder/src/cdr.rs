@@ -2,6 +2,12 @@
 //! encapsulation header `00 01 00 00`, then the fields in order, each primitive aligned to its
 //! own size (at most 8) counted from the end of the header. Fixed arrays have no length prefix;
 //! a string is a `uint32` length that counts a terminating NUL, its bytes and the NUL.
+//!
+//! [`CdrCodec`] is one direction of a message's codec: a message lists its fields once, in wire
+//! order, against it (`format::LogMessage::fields`); [`CdrWriter`] and [`CdrReader`] implement
+//! it, so encoding and decoding follow from the same list.
+
+use std::convert::Infallible;
 
 /// The encapsulation header of little-endian plain CDR.
 pub const HEADER_LE: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
@@ -196,6 +202,122 @@ impl<'a> CdrReader<'a> {
             at,
             reason: "not UTF-8",
         })
+    }
+}
+
+/// One direction of a field-by-field CDR codec, named by the ROS 2 types of the fields. Each
+/// method is shown a field of the message in place: [`CdrWriter`] writes its value,
+/// [`CdrReader`] overwrites it with the value read.
+pub trait CdrCodec {
+    /// [`Infallible`] for writing, [`CdrError`] for reading.
+    type Error;
+    fn uint32(&mut self, v: &mut u32) -> Result<(), Self::Error>;
+    fn uint64(&mut self, v: &mut u64) -> Result<(), Self::Error>;
+    fn float64(&mut self, v: &mut f64) -> Result<(), Self::Error>;
+    /// A fixed array `float64[N]`, `N = v.len()`.
+    fn float64_array(&mut self, v: &mut [f64]) -> Result<(), Self::Error>;
+    /// A `builtin_interfaces/Time` from (into) a nanosecond stamp, see [`CdrWriter::time`].
+    fn builtin_time(&mut self, ns: &mut u64) -> Result<(), Self::Error>;
+    /// A `uint32` byte count `len` followed by a `string` of the first `len` bytes of `text`
+    /// (UTF-8, at most `text.len()` bytes; writing keeps the valid prefix of anything else, so
+    /// the two always agree). Reading checks that they agree and names `len_field` if not.
+    fn counted_string(
+        &mut self,
+        len_field: &'static str,
+        len: &mut u32,
+        text: &mut [u8],
+    ) -> Result<(), Self::Error>;
+    /// A `string` that is always `value`: written as is; read (at most `max` bytes) and dropped.
+    fn constant_string(&mut self, value: &'static str, max: usize) -> Result<(), Self::Error>;
+}
+
+impl CdrCodec for CdrWriter<'_> {
+    type Error = Infallible;
+    fn uint32(&mut self, v: &mut u32) -> Result<(), Infallible> {
+        self.u32(*v);
+        Ok(())
+    }
+    fn uint64(&mut self, v: &mut u64) -> Result<(), Infallible> {
+        self.u64(*v);
+        Ok(())
+    }
+    fn float64(&mut self, v: &mut f64) -> Result<(), Infallible> {
+        self.f64(*v);
+        Ok(())
+    }
+    fn float64_array(&mut self, v: &mut [f64]) -> Result<(), Infallible> {
+        self.f64s(v);
+        Ok(())
+    }
+    fn builtin_time(&mut self, ns: &mut u64) -> Result<(), Infallible> {
+        self.time(*ns);
+        Ok(())
+    }
+    fn counted_string(
+        &mut self,
+        _len_field: &'static str,
+        len: &mut u32,
+        text: &mut [u8],
+    ) -> Result<(), Infallible> {
+        let mut n = (*len as usize).min(text.len());
+        if let Err(e) = std::str::from_utf8(&text[..n]) {
+            // Never a payload that does not read back: keep the valid UTF-8 prefix.
+            n = e.valid_up_to();
+        }
+        self.u32(n as u32).u32(n as u32 + 1);
+        self.buf.extend_from_slice(&text[..n]);
+        self.buf.push(0);
+        Ok(())
+    }
+    fn constant_string(&mut self, value: &'static str, _max: usize) -> Result<(), Infallible> {
+        self.string(value);
+        Ok(())
+    }
+}
+
+impl CdrCodec for CdrReader<'_> {
+    type Error = CdrError;
+    fn uint32(&mut self, v: &mut u32) -> Result<(), CdrError> {
+        *v = self.u32()?;
+        Ok(())
+    }
+    fn uint64(&mut self, v: &mut u64) -> Result<(), CdrError> {
+        *v = self.u64()?;
+        Ok(())
+    }
+    fn float64(&mut self, v: &mut f64) -> Result<(), CdrError> {
+        *v = self.f64()?;
+        Ok(())
+    }
+    fn float64_array(&mut self, v: &mut [f64]) -> Result<(), CdrError> {
+        for x in v {
+            *x = self.f64()?;
+        }
+        Ok(())
+    }
+    fn builtin_time(&mut self, ns: &mut u64) -> Result<(), CdrError> {
+        *ns = self.time()?;
+        Ok(())
+    }
+    fn counted_string(
+        &mut self,
+        len_field: &'static str,
+        len: &mut u32,
+        text: &mut [u8],
+    ) -> Result<(), CdrError> {
+        *len = self.u32()?;
+        let s = self.string(text.len())?;
+        if *len as usize != s.len() {
+            return Err(CdrError::BadValue {
+                field: len_field,
+                reason: format!("{len} but the text has {} bytes", s.len()),
+            });
+        }
+        text[..s.len()].copy_from_slice(s.as_bytes());
+        Ok(())
+    }
+    fn constant_string(&mut self, _value: &'static str, max: usize) -> Result<(), CdrError> {
+        self.string(max).map(|_| ())
     }
 }
 

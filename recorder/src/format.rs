@@ -1,13 +1,14 @@
 //! The log format: one MCAP channel per topic, `ros2msg` schemas, `cdr` messages. The schemas
-//! keep the Rust field names of [`asv_shared::messages`] and start with a
+//! are the `.msg` files of the ROS 2 interface package `shared/asv_msgs/` (embedded verbatim);
+//! they keep the Rust field names of [`asv_shared::messages`] and start with a
 //! `builtin_interfaces/Time stamp` (the sender's wall clock) so that generic tools can place
-//! them in time. `docs/log-format.md` is the public description; keep the two in step.
+//! them in time. Each message's codec is one field table ([`LogMessage::fields`]), and
+//! `recorder/tests/msg_schema.rs` decodes what it writes by the `.msg` text alone, so the two
+//! cannot drift. `docs/log-format.md` is the public description.
 
-use asv_shared::messages::{
-    EVENT_TEXT_LEN, Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState, topic,
-};
+use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState, topic};
 
-use crate::cdr::{CdrError, CdrReader, CdrWriter};
+use crate::cdr::{CdrCodec, CdrError, CdrReader, CdrWriter};
 
 /// MCAP schema encoding of every channel.
 pub const SCHEMA_ENCODING: &str = "ros2msg";
@@ -24,18 +25,19 @@ pub const METADATA_NAME: &str = "asv";
 /// Name of the attachment holding the run's configuration.
 pub const CONFIG_ATTACHMENT: &str = "config.toml";
 
-/// A message type that has a channel in the log.
-pub trait LogMessage: Sized {
+/// A message type that has a channel in the log. Its codec is one table, [`LogMessage::fields`];
+/// [`LogMessage::encode`] and [`LogMessage::decode`] both follow from it.
+pub trait LogMessage: Copy + Default {
     /// The channel's topic.
     const TOPIC: &'static str;
     /// The ros2msg schema name.
     const SCHEMA_NAME: &'static str;
-    /// The ros2msg schema text.
+    /// The ros2msg schema text (for `asv_msgs`: its `.msg` file, embedded by `asv_msg!`).
     const SCHEMA: &'static str;
-    /// Writes the CDR payload (with its header) into `buf`, replacing its contents.
-    fn encode(&self, buf: &mut Vec<u8>);
-    /// Decodes a CDR payload.
-    fn decode(data: &[u8]) -> Result<Self, CdrError>;
+    /// The codec table: shows every field of the CDR payload to `c`, in the order of the
+    /// schema. A `builtin_interfaces/Time stamp` is shown the `_wall_ns` field it copies; on
+    /// decoding, that field's own (exact) value, read later, replaces it.
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error>;
     /// The sender's sequence number.
     fn seq(&self) -> u64;
     /// The sender's wall-clock stamp (MCAP `publish_time`).
@@ -44,65 +46,56 @@ pub trait LogMessage: Sized {
     fn source(&self) -> u32 {
         0
     }
+
+    /// Writes the CDR payload (with its header) into `buf`, replacing its contents.
+    fn encode(&self, buf: &mut Vec<u8>) {
+        let mut m = *self;
+        let Ok(()) = m.fields(&mut CdrWriter::new(buf));
+    }
+
+    /// Decodes a CDR payload.
+    fn decode(data: &[u8]) -> Result<Self, CdrError> {
+        let mut m = Self::default();
+        m.fields(&mut CdrReader::new(data)?)?;
+        Ok(m)
+    }
 }
+
+/// The schema name `asv_msgs/msg/<name>` and, as the schema text, the file
+/// `shared/asv_msgs/msg/<name>.msg` embedded at build time: the one definition of the message.
+macro_rules! asv_msg {
+    ($name:literal) => {
+        const SCHEMA_NAME: &'static str = concat!("asv_msgs/msg/", $name);
+        const SCHEMA: &'static str = include_str!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../shared/asv_msgs/msg/",
+            $name,
+            ".msg"
+        ));
+    };
+}
+
+// The codec tables (shared/asv_msgs/msg/*.msg, field for field).
 
 impl LogMessage for VesselState {
     const TOPIC: &'static str = topic::STATE;
-    const SCHEMA_NAME: &'static str = "asv_msgs/msg/VesselState";
-    const SCHEMA: &'static str = "\
-# The plant's state at the end of a tick (/asv/state).
-# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-uint32 MODE_RUNNING=0
-uint32 MODE_SAFE=1
-uint32 MODE_DIVERGED=2
-builtin_interfaces/Time stamp   # publish_wall_ns
-uint64 seq                      # tick number, from 0 at plant start
-float64 t                       # plant time (s)
-float64[3] eta                  # earth-fixed pose [x m, y m, psi rad]
-float64[3] nu                   # body velocity [u m/s, v m/s, r rad/s]
-float64[3] tau_applied          # body thrust over the step that ended at t [N, N, N m]
-float64[3] tau_disturbance      # simulated body disturbance force at t [N, N, N m]
-uint64 cmd_seq                  # seq of the command in effect (2^64-1 before the first)
-uint32 mode                     # MODE_*
-uint32 deadline_misses          # commands that had not arrived by the next tick, so far
-uint64 tick_target_ns           # when the tick was due (monotonic)
-uint64 tick_wake_ns             # when the plant woke for it (monotonic)
-uint64 publish_ns               # when the state was published (monotonic)
-uint64 publish_wall_ns          # when the state was published (wall clock)
-";
+    asv_msg!("VesselState");
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.time(self.publish_wall_ns).u64(self.seq).f64(self.t);
-        w.f64s(&self.eta)
-            .f64s(&self.nu)
-            .f64s(&self.tau_applied)
-            .f64s(&self.tau_disturbance);
-        w.u64(self.cmd_seq).u32(self.mode).u32(self.deadline_misses);
-        w.u64(self.tick_target_ns)
-            .u64(self.tick_wake_ns)
-            .u64(self.publish_ns)
-            .u64(self.publish_wall_ns);
-    }
-
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        r.time()?;
-        Ok(Self {
-            seq: r.u64()?,
-            t: r.f64()?,
-            eta: r.f64x3()?,
-            nu: r.f64x3()?,
-            tau_applied: r.f64x3()?,
-            tau_disturbance: r.f64x3()?,
-            cmd_seq: r.u64()?,
-            mode: r.u32()?,
-            deadline_misses: r.u32()?,
-            tick_target_ns: r.u64()?,
-            tick_wake_ns: r.u64()?,
-            publish_ns: r.u64()?,
-            publish_wall_ns: r.u64()?,
-        })
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.publish_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.float64(&mut self.t)?;
+        c.float64_array(&mut self.eta)?;
+        c.float64_array(&mut self.nu)?;
+        c.float64_array(&mut self.tau_applied)?;
+        c.float64_array(&mut self.tau_disturbance)?;
+        c.uint64(&mut self.cmd_seq)?;
+        c.uint32(&mut self.mode)?;
+        c.uint32(&mut self.deadline_misses)?;
+        c.uint64(&mut self.tick_target_ns)?;
+        c.uint64(&mut self.tick_wake_ns)?;
+        c.uint64(&mut self.publish_ns)?;
+        c.uint64(&mut self.publish_wall_ns)
     }
 
     fn seq(&self) -> u64 {
@@ -115,68 +108,24 @@ uint64 publish_wall_ns          # when the state was published (wall clock)
 
 impl LogMessage for ThrustCommand {
     const TOPIC: &'static str = topic::COMMAND;
-    const SCHEMA_NAME: &'static str = "asv_msgs/msg/ThrustCommand";
-    const SCHEMA: &'static str = "\
-# A thrust command answering one state (/asv/command).
-# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-uint32 CONTROLLER_SM_MPC=1
-uint32 CONTROLLER_STSMC=2
-uint32 CONTROLLER_MP_STSMC=3
-uint32 CONTROLLER_LMPC=4
-builtin_interfaces/Time stamp   # publish_wall_ns
-uint64 seq                      # command number, from 0 at controller start
-uint64 state_seq                # seq of the VesselState this answers
-float64 t                       # plant time of that state (s)
-uint32 controller_id            # CONTROLLER_*: the law that computed it
-uint32 saturated                # 1 when a component was clipped to the thrust limits
-float64[3] tau                  # body thrust after saturation [N, N, N m]
-float64[3] tau_unsaturated      # body thrust before saturation [N, N, N m]
-float64[3] error                # tracking error e = eta - eta_d [m, m, rad]
-float64[3] sigma                # sliding variable sigma = de/dt + lambda e [m/s, m/s, rad/s]
-float64[3] z                    # super-twisting integrator (earth-frame acceleration)
-uint64 recv_ns                  # when the state arrived at the controller (monotonic)
-uint64 publish_ns               # when the command was published (monotonic)
-uint64 compute_ns               # time spent in the control law (ns)
-uint64 publish_wall_ns          # when the command was published (wall clock)
-";
+    asv_msg!("ThrustCommand");
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.time(self.publish_wall_ns)
-            .u64(self.seq)
-            .u64(self.state_seq)
-            .f64(self.t);
-        w.u32(self.controller_id).u32(self.saturated);
-        w.f64s(&self.tau)
-            .f64s(&self.tau_unsaturated)
-            .f64s(&self.error)
-            .f64s(&self.sigma)
-            .f64s(&self.z);
-        w.u64(self.recv_ns)
-            .u64(self.publish_ns)
-            .u64(self.compute_ns)
-            .u64(self.publish_wall_ns);
-    }
-
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        r.time()?;
-        Ok(Self {
-            seq: r.u64()?,
-            state_seq: r.u64()?,
-            t: r.f64()?,
-            controller_id: r.u32()?,
-            saturated: r.u32()?,
-            tau: r.f64x3()?,
-            tau_unsaturated: r.f64x3()?,
-            error: r.f64x3()?,
-            sigma: r.f64x3()?,
-            z: r.f64x3()?,
-            recv_ns: r.u64()?,
-            publish_ns: r.u64()?,
-            compute_ns: r.u64()?,
-            publish_wall_ns: r.u64()?,
-        })
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.publish_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.state_seq)?;
+        c.float64(&mut self.t)?;
+        c.uint32(&mut self.controller_id)?;
+        c.uint32(&mut self.saturated)?;
+        c.float64_array(&mut self.tau)?;
+        c.float64_array(&mut self.tau_unsaturated)?;
+        c.float64_array(&mut self.error)?;
+        c.float64_array(&mut self.sigma)?;
+        c.float64_array(&mut self.z)?;
+        c.uint64(&mut self.recv_ns)?;
+        c.uint64(&mut self.publish_ns)?;
+        c.uint64(&mut self.compute_ns)?;
+        c.uint64(&mut self.publish_wall_ns)
     }
 
     fn seq(&self) -> u64 {
@@ -189,41 +138,17 @@ uint64 publish_wall_ns          # when the command was published (wall clock)
 
 impl LogMessage for ReferenceMsg {
     const TOPIC: &'static str = topic::REFERENCE;
-    const SCHEMA_NAME: &'static str = "asv_msgs/msg/Reference";
-    const SCHEMA: &'static str = "\
-# The reference the controller tracked for one state (/asv/reference).
-# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-builtin_interfaces/Time stamp   # publish_wall_ns
-uint64 seq                      # seq of the VesselState it was computed for
-float64 t                       # plant time (s)
-float64[3] eta_d                # desired pose [x m, y m, psi rad]
-float64[3] eta_d_dot            # its time derivative [m/s, m/s, rad/s]
-float64[3] eta_d_ddot           # its second derivative [m/s^2, m/s^2, rad/s^2]
-uint64 publish_ns               # when it was published (monotonic)
-uint64 publish_wall_ns          # when it was published (wall clock)
-";
+    asv_msg!("Reference");
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.time(self.publish_wall_ns).u64(self.seq).f64(self.t);
-        w.f64s(&self.eta_d)
-            .f64s(&self.eta_d_dot)
-            .f64s(&self.eta_d_ddot);
-        w.u64(self.publish_ns).u64(self.publish_wall_ns);
-    }
-
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        r.time()?;
-        Ok(Self {
-            seq: r.u64()?,
-            t: r.f64()?,
-            eta_d: r.f64x3()?,
-            eta_d_dot: r.f64x3()?,
-            eta_d_ddot: r.f64x3()?,
-            publish_ns: r.u64()?,
-            publish_wall_ns: r.u64()?,
-        })
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.publish_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.float64(&mut self.t)?;
+        c.float64_array(&mut self.eta_d)?;
+        c.float64_array(&mut self.eta_d_dot)?;
+        c.float64_array(&mut self.eta_d_ddot)?;
+        c.uint64(&mut self.publish_ns)?;
+        c.uint64(&mut self.publish_wall_ns)
     }
 
     fn seq(&self) -> u64 {
@@ -236,82 +161,24 @@ uint64 publish_wall_ns          # when it was published (wall clock)
 
 impl LogMessage for Event {
     const TOPIC: &'static str = topic::EVENTS;
-    const SCHEMA_NAME: &'static str = "asv_msgs/msg/Event";
-    const SCHEMA: &'static str = concat!(
-        "\
-# Something worth knowing happened (/asv/events).
-# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-",
-        "\
-uint32 SOURCE_PLANT=1
-uint32 SOURCE_CONTROLLER=2
-uint32 SOURCE_RECORDER=3
-uint32 SOURCE_LAUNCHER=4
-uint32 SOURCE_REPLAY=5
-",
-        "\
-uint32 SEVERITY_INFO=0
-uint32 SEVERITY_WARNING=1
-uint32 SEVERITY_ERROR=2
-uint32 CODE_STARTED=1
-uint32 CODE_STOPPED=2
-uint32 CODE_SAFE_STATE_ENTERED=10
-uint32 CODE_SAFE_STATE_LEFT=11
-uint32 CODE_COMMAND_REJECTED=12
-uint32 CODE_DIVERGED=13
-uint32 CODE_PLANT_SILENT=20
-uint32 CODE_PLANT_RESUMED=21
-uint32 CODE_PLANT_RESTARTED=22
-uint32 CODE_MESSAGE_LOSS=30
-uint32 CODE_REALTIME_SETUP=40
-builtin_interfaces/Time stamp   # stamp_wall_ns
-uint64 seq                      # event number of this source
-uint64 stamp_ns                 # when it happened (monotonic)
-uint64 stamp_wall_ns            # when it happened (wall clock)
-uint32 source                   # SOURCE_*
-uint32 severity                 # SEVERITY_*
-uint32 code                     # CODE_*
-uint32 text_len                 # bytes of text
-string text                     # UTF-8, at most 120 bytes
-"
-    );
+    asv_msg!("Event");
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let text = self.text();
-        let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns)
-            .u64(self.seq)
-            .u64(self.stamp_ns)
-            .u64(self.stamp_wall_ns);
-        w.u32(self.source)
-            .u32(self.severity)
-            .u32(self.code)
-            .u32(text.len() as u32)
-            .string(text);
-    }
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        // The wire carries the text as `Event::text` reads it, and its length (on decoding the
+        // event starts empty and this changes nothing).
+        let shown = *self;
+        let text = shown.text();
+        self.text[..text.len()].copy_from_slice(text.as_bytes());
+        self.text_len = text.len() as u32;
 
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        r.time()?;
-        let mut e = Self {
-            seq: r.u64()?,
-            stamp_ns: r.u64()?,
-            stamp_wall_ns: r.u64()?,
-            source: r.u32()?,
-            severity: r.u32()?,
-            code: r.u32()?,
-            text_len: r.u32()?,
-            ..Self::default()
-        };
-        let text = r.string(EVENT_TEXT_LEN)?;
-        if e.text_len as usize != text.len() {
-            return Err(CdrError::BadValue {
-                field: "text_len",
-                reason: format!("{} but the text has {} bytes", e.text_len, text.len()),
-            });
-        }
-        e.text[..text.len()].copy_from_slice(text.as_bytes());
-        Ok(e)
+        c.builtin_time(&mut self.stamp_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.stamp_ns)?;
+        c.uint64(&mut self.stamp_wall_ns)?;
+        c.uint32(&mut self.source)?;
+        c.uint32(&mut self.severity)?;
+        c.uint32(&mut self.code)?;
+        c.counted_string("text_len", &mut self.text_len, &mut self.text)
     }
 
     fn seq(&self) -> u64 {
@@ -327,86 +194,28 @@ string text                     # UTF-8, at most 120 bytes
 
 impl LogMessage for LoopStats {
     const TOPIC: &'static str = topic::LOOP_STATS;
-    const SCHEMA_NAME: &'static str = "asv_msgs/msg/LoopStats";
-    const SCHEMA: &'static str = concat!(
-        "\
-# Timing of one daemon's loop since its previous report (/asv/loop_stats). All durations in ns.
-# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-",
-        "\
-uint32 SOURCE_PLANT=1
-uint32 SOURCE_CONTROLLER=2
-uint32 SOURCE_RECORDER=3
-uint32 SOURCE_LAUNCHER=4
-uint32 SOURCE_REPLAY=5
-",
-        "\
-builtin_interfaces/Time stamp   # stamp_wall_ns
-uint64 seq                      # report number of this source
-uint64 stamp_ns                 # end of the window (monotonic)
-uint64 stamp_wall_ns            # end of the window (wall clock)
-uint32 source                   # SOURCE_*
-uint32 iterations               # loop iterations in the window
-uint64 period_min_ns            # period between iterations
-uint64 period_mean_ns
-uint64 period_max_ns
-uint64 period_p99_ns
-uint64 exec_min_ns              # execution time of one iteration
-uint64 exec_mean_ns
-uint64 exec_max_ns
-uint64 exec_p99_ns
-uint64 wake_mean_ns             # wake latency behind the deadline (plant only)
-uint64 wake_max_ns
-uint64 wake_p99_ns
-uint64 deadline_misses          # totals since the daemon started
-uint64 overruns
-"
-    );
+    asv_msg!("LoopStats");
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns)
-            .u64(self.seq)
-            .u64(self.stamp_ns)
-            .u64(self.stamp_wall_ns);
-        w.u32(self.source).u32(self.iterations);
-        w.u64(self.period_min_ns)
-            .u64(self.period_mean_ns)
-            .u64(self.period_max_ns)
-            .u64(self.period_p99_ns);
-        w.u64(self.exec_min_ns)
-            .u64(self.exec_mean_ns)
-            .u64(self.exec_max_ns)
-            .u64(self.exec_p99_ns);
-        w.u64(self.wake_mean_ns)
-            .u64(self.wake_max_ns)
-            .u64(self.wake_p99_ns);
-        w.u64(self.deadline_misses).u64(self.overruns);
-    }
-
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        r.time()?;
-        Ok(Self {
-            seq: r.u64()?,
-            stamp_ns: r.u64()?,
-            stamp_wall_ns: r.u64()?,
-            source: r.u32()?,
-            iterations: r.u32()?,
-            period_min_ns: r.u64()?,
-            period_mean_ns: r.u64()?,
-            period_max_ns: r.u64()?,
-            period_p99_ns: r.u64()?,
-            exec_min_ns: r.u64()?,
-            exec_mean_ns: r.u64()?,
-            exec_max_ns: r.u64()?,
-            exec_p99_ns: r.u64()?,
-            wake_mean_ns: r.u64()?,
-            wake_max_ns: r.u64()?,
-            wake_p99_ns: r.u64()?,
-            deadline_misses: r.u64()?,
-            overruns: r.u64()?,
-        })
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.stamp_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.stamp_ns)?;
+        c.uint64(&mut self.stamp_wall_ns)?;
+        c.uint32(&mut self.source)?;
+        c.uint32(&mut self.iterations)?;
+        c.uint64(&mut self.period_min_ns)?;
+        c.uint64(&mut self.period_mean_ns)?;
+        c.uint64(&mut self.period_max_ns)?;
+        c.uint64(&mut self.period_p99_ns)?;
+        c.uint64(&mut self.exec_min_ns)?;
+        c.uint64(&mut self.exec_mean_ns)?;
+        c.uint64(&mut self.exec_max_ns)?;
+        c.uint64(&mut self.exec_p99_ns)?;
+        c.uint64(&mut self.wake_mean_ns)?;
+        c.uint64(&mut self.wake_max_ns)?;
+        c.uint64(&mut self.wake_p99_ns)?;
+        c.uint64(&mut self.deadline_misses)?;
+        c.uint64(&mut self.overruns)
     }
 
     fn seq(&self) -> u64 {
@@ -472,24 +281,11 @@ float64 z
 float64 w
 ";
 
-    fn encode(&self, buf: &mut Vec<u8>) {
-        let mut w = CdrWriter::new(buf);
-        w.time(self.stamp_wall_ns)
-            .string(POSE_FRAME)
-            .f64s(&self.position)
-            .f64s(&self.orientation);
-    }
-
-    fn decode(data: &[u8]) -> Result<Self, CdrError> {
-        let mut r = CdrReader::new(data)?;
-        let stamp_wall_ns = r.time()?;
-        r.string(64)?;
-        Ok(Self {
-            stamp_wall_ns,
-            position: r.f64x3()?,
-            orientation: [r.f64()?, r.f64()?, r.f64()?, r.f64()?],
-            seq: 0,
-        })
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.stamp_wall_ns)?;
+        c.constant_string(POSE_FRAME, 64)?;
+        c.float64_array(&mut self.position)?;
+        c.float64_array(&mut self.orientation)
     }
 
     fn seq(&self) -> u64 {

@@ -109,6 +109,14 @@ pub(crate) fn write_options() -> WriteOptions {
         .compression_threads(0)
 }
 
+/// Adds the schema of `M` (its `.msg` text as is) and its channel; returns the channel id.
+fn add_channel<M: LogMessage, W: Write + Seek>(
+    mcap: &mut mcap::Writer<W>,
+) -> Result<u16, mcap::McapError> {
+    let schema_id = mcap.add_schema(M::SCHEMA_NAME, SCHEMA_ENCODING, M::SCHEMA.as_bytes())?;
+    mcap.add_channel(schema_id, M::TOPIC, MESSAGE_ENCODING, &BTreeMap::new())
+}
+
 impl LogWriter<BufWriter<File>> {
     /// Creates `path` (which must not exist) and writes the header, schemas, channels and run
     /// info.
@@ -145,46 +153,13 @@ impl<W: Write + Seek> LogWriter<W> {
     pub fn new(w: W, path: &Path, info: &RunInfo, chunk_interval_s: f64) -> Result<Self, LogError> {
         let err = |e: mcap::McapError| LogError::write(path, e);
         let mut mcap = write_options().create(w).map_err(err)?;
-        let no_meta = BTreeMap::new();
-        let channel = |mcap: &mut mcap::Writer<W>, topic: &str, name: &str, schema: &str| {
-            let schema_id = mcap
-                .add_schema(name, SCHEMA_ENCODING, schema.as_bytes())
-                .map_err(err)?;
-            mcap.add_channel(schema_id, topic, MESSAGE_ENCODING, &no_meta)
-                .map_err(err)
-        };
         let ids = ChannelIds {
-            state: channel(
-                &mut mcap,
-                VesselState::TOPIC,
-                VesselState::SCHEMA_NAME,
-                VesselState::SCHEMA,
-            )?,
-            pose: channel(
-                &mut mcap,
-                PoseStamped::TOPIC,
-                PoseStamped::SCHEMA_NAME,
-                PoseStamped::SCHEMA,
-            )?,
-            command: channel(
-                &mut mcap,
-                ThrustCommand::TOPIC,
-                ThrustCommand::SCHEMA_NAME,
-                ThrustCommand::SCHEMA,
-            )?,
-            reference: channel(
-                &mut mcap,
-                ReferenceMsg::TOPIC,
-                ReferenceMsg::SCHEMA_NAME,
-                ReferenceMsg::SCHEMA,
-            )?,
-            events: channel(&mut mcap, Event::TOPIC, Event::SCHEMA_NAME, Event::SCHEMA)?,
-            loop_stats: channel(
-                &mut mcap,
-                LoopStats::TOPIC,
-                LoopStats::SCHEMA_NAME,
-                LoopStats::SCHEMA,
-            )?,
+            state: add_channel::<VesselState, _>(&mut mcap).map_err(err)?,
+            pose: add_channel::<PoseStamped, _>(&mut mcap).map_err(err)?,
+            command: add_channel::<ThrustCommand, _>(&mut mcap).map_err(err)?,
+            reference: add_channel::<ReferenceMsg, _>(&mut mcap).map_err(err)?,
+            events: add_channel::<Event, _>(&mut mcap).map_err(err)?,
+            loop_stats: add_channel::<LoopStats, _>(&mut mcap).map_err(err)?,
         };
         // The metadata record closes the chunk holding schemas and channels, so a crash at any
         // later point leaves a file whose definitions and run info are complete.

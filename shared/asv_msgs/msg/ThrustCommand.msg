@@ -1,0 +1,21 @@
+# A thrust command answering one state (/asv/command).
+# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
+uint32 CONTROLLER_SM_MPC=1
+uint32 CONTROLLER_STSMC=2
+uint32 CONTROLLER_MP_STSMC=3
+uint32 CONTROLLER_LMPC=4
+builtin_interfaces/Time stamp   # publish_wall_ns
+uint64 seq                      # command number, from 0 at controller start
+uint64 state_seq                # seq of the VesselState this answers
+float64 t                       # plant time of that state (s)
+uint32 controller_id            # CONTROLLER_*: the law that computed it
+uint32 saturated                # 1 when a component was clipped to the thrust limits
+float64[3] tau                  # body thrust after saturation [N, N, N m]
+float64[3] tau_unsaturated      # body thrust before saturation [N, N, N m]
+float64[3] error                # tracking error e = eta - eta_d [m, m, rad]
+float64[3] sigma                # sliding variable sigma = de/dt + lambda e [m/s, m/s, rad/s]
+float64[3] z                    # super-twisting integrator, estimates -disturbance [m/s^2, m/s^2, rad/s^2]
+uint64 recv_ns                  # when the state arrived at the controller (monotonic)
+uint64 publish_ns               # when the command was published (monotonic)
+uint64 compute_ns               # time spent in the control law (ns)
+uint64 publish_wall_ns          # when the command was published (wall clock)

@@ -1,0 +1,19 @@
+# The plant's state at the end of a tick (/asv/state).
+# Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
+uint32 MODE_RUNNING=0
+uint32 MODE_SAFE=1
+uint32 MODE_DIVERGED=2
+builtin_interfaces/Time stamp   # publish_wall_ns
+uint64 seq                      # tick number, from 0 at plant start
+float64 t                       # plant time (s)
+float64[3] eta                  # earth-fixed pose [x m, y m, psi rad]
+float64[3] nu                   # body velocity [u m/s, v m/s, r rad/s]
+float64[3] tau_applied          # body thrust over the step that ended at t, after saturation [N, N, N m]
+float64[3] tau_disturbance      # simulated body disturbance force at t [N, N, N m]
+uint64 cmd_seq                  # seq of the command in effect (2^64-1 before the first)
+uint32 mode                     # MODE_*
+uint32 deadline_misses          # commands that had not arrived by the next tick, so far
+uint64 tick_target_ns           # when the tick was due (monotonic)
+uint64 tick_wake_ns             # when the plant woke for it (monotonic)
+uint64 publish_ns               # when the state was published (monotonic)
+uint64 publish_wall_ns          # when the state was published (wall clock)

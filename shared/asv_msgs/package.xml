@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>asv_msgs</name>
+  <version>0.1.0</version>
+  <description>
+    Messages of the asv MP-STSMC control stack, as written into its MCAP logs
+    (ros2msg schemas, cdr messages). The .msg files are the single definition: asv-recorder
+    embeds each one verbatim as the schema of its MCAP channel.
+  </description>
+  <maintainer email="asv@example.invalid">asv maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>rosidl_default_generators</buildtool_depend>
+
+  <depend>builtin_interfaces</depend>
+
+  <exec_depend>rosidl_default_runtime</exec_depend>
+
+  <member_of_group>rosidl_interface_packages</member_of_group>
+
+  <export>
+    <build_type>ament_cmake</build_type>
+  </export>
+</package>
