@@ -13,11 +13,15 @@ use asv_shared::messages::{
 };
 use asv_shared::model::Vec3;
 use asv_shared::timing::{
-    LoopWindow, apply_realtime, install_stop_handler, mono_ns, stop_requested, wall_ns,
+    LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
+    wall_ns,
 };
 use tracing::{info, warn};
 
-use crate::{ControlInput, Controller};
+use crate::{ControlInput, Controller, Envelope, Refusal};
+
+/// Refused states are reported at most this often, with a count.
+const REFUSAL_REPORT_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// Options of `asv controller` / `asv-controller`.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -70,6 +74,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let mut last_state_ns = mono_ns();
     let mut silent = false;
     let mut cmd_seq: u64 = 0;
+    let envelope = Envelope::from_config(&cfg);
+    let mut refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
+    let mut refused_total: u64 = 0;
 
     while !stop_requested() {
         let woke = states.wait(silence)?;
@@ -81,50 +88,71 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         let now = mono_ns();
         if let Some(state) = newest.filter(|s| last != Some((s.seq, s.tick_target_ns))) {
             let recv_ns = now;
-            if last.is_some_and(|(prev, _)| state.seq <= prev) {
-                controller.reset();
-                warn!(seq = state.seq, "plant restarted; integrator reset");
-                events.send(
-                    Severity::Warning,
-                    EventCode::PlantRestarted,
-                    "plant sequence went back: plant restarted, integrator reset",
-                );
-            }
-            if silent {
-                silent = false;
-                info!("plant states again");
-                events.send(
-                    Severity::Info,
-                    EventCode::PlantResumed,
-                    "plant states arriving again",
-                );
-            }
-            let t0 = mono_ns();
-            let out = controller.step(&ControlInput {
+            let input = ControlInput {
                 t_s: state.t,
                 eta: Vec3::from(state.eta),
                 nu: Vec3::from(state.nu),
-            });
-            let t1 = mono_ns();
-            let mut cmd = controller.command_message(&out, cmd_seq, state.seq, state.t);
-            cmd.recv_ns = recv_ns;
-            cmd.compute_ns = t1 - t0;
-            cmd.publish_ns = mono_ns();
-            cmd.publish_wall_ns = wall_ns();
-            commands.send(cmd)?;
-            references.send(ReferenceMsg {
-                seq: state.seq,
-                t: state.t,
-                eta_d: out.reference.eta_d.into(),
-                eta_d_dot: out.reference.eta_d_dot.into(),
-                eta_d_ddot: out.reference.eta_d_ddot.into(),
-                publish_ns: mono_ns(),
-                publish_wall_ns: wall_ns(),
-            })?;
-            cmd_seq += 1;
-            last = Some((state.seq, state.tick_target_ns));
-            last_state_ns = now;
-            window.record(recv_ns, 0, mono_ns() - recv_ns);
+            };
+            // Nothing the law cannot act on reaches it: no command for such a state, so a
+            // plant sending them meets its own watchdog.
+            let refusal = 'answer: {
+                if let Err(why) = envelope.check(&input) {
+                    break 'answer Some(why);
+                }
+                if last.is_some_and(|(prev, _)| state.seq <= prev) {
+                    controller.reset();
+                    warn!(seq = state.seq, "plant restarted; integrator reset");
+                    events.send(
+                        Severity::Warning,
+                        EventCode::PlantRestarted,
+                        "plant sequence went back: plant restarted, integrator reset",
+                    );
+                }
+                if silent {
+                    silent = false;
+                    info!("plant states again");
+                    events.send(
+                        Severity::Info,
+                        EventCode::PlantResumed,
+                        "plant states arriving again",
+                    );
+                }
+                let t0 = mono_ns();
+                let out = controller.step(&input);
+                let t1 = mono_ns();
+                if !out.tau.iter().all(|x| x.is_finite()) {
+                    // Cannot happen for a state in the envelope; never sent, and the law's state,
+                    // which may hold the same values, is forgotten.
+                    controller.reset();
+                    break 'answer Some(Refusal::NonFiniteThrust);
+                }
+                let mut cmd = controller.command_message(&out, cmd_seq, state.seq, state.t);
+                cmd.recv_ns = recv_ns;
+                cmd.compute_ns = t1 - t0;
+                cmd.publish_ns = mono_ns();
+                cmd.publish_wall_ns = wall_ns();
+                commands.send(cmd)?;
+                references.send(ReferenceMsg {
+                    seq: state.seq,
+                    t: state.t,
+                    eta_d: out.reference.eta_d.into(),
+                    eta_d_dot: out.reference.eta_d_dot.into(),
+                    eta_d_ddot: out.reference.eta_d_ddot.into(),
+                    publish_ns: mono_ns(),
+                    publish_wall_ns: wall_ns(),
+                })?;
+                cmd_seq += 1;
+                last = Some((state.seq, state.tick_target_ns));
+                last_state_ns = now;
+                window.record(recv_ns, 0, mono_ns() - recv_ns);
+                None
+            };
+            if let Some(why) = refusal {
+                refused_total += 1;
+                if let Some(held_back) = refusals.admit(now) {
+                    report_refusal(&events, state.seq, why, held_back);
+                }
+            }
         } else if !woke
             && !silent
             && last.is_some()
@@ -147,7 +175,20 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     // The last, partial window of statistics.
     window.report(&mut stats, mono_ns());
     stats_pub.send(stats)?;
+    if refused_total > 0 {
+        warn!(refused_total, "states refused over the run");
+    }
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())
+}
+
+/// One rate-limited event for a refused state (formatted in place: no allocation).
+fn report_refusal(events: &Events, seq: u64, why: Refusal, held_back: u64) {
+    warn!(seq, %why, held_back, "state refused");
+    events.send_fmt(
+        Severity::Error,
+        EventCode::StateRejected,
+        format_args!("state {seq} refused, no command: {why} ({held_back} more since last report)"),
+    );
 }

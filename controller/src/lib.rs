@@ -21,6 +21,90 @@ pub struct ControlInput {
     pub nu: Vec3,
 }
 
+/// Positions farther than this from the earth-frame origin (m) are not a vessel's.
+pub const MAX_POSITION_M: f64 = 1e7;
+
+/// The states the controller acts on: finite, moving no faster than the plant's divergence
+/// speed, within [`MAX_POSITION_M`] of the origin, at a non-negative time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Envelope {
+    /// Largest |ν| (the plant's `plant.max_speed`).
+    pub max_speed: f64,
+    /// Largest |x| and |y| (m).
+    pub max_position_m: f64,
+}
+
+/// Why the controller sent no command for a state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Refusal {
+    /// A state field is NaN or infinite.
+    NonFinite { field: &'static str, index: usize },
+    /// A state field is finite but outside the [`Envelope`].
+    OutsideEnvelope {
+        field: &'static str,
+        value: f64,
+        limit: f64,
+    },
+    /// The law computed a non-finite thrust (never sent).
+    NonFiniteThrust,
+}
+
+impl std::fmt::Display for Refusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NonFinite { field, index } => write!(f, "{field}[{index}] is not finite"),
+            Self::OutsideEnvelope {
+                field,
+                value,
+                limit,
+            } => write!(f, "{field} = {value} is outside the envelope ({limit})"),
+            Self::NonFiniteThrust => f.write_str("the computed thrust is not finite"),
+        }
+    }
+}
+
+impl Envelope {
+    /// The envelope of the vessel `cfg` configures.
+    pub fn from_config(cfg: &Config) -> Self {
+        Self {
+            max_speed: cfg.plant.max_speed,
+            max_position_m: MAX_POSITION_M,
+        }
+    }
+
+    /// Whether the controller may act on `input`.
+    pub fn check(&self, input: &ControlInput) -> Result<(), Refusal> {
+        let fields = [
+            ("t", &[input.t_s][..]),
+            ("eta", input.eta.as_slice()),
+            ("nu", input.nu.as_slice()),
+        ];
+        for (field, xs) in fields {
+            if let Some(index) = xs.iter().position(|x| !x.is_finite()) {
+                return Err(Refusal::NonFinite { field, index });
+            }
+        }
+        let outside = |field, value: f64, limit| Refusal::OutsideEnvelope {
+            field,
+            value,
+            limit,
+        };
+        if input.t_s < 0.0 {
+            return Err(outside("t", input.t_s, 0.0));
+        }
+        for (field, value) in [("x", input.eta[0]), ("y", input.eta[1])] {
+            if value.abs() > self.max_position_m {
+                return Err(outside(field, value, self.max_position_m));
+            }
+        }
+        let speed = input.nu.norm();
+        if speed > self.max_speed {
+            return Err(outside("|nu|", speed, self.max_speed));
+        }
+        Ok(())
+    }
+}
+
 /// One control step's result.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControlOutput {

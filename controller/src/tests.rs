@@ -143,3 +143,54 @@ fn heading_wrap_keeps_error_continuous() {
     });
     assert!((out.error[2] - (turns - std::f64::consts::PI)).abs() < 1e-12);
 }
+
+#[test]
+fn the_envelope_refuses_what_the_law_cannot_act_on() {
+    let env = Envelope::from_config(&Config::paper());
+    let ok = ControlInput {
+        t_s: 1.0,
+        eta: Vec3::new(0.5, -0.1, 3.0),
+        nu: Vec3::new(0.2, 0.0, 0.1),
+    };
+    assert_eq!(env.check(&ok), Ok(()));
+    let with = |f: fn(&mut ControlInput)| {
+        let mut i = ok;
+        f(&mut i);
+        env.check(&i)
+    };
+    assert_eq!(
+        with(|i| i.eta[2] = f64::NAN),
+        Err(Refusal::NonFinite {
+            field: "eta",
+            index: 2
+        })
+    );
+    assert_eq!(
+        with(|i| i.nu[1] = f64::NEG_INFINITY),
+        Err(Refusal::NonFinite {
+            field: "nu",
+            index: 1
+        })
+    );
+    assert_eq!(
+        with(|i| i.t_s = f64::INFINITY),
+        Err(Refusal::NonFinite {
+            field: "t",
+            index: 0
+        })
+    );
+    assert!(matches!(
+        with(|i| i.t_s = -1.0),
+        Err(Refusal::OutsideEnvelope { field: "t", .. })
+    ));
+    assert!(matches!(
+        with(|i| i.eta[1] = -2e7),
+        Err(Refusal::OutsideEnvelope { field: "y", .. })
+    ));
+    // The plant's divergence speed (20 m/s in the paper config) bounds |ν|.
+    assert!(matches!(
+        with(|i| i.nu = Vec3::new(15.0, 15.0, 0.0)),
+        Err(Refusal::OutsideEnvelope { field: "|nu|", .. })
+    ));
+    assert_eq!(with(|i| i.nu = Vec3::new(14.0, 14.0, 0.0)), Ok(()));
+}

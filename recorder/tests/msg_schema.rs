@@ -881,6 +881,7 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_SAFE_STATE_LEFT", EventCode::SafeStateLeft as u32),
         ("CODE_COMMAND_REJECTED", EventCode::CommandRejected as u32),
         ("CODE_DIVERGED", EventCode::Diverged as u32),
+        ("CODE_STATE_REJECTED", EventCode::StateRejected as u32),
         ("CODE_PLANT_SILENT", EventCode::PlantSilent as u32),
         ("CODE_PLANT_RESUMED", EventCode::PlantResumed as u32),
         ("CODE_PLANT_RESTARTED", EventCode::PlantRestarted as u32),

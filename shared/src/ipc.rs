@@ -589,7 +589,17 @@ impl Events {
 
     /// Publishes an event; a failure to publish is logged, never fatal.
     pub fn send(&self, severity: Severity, code: EventCode, text: &str) {
-        let mut e = Event::new(self.source, severity, code, text);
+        self.publish(Event::new(self.source, severity, code, text));
+    }
+
+    /// Publishes an event whose text is formatted in place, without allocating (for the loops).
+    pub fn send_fmt(&self, severity: Severity, code: EventCode, text: std::fmt::Arguments<'_>) {
+        let mut e = Event::new(self.source, severity, code, "");
+        let _ = std::fmt::Write::write_fmt(&mut e, text);
+        self.publish(e);
+    }
+
+    fn publish(&self, mut e: Event) {
         e.seq = self.seq.get();
         self.seq.set(e.seq + 1);
         e.stamp_ns = crate::timing::mono_ns();

@@ -167,6 +167,8 @@ pub enum EventCode {
     SafeStateLeft = 11,
     CommandRejected = 12,
     Diverged = 13,
+    /// The controller refused a state (non-finite or outside the envelope) and sent nothing.
+    StateRejected = 14,
     PlantSilent = 20,
     PlantResumed = 21,
     PlantRestarted = 22,
@@ -225,10 +227,29 @@ impl Event {
         e
     }
 
+    /// Appends to the text, truncated at [`EVENT_TEXT_LEN`] bytes on a character boundary (no
+    /// allocation: `write!(event, ...)` formats in place).
+    fn push_text(&mut self, s: &str) {
+        let at = (self.text_len as usize).min(EVENT_TEXT_LEN);
+        let mut n = s.len().min(EVENT_TEXT_LEN - at);
+        while !s.is_char_boundary(n) {
+            n -= 1;
+        }
+        self.text[at..at + n].copy_from_slice(&s.as_bytes()[..n]);
+        self.text_len = (at + n) as u32;
+    }
+
     /// The text.
     pub fn text(&self) -> &str {
         let n = (self.text_len as usize).min(EVENT_TEXT_LEN);
         std::str::from_utf8(&self.text[..n]).unwrap_or("<invalid utf-8>")
+    }
+}
+
+impl std::fmt::Write for Event {
+    fn write_str(&mut self, s: &str) -> std::fmt::Result {
+        self.push_text(s);
+        Ok(())
     }
 }
 

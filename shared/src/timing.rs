@@ -250,6 +250,37 @@ impl LoopWindow {
     }
 }
 
+/// Lets through at most one report per interval and counts the ones it held back, so a flood
+/// of bad input yields one event per interval with a count, never one per message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReportLimiter {
+    interval_ns: u64,
+    next_ns: Option<u64>,
+    held_back: u64,
+}
+
+impl ReportLimiter {
+    /// At most one report per `interval_ns`.
+    pub const fn new(interval_ns: u64) -> Self {
+        Self {
+            interval_ns,
+            next_ns: None,
+            held_back: 0,
+        }
+    }
+
+    /// One occurrence at `now_ns`: `Some(n)` to report it now, `n` being the occurrences held
+    /// back since the last report; `None` to hold it back.
+    pub fn admit(&mut self, now_ns: u64) -> Option<u64> {
+        if self.next_ns.is_some_and(|next| now_ns < next) {
+            self.held_back += 1;
+            return None;
+        }
+        self.next_ns = Some(now_ns.saturating_add(self.interval_ns));
+        Some(std::mem::take(&mut self.held_back))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -278,5 +309,16 @@ mod tests {
         assert_eq!((exec.min, exec.max, exec.p99), (501, 600, 599));
         assert_eq!(wake.max, 100);
         assert_eq!(w.take().0, 0);
+    }
+
+    #[test]
+    fn report_limiter_lets_one_through_per_interval_with_a_count() {
+        let mut l = ReportLimiter::new(1_000);
+        assert_eq!(l.admit(5), Some(0));
+        assert_eq!(l.admit(6), None);
+        assert_eq!(l.admit(1_004), None);
+        assert_eq!(l.admit(1_005), Some(2));
+        assert_eq!(l.admit(1_005), None);
+        assert_eq!(l.admit(10_000), Some(1));
     }
 }
