@@ -18,7 +18,7 @@ use asv_shared::timing::{
 use serde::Serialize;
 
 use crate::launcher::{spawn_ready, terminate};
-use crate::loop_analysis::{LoopAnalysis, Percentiles, analyse};
+use crate::log::{LoopAnalysis, Percentiles, analyse};
 
 /// `asv bench` subcommands.
 #[derive(Debug, Clone, clap::Subcommand)]

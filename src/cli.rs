@@ -48,22 +48,7 @@ enum Command {
     Bench(crate::bench::BenchCommand),
     /// Work with MCAP logs
     #[command(subcommand)]
-    Log(LogCli),
-}
-
-/// `asv log`: the recorder's log tools, and the figures.
-#[derive(Subcommand)]
-enum LogCli {
-    #[command(flatten)]
-    Tools(asv_recorder::tools::LogCommand),
-    /// The paper's figures (path, tracking errors, control inputs, zoomed inputs) as PNG and SVG
-    Plot {
-        /// The MCAP log
-        file: std::path::PathBuf,
-        /// Directory for the figures (default: `<log stem>-plots/` beside the log)
-        #[arg(short = 'o', long = "out", value_name = "DIR")]
-        out: Option<std::path::PathBuf>,
-    },
+    Log(crate::log::LogCommand),
 }
 
 #[derive(clap::Args)]
@@ -118,8 +103,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Bench(crate::bench::BenchCommand::Pong { config }) => {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
-        Command::Log(LogCli::Tools(c)) => asv_recorder::tools::run(c).map(|()| ExitCode::SUCCESS),
-        Command::Log(LogCli::Plot { file, out }) => crate::plot::log_plot(file, out.as_deref()),
+        Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
     };
     match result {
         Ok(code) => code,
@@ -165,7 +149,7 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
         );
     }
     if let Some(dir) = &a.plot {
-        crate::plot::sim_plot(&cfg.name, &runs, dir, a.json)?;
+        crate::log::plot::sim_plot(&cfg.name, &runs, dir, a.json)?;
     }
     Ok(ExitCode::SUCCESS)
 }

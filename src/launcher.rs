@@ -318,7 +318,7 @@ pub fn run(args: &RunArgs, log_json: bool) -> Result<ExitCode, DaemonError> {
     );
     let mut unreadable = false;
     for log in &logs {
-        if let Err(e) = crate::summary::print(log, &cfg, args.json) {
+        if let Err(e) = crate::log::summary::print(log, &cfg, args.json) {
             error!("{e}; if the recorder was killed, `asv log recover` repairs the file");
             unreadable = true;
         }

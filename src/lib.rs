@@ -1,10 +1,9 @@
-//! The `asv` command's library: the in-process simulator, the launcher and the tools.
+//! The `asv` command's library: the in-process simulator, the launcher, the benchmarks and the
+//! log tools ([`log`]).
 
 pub mod bench;
 pub mod cli;
 pub mod launcher;
-pub mod loop_analysis;
-pub mod plot;
+pub mod log;
 pub mod report;
 pub mod sim;
-pub mod summary;

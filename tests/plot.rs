@@ -174,7 +174,7 @@ fn sim_compare_plot_overlays_every_law_in_every_figure() {
                 "{fig}.png: no pixel of {label}'s colour {color}"
             );
         }
-        // Axes and grid are drawn, and text (anti-aliased: many greys) where a font was found.
+        // Axes and grid are drawn, and text (anti-aliased: many greys).
         assert!(
             pixels.contains(&[60, 60, 60]) && pixels.contains(&[205, 205, 205]),
             "{fig}.png: no axes or grid"
@@ -182,13 +182,8 @@ fn sim_compare_plot_overlays_every_law_in_every_figure() {
         let mut colors = pixels.clone();
         colors.sort_unstable();
         colors.dedup();
-        let min_colors = if stderr.contains("without text") {
-            10
-        } else {
-            30
-        };
         assert!(
-            colors.len() > min_colors,
+            colors.len() > 30,
             "{fig}.png: only {} colours",
             colors.len()
         );
@@ -213,10 +208,25 @@ fn sim_compare_plot_overlays_every_law_in_every_figure() {
     );
 }
 
+/// Whether the top `rows` of the image hold text: anti-aliased dark glyphs (the title) on white.
+fn has_text_in_top_rows(pixels: &[[u8; 3]], width: u32, rows: u32) -> bool {
+    let band = &pixels[..(width * rows) as usize];
+    let dark = band.iter().filter(|p| p.iter().all(|&c| c < 100)).count();
+    let mut greys: Vec<u8> = band
+        .iter()
+        .filter(|p| p[0] == p[1] && p[1] == p[2])
+        .map(|p| p[0])
+        .collect();
+    greys.sort_unstable();
+    greys.dedup();
+    dark > 200 && greys.len() > 20
+}
+
 #[test]
-fn sim_plot_without_a_font_still_writes_figures_and_keeps_json_on_stdout() {
-    let tmp = TempDir::new("plot-nofont");
+fn sim_plot_pngs_have_text_from_the_embedded_font_and_json_stays_on_stdout() {
+    let tmp = TempDir::new("plot-font");
     let dir = tmp.path().join("figs");
+    // The old run-time font search is gone: its variable changes nothing.
     let out = Command::new(common::asv())
         .args([
             "sim",
@@ -242,22 +252,24 @@ fn sim_plot_without_a_font_still_writes_figures_and_keeps_json_on_stdout() {
             .as_bool()
             .unwrap_or(false)
     );
-    assert!(
-        stderr.contains("without text"),
-        "a warning says the PNGs have no text: {stderr}"
-    );
+    assert!(!stderr.contains("WARN"), "no font warning: {stderr}");
     assert_eq!(
         listed(&stderr),
         expected_files(&dir),
         "with --json the files are listed on stderr"
     );
     for fig in FIGURES {
-        let pixels = check_png(&dir.join(format!("{fig}.png")), size_of(fig));
+        let (w, h) = size_of(fig);
+        let pixels = check_png(&dir.join(format!("{fig}.png")), (w, h));
+        assert!(
+            has_text_in_top_rows(&pixels, w, 48),
+            "{fig}.png: no title text"
+        );
         assert!(
             pixels.contains(&rgb(LAWS[0].1)),
-            "{fig}.png: the lines are drawn without a font"
+            "{fig}.png: the lines are drawn"
         );
-        let svg = check_svg(&dir.join(format!("{fig}.svg")), size_of(fig));
+        let svg = check_svg(&dir.join(format!("{fig}.svg")), (w, h));
         assert!(
             svg.contains(">\nMP-STSMC\n</text>") && svg.contains(">\nt (s)\n</text>"),
             "{fig}.svg keeps its text"

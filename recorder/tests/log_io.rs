@@ -4,7 +4,7 @@
 mod common;
 
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
-use asv_recorder::{LogError, LogStats, read_log, read_log_bytes};
+use asv_recorder::{LogError, read_log, read_log_bytes};
 use asv_shared::messages::topic;
 use common::*;
 
@@ -190,10 +190,6 @@ fn every_truncation_and_byte_flip_is_an_error() {
     for n in (0..good.len()).step_by(step) {
         let r = read_log_bytes(&good[..n], "cut");
         assert!(r.is_err(), "a cut at {n} of {} was accepted", good.len());
-        // stats of whatever read: never a panic either
-        if let Ok(log) = r {
-            LogStats::compute(&log);
-        }
     }
     for at in (0..good.len()).step_by(step) {
         for mask in [0x01u8, 0x80, 0xff] {

@@ -6,6 +6,6 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(log) = asv_recorder::read_log_bytes(data, "fuzz.mcap") {
-        let _ = asv_recorder::LogStats::compute(&log);
+        let _ = asv::log::LogStats::compute(&log);
     }
 });

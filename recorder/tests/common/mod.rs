@@ -1,4 +1,5 @@
-//! Shared helpers of the recorder's tests: synthetic runs and scratch directories.
+//! Shared helpers of the recorder's tests, and of the log tools' tests at the root
+//! (`tests/log_{stats,resim,replay}.rs` include this file): synthetic runs, scratch directories.
 #![allow(dead_code)]
 
 use std::path::PathBuf;

@@ -1,64 +1,19 @@
 //! `asv log stats`: message counts and loss, loop timing percentiles, latency, deadline misses
 //! and the SPEC §5 tracking metrics, from a log alone.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
+use asv_recorder::Log;
+use asv_recorder::format::{LogMessage, POSE_TOPIC};
+use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, TrackingSample};
-use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use crate::format::{LogMessage, POSE_TOPIC};
-use crate::reader::Log;
-use crate::seq::{SeqCounts, TopicSeq};
-
-/// Order statistics of one quantity (µs).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Percentiles {
-    pub count: u64,
-    pub p50: f64,
-    pub p90: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-    pub mean: f64,
-}
-
-/// Collects nanosecond samples up to an hour (longer ones count as an hour); reports
-/// microseconds with 3 significant digits.
-struct NsHistogram {
-    h: Option<Histogram<u64>>,
-}
-
-impl NsHistogram {
-    fn new() -> Self {
-        Self {
-            h: Histogram::new_with_bounds(1, 3_600_000_000_000, 3).ok(),
-        }
-    }
-
-    fn record(&mut self, ns: u64) {
-        if let Some(h) = &mut self.h {
-            h.saturating_record(ns);
-        }
-    }
-
-    fn percentiles(&self) -> Option<Percentiles> {
-        let h = self.h.as_ref().filter(|h| !h.is_empty())?;
-        let us = |ns: u64| ns as f64 / 1e3;
-        Some(Percentiles {
-            count: h.len(),
-            p50: us(h.value_at_quantile(0.5)),
-            p90: us(h.value_at_quantile(0.9)),
-            p99: us(h.value_at_quantile(0.99)),
-            p999: us(h.value_at_quantile(0.999)),
-            max: us(h.max()),
-            mean: h.mean() / 1e3,
-        })
-    }
-}
+use super::pairing::{LastRun, answers, command_runs, last_run, reference_runs, state_runs};
+use super::percentiles::{NsHistogram, Percentiles};
 
 /// The statistics of one log. Timing entries are `None` when the log has no sample of them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -91,62 +46,6 @@ pub struct LogStats {
     pub version: Option<String>,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
-}
-
-/// Splits `seqs` where the sequence goes back (a restarted sender); returns index ranges.
-pub(crate) fn segments(len: usize, seq: impl Fn(usize) -> u64) -> Vec<std::ops::Range<usize>> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    for i in 1..len {
-        if seq(i) < seq(i - 1) {
-            out.push(start..i);
-            start = i;
-        }
-    }
-    if len > 0 {
-        out.push(start..len);
-    }
-    out
-}
-
-/// Each command matched to the state it answers. Plant runs (states split where seq goes back)
-/// are paired with the controller's runs (commands split where state_seq goes back) from the
-/// end, so the latest runs always pair.
-pub(crate) struct Answers {
-    /// (state index, command index) into the log, in log order.
-    pub pairs: Vec<(usize, usize)>,
-    /// Commands of runs with no plant run to pair with.
-    pub unpaired: u64,
-    /// Commands of paired runs whose state is not in the log.
-    pub unmatched: u64,
-}
-
-pub(crate) fn answers(log: &Log) -> Answers {
-    let state_runs = segments(log.states.len(), |i| log.states[i].seq);
-    let command_runs = segments(log.commands.len(), |i| log.commands[i].state_seq);
-    let skip = command_runs.len().saturating_sub(state_runs.len());
-    let mut a = Answers {
-        pairs: Vec::new(),
-        unpaired: command_runs.iter().take(skip).map(|r| r.len() as u64).sum(),
-        unmatched: 0,
-    };
-    let runs = state_runs
-        .iter()
-        .skip(state_runs.len().saturating_sub(command_runs.len()))
-        .zip(command_runs.iter().skip(skip));
-    for (sr, cr) in runs {
-        let mut by_seq: HashMap<u64, usize> = HashMap::with_capacity(sr.len());
-        for i in sr.clone() {
-            by_seq.entry(log.states[i].seq).or_insert(i);
-        }
-        for j in cr.clone() {
-            match by_seq.get(&log.commands[j].state_seq) {
-                Some(&i) => a.pairs.push((i, j)),
-                None => a.unmatched += 1,
-            }
-        }
-    }
-    a
 }
 
 impl LogStats {
@@ -220,16 +119,16 @@ impl LogStats {
         // Plant timing, per restart segment.
         let mut period = NsHistogram::new();
         let mut wake = NsHistogram::new();
-        let state_segments = segments(log.states.len(), |i| log.states[i].seq);
-        if state_segments.len() > 1 {
+        let plant_runs = state_runs(&log.states);
+        if plant_runs.len() > 1 {
             notes.push(format!(
                 "the plant restarted {} times; tracking metrics cover its last run",
-                state_segments.len() - 1
+                plant_runs.len() - 1
             ));
         }
         let mut deadline_misses = 0u64;
-        for seg in &state_segments {
-            let states = &log.states[seg.clone()];
+        for run in &plant_runs {
+            let states = &log.states[run.clone()];
             for w in states.windows(2) {
                 if w[0].seq.checked_add(1) == Some(w[1].seq)
                     && w[1].tick_wake_ns >= w[0].tick_wake_ns
@@ -260,13 +159,13 @@ impl LogStats {
                 .unwrap_or(0);
         }
 
-        // Controller timing; commands paired with the states of the same segment (from the end).
+        // Controller timing; commands paired with the states of the same run (from the end).
         let mut latency = NsHistogram::new();
         let mut compute = NsHistogram::new();
         for c in &log.commands {
             compute.record(c.compute_ns);
         }
-        let answered = answers(log);
+        let answered = answers(&log.states, &log.commands);
         let mut unmatched = answered.unmatched;
         for &(i, j) in &answered.pairs {
             let (s, c) = (&log.states[i], &log.commands[j]);
@@ -281,25 +180,17 @@ impl LogStats {
             ));
         }
 
-        // Tracking metrics over the last segment.
+        // Tracking metrics over the last plant run.
         let ts_s = cfg
             .as_ref()
             .map(Config::control_period_s)
             .or_else(|| median_dt(&log.states));
-        let command_segments = segments(log.commands.len(), |i| log.commands[i].state_seq);
-        let last_runs = state_segments.last().zip(command_segments.last());
-        let (tracking, tracking_samples) = match (last_runs, ts_s) {
-            (Some((ss, cs)), Some(ts)) => {
-                let (samples, diverged) = tracking_samples(log, ss, cs);
-                if samples.is_empty() {
-                    (None, 0)
-                } else {
-                    (
-                        Some(Metrics::compute(&samples, ts, diverged)),
-                        samples.len() as u64,
-                    )
-                }
-            }
+        let (samples, diverged) = tracking_samples(&last_run(log));
+        let (tracking, tracking_samples) = match ts_s {
+            Some(ts) if !samples.is_empty() => (
+                Some(Metrics::compute(&samples, ts, diverged)),
+                samples.len() as u64,
+            ),
             _ => (None, 0),
         };
 
@@ -410,8 +301,8 @@ fn reference_counts(log: &Log) -> SeqCounts {
         count: log.references.len() as u64,
         ..SeqCounts::default()
     };
-    let refs = segments(log.references.len(), |i| log.references[i].seq);
-    let cmds = segments(log.commands.len(), |i| log.commands[i].state_seq);
+    let refs = reference_runs(&log.references);
+    let cmds = command_runs(&log.commands);
     counts.restarts = refs.len().saturating_sub(1) as u64;
     for (rs, cs) in refs.iter().rev().zip(cmds.iter().rev()) {
         let have: std::collections::HashSet<u64> =
@@ -461,36 +352,18 @@ fn median_dt(states: &[VesselState]) -> Option<f64> {
     Some(*m)
 }
 
-/// The tracking samples of one plant run: each state (once, in seq order, until divergence)
-/// with the reference of the same seq and the command answering it.
-fn tracking_samples(
-    log: &Log,
-    states: &std::ops::Range<usize>,
-    commands: &std::ops::Range<usize>,
-) -> (Vec<TrackingSample>, bool) {
-    let mut sts: Vec<&VesselState> = log.states[states.clone()].iter().collect();
-    sts.sort_by_key(|s| s.seq);
-    sts.dedup_by_key(|s| s.seq);
-    let mut cmd_by_state: HashMap<u64, &ThrustCommand> = HashMap::with_capacity(commands.len());
-    for c in &log.commands[commands.clone()] {
-        cmd_by_state.entry(c.state_seq).or_insert(c);
-    }
-    // References restart with the plant too: the last run's are those after the last decrease.
-    let ref_start = segments(log.references.len(), |i| log.references[i].seq)
-        .last()
-        .map_or(0, |r| r.start);
-    let mut ref_by_seq = HashMap::with_capacity(log.references.len() - ref_start);
-    for r in &log.references[ref_start..] {
-        ref_by_seq.entry(r.seq).or_insert(r);
-    }
+/// The tracking samples of the last plant run: each state (once, in seq order, until
+/// divergence) with the reference of the same seq and the command answering it; and whether
+/// the run diverged.
+fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, bool) {
     let diverged_mode = PlantMode::Diverged as u32;
-    let diverged = sts.iter().any(|s| s.mode == diverged_mode);
-    let samples = sts
+    let diverged = run.states.iter().any(|a| a.state.mode == diverged_mode);
+    let samples = run
+        .states
         .iter()
-        .take_while(|s| s.mode != diverged_mode)
-        .filter_map(|s| {
-            let r = ref_by_seq.get(&s.seq)?;
-            let c = cmd_by_state.get(&s.seq)?;
+        .take_while(|a| a.state.mode != diverged_mode)
+        .filter_map(|a| {
+            let (s, r, c) = (a.state, a.reference?, a.command?);
             Some(TrackingSample {
                 t_s: s.t,
                 eta: s.eta,

@@ -14,9 +14,9 @@ use asv_shared::messages::topic;
 use asv_shared::timing::{mono_ns, sleep_until_ns, stop_requested};
 use serde::Serialize;
 
-use crate::LogError;
-use crate::format::POSE_TOPIC;
-use crate::reader::{Payload, Timed, scan};
+use asv_recorder::LogError;
+use asv_recorder::format::POSE_TOPIC;
+use asv_recorder::reader::{Payload, Timed, scan};
 
 /// The topics a replay can publish (`/asv/pose` is derived by the recorder, not an IPC topic).
 pub const REPLAY_TOPICS: [&str; 5] = [
@@ -114,7 +114,11 @@ pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError>
         };
         opts.topics.is_empty() || opts.topics.iter().any(|t| t == name)
     };
-    let file = std::fs::File::open(path).map_err(|e| LogError::io(path, "opening", e))?;
+    let file = std::fs::File::open(path).map_err(|source| LogError::Io {
+        path: path.to_owned(),
+        what: "opening",
+        source,
+    })?;
     let mut msgs = Vec::new();
     let mut first_log_time = None;
     let summary = scan(file, path, |m| {

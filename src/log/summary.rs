@@ -4,12 +4,14 @@
 
 use std::path::Path;
 
-use asv_recorder::{Log, LogStats, read_log};
+use asv_recorder::{Log, read_log};
 use asv_shared::DaemonError;
 use asv_shared::config::Config;
 use asv_shared::messages::{Severity, Source};
 use asv_shared::metrics::Metrics;
 use serde::Serialize;
+
+use super::stats::LogStats;
 
 /// One daemon's `/asv/loop_stats` reports over the run.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]

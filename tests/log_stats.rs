@@ -1,15 +1,17 @@
 //! `LogStats`: counts, gaps, timing percentiles, latency and tracking metrics of a synthetic
 //! log whose true values are known.
 
-mod common;
+#[path = "../recorder/tests/common/mod.rs"]
+mod synthetic;
 
 use std::time::Instant;
 
+use asv::log::LogStats;
 use asv_recorder::format::POSE_TOPIC;
-use asv_recorder::{LogStats, LogWriter, read_log};
+use asv_recorder::{LogWriter, read_log};
 use asv_shared::messages::topic;
 use asv_shared::metrics::{Metrics, TrackingSample};
-use common::*;
+use synthetic::*;
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs().max(1e-9)
@@ -161,7 +163,7 @@ fn an_empty_log_has_no_timing() {
 }
 
 /// One hour at 100 Hz, as a lockstep run would record it: `asv log stats` must take ≤ 2 s
-/// (release build). Run with `cargo test --release -p asv-recorder -- --ignored --nocapture`.
+/// (release build). Run with `cargo test --release --test log_stats -- --ignored --nocapture`.
 #[test]
 #[ignore = "benchmark: writes a one-hour log (~1.4 M messages)"]
 fn one_hour_log_stats_within_two_seconds() {

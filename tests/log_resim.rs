@@ -2,14 +2,15 @@
 //! (also when the controller skipped states, and across a plant restart); a changed command
 //! or another law is reported.
 
-mod common;
+#[path = "../recorder/tests/common/mod.rs"]
+mod synthetic;
 
+use asv::log::resim::resim;
 use asv_controller::{ControlInput, Controller};
-use asv_recorder::resim::resim;
 use asv_recorder::{LogWriter, read_log};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::model::Vec3;
-use common::*;
+use synthetic::*;
 
 #[test]
 fn recorded_commands_are_reproduced_bit_for_bit() {

@@ -16,9 +16,9 @@ use asv_shared::metrics::{Metrics, TrackingSample};
 use asv_shared::model::Vec3;
 use serde::Serialize;
 
-use crate::LogError;
-use crate::reader::Log;
-use crate::stats::answers;
+use asv_recorder::{Log, LogError};
+
+use super::pairing::answers;
 
 /// The first field in which a re-simulated command differs from the recorded one.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -134,7 +134,7 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
         }
     } else {
         // Plant runs (split at restarts) paired from the end, as in the statistics.
-        let answered = answers(log);
+        let answered = answers(&log.states, &log.commands);
         let missing = answered.unpaired + answered.unmatched;
         steps.extend(
             answered

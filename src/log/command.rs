@@ -1,14 +1,14 @@
-//! `asv log ...`: tools that read, repair, replay and re-simulate MCAP logs.
+//! `asv log ...`: the command line of the tools that read, repair, replay, re-simulate and
+//! plot MCAP logs, and the printing of their results.
 
 use std::path::PathBuf;
 
+use asv_recorder::{read_log, recover};
 use asv_shared::DaemonError;
 
-use crate::reader::read_log;
-use crate::recover::recover;
-use crate::replay::{ReplayOptions, replay};
-use crate::resim::resim;
-use crate::stats::LogStats;
+use super::replay::{ReplayOptions, replay};
+use super::resim::resim;
+use super::stats::LogStats;
 
 /// `asv log` subcommands.
 #[derive(Debug, Clone, clap::Subcommand)]
@@ -68,6 +68,14 @@ pub enum LogCommand {
         /// Stop after this many seconds into the log
         #[arg(long, value_name = "S")]
         to: Option<f64>,
+    },
+    /// The paper's figures (path, tracking errors, control inputs, zoomed inputs) as PNG and SVG
+    Plot {
+        /// The MCAP log
+        file: PathBuf,
+        /// Directory for the figures (default: `<log stem>-plots/` beside the log)
+        #[arg(short = 'o', long = "out", value_name = "DIR")]
+        out: Option<PathBuf>,
     },
 }
 
@@ -212,5 +220,6 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             );
             Ok(())
         }
+        LogCommand::Plot { file, out } => super::plot::log_plot(file, out.as_deref()),
     }
 }

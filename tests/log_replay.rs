@@ -1,15 +1,16 @@
 //! `replay`: a log's messages come back over iceoryx2 unchanged, in order, on the recorded
 //! schedule scaled by the rate.
 
-mod common;
+#[path = "../recorder/tests/common/mod.rs"]
+mod synthetic;
 
 use std::time::{Duration, Instant};
 
+use asv::log::replay::{ReplayOptions, replay, schedule};
 use asv_recorder::LogError;
-use asv_recorder::replay::{ReplayOptions, replay, schedule};
 use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{VesselState, topic};
-use common::*;
+use synthetic::*;
 
 #[test]
 fn states_come_back_in_order_on_the_scaled_schedule() {

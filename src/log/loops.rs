@@ -4,31 +4,8 @@
 use asv_shared::messages::{ThrustCommand, VesselState};
 use serde::Serialize;
 
-/// Order statistics in microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Percentiles {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
-
-impl Percentiles {
-    /// Nearest-rank percentiles of `xs` (reordered). All zero for no samples.
-    pub fn of(xs: &mut [f64]) -> Self {
-        if xs.is_empty() {
-            return Self::default();
-        }
-        xs.sort_by(f64::total_cmp);
-        let rank = |q: f64| xs[((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len()) - 1];
-        Self {
-            p50: rank(0.5),
-            p99: rank(0.99),
-            p999: rank(0.999),
-            max: xs[xs.len() - 1],
-        }
-    }
-}
+use super::pairing::answers;
+use super::percentiles::Percentiles;
 
 /// What the messages of one real-time run say about its loop.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
@@ -143,20 +120,18 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
         .filter(|&(x, y)| (y - intercept - slope * x).abs() < 1e6)
         .collect();
     a.period_slope_us = fit(&inliers).0 / 1e3;
-    // Match commands to states by state_seq (both sorted by seq).
-    let mut latencies = Vec::with_capacity(states.len());
-    let mut ci = 0;
-    for s in states {
-        while ci < commands.len() && commands[ci].state_seq < s.seq {
-            ci += 1;
-        }
-        match commands.get(ci) {
-            Some(c) if c.state_seq == s.seq => {
-                latencies.push(us(c.publish_ns.saturating_sub(s.publish_ns)))
-            }
-            _ => a.unanswered += 1,
+    // Each answered state once, with its first command.
+    let answered = answers(states, commands);
+    let mut has_answer = vec![false; states.len()];
+    let mut latencies = Vec::with_capacity(answered.pairs.len());
+    for &(i, j) in &answered.pairs {
+        if !std::mem::replace(&mut has_answer[i], true) {
+            latencies.push(us(commands[j]
+                .publish_ns
+                .saturating_sub(states[i].publish_ns)));
         }
     }
+    a.unanswered = has_answer.iter().filter(|&&h| !h).count();
     a.state_to_command_us = Percentiles::of(&mut latencies);
     a
 }
@@ -164,14 +139,6 @@ pub fn analyse(states: &[VesselState], commands: &[ThrustCommand], period_ns: u6
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn percentiles_nearest_rank() {
-        let mut xs: Vec<f64> = (1..=1000).map(f64::from).collect();
-        let p = Percentiles::of(&mut xs);
-        assert_eq!((p.p50, p.p99, p.p999, p.max), (500.0, 990.0, 999.0, 1000.0));
-        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
-    }
 
     #[test]
     fn relative_sleep_drift_shows_in_the_slope() {
@@ -232,6 +199,35 @@ mod tests {
             (a.period_slope_us - 1_000.0).abs() < 1.0,
             "{}",
             a.period_slope_us
+        );
+    }
+
+    #[test]
+    fn commands_are_paired_with_the_states_they_answer() {
+        // States 0..10; the controller skipped state 4 and answered each other one 300 µs later.
+        let states: Vec<VesselState> = (0..10u64)
+            .map(|seq| VesselState {
+                seq,
+                publish_ns: 1_000_000 * (seq + 1),
+                ..Default::default()
+            })
+            .collect();
+        let commands: Vec<ThrustCommand> = states
+            .iter()
+            .filter(|s| s.seq != 4)
+            .map(|s| ThrustCommand {
+                seq: s.seq,
+                state_seq: s.seq,
+                publish_ns: s.publish_ns + 300_000,
+                ..Default::default()
+            })
+            .collect();
+        let a = analyse(&states, &commands, 1_000_000);
+        assert_eq!(a.unanswered, 1);
+        assert_eq!(a.state_to_command_us.count, 9);
+        assert_eq!(
+            (a.state_to_command_us.p50, a.state_to_command_us.max),
+            (300.0, 300.0)
         );
     }
 }

@@ -1,0 +1,116 @@
+//! The paper's figures (Figs. 3–6) as PNG and SVG: path following, tracking errors, control
+//! inputs and a zoom on the steady-state control inputs, from an MCAP log (`asv log plot`) or
+//! from in-process simulations with every law overlaid (`asv sim --compare --plot DIR`).
+//!
+//! By idea: [`data`] is what is plotted (a log's last plant run, or the simulated runs),
+//! `figure` the figure model (panels, curves, axes, titles, legends), `render` the drawing with
+//! `plotters` into SVG and PNG. No system library is needed: PNG text is rasterised by ab_glyph
+//! from DejaVu Sans, embedded in the binary (the `dejavu` crate), so every figure has text;
+//! SVG text is left to the viewer.
+
+use std::path::{Path, PathBuf};
+
+use asv_shared::DaemonError;
+
+use crate::sim::SimRun;
+
+pub mod data;
+mod figure;
+mod render;
+
+pub use data::{LawSeries, PlotData, Sample, law_color, law_label};
+
+/// The figures, as file stems (each is written as `.png` and `.svg`), in the paper's order.
+pub const FIGURES: [&str; 4] = [
+    "fig3-path",
+    "fig4-errors",
+    "fig5-inputs",
+    "fig6-inputs-zoom",
+];
+
+/// Creates `dir` if needed; an existing non-directory is a usage error.
+fn prepare_dir(dir: &Path) -> Result<(), DaemonError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(DaemonError::Usage(format!(
+            "{}: exists and is not a directory (the figures need a directory)",
+            dir.display()
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| {
+        DaemonError::io(
+            format!("creating the figure directory {}", dir.display()),
+            e,
+        )
+    })
+}
+
+/// Draws the four figures of `data` into `dir` (created if needed) as PNG and SVG and returns
+/// the files written.
+pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, DaemonError> {
+    prepare_dir(dir)?;
+    let mut written = Vec::with_capacity(2 * FIGURES.len());
+    for fig in figure::build_figures(data) {
+        let failed =
+            |fmt: &str, e: String| DaemonError::Failed(format!("drawing {}.{fmt}: {e}", fig.stem));
+        let png_bytes = render::png(&fig).map_err(|e| failed("png", e))?;
+        let svg_text = render::svg(&fig).map_err(|e| failed("svg", e))?;
+        for (ext, bytes) in [("png", png_bytes.as_slice()), ("svg", svg_text.as_bytes())] {
+            let path = dir.join(format!("{}.{ext}", fig.stem));
+            std::fs::write(&path, bytes)
+                .map_err(|e| DaemonError::io(format!("writing {}", path.display()), e))?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+/// The default figure directory of a log: `<log stem>-plots/` beside it.
+pub fn default_out_dir(file: &Path) -> PathBuf {
+    let stem = file
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "log".to_owned());
+    file.with_file_name(format!("{stem}-plots"))
+}
+
+fn print_written(files: &[PathBuf], to_stderr: bool) {
+    for f in files {
+        if to_stderr {
+            eprintln!("{}", f.display());
+        } else {
+            println!("{}", f.display());
+        }
+    }
+}
+
+/// `asv log plot FILE [-o DIR]`.
+pub fn log_plot(file: &Path, out: Option<&Path>) -> Result<(), DaemonError> {
+    let log = asv_recorder::read_log(file)?;
+    let subject = file.file_name().map_or_else(
+        || file.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    let data = PlotData::from_log(&subject, &log)?;
+    let dir = out.map_or_else(|| default_out_dir(file), Path::to_path_buf);
+    let files = write_figures(&data, &dir)?;
+    print_written(&files, false);
+    Ok(())
+}
+
+/// `asv sim [--compare] --plot DIR`: the figures of the simulated runs, every law overlaid. The
+/// file list goes to stderr when stdout carries JSON.
+pub fn sim_plot(
+    scenario: &str,
+    runs: &[SimRun],
+    dir: &Path,
+    json_on_stdout: bool,
+) -> Result<(), DaemonError> {
+    let subject = if runs.len() > 1 {
+        format!("scenario {scenario}, all laws")
+    } else {
+        format!("scenario {scenario}")
+    };
+    let files = write_figures(&PlotData::from_runs(&subject, runs), dir)?;
+    print_written(&files, json_on_stdout);
+    Ok(())
+}
