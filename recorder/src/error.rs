@@ -80,7 +80,7 @@ impl From<LogError> for DaemonError {
         match e {
             LogError::Invalid(msg) => DaemonError::Usage(msg),
             LogError::Ipc(e) => DaemonError::Ipc(e),
-            e => DaemonError::Failed(e.to_string()),
+            e => DaemonError::log(e),
         }
     }
 }

@@ -51,8 +51,8 @@ pub enum DaemonError {
     #[error("{log}: {differing} of {steps} commands not reproduced; first: {detail}")]
     NotReproduced {
         log: std::path::PathBuf,
-        differing: usize,
-        steps: usize,
+        differing: u64,
+        steps: u64,
         detail: String,
     },
     /// A child process (`asv run`'s daemons, a benchmark's peer) exited before announcing
@@ -75,10 +75,6 @@ pub enum DaemonError {
     /// A child process did not finish its run within `waited` (it was stopped).
     #[error("{name} did not finish its run within {waited:?}")]
     ChildTimedOut { name: String, waited: Duration },
-    /// Any other runtime failure, described. To be removed once the log tools move (their
-    /// sites use the typed variants above).
-    #[error("{0}")]
-    Failed(String),
 }
 
 fn killed_status(status: &Option<ExitStatus>) -> String {

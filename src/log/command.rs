@@ -80,8 +80,7 @@ pub enum LogCommand {
 }
 
 fn json<T: serde::Serialize>(v: &T) -> Result<String, DaemonError> {
-    serde_json::to_string_pretty(v)
-        .map_err(|e| DaemonError::Failed(format!("serialising JSON: {e}")))
+    Ok(serde_json::to_string_pretty(v)?)
 }
 
 /// Runs one `asv log` subcommand.
@@ -176,17 +175,15 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 print!("{}", r.to_text());
             }
             match (&r.first_difference, reproduce) {
-                (Some(d), true) => Err(DaemonError::Failed(format!(
-                    "{}: {} of {} commands not reproduced; first: command {} (state {}), {} recorded {:e}, re-simulated {:e}",
-                    file.display(),
-                    r.differing,
-                    r.steps,
-                    d.command_seq,
-                    d.state_seq,
-                    d.field,
-                    d.recorded,
-                    d.resim
-                ))),
+                (Some(d), true) => Err(DaemonError::NotReproduced {
+                    log: file.clone(),
+                    differing: r.differing,
+                    steps: r.steps,
+                    detail: format!(
+                        "command {} (state {}), {} recorded {:e}, re-simulated {:e}",
+                        d.command_seq, d.state_seq, d.field, d.recorded, d.resim
+                    ),
+                }),
                 _ => Ok(()),
             }
         }

@@ -68,9 +68,7 @@ fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
 
 /// Reads the log at `path` and summarises it.
 pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
-    let log = read_log(path).map_err(|e| {
-        DaemonError::Failed(format!("reading the run's log {}: {e}", path.display()))
-    })?;
+    let log = read_log(path)?;
     let warnings = log
         .events
         .iter()
@@ -100,10 +98,7 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
 pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
     let s = summarise(Path::new(path), cfg)?;
     if json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&s).map_err(|e| DaemonError::Failed(e.to_string()))?
-        );
+        println!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());
     }
     println!("log: {}", s.log);

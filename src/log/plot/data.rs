@@ -87,9 +87,11 @@ impl PlotData {
     /// answering it. Fails if the log has no state.
     pub fn from_log(subject: &str, log: &Log) -> Result<Self, DaemonError> {
         if log.states.is_empty() {
-            return Err(DaemonError::Failed(format!(
-                "{subject}: the log has no /asv/state messages: nothing to plot"
-            )));
+            return Err(DaemonError::NoData {
+                subject: subject.to_owned(),
+                topic: asv_shared::messages::topic::STATE,
+                action: "plot",
+            });
         }
         let run = last_run(log);
         if run.earlier_runs > 0 {

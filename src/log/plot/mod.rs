@@ -50,8 +50,10 @@ pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, Daemon
     prepare_dir(dir)?;
     let mut written = Vec::with_capacity(2 * FIGURES.len());
     for fig in figure::build_figures(data) {
-        let failed =
-            |fmt: &str, e: String| DaemonError::Failed(format!("drawing {}.{fmt}: {e}", fig.stem));
+        let failed = |fmt: &str, e: String| DaemonError::Render {
+            figure: format!("{}.{fmt}", fig.stem),
+            source: e.into(),
+        };
         let png_bytes = render::png(&fig).map_err(|e| failed("png", e))?;
         let svg_text = render::svg(&fig).map_err(|e| failed("svg", e))?;
         for (ext, bytes) in [("png", png_bytes.as_slice()), ("svg", svg_text.as_bytes())] {
