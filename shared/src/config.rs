@@ -26,6 +26,12 @@ pub struct Limit {
     pub max: f64,
 }
 
+impl Limit {
+    pub const fn new(min: f64, max: f64) -> Self {
+        Self { min, max }
+    }
+}
+
 /// The bounds [`Config::validate`] enforces on every rate, interval and duration, and on the
 /// combinations that size buffers or start-up work. Each is named in its error and documented
 /// beside its key in `configs/paper.toml`.
@@ -33,57 +39,30 @@ pub mod limits {
     use super::Limit;
 
     /// `duration_s` (s); also at least one control period.
-    pub const DURATION_S: Limit = Limit {
-        min: 1e-3,
-        max: 1e9,
-    };
+    pub const DURATION_S: Limit = Limit::new(1e-3, 1e9);
     /// `rates.control_hz` (Hz).
-    pub const CONTROL_HZ: Limit = Limit {
-        min: 1.0,
-        max: 10_000.0,
-    };
+    pub const CONTROL_HZ: Limit = Limit::new(1.0, 10_000.0);
     /// `rates.physics_hz` (Hz); also a whole multiple of the control rate.
-    pub const PHYSICS_HZ: Limit = Limit {
-        min: 1.0,
-        max: 100_000.0,
-    };
+    pub const PHYSICS_HZ: Limit = Limit::new(1.0, 100_000.0);
     /// `reference.period_s` (s).
-    pub const REFERENCE_PERIOD_S: Limit = Limit { min: 0.1, max: 1e7 };
+    pub const REFERENCE_PERIOD_S: Limit = Limit::new(0.1, 1e7);
     /// `controller.t_d_s` (s); also at least one control period.
-    pub const T_D_S: Limit = Limit {
-        min: 1e-4,
-        max: 3600.0,
-    };
+    pub const T_D_S: Limit = Limit::new(1e-4, 3600.0);
     /// `controller.lmpc.horizon_s` (s); also at least one control period.
-    pub const LMPC_HORIZON_S: Limit = Limit {
-        min: 1e-4,
-        max: 600.0,
-    };
+    pub const LMPC_HORIZON_S: Limit = Limit::new(1e-4, 600.0);
     /// Steps of the lmpc horizon (`horizon_s × control_hz`): the Riccati recursion at start-up.
     pub const LMPC_HORIZON_STEPS: f64 = 100_000.0;
     /// `runtime.watchdog_s` (s); at least two control periods are used whatever is configured.
-    pub const WATCHDOG_S: Limit = Limit {
-        min: 1e-4,
-        max: 10.0,
-    };
+    pub const WATCHDOG_S: Limit = Limit::new(1e-4, 10.0);
     /// `runtime.silence_timeout_s` (s); at least two control periods are used.
-    pub const SILENCE_TIMEOUT_S: Limit = Limit {
-        min: 1e-4,
-        max: 10.0,
-    };
+    pub const SILENCE_TIMEOUT_S: Limit = Limit::new(1e-4, 10.0);
     /// `runtime.stats_interval_s` (s).
-    pub const STATS_INTERVAL_S: Limit = Limit {
-        min: 0.01,
-        max: 60.0,
-    };
+    pub const STATS_INTERVAL_S: Limit = Limit::new(0.01, 60.0);
     /// Ticks in one loop-statistics window (`stats_interval_s × control_hz`): the size of the
     /// daemons' timing buffer.
     pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
     /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
-    pub const CHUNK_INTERVAL_S: Limit = Limit {
-        min: 0.01,
-        max: 1.0,
-    };
+    pub const CHUNK_INTERVAL_S: Limit = Limit::new(0.01, 1.0);
 }
 
 /// The four control laws of SPEC §3.

@@ -254,6 +254,15 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
         })
         .collect();
 
+    // The three time-series figures: panels stacked, one legend entry per law.
+    let stack = |stem, title, panels| Figure {
+        stem,
+        title,
+        legend: law_entries.clone(),
+        layout: Layout::Stack,
+        size: (1200, 1000),
+        panels,
+    };
     vec![
         Figure {
             stem: FIGURES[0],
@@ -263,30 +272,21 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
             size: (1600, 1000),
             panels: path_panels,
         },
-        Figure {
-            stem: FIGURES[1],
-            title: format!("Tracking errors — {subject}"),
-            legend: law_entries.clone(),
-            layout: Layout::Stack,
-            size: (1200, 1000),
-            panels: error_panels,
-        },
-        Figure {
-            stem: FIGURES[2],
-            title: format!("Control inputs — {subject}"),
-            legend: law_entries.clone(),
-            layout: Layout::Stack,
-            size: (1200, 1000),
-            panels: input_panels,
-        },
-        Figure {
-            stem: FIGURES[3],
-            title: format!("Control inputs, zoomed ({zoom_what}) — {subject}"),
-            legend: law_entries,
-            layout: Layout::Stack,
-            size: (1200, 1000),
-            panels: zoom_panels,
-        },
+        stack(
+            FIGURES[1],
+            format!("Tracking errors — {subject}"),
+            error_panels,
+        ),
+        stack(
+            FIGURES[2],
+            format!("Control inputs — {subject}"),
+            input_panels,
+        ),
+        stack(
+            FIGURES[3],
+            format!("Control inputs, zoomed ({zoom_what}) — {subject}"),
+            zoom_panels,
+        ),
     ]
 }
 
