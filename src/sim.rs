@@ -2,15 +2,16 @@
 //! IPC and no clock, as fast as the machine allows.
 
 use asv_controller::{ControlInput, Controller};
-use asv_plant::{Health, Plant};
+use asv_plant::Health;
+use asv_plant::lockstep::LockstepPlant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, TrackingSample};
 use asv_shared::model::Vec3;
 
-/// The message-level record of a lockstep run (stamps zero), as the daemons would publish it.
+/// The messages of a lockstep run (stamps zero), as the daemons would publish them.
 #[derive(Debug, Clone, Default)]
-pub struct Trace {
+pub struct LockstepMessages {
     pub states: Vec<VesselState>,
     pub commands: Vec<ThrustCommand>,
 }
@@ -31,35 +32,28 @@ pub struct StepRecord<'a> {
     pub eta_d: Vec3,
 }
 
-/// Runs `cfg` in lockstep, calling `observe` with each state and the command answering it.
-/// Tick k: the plant's state at t = k Ts, the controller's command for it, then the physics
-/// substeps to (k+1) Ts with that command held. Stops early on divergence.
-pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bool {
-    let mut plant = Plant::new(cfg);
+/// Runs `cfg` in process, calling `observe` with each state and the command answering it, and
+/// returns whether the state diverged. Tick k: the plant's state at t = k Ts, the controller's
+/// command for it, then the physics substeps to (k+1) Ts with that command held (the stepper of
+/// the lockstep plant daemon). Stops at a divergence.
+pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bool {
+    let mut plant = LockstepPlant::new(cfg);
     let mut controller = Controller::new(cfg);
-    let substeps = cfg.substeps();
-    let mut tau_applied = Vec3::zeros();
-    let mut cmd_seq = u64::MAX;
-    for k in 0..cfg.control_steps() {
-        let mut state = plant.state_message(k, tau_applied);
-        state.cmd_seq = cmd_seq;
+    while !plant.finished() {
+        let state = plant.state();
         let input = ControlInput {
             t_s: state.t,
             eta: Vec3::from(state.eta),
             nu: Vec3::from(state.nu),
         };
         let out = controller.step(&input);
-        let command = controller.command_message(&out, k, k, state.t);
+        let command = controller.command_message(&out, state.seq, state.seq, state.t);
         observe(StepRecord {
             state: &state,
             command: &command,
             eta_d: out.reference.eta_d,
         });
-        if let Ok(applied) = plant.set_thrust(out.tau) {
-            tau_applied = applied;
-            cmd_seq = command.seq;
-        }
-        if plant.run_steps(substeps) == Health::Diverged {
+        if plant.answer(&command).health == Health::Diverged {
             return true;
         }
     }
@@ -69,7 +63,7 @@ pub fn run_lockstep(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 /// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.
 pub fn simulate(cfg: &Config) -> SimRun {
     let mut samples = Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize);
-    let diverged = run_lockstep(cfg, |r| {
+    let diverged = run_observed(cfg, |r| {
         samples.push(TrackingSample {
             t_s: r.state.t,
             eta: r.state.eta,
@@ -86,14 +80,14 @@ pub fn simulate(cfg: &Config) -> SimRun {
     }
 }
 
-/// The message trace of a lockstep run, for comparison with the daemons' logs.
-pub fn trace(cfg: &Config) -> Trace {
-    let mut t = Trace::default();
-    run_lockstep(cfg, |r| {
-        t.states.push(*r.state);
-        t.commands.push(*r.command);
+/// The messages of a lockstep run, for comparison with the daemons' logs.
+pub fn messages(cfg: &Config) -> LockstepMessages {
+    let mut m = LockstepMessages::default();
+    run_observed(cfg, |r| {
+        m.states.push(*r.state);
+        m.commands.push(*r.command);
     });
-    t
+    m
 }
 
 /// Simulates every law on `cfg` (each with its own gains from the config).

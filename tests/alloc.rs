@@ -1,5 +1,5 @@
-//! Zero heap allocations per control step and per physics step, and none of ours in an IPC round
-//! of the daemon loops, proven with a counting global allocator.
+//! Zero heap allocations per control step, per physics step and per supervisor tick, and none of
+//! ours in an IPC round of the daemon loops, proven with a counting global allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use asv_controller::{ControlInput, Controller};
 use asv_plant::Plant;
+use asv_plant::supervisor::{Supervisor, SupervisorSettings};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{ThrustCommand, VesselState, topic};
@@ -77,6 +78,40 @@ fn control_and_physics_steps_do_not_allocate() {
         });
         assert_eq!(n, 0, "{law}: {n} allocations in 1000 control steps");
     }
+}
+
+#[test]
+fn supervisor_ticks_do_not_allocate() {
+    let cfg = Config::paper();
+    let settings = SupervisorSettings::from_config(&cfg);
+    let period = settings.period_ns;
+    let start = 1_000_000_000;
+    let mut plant = Plant::new(&cfg);
+    let mut supervisor = Supervisor::new(settings, start);
+    let mut transitions = 0;
+    let mut state = VesselState::default();
+    // Answered ticks, a burst, refused commands, silence past the watchdog and recovery.
+    let n = allocations_in(|| {
+        for k in 0..1000u64 {
+            let target = start + k * period;
+            supervisor.tick(k, target, &mut plant, |_| transitions += 1);
+            supervisor.annotate(&mut state);
+            let silent = (300..340).contains(&k);
+            let burst = if k % 100 == 7 { 40 } else { 1 };
+            for i in 0..if silent { 0 } else { burst } {
+                let tau = if k % 50 == 3 { f64::NAN } else { i as f64 };
+                let c = ThrustCommand {
+                    seq: k * 100 + i,
+                    state_seq: k,
+                    tau: [tau, 1.0, 0.5],
+                    ..ThrustCommand::default()
+                };
+                let _ = supervisor.receive(&c, target + 40_000 + i);
+            }
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 1000 supervisor ticks");
+    assert_eq!(transitions, 2, "the silence went safe and came back");
 }
 
 #[test]

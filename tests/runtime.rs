@@ -222,7 +222,7 @@ fn lockstep_run_publishes_exactly_the_payloads_of_asv_sim() {
     let mut cfg = asv_shared::Config::paper();
     cfg.duration_s = 2.0;
     cfg.controller.law = asv_shared::LawKind::Stsmc;
-    let trace = asv::sim::trace(&cfg);
+    let sim = asv::sim::messages(&cfg);
     // Everything but the clock stamps, which no two runs share.
     let unstamped_states: Vec<_> = log
         .states
@@ -247,6 +247,6 @@ fn lockstep_run_publishes_exactly_the_payloads_of_asv_sim() {
         })
         .collect();
     assert_eq!(unstamped_states.len(), 200);
-    assert_eq!(unstamped_states, trace.states);
-    assert_eq!(unstamped_commands, trace.commands);
+    assert_eq!(unstamped_states, sim.states);
+    assert_eq!(unstamped_commands, sim.commands);
 }

@@ -76,7 +76,7 @@ fn sm_mpc_sliding_variable_decays_at_the_design_rate() {
     cfg.validate().expect("valid");
     let k_mp = 3.0 / (2.0 * cfg.controller.t_d_s);
     let mut sigmas = Vec::new();
-    sim::run_lockstep(&cfg, |r| sigmas.push(r.command.sigma));
+    sim::run_observed(&cfg, |r| sigmas.push(r.command.sigma));
     let s0 = sigmas[0];
     for k in [100usize, 200, 299] {
         let t = k as f64 * cfg.control_period_s();
@@ -102,7 +102,7 @@ fn a_diverging_run_is_reported_not_a_crash() {
 #[test]
 fn lockstep_simulation_is_deterministic() {
     let cfg = Config::paper();
-    let (a, b) = (sim::trace(&cfg), sim::trace(&cfg));
+    let (a, b) = (sim::messages(&cfg), sim::messages(&cfg));
     assert_eq!(a.states, b.states);
     assert_eq!(a.commands, b.commands);
 }

@@ -1,6 +1,7 @@
-//! The `asv-plant` daemon: owns time. Real time: an absolute-deadline loop at the control rate
-//! with physics substeps, commands taking effect at the first substep after their arrival, a
-//! watchdog and a safe state. Lockstep: waits for the command answering each state.
+//! The `asv-plant` daemon: owns time, and adapts the pure parts to IPC and the clock. Real time:
+//! an absolute-deadline loop at the control rate, commands stamped on receipt and handed to the
+//! [`Supervisor`] (freshness, watchdog, modes), physics substeps, the state published. Lockstep:
+//! the [`LockstepPlant`] stepper, waiting for the command answering each state.
 
 use std::time::Duration;
 
@@ -10,16 +11,17 @@ use asv_shared::config::Config;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, Pub, Sub, TopicSettings};
 use asv_shared::messages::{
-    EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState, topic,
+    EventCode, LoopStats, Severity, Source, ThrustCommand, VesselState, topic,
 };
-use asv_shared::model::Vec3;
 use asv_shared::timing::{
     LoopWindow, apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns,
     wall_ns,
 };
 use tracing::{info, warn};
 
-use crate::{Health, Plant};
+use crate::Plant;
+use crate::lockstep::LockstepPlant;
+use crate::supervisor::{Cause, Supervisor, SupervisorSettings};
 
 /// Options of `asv plant` / `asv-plant`.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -28,47 +30,12 @@ pub struct PlantArgs {
     pub config: ConfigArgs,
 }
 
-/// Commands received but not yet in effect, oldest first (fixed capacity: no allocation).
-struct Pending {
-    cmds: [ThrustCommand; 16],
-    len: usize,
-}
-
-impl Pending {
-    fn push(&mut self, c: ThrustCommand) {
-        if self.len == self.cmds.len() {
-            self.cmds.copy_within(1.., 0);
-            self.len -= 1;
-        }
-        self.cmds[self.len] = c;
-        self.len += 1;
-    }
-    /// Removes and returns the newest command published at or before `t_ns`.
-    fn take_due(&mut self, t_ns: u64) -> Option<ThrustCommand> {
-        let due = self.cmds[..self.len]
-            .iter()
-            .take_while(|c| c.publish_ns <= t_ns)
-            .count();
-        if due == 0 {
-            return None;
-        }
-        let newest = self.cmds[due - 1];
-        self.cmds.copy_within(due..self.len, 0);
-        self.len -= due;
-        Some(newest)
-    }
-}
-
 /// The plant daemon's IPC ports.
 struct Ports {
     state: Pub<VesselState>,
     command: Sub<ThrustCommand>,
     events: Events,
     stats: Pub<LoopStats>,
-}
-
-fn finite(c: &ThrustCommand) -> bool {
-    c.tau.iter().all(|x| x.is_finite())
 }
 
 /// Runs the plant for the configured duration or until SIGINT/SIGTERM.
@@ -128,69 +95,136 @@ fn publish_state(ports: &Ports, mut s: VesselState) -> Result<(), DaemonError> {
 }
 
 fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
-    let mut plant = Plant::new(cfg);
-    let mut tau_applied = Vec3::zeros();
-    let mut cmd_seq = u64::MAX;
-    let mut diverged_reported = false;
-    for k in 0..cfg.control_steps() {
-        let mut state = plant.state_message(k, tau_applied);
-        state.cmd_seq = cmd_seq;
+    let mut plant = LockstepPlant::new(cfg);
+    while !plant.finished() {
+        let mut state = plant.state();
         let now = mono_ns();
         state.tick_target_ns = now;
         state.tick_wake_ns = now;
         publish_state(ports, state)?;
-        // Wait for the answer; republish now and then so a controller that (re)joined late sees it.
-        let mut last_publish = mono_ns();
-        let cmd = loop {
-            if stop_requested() {
-                return Ok(());
-            }
-            let mut answer = None;
-            while let Some(c) = ports.command.try_recv()? {
-                if c.state_seq == k {
-                    answer = Some(c);
-                }
-            }
-            if let Some(c) = answer {
-                break c;
-            }
-            ports.command.wait(Duration::from_millis(100))?;
-            if mono_ns() - last_publish > 1_000_000_000 {
-                warn!(seq = k, "no command yet; republishing the state");
-                publish_state(ports, state)?;
-                last_publish = mono_ns();
-            }
+        let Some(cmd) = wait_for_answer(ports, &state)? else {
+            return Ok(());
         };
-        match plant.set_thrust(Vec3::from(cmd.tau)) {
-            Ok(applied) => {
-                tau_applied = applied;
-                cmd_seq = cmd.seq;
-            }
-            Err(e) => {
-                ports
-                    .events
-                    .send(Severity::Error, EventCode::CommandRejected, &e.to_string())
+        let step = plant.answer(&cmd);
+        if let Some(e) = step.rejected {
+            ports
+                .events
+                .send(Severity::Error, EventCode::CommandRejected, &e.to_string());
+        }
+        if step.newly_diverged {
+            warn!(seq = state.seq, "plant state diverged");
+            report(ports, Cause::Diverged);
+        }
+    }
+    Ok(())
+}
+
+/// Waits for the command answering `state`, republishing the state now and then so that a
+/// controller that (re)joined late sees it. `None` when a stop was requested.
+fn wait_for_answer(
+    ports: &Ports,
+    state: &VesselState,
+) -> Result<Option<ThrustCommand>, DaemonError> {
+    let mut last_publish = mono_ns();
+    loop {
+        if stop_requested() {
+            return Ok(None);
+        }
+        let mut answer = None;
+        while let Some(c) = ports.command.try_recv()? {
+            if c.state_seq == state.seq {
+                answer = Some(c);
             }
         }
-        if plant.run_steps(cfg.substeps()) == Health::Diverged && !diverged_reported {
-            diverged_reported = true;
-            warn!(t = plant.t_s(), "plant state diverged");
+        if answer.is_some() {
+            return Ok(answer);
+        }
+        ports.command.wait(Duration::from_millis(100))?;
+        if mono_ns() - last_publish > 1_000_000_000 {
+            warn!(seq = state.seq, "no command yet; republishing the state");
+            publish_state(ports, *state)?;
+            last_publish = mono_ns();
+        }
+    }
+}
+
+/// Publishes the event for a supervisor's mode transition.
+fn report(ports: &Ports, cause: Cause) {
+    let (severity, code, text) = match cause {
+        Cause::WatchdogExpired => (
+            Severity::Warning,
+            EventCode::SafeStateEntered,
+            "no fresh command within the watchdog time; thrust zeroed",
+        ),
+        Cause::FreshCommand => (
+            Severity::Info,
+            EventCode::SafeStateLeft,
+            "fresh commands again; leaving the safe state",
+        ),
+        Cause::Diverged => (
+            Severity::Error,
+            EventCode::Diverged,
+            "state diverged; integration stopped",
+        ),
+    };
+    ports.events.send(severity, code, text);
+}
+
+/// How long before each tick the plant stops waiting for commands and sleeps to the deadline.
+///
+/// Commands are stamped on receipt, so the plant must receive them as they arrive during the
+/// period, not only at the tick. It waits on the command notification until this guard band
+/// before the tick, receiving and stamping each command on arrival, then sleeps the rest with the
+/// absolute-deadline timer (`wait_until_ns`, optional spin), so tick precision is that of the
+/// timer alone; a late wake-up from the notification wait (which takes a relative timeout) eats
+/// into the band, not into the tick. Commands found at the wake are stamped with the wake time:
+/// they take effect from the next period on, and if one answered the previous state it counts as
+/// a deadline miss (the plant cannot tell that it arrived before the deadline). Answers normally
+/// arrive tens of microseconds after the state, far from the band: a quarter period, at most
+/// 500 µs.
+fn guard_band_ns(period_ns: u64) -> u64 {
+    (period_ns / 4).min(500_000)
+}
+
+/// Receives every queued command, stamping it `recv_ns`; refused ones become events.
+fn receive_commands(
+    ports: &Ports,
+    supervisor: &mut Supervisor,
+    recv_ns: u64,
+) -> Result<(), DaemonError> {
+    while let Some(c) = ports.command.try_recv()? {
+        if supervisor.receive(&c, recv_ns).is_err() {
             ports.events.send(
                 Severity::Error,
-                EventCode::Diverged,
-                "state diverged; integration stopped",
+                EventCode::CommandRejected,
+                "non-finite thrust command rejected; holding the last good one",
             );
         }
     }
     Ok(())
 }
 
+/// Receives commands as they arrive until `until_ns` (or a stop), each stamped on arrival.
+fn receive_until(
+    ports: &Ports,
+    supervisor: &mut Supervisor,
+    until_ns: u64,
+) -> Result<(), DaemonError> {
+    loop {
+        let now = mono_ns();
+        receive_commands(ports, supervisor, now)?;
+        if now >= until_ns || stop_requested() {
+            return Ok(());
+        }
+        ports.command.wait(Duration::from_nanos(until_ns - now))?;
+    }
+}
+
 fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let mut plant = Plant::new(cfg);
-    let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
-    let substeps = u64::from(cfg.substeps());
-    let sub_ns = period_ns / substeps;
-    let watchdog_ns = cfg.watchdog_ns();
+    let settings = SupervisorSettings::from_config(cfg);
+    let period_ns = settings.period_ns;
+    let guard_ns = guard_band_ns(period_ns);
     let spin_ns = cfg.runtime.spin_margin_us * 1000;
     let stats_every = ((cfg.runtime.stats_interval_s * cfg.rates.control_hz).round() as u64).max(1);
     let mut window = LoopWindow::with_capacity(stats_every as usize + 16);
@@ -198,93 +232,25 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         source: Source::Plant as u32,
         ..LoopStats::default()
     };
-
-    let mut pending = Pending {
-        cmds: [ThrustCommand::default(); 16],
-        len: 0,
-    };
-    let mut cmd_seq = u64::MAX;
-    let mut last_fresh_ns: Option<u64> = None;
-    let mut mode = PlantMode::Running;
-    let mut misses: u64 = 0;
     let mut overruns: u64 = 0;
     let start_ns = mono_ns() + period_ns;
-    let mut prev_target = start_ns;
+    let mut supervisor = Supervisor::new(settings, start_ns);
 
     for k in 0..cfg.control_steps() {
         let target = start_ns + k * period_ns;
+        receive_until(ports, &mut supervisor, target.saturating_sub(guard_ns))?;
         wait_until_ns(target, spin_ns);
         if stop_requested() {
             break;
         }
         let wake = mono_ns();
-        if k > 0 {
-            // Commands that arrived over the step just ended, in publish order.
-            let mut answered = false;
-            while let Some(c) = ports.command.try_recv()? {
-                if !finite(&c) {
-                    ports.events.send(
-                        Severity::Error,
-                        EventCode::CommandRejected,
-                        "non-finite thrust command rejected; holding the last good one",
-                    );
-                    continue;
-                }
-                answered |= c.state_seq == k - 1 && c.publish_ns <= target;
-                pending.push(c);
-            }
-            if !answered {
-                misses += 1;
-            }
-            // Integrate [prev_target, target]: a command takes effect at the first substep
-            // starting at or after its publication.
-            for j in 0..substeps {
-                let substep_start = prev_target + j * sub_ns;
-                if let Some(c) = pending.take_due(substep_start) {
-                    last_fresh_ns = Some(c.publish_ns);
-                    if mode == PlantMode::Safe {
-                        mode = PlantMode::Running;
-                        ports.events.send(
-                            Severity::Info,
-                            EventCode::SafeStateLeft,
-                            "fresh commands again; leaving the safe state",
-                        );
-                    }
-                    if mode == PlantMode::Running && plant.set_thrust(Vec3::from(c.tau)).is_ok() {
-                        cmd_seq = c.seq;
-                    }
-                }
-                let stale =
-                    last_fresh_ns.is_none_or(|t| substep_start.saturating_sub(t) > watchdog_ns);
-                let waited = substep_start.saturating_sub(start_ns) > watchdog_ns;
-                if mode == PlantMode::Running && stale && waited {
-                    mode = PlantMode::Safe;
-                    let _ = plant.set_thrust(Vec3::zeros());
-                    ports.events.send(
-                        Severity::Warning,
-                        EventCode::SafeStateEntered,
-                        "no fresh command within the watchdog time; thrust zeroed",
-                    );
-                }
-                if plant.step() == Health::Diverged && mode != PlantMode::Diverged {
-                    mode = PlantMode::Diverged;
-                    let _ = plant.set_thrust(Vec3::zeros());
-                    ports.events.send(
-                        Severity::Error,
-                        EventCode::Diverged,
-                        "state diverged; integration stopped",
-                    );
-                }
-            }
-        }
+        receive_commands(ports, &mut supervisor, wake)?;
+        supervisor.tick(k, target, &mut plant, |t| report(ports, t.cause));
         let mut state = plant.state_message(k, plant.thrust());
-        state.cmd_seq = cmd_seq;
-        state.mode = mode as u32;
-        state.deadline_misses = misses.min(u64::from(u32::MAX)) as u32;
+        supervisor.annotate(&mut state);
         state.tick_target_ns = target;
         state.tick_wake_ns = wake;
         publish_state(ports, state)?;
-        prev_target = target;
 
         let end = mono_ns();
         if end > target + period_ns {
@@ -292,16 +258,31 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         }
         window.record(wake, wake.saturating_sub(target), end - wake);
         if (k + 1) % stats_every == 0 {
-            window.report(&mut stats, end);
-            stats.deadline_misses = misses;
-            stats.overruns = overruns;
-            ports.stats.send(stats)?;
+            send_stats(ports, &mut window, &mut stats, &supervisor, overruns, end)?;
         }
     }
     // The last, partial window: the totals of the run are in it.
-    window.report(&mut stats, mono_ns());
-    stats.deadline_misses = misses;
+    send_stats(
+        ports,
+        &mut window,
+        &mut stats,
+        &supervisor,
+        overruns,
+        mono_ns(),
+    )
+}
+
+fn send_stats(
+    ports: &Ports,
+    window: &mut LoopWindow,
+    stats: &mut LoopStats,
+    supervisor: &Supervisor,
+    overruns: u64,
+    stamp_ns: u64,
+) -> Result<(), DaemonError> {
+    window.report(stats, stamp_ns);
+    stats.deadline_misses = supervisor.deadline_misses();
     stats.overruns = overruns;
-    ports.stats.send(stats)?;
+    ports.stats.send(*stats)?;
     Ok(())
 }

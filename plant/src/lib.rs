@@ -3,6 +3,8 @@
 //! in a step. The daemon that runs it on a clock is in [`daemon`].
 
 pub mod daemon;
+pub mod lockstep;
+pub mod supervisor;
 
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, VesselState};
