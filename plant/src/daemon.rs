@@ -174,10 +174,11 @@ fn report(ports: &Ports, cause: Cause) {
 ///
 /// Commands are stamped on receipt, so the plant must receive them as they arrive during the
 /// period, not only at the tick. It waits on the command notification until this guard band
-/// before the tick, receiving and stamping each command on arrival, then sleeps the rest with the
-/// absolute-deadline timer (`wait_until_ns`, optional spin), so tick precision is that of the
-/// timer alone; a late wake-up from the notification wait (which takes a relative timeout) eats
-/// into the band, not into the tick. Commands found at the wake are stamped with the wake time:
+/// before the tick ([`Sub::wait_until_ns`]: `ppoll` on the listener's descriptor, a
+/// high-resolution timeout), receiving and stamping each command on arrival, then sleeps the rest
+/// with the absolute-deadline timer (`wait_until_ns`, optional spin), so tick precision is that
+/// of the timer alone; a late return from the notification wait eats into the band, not into the
+/// tick. Commands found at the wake are stamped with the wake time:
 /// they take effect from the next period on, and if one answered the previous state it counts as
 /// a deadline miss (the plant cannot tell that it arrived before the deadline). Answers normally
 /// arrive tens of microseconds after the state, far from the band: a quarter period, at most
@@ -216,7 +217,7 @@ fn receive_until(
         if now >= until_ns || stop_requested() {
             return Ok(());
         }
-        ports.command.wait(Duration::from_nanos(until_ns - now))?;
+        ports.command.wait_until_ns(until_ns)?;
     }
 }
 

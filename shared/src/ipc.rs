@@ -280,6 +280,56 @@ impl Listen {
             .map(|_| ())
             .map_err(|e| fail(format!("wait on {}", self.topic), e))
     }
+
+    /// Waits for a wake-up until CLOCK_MONOTONIC reaches `deadline_ns` (returns at once if one is
+    /// pending, or when a stop was requested), then consumes the pending notifications without
+    /// blocking. Returns whether one arrived.
+    ///
+    /// Unlike [`Listen::wait`], whose timeout iceoryx2 gives the socket as `SO_RCVTIMEO` (rounded
+    /// up to scheduler ticks, milliseconds), this polls the listener's descriptor with `ppoll`,
+    /// whose timeout is a high-resolution timer: the wait ends within microseconds of the deadline.
+    pub fn wait_until_ns(&self, deadline_ns: u64) -> Result<bool, IpcError> {
+        // SAFETY: the descriptor belongs to the listener, which outlives this call; it is only
+        // polled here, never closed or read.
+        let fd = unsafe { self.listener.file_descriptor().native_handle() };
+        loop {
+            let now = crate::timing::mono_ns();
+            if now >= deadline_ns || crate::timing::stop_requested() {
+                break;
+            }
+            let left = deadline_ns - now;
+            let timeout = libc::timespec {
+                tv_sec: (left / 1_000_000_000) as libc::time_t,
+                tv_nsec: (left % 1_000_000_000) as libc::c_long,
+            };
+            let mut poll = libc::pollfd {
+                fd,
+                events: libc::POLLIN,
+                revents: 0,
+            };
+            // SAFETY: one valid pollfd, a valid timeout, no signal mask change.
+            let rc = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
+            if rc > 0 && poll.revents & (libc::POLLERR | libc::POLLNVAL) != 0 {
+                return Err(fail(
+                    format!("wait on {}", self.topic),
+                    format!("poll revents {:#x}", poll.revents),
+                ));
+            }
+            if rc >= 0 {
+                break;
+            }
+            let err = std::io::Error::last_os_error();
+            // A signal (SIGTERM, SIGINT) interrupted the wait: retry, unless it asked for a stop.
+            if err.raw_os_error() != Some(libc::EINTR) {
+                return Err(fail(format!("wait on {}", self.topic), err));
+            }
+        }
+        let mut woke = false;
+        self.listener
+            .try_wait(|_| woke = true)
+            .map_err(|e| fail(format!("wait on {}", self.topic), e))?;
+        Ok(woke)
+    }
 }
 
 /// A topic's sending side.
@@ -329,6 +379,12 @@ impl<T: Message> Sub<T> {
     /// Consumes pending wake-ups without blocking.
     pub fn drain_wakeups(&self) -> Result<(), IpcError> {
         self.listen.drain()
+    }
+
+    /// Waits for a wake-up until CLOCK_MONOTONIC reaches `deadline_ns`, precisely; see
+    /// [`Listen::wait_until_ns`].
+    pub fn wait_until_ns(&self, deadline_ns: u64) -> Result<bool, IpcError> {
+        self.listen.wait_until_ns(deadline_ns)
     }
 }
 
