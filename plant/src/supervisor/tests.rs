@@ -75,6 +75,16 @@ fn transition(from: PlantMode, to: PlantMode, cause: Cause, at_ns: u64) -> Trans
     }
 }
 
+/// The watchdog's running → safe transition at `at_ns`.
+fn watchdog_expiry(at_ns: u64) -> Transition {
+    transition(
+        PlantMode::Running,
+        PlantMode::Safe,
+        Cause::WatchdogExpired,
+        at_ns,
+    )
+}
+
 /// The plant stepped by hand: zero thrust for `zero_substeps`, then `tau` for the rest of one
 /// period.
 fn stepped_by_hand(zero_substeps: u32, tau: [f64; 3]) -> Plant {
@@ -121,14 +131,7 @@ fn watchdog_expires_at_exactly_the_watchdog_time_after_the_last_command() {
     }
     assert!(rig.transitions.is_empty());
     rig.tick(11);
-    let at = t(0) + WATCHDOG;
-    let expiry = transition(
-        PlantMode::Running,
-        PlantMode::Safe,
-        Cause::WatchdogExpired,
-        at,
-    );
-    assert_eq!(rig.transitions, [expiry]);
+    assert_eq!(rig.transitions, [watchdog_expiry(t(0) + WATCHDOG)]);
     assert_eq!(rig.plant.thrust(), Vec3::zeros());
 
     // Received one nanosecond later: at t(10) only WATCHDOG - 1 has passed, still running; the
@@ -139,13 +142,7 @@ fn watchdog_expires_at_exactly_the_watchdog_time_after_the_last_command() {
     for k in 1..=11 {
         rig.tick(k);
     }
-    let expiry = transition(
-        PlantMode::Running,
-        PlantMode::Safe,
-        Cause::WatchdogExpired,
-        t(10) + SUB,
-    );
-    assert_eq!(rig.transitions, [expiry]);
+    assert_eq!(rig.transitions, [watchdog_expiry(t(10) + SUB)]);
 }
 
 #[test]
@@ -154,14 +151,7 @@ fn without_any_command_the_watchdog_counts_from_the_start() {
     for k in 0..=11 {
         rig.tick(k);
     }
-    let at = START + WATCHDOG;
-    let expiry = transition(
-        PlantMode::Running,
-        PlantMode::Safe,
-        Cause::WatchdogExpired,
-        at,
-    );
-    assert_eq!(rig.transitions, [expiry]);
+    assert_eq!(rig.transitions, [watchdog_expiry(START + WATCHDOG)]);
     let mut state = VesselState::default();
     rig.sup.annotate(&mut state);
     assert_eq!(
