@@ -169,23 +169,6 @@ fn report(ports: &Ports, cause: Cause) {
     ports.events.send(severity, code, text);
 }
 
-/// How long before each tick the plant stops waiting for commands and sleeps to the deadline.
-///
-/// Commands are stamped on receipt, so the plant must receive them as they arrive during the
-/// period, not only at the tick. It waits on the command notification until this guard band
-/// before the tick ([`Sub::wait_until_ns`]: `ppoll` on the listener's descriptor, a
-/// high-resolution timeout), receiving and stamping each command on arrival, then sleeps the rest
-/// with the absolute-deadline timer (`wait_until_ns`, optional spin), so tick precision is that
-/// of the timer alone; a late return from the notification wait eats into the band, not into the
-/// tick. Commands found at the wake are stamped with the wake time:
-/// they take effect from the next period on, and if one answered the previous state it counts as
-/// a deadline miss (the plant cannot tell that it arrived before the deadline). Answers normally
-/// arrive tens of microseconds after the state, far from the band: a quarter period, at most
-/// 500 µs.
-fn guard_band_ns(period_ns: u64) -> u64 {
-    (period_ns / 4).min(500_000)
-}
-
 /// Receives every queued command, stamping it `recv_ns`; refused ones become events.
 fn receive_commands(
     ports: &Ports,
@@ -224,7 +207,6 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let mut plant = Plant::new(cfg);
     let settings = SupervisorSettings::from_config(cfg);
     let period_ns = settings.period_ns;
-    let guard_ns = guard_band_ns(period_ns);
     let spin_ns = cfg.runtime.spin_margin_us * 1000;
     let stats_every = ((cfg.runtime.stats_interval_s * cfg.rates.control_hz).round() as u64).max(1);
     let mut window = LoopWindow::with_capacity(stats_every as usize + 16);
@@ -238,7 +220,15 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
 
     for k in 0..cfg.control_steps() {
         let target = start_ns + k * period_ns;
-        receive_until(ports, &mut supervisor, target.saturating_sub(guard_ns))?;
+        // Commands are stamped on receipt, so the plant receives them as they arrive during the
+        // period: it waits on the command notification with the tick as its deadline
+        // (`Sub::wait_until_ns`: `ppoll` on the listener's descriptor, a high-resolution
+        // timeout), receiving and stamping each on arrival — two wake-ups a period, the answer
+        // and the tick. With a spin margin it stops waiting that much earlier and spins the
+        // rest. Commands found at the tick's wake are stamped with the wake time: they take
+        // effect from the next period on, and one that answered the previous state counts as a
+        // deadline miss (the plant cannot tell that it arrived before the deadline).
+        receive_until(ports, &mut supervisor, target.saturating_sub(spin_ns))?;
         wait_until_ns(target, spin_ns);
         if stop_requested() {
             break;

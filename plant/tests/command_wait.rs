@@ -9,8 +9,7 @@ const TOPIC: &str = "/test/command_wait";
 #[test]
 fn waits_until_the_deadline_and_wakes_at_once_for_a_pending_notification() {
     let instance = format!("t{}-cmdwait", std::process::id());
-    let ipc =
-        Ipc::open(&instance, "cmdwait", TopicSettings::for_mode(false), false).expect("open ipc");
+    let ipc = Ipc::open(&instance, "cmdwait", TopicSettings::real_time()).expect("open ipc");
     let publisher = ipc.publisher::<ThrustCommand>(TOPIC).expect("publisher");
     let subscriber = ipc
         .subscriber::<ThrustCommand>(TOPIC, 8)

@@ -125,6 +125,12 @@ pub enum IpcError {
         topic: &'static str,
         source: ListenerWaitError,
     },
+    /// Polling the listener's descriptor for a wake-up failed.
+    #[error("polling {topic} for a wake-up: {source}")]
+    Poll {
+        topic: &'static str,
+        source: std::io::Error,
+    },
 }
 
 /// Attempts at opening a service when the error is transient, and the pause between them.
@@ -523,10 +529,10 @@ impl Listen {
             // SAFETY: one valid pollfd, a valid timeout, no signal mask change.
             let rc = unsafe { libc::ppoll(&mut poll, 1, &timeout, std::ptr::null()) };
             if rc > 0 && poll.revents & (libc::POLLERR | libc::POLLNVAL) != 0 {
-                return Err(fail(
-                    format!("wait on {}", self.topic),
-                    format!("poll revents {:#x}", poll.revents),
-                ));
+                return Err(IpcError::Poll {
+                    topic: self.topic,
+                    source: std::io::Error::other(format!("revents {:#x}", poll.revents)),
+                });
             }
             if rc >= 0 {
                 break;
@@ -534,13 +540,19 @@ impl Listen {
             let err = std::io::Error::last_os_error();
             // A signal (SIGTERM, SIGINT) interrupted the wait: retry, unless it asked for a stop.
             if err.raw_os_error() != Some(libc::EINTR) {
-                return Err(fail(format!("wait on {}", self.topic), err));
+                return Err(IpcError::Poll {
+                    topic: self.topic,
+                    source: err,
+                });
             }
         }
         let mut woke = false;
         self.listener
             .try_wait(|_| woke = true)
-            .map_err(|e| fail(format!("wait on {}", self.topic), e))?;
+            .map_err(|source| IpcError::Wait {
+                topic: self.topic,
+                source,
+            })?;
         Ok(woke)
     }
 }
