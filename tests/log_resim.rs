@@ -5,7 +5,7 @@
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
-use asv::log::resim::resim;
+use asv::log::resim::{ResimPurpose, resim};
 use asv_controller::{ControlInput, Controller};
 use asv_recorder::{LogWriter, read_log};
 use asv_shared::config::{Config, LawKind};
@@ -42,7 +42,7 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
     }
     w.finish().expect("finish");
     let log = read_log(&path).expect("read");
-    let r = resim(&log, &cfg, true).expect("resim");
+    let r = resim(&log, &cfg, ResimPurpose::Reproduce).expect("resim");
     assert_eq!(r.steps, 147 + 80);
     assert_eq!(r.differing, 0, "{:?}", r.first_difference);
     assert_eq!(r.max_abs_tau_difference, [0.0; 3]);
@@ -52,7 +52,7 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
     // One altered command is found and named.
     let mut altered = log.clone();
     altered.commands[100].z[2] = f64::from_bits(altered.commands[100].z[2].to_bits() ^ 1);
-    let r = resim(&altered, &cfg, true).expect("resim");
+    let r = resim(&altered, &cfg, ResimPurpose::Reproduce).expect("resim");
     assert_eq!(r.differing, 1);
     let d = r.first_difference.expect("difference");
     assert_eq!((d.command_seq, d.field.as_str()), (100, "z[2]"));
@@ -60,7 +60,7 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
     // Another law: what it would have commanded, and the metrics difference.
     let mut other = cfg.clone();
     other.controller.law = LawKind::Lmpc;
-    let r = resim(&log, &other, false).expect("resim");
+    let r = resim(&log, &other, ResimPurpose::Compare).expect("resim");
     assert_eq!(r.controller, "lmpc");
     assert_eq!(r.recorded_controller.as_deref(), Some("mp-stsmc"));
     assert!(r.differing > 0 && r.max_abs_tau_difference.iter().any(|d| *d > 0.0));
@@ -80,5 +80,5 @@ fn a_log_without_states_is_an_error() {
         .finish()
         .expect("finish");
     let log = read_log(&path).expect("read");
-    assert!(resim(&log, &Config::paper(), true).is_err());
+    assert!(resim(&log, &Config::paper(), ResimPurpose::Reproduce).is_err());
 }

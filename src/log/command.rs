@@ -7,7 +7,7 @@ use asv_recorder::{read_log, recover};
 use asv_shared::DaemonError;
 
 use super::replay::{ReplayOptions, replay};
-use super::resim::resim;
+use super::resim::{ResimPurpose, resim};
 use super::stats::LogStats;
 
 /// `asv log` subcommands.
@@ -167,15 +167,19 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 .commands
                 .first()
                 .and_then(|c| asv_shared::LawKind::from_id(c.controller_id));
-            let reproduce = config.is_none() && recorded == Some(cfg.controller.law);
-            let r = resim(&log, &cfg, reproduce)?;
+            let purpose = if config.is_none() && recorded == Some(cfg.controller.law) {
+                ResimPurpose::Reproduce
+            } else {
+                ResimPurpose::Compare
+            };
+            let r = resim(&log, &cfg, purpose)?;
             if *as_json {
                 println!("{}", json(&r)?);
             } else {
                 print!("{}", r.to_text());
             }
-            match (&r.first_difference, reproduce) {
-                (Some(d), true) => Err(DaemonError::NotReproduced {
+            match (&r.first_difference, purpose) {
+                (Some(d), ResimPurpose::Reproduce) => Err(DaemonError::NotReproduced {
                     log: file.clone(),
                     differing: r.differing,
                     steps: r.steps,

@@ -118,9 +118,17 @@ fn diff_json(a: &serde_json::Value, b: &serde_json::Value) -> serde_json::Value 
     }
 }
 
-/// Re-simulates `cfg`'s law over `log`. `reproduce` marks a check against the recorded law and
-/// configuration (the caller decides; see [`ResimReport::reproduce`]).
-pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, LogError> {
+/// What a re-simulation is for (the caller decides; see [`ResimReport::reproduce`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ResimPurpose {
+    /// The recorded law and configuration: every command must come out bit for bit.
+    Reproduce,
+    /// Another law or configuration: the differences are the result.
+    Compare,
+}
+
+/// Re-simulates `cfg`'s law over `log` for `purpose`.
+pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimReport, LogError> {
     // The states each recorded command answered, in command order; without commands, every
     // state once.
     let mut steps: Vec<(&VesselState, Option<&ThrustCommand>)> = Vec::new();
@@ -163,7 +171,7 @@ pub fn resim(log: &Log, cfg: &Config, reproduce: bool) -> Result<ResimReport, Lo
             .first()
             .and_then(|c| LawKind::from_id(c.controller_id))
             .map(|l| l.name().to_owned()),
-        reproduce,
+        reproduce: purpose == ResimPurpose::Reproduce,
         steps: 0,
         differing: 0,
         first_difference: None,
