@@ -3,6 +3,7 @@
 //! [`Supervisor`] (freshness, watchdog, modes), physics substeps, the state published. Lockstep:
 //! the [`LockstepPlant`] stepper, waiting for the command answering each state.
 
+use std::cell::Cell;
 use std::time::Duration;
 
 use asv_shared::DaemonError;
@@ -14,8 +15,8 @@ use asv_shared::messages::{
     EventCode, LoopStats, Severity, Source, ThrustCommand, VesselState, topic,
 };
 use asv_shared::timing::{
-    LoopWindow, apply_realtime, install_stop_handler, mono_ns, stop_requested, wait_until_ns,
-    wall_ns,
+    LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
+    wait_until_ns, wall_ns,
 };
 use tracing::{info, warn};
 
@@ -36,6 +37,24 @@ struct Ports {
     command: Sub<ThrustCommand>,
     events: Events,
     stats: Pub<LoopStats>,
+    /// Rejected commands are reported at most once a second, with a count.
+    rejections: Cell<ReportLimiter>,
+}
+
+impl Ports {
+    /// One rate-limited `CommandRejected` event (formatted in place: no allocation).
+    fn report_rejection(&self, now_ns: u64, why: &dyn std::fmt::Display) {
+        let mut limiter = self.rejections.get();
+        let admitted = limiter.admit(now_ns);
+        self.rejections.set(limiter);
+        if let Some(held_back) = admitted {
+            self.events.send_fmt(
+                Severity::Error,
+                EventCode::CommandRejected,
+                format_args!("+{held_back} since last report; {why}"),
+            );
+        }
+    }
 }
 
 /// Runs the plant for the configured duration or until SIGINT/SIGTERM.
@@ -52,6 +71,7 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
         command: ipc.subscriber(topic::COMMAND, 64)?,
         events: Events::open(&ipc, Source::Plant)?,
         stats: ipc.publisher(topic::LOOP_STATS)?,
+        rejections: Cell::new(ReportLimiter::new(1_000_000_000)),
     };
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
@@ -106,9 +126,7 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         };
         let step = plant.answer(&cmd);
         if let Some(e) = step.rejected {
-            ports
-                .events
-                .send(Severity::Error, EventCode::CommandRejected, &e.to_string());
+            ports.report_rejection(mono_ns(), &e);
         }
         if step.newly_diverged {
             warn!(seq = state.seq, "plant state diverged");
@@ -176,12 +194,8 @@ fn receive_commands(
     recv_ns: u64,
 ) -> Result<(), DaemonError> {
     while let Some(c) = ports.command.try_recv()? {
-        if supervisor.receive(&c, recv_ns).is_err() {
-            ports.events.send(
-                Severity::Error,
-                EventCode::CommandRejected,
-                "non-finite thrust command rejected; holding the last good one",
-            );
+        if let Err(e) = supervisor.receive(&c, recv_ns) {
+            ports.report_rejection(recv_ns, &e);
         }
     }
     Ok(())
