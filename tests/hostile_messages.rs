@@ -43,19 +43,23 @@ fn hostile_commands_and_states_are_refused_and_reported_at_most_once_a_second() 
         .expect("state publisher");
     let bad_command = |i: u64| {
         let mut tau = [0.0; 3];
-        tau[(i % 3) as usize] = if i % 2 == 0 { f64::NAN } else { f64::INFINITY };
+        tau[(i % 3) as usize] = if i.is_multiple_of(2) {
+            f64::NAN
+        } else {
+            f64::INFINITY
+        };
         ThrustCommand {
-            seq: if i % 5 == 0 { 0 } else { i },
+            seq: if i.is_multiple_of(5) { 0 } else { i },
             state_seq: i,
             controller_id: HOSTILE_ID,
             tau,
-            publish_ns: if i % 7 == 0 { u64::MAX } else { i },
+            publish_ns: if i.is_multiple_of(7) { u64::MAX } else { i },
             ..ThrustCommand::default()
         }
     };
     let bad_state = |i: u64| {
         let mut s = VesselState {
-            seq: if i % 5 == 0 { 0 } else { 1 << 40 | i },
+            seq: if i.is_multiple_of(5) { 0 } else { 1 << 40 | i },
             tick_target_ns: i,
             tick_wake_ns: HOSTILE_WAKE,
             ..VesselState::default()
@@ -74,7 +78,7 @@ fn hostile_commands_and_states_are_refused_and_reported_at_most_once_a_second() 
         commands.send(bad_command(sent)).expect("send command");
         states.send(bad_state(sent)).expect("send state");
         sent += 1;
-        if sent % 100 == 0 {
+        if sent.is_multiple_of(100) {
             std::thread::sleep(Duration::from_millis(50)); // pacing the flood over seconds
         }
     }
