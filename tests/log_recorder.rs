@@ -427,3 +427,36 @@ fn a_replayed_log_records_to_the_same_payloads() {
         "replay took {took:.3} s for a {span_s:.3} s log at rate 4"
     );
 }
+
+#[test]
+fn sighup_stops_each_daemon_cleanly_and_the_log_is_complete_and_indexed() {
+    let dir = TempDir::new("log-sighup");
+    let inst = instance("loghup");
+    let out = dir.path().to_str().expect("utf-8");
+    let probe = Probe::new(&inst);
+    let (mut recorder, mut controller, mut plant) = start_three(&inst, out, "60", &[]);
+    probe.state_where(Duration::from_secs(20), |s| {
+        s.seq >= 50 && s.cmd_seq != u64::MAX
+    });
+    // Plant and controller first, as `asv run` stops them, then the recorder.
+    for (name, daemon) in [
+        ("plant", &mut plant),
+        ("controller", &mut controller),
+        ("recorder", &mut recorder),
+    ] {
+        daemon.signal(libc::SIGHUP);
+        let status = daemon.wait(Duration::from_secs(20));
+        assert!(status.success(), "{name} on SIGHUP: {status:?}");
+    }
+    let path = the_log_in(dir.path());
+    let bytes = std::fs::read(&path).expect("read log");
+    // Finalised: a summary with its chunk indexes, and the footer's magic at the end.
+    let summary = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .expect("the log has a summary");
+    assert!(!summary.chunk_indexes.is_empty(), "no chunk index");
+    assert!(bytes.ends_with(b"\x89MCAP0\r\n"), "no closing magic");
+    let log = read_log(&path).expect("log");
+    assert!(log.states.len() >= 50, "{} states", log.states.len());
+    assert!(!log.commands.is_empty());
+}

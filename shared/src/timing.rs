@@ -65,10 +65,17 @@ extern "C" fn on_stop_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-/// Installs SIGINT/SIGTERM handlers that request a clean stop (see [`stop_requested`]). Blocking
-/// calls are interrupted (no SA_RESTART) so that loops notice promptly.
+/// Installs SIGINT, SIGTERM and SIGHUP handlers that request a clean stop (see
+/// [`stop_requested`]): a closed terminal or a hang-up finishes the log like SIGTERM. Blocking
+/// calls are interrupted (no SA_RESTART) so that loops notice promptly. SIGPIPE and SIGXFSZ are
+/// ignored, so a closed pipe or a file-size limit is an error a write returns (EPIPE, EFBIG),
+/// never a death in the middle of a chunk.
 pub fn install_stop_handler() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
+    for sig in [libc::SIGPIPE, libc::SIGXFSZ] {
+        // SAFETY: installing the ignore disposition has no preconditions.
+        unsafe { libc::signal(sig, libc::SIG_IGN) };
+    }
+    for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
         // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
         unsafe {
             let mut sa: libc::sigaction = std::mem::zeroed();
@@ -80,7 +87,7 @@ pub fn install_stop_handler() {
     }
 }
 
-/// Whether SIGINT or SIGTERM arrived since [`install_stop_handler`].
+/// Whether SIGINT, SIGTERM or SIGHUP arrived since [`install_stop_handler`].
 pub fn stop_requested() -> bool {
     STOP.load(Ordering::Relaxed)
 }
