@@ -103,3 +103,39 @@ fn schedule_orders_by_publish_time_and_checks_options() {
         Err(LogError::Empty { .. })
     ));
 }
+
+#[test]
+fn replay_refuses_an_instance_with_a_live_plant_unless_forced() {
+    let dir = Scratch::new("replay-live");
+    let path = dir.path("run.mcap");
+    write_run(&path, 20, 10, &[]);
+    let instance = format!("rplive{}", std::process::id());
+    // This process holds the instance's plant node: a live plant.
+    let _plant = Ipc::open(&instance, "plant", TopicSettings::real_time()).expect("ipc");
+    let opts = ReplayOptions {
+        rate: 100.0,
+        instance: Some(instance.clone()),
+        ..Default::default()
+    };
+    match replay(&path, &opts) {
+        Err(LogError::Invalid(msg)) => {
+            let pid = std::process::id().to_string();
+            assert!(
+                msg.contains("live plant") && msg.contains(&pid) && msg.contains("--force"),
+                "{msg}"
+            );
+        }
+        other => panic!("replay into a live plant's instance: {other:?}"),
+    }
+    // Topics the plant does not publish are no interference; --force overrides.
+    let events_only = ReplayOptions {
+        topics: vec![topic::EVENTS.into()],
+        ..opts.clone()
+    };
+    assert!(replay(&path, &events_only).is_ok());
+    let forced = ReplayOptions {
+        force: true,
+        ..opts
+    };
+    assert_eq!(replay(&path, &forced).expect("forced replay").passes, 1);
+}

@@ -68,6 +68,9 @@ pub enum LogCommand {
         /// Stop after this many seconds into the log
         #[arg(long, value_name = "S")]
         to: Option<f64>,
+        /// Publish states or commands even into an instance where a plant or controller is live
+        #[arg(long)]
+        force: bool,
     },
     /// The paper's figures (path, tracking errors, control inputs, zoomed inputs) as PNG and SVG
     Plot {
@@ -200,6 +203,7 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             lockstep,
             from,
             to,
+            force,
         } => {
             asv_shared::timing::install_stop_handler();
             let opts = ReplayOptions {
@@ -210,6 +214,7 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 lockstep: *lockstep,
                 from_s: *from,
                 to_s: *to,
+                force: *force,
             };
             let r = replay(file, &opts)?;
             tracing::info!(

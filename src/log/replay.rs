@@ -9,7 +9,7 @@
 use std::io::IsTerminal;
 use std::path::Path;
 
-use asv_shared::ipc::{Ipc, Message, Pub, TopicSettings};
+use asv_shared::ipc::{Ipc, Message, Pub, TopicSettings, live_node_pid};
 use asv_shared::messages::topic;
 use asv_shared::timing::{mono_ns, sleep_until_ns, stop_requested};
 use serde::Serialize;
@@ -44,6 +44,8 @@ pub struct ReplayOptions {
     pub from_s: Option<f64>,
     /// Only messages at most this long after the first (s, log time).
     pub to_s: Option<f64>,
+    /// Publish states or commands even where a live plant or controller publishes them.
+    pub force: bool,
 }
 
 impl Default for ReplayOptions {
@@ -56,6 +58,7 @@ impl Default for ReplayOptions {
             lockstep: false,
             from_s: None,
             to_s: None,
+            force: false,
         }
     }
 }
@@ -182,6 +185,25 @@ fn send<T: Message>(p: &Option<Pub<T>>, v: T) -> Result<(), LogError> {
 
 /// Replays `path` until its end (or forever with `looped`), or until SIGINT/SIGTERM (install
 /// the stop handler first).
+/// A replayed state or command would reach the live plant or controller of `instance` as if
+/// its peer had sent it: refused, naming the process.
+fn refuse_live_publishers(instance: &str, opts: &ReplayOptions) -> Result<(), LogError> {
+    let publishes = |t: &str| opts.topics.is_empty() || opts.topics.iter().any(|x| x == t);
+    for (topic, role) in [(topic::STATE, "plant"), (topic::COMMAND, "controller")] {
+        let node = format!("{instance}-{role}");
+        if publishes(topic)
+            && let Some(pid) = live_node_pid(&node)
+        {
+            return Err(LogError::Invalid(format!(
+                "instance {instance:?} has a live {role} (pid {pid}) publishing {topic}: replaying \
+                 it there would feed its peer; use another --instance, --topics without {topic}, \
+                 or --force"
+            )));
+        }
+    }
+    Ok(())
+}
+
 pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogError> {
     let Schedule {
         messages: msgs,
@@ -197,6 +219,9 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
     } else {
         TopicSettings::real_time()
     };
+    if !opts.force {
+        refuse_live_publishers(&instance, opts)?;
+    }
     let ipc = Ipc::open_exclusive(&instance, "replay", settings)?;
     let pubs = Publishers {
         state: open(&ipc, topic::STATE, &msgs, |p| {
