@@ -149,9 +149,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             };
             if let Some(why) = refusal {
                 refused_total += 1;
-                if let Some(held_back) = refusals.admit(now) {
-                    report_refusal(&events, state.seq, why, held_back);
-                }
+                let what = format_args!("state {} refused, no command: {why}", state.seq);
+                let (severity, code) = (Severity::Error, EventCode::StateRejected);
+                events.send_limited(&mut refusals, now, severity, code, &what);
             }
         } else if !woke
             && !silent
@@ -181,14 +181,4 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())
-}
-
-/// One rate-limited event for a refused state (formatted in place: no allocation).
-fn report_refusal(events: &Events, seq: u64, why: Refusal, held_back: u64) {
-    warn!(seq, %why, held_back, "state refused");
-    events.send_fmt(
-        Severity::Error,
-        EventCode::StateRejected,
-        format_args!("state {seq} refused, no command: {why} ({held_back} more since last report)"),
-    );
 }

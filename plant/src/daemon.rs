@@ -42,18 +42,13 @@ struct Ports {
 }
 
 impl Ports {
-    /// One rate-limited `CommandRejected` event (formatted in place: no allocation).
+    /// One rate-limited `CommandRejected` event.
     fn report_rejection(&self, now_ns: u64, why: &dyn std::fmt::Display) {
         let mut limiter = self.rejections.get();
-        let admitted = limiter.admit(now_ns);
+        let (severity, code) = (Severity::Error, EventCode::CommandRejected);
+        self.events
+            .send_limited(&mut limiter, now_ns, severity, code, why);
         self.rejections.set(limiter);
-        if let Some(held_back) = admitted {
-            self.events.send_fmt(
-                Severity::Error,
-                EventCode::CommandRejected,
-                format_args!("+{held_back} since last report; {why}"),
-            );
-        }
     }
 }
 

@@ -667,6 +667,26 @@ impl Events {
         self.publish(e);
     }
 
+    /// Reports one occurrence of something that may flood (a refused message) through `limiter`:
+    /// at most one event per its interval, carrying the number held back since the last one.
+    pub fn send_limited(
+        &self,
+        limiter: &mut crate::timing::ReportLimiter,
+        now_ns: u64,
+        severity: Severity,
+        code: EventCode,
+        what: &dyn std::fmt::Display,
+    ) {
+        if let Some(held_back) = limiter.admit(now_ns) {
+            tracing::warn!(held_back, "{what}");
+            self.send_fmt(
+                severity,
+                code,
+                format_args!("+{held_back} since last report; {what}"),
+            );
+        }
+    }
+
     fn publish(&self, mut e: Event) {
         e.seq = self.seq.get();
         self.seq.set(e.seq + 1);
