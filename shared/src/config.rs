@@ -320,12 +320,7 @@ impl Default for Rates {
 
 impl Default for ReferenceConfig {
     fn default() -> Self {
-        Self::Paper {
-            x_d_m: default_x_d(),
-            y_amplitude_m: default_y_amp(),
-            psi_amplitude_rad: default_psi_amp(),
-            period_s: default_period(),
-        }
+        Self::paper()
     }
 }
 
@@ -557,7 +552,55 @@ impl ModelConfig {
     }
 }
 
+impl ControllerConfig {
+    /// Checks the controller section (gains, horizons) for a control period of `period_s`;
+    /// operator gain changes go through the same checks.
+    pub fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
+        self.nominal.build("controller.nominal")?;
+        each("controller.lambda", &self.lambda, positive)?;
+        within("controller.t_d_s", self.t_d_s, limits::T_D_S)?;
+        at_least_one_period("controller.t_d_s", self.t_d_s, period_s)?;
+        for (key, g) in [
+            ("controller.stsmc", &self.stsmc),
+            ("controller.mp_stsmc", &self.mp_stsmc),
+        ] {
+            each(&format!("{key}.k1"), &g.k1, positive)?;
+            each(&format!("{key}.k2"), &g.k2, positive)?;
+        }
+        positive("controller.lmpc.q", self.lmpc.q)?;
+        non_negative("controller.lmpc.qd", self.lmpc.qd)?;
+        positive("controller.lmpc.r_w", self.lmpc.r_w)?;
+        within(
+            "controller.lmpc.horizon_s",
+            self.lmpc.horizon_s,
+            limits::LMPC_HORIZON_S,
+        )?;
+        at_least_one_period("controller.lmpc.horizon_s", self.lmpc.horizon_s, period_s)?;
+        if self.lmpc.horizon_s / period_s > limits::LMPC_HORIZON_STEPS {
+            return Err(invalid(
+                "controller.lmpc.horizon_s",
+                self.lmpc.horizon_s,
+                &format!(
+                    "spans more than {} control periods",
+                    limits::LMPC_HORIZON_STEPS
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl ReferenceConfig {
+    /// Eq. 27 with the paper's parameters.
+    pub fn paper() -> Self {
+        Self::Paper {
+            x_d_m: default_x_d(),
+            y_amplitude_m: default_y_amp(),
+            psi_amplitude_rad: default_psi_amp(),
+            period_s: default_period(),
+        }
+    }
+
     /// The trajectory this configures.
     pub fn build(&self) -> Reference {
         match *self {
@@ -712,37 +755,7 @@ impl Config {
         if let Some(l) = &self.actuator.thrust_limit {
             each("actuator.thrust_limit", l, positive)?;
         }
-        let c = &self.controller;
-        c.nominal.build("controller.nominal")?;
-        each("controller.lambda", &c.lambda, positive)?;
-        within("controller.t_d_s", c.t_d_s, limits::T_D_S)?;
-        at_least_one_period("controller.t_d_s", c.t_d_s, period_s)?;
-        for (key, g) in [
-            ("controller.stsmc", &c.stsmc),
-            ("controller.mp_stsmc", &c.mp_stsmc),
-        ] {
-            each(&format!("{key}.k1"), &g.k1, positive)?;
-            each(&format!("{key}.k2"), &g.k2, positive)?;
-        }
-        positive("controller.lmpc.q", c.lmpc.q)?;
-        non_negative("controller.lmpc.qd", c.lmpc.qd)?;
-        positive("controller.lmpc.r_w", c.lmpc.r_w)?;
-        within(
-            "controller.lmpc.horizon_s",
-            c.lmpc.horizon_s,
-            limits::LMPC_HORIZON_S,
-        )?;
-        at_least_one_period("controller.lmpc.horizon_s", c.lmpc.horizon_s, period_s)?;
-        if c.lmpc.horizon_s / period_s > limits::LMPC_HORIZON_STEPS {
-            return Err(invalid(
-                "controller.lmpc.horizon_s",
-                c.lmpc.horizon_s,
-                &format!(
-                    "spans more than {} control periods",
-                    limits::LMPC_HORIZON_STEPS
-                ),
-            ));
-        }
+        self.controller.validate(period_s)?;
         let r = &self.runtime;
         let valid_instance = !r.instance.is_empty()
             && r.instance.len() <= 64
