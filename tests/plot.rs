@@ -335,14 +335,10 @@ fn log_plot_of_a_lockstep_run() {
     assert!(expected_files(&dir).iter().all(|p| p.is_file()));
 }
 
-#[test]
-fn log_plot_with_states_only() {
-    // A log with states but no command or reference (e.g. the controller never ran): the path
-    // figure has the vessel alone, the other figures are empty but written.
-    let tmp = TempDir::new("plot-states-only");
-    let path = tmp.path().join("states.mcap");
+/// A log of 300 states moving along a line, with no command or reference.
+fn write_states_only_log(path: &Path) {
     let info = asv_recorder::RunInfo::new(&asv_shared::Config::paper(), 1);
-    let mut w = asv_recorder::LogWriter::create(&path, &info, 1.0).expect("create");
+    let mut w = asv_recorder::LogWriter::create(path, &info, 1.0).expect("create");
     for k in 0..300u64 {
         let t = k as f64 * 0.01;
         let s = VesselState {
@@ -356,6 +352,65 @@ fn log_plot_with_states_only() {
             .expect("state");
     }
     w.finish().expect("finish");
+}
+
+#[test]
+fn log_plot_replaces_a_symlinked_figure_and_never_writes_its_target() {
+    let tmp = TempDir::new("plot-symlink");
+    let path = tmp.path().join("states.mcap");
+    write_states_only_log(&path);
+    let out = tmp.path().join("out");
+    std::fs::create_dir(&out).expect("out dir");
+    // A file outside the figure directory, and figure names linking to it (one to a missing
+    // file too, which must not be created).
+    let outside = tmp.path().join("precious.txt");
+    std::fs::write(&outside, b"keep me\n").expect("write");
+    std::os::unix::fs::symlink(&outside, out.join("fig3-path.png")).expect("symlink");
+    std::os::unix::fs::symlink(&outside, out.join("fig4-errors.svg")).expect("symlink");
+    let dangling = tmp.path().join("created-through-a-link.svg");
+    std::os::unix::fs::symlink(&dangling, out.join("fig5-inputs.svg")).expect("symlink");
+    let (status, stdout, stderr) = run_asv(&[
+        "log",
+        "plot",
+        path.to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(status.success(), "{stderr}");
+    assert_eq!(listed(&stdout), expected_files(&out));
+    assert_eq!(std::fs::read(&outside).expect("read"), b"keep me\n");
+    assert!(
+        !dangling.exists(),
+        "a figure was written through a dangling link"
+    );
+    for f in expected_files(&out) {
+        let meta = std::fs::symlink_metadata(&f).expect("figure");
+        assert!(
+            meta.file_type().is_file(),
+            "{}: not a regular file",
+            f.display()
+        );
+    }
+    check_png(&out.join("fig3-path.png"), size_of("fig3-path"));
+    check_svg(&out.join("fig4-errors.svg"), size_of("fig4-errors"));
+    // Nothing else is left in the directory (no temporary file).
+    let mut names: Vec<_> = std::fs::read_dir(&out)
+        .expect("list")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    names.sort();
+    let mut expected = expected_files(&out);
+    expected.sort();
+    assert_eq!(names, expected);
+}
+
+#[test]
+fn log_plot_with_states_only() {
+    // A log with states but no command or reference (e.g. the controller never ran): the path
+    // figure has the vessel alone, the other figures are empty but written.
+    let tmp = TempDir::new("plot-states-only");
+    let path = tmp.path().join("states.mcap");
+    write_states_only_log(&path);
     let out = tmp.path().join("out");
     let (status, stdout, stderr) = run_asv(&[
         "log",

@@ -28,6 +28,23 @@ pub enum LogError {
     /// definitions.
     #[error("{path}: corrupted MCAP: {detail}")]
     Corrupt { path: PathBuf, detail: String },
+    /// A chunk declares more decoded data than a log of the recorder can hold; refused before
+    /// it is decompressed (see [`crate::reader::CHUNK_LIMIT`] and
+    /// [`crate::reader::INFLATION_LIMIT`]).
+    #[error(
+        "{path}: chunk at byte {offset} refused: it declares {uncompressed_size} bytes uncompressed from {compressed_size} compressed, {limit} (the recorder writes chunks of about 1 MiB that inflate 2 to 4 times)"
+    )]
+    ChunkTooLarge {
+        path: PathBuf,
+        /// Where the chunk record starts in the file.
+        offset: u64,
+        /// The chunk's declared uncompressed size, bytes.
+        uncompressed_size: u64,
+        /// Its compressed size, bytes.
+        compressed_size: u64,
+        /// Which limit it is over.
+        limit: ChunkLimit,
+    },
     /// A message does not decode with its schema (or the schema is not the one expected on
     /// that topic).
     #[error("{path}: {topic} message {index}: {reason}")]
@@ -49,6 +66,29 @@ pub enum LogError {
     /// A request that cannot be carried out (bad option value, nothing to do).
     #[error("{0}")]
     Invalid(String),
+}
+
+/// The limit a refused chunk is over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChunkLimit {
+    /// More than [`crate::reader::CHUNK_LIMIT`] bytes uncompressed.
+    Size,
+    /// More than [`crate::reader::INFLATION_LIMIT`] uncompressed bytes per compressed byte.
+    Inflation,
+}
+
+impl std::fmt::Display for ChunkLimit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        use crate::reader::{CHUNK_LIMIT, INFLATION_LIMIT};
+        match self {
+            Self::Size => write!(f, "over the limit of {} MiB", CHUNK_LIMIT >> 20),
+            Self::Inflation => write!(
+                f,
+                "inflating more than {INFLATION_LIMIT} times (the limit, with {} bytes of slack)",
+                crate::reader::INFLATION_SLACK
+            ),
+        }
+    }
 }
 
 impl LogError {

@@ -16,7 +16,7 @@ pub mod recover;
 pub mod seq;
 pub mod writer;
 
-pub use error::LogError;
+pub use error::{ChunkLimit, LogError};
 pub use reader::{Log, read_log, read_log_bytes};
 pub use recover::{RecoverReport, recover, recover_bytes};
 pub use writer::{LogWriter, RunInfo};

@@ -12,11 +12,107 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::{MAGIC, McapError};
 
 use crate::LogError;
+use crate::error::ChunkLimit;
 use crate::format::{CONFIG_ATTACHMENT, LogMessage, MESSAGE_ENCODING, METADATA_NAME, PoseStamped};
 use crate::writer::RunInfo;
 
 /// The largest record accepted (the recorder's are a few kB); guards against corrupt lengths.
 pub(crate) const RECORD_LIMIT: usize = 64 << 20;
+
+/// The largest declared uncompressed size of a chunk that is decoded, bytes (the recorder
+/// closes a chunk at 1 MiB).
+pub const CHUNK_LIMIT: u64 = 64 << 20;
+
+/// The most uncompressed bytes per compressed byte a chunk may declare (plus
+/// [`INFLATION_SLACK`]). The recorder's chunks inflate 2 to 4 times (states, commands and
+/// references of a moving vessel, measured on real logs); a chunk claiming more is a crafted or
+/// corrupt file, and decoding it would make a small file take memory without bound. With this
+/// limit, reading a log takes memory at most about `INFLATION_LIMIT` times its size.
+pub const INFLATION_LIMIT: u64 = 32;
+
+/// Uncompressed bytes every chunk may have beyond [`INFLATION_LIMIT`] times its compressed size
+/// (so that tiny chunks, which compress badly or not at all, are never refused).
+pub const INFLATION_SLACK: u64 = 4096;
+
+/// Checks a chunk's declared sizes against [`CHUNK_LIMIT`] and [`INFLATION_LIMIT`].
+pub fn check_chunk_sizes(uncompressed_size: u64, compressed_size: u64) -> Result<(), ChunkLimit> {
+    if uncompressed_size > CHUNK_LIMIT {
+        return Err(ChunkLimit::Size);
+    }
+    let allowed = compressed_size
+        .saturating_mul(INFLATION_LIMIT)
+        .saturating_add(INFLATION_SLACK);
+    if uncompressed_size > allowed {
+        return Err(ChunkLimit::Inflation);
+    }
+    Ok(())
+}
+
+/// The fixed part of a chunk record's body: start time, end time, uncompressed size,
+/// uncompressed CRC, the length of the compression name.
+pub(crate) const CHUNK_HEADER_FIXED: usize = 8 + 8 + 8 + 4 + 4;
+
+/// A chunk's `(uncompressed size, compressed size)` from the start of its record body; the
+/// compressed size is at most the bytes that follow the header in `body` when `body` is the
+/// whole record. `None` if `body` is too short to hold them.
+pub(crate) fn chunk_sizes(body: &[u8]) -> Option<(u64, u64)> {
+    let uncompressed = le_u64(body.get(16..24)?);
+    let name_len = usize::try_from(le_u32(body.get(28..32)?)).ok()?;
+    let at = CHUNK_HEADER_FIXED.checked_add(name_len)?;
+    let compressed = le_u64(body.get(at..at.checked_add(8)?)?);
+    Some((uncompressed, compressed))
+}
+
+/// Checks the chunk record `body` (complete, found at `offset`) before it is decoded.
+fn check_chunk(path: &Path, offset: u64, body: &[u8]) -> Result<(), LogError> {
+    let Some((uncompressed_size, declared)) = chunk_sizes(body) else {
+        return Err(corrupt(
+            path,
+            format!("chunk at byte {offset}: shorter than its header"),
+        ));
+    };
+    let compressed_size = declared.min(body.len() as u64);
+    check_chunk_sizes(uncompressed_size, compressed_size).map_err(|limit| LogError::ChunkTooLarge {
+        path: path.to_owned(),
+        offset,
+        uncompressed_size,
+        compressed_size,
+        limit,
+    })
+}
+
+/// Decodes the records of one complete chunk record (`body`: the record without its opcode and
+/// length) one at a time, calling `on_record(opcode, data)` for each; the chunk CRC is checked
+/// at its end. Memory: one record at a time (at most [`RECORD_LIMIT`]), never the whole chunk.
+pub(crate) fn for_each_chunk_record<E>(
+    body: &[u8],
+    mcap_error: impl Fn(McapError) -> E,
+    mut on_record: impl FnMut(u8, &[u8]) -> Result<(), E>,
+) -> Result<(), E> {
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(RECORD_LIMIT),
+    );
+    let mut head = [0u8; 9];
+    head[0] = op::CHUNK;
+    head[1..].copy_from_slice(&(body.len() as u64).to_le_bytes());
+    let mut input = (&head[..]).chain(body);
+    while let Some(event) = reader.next_event() {
+        match event.map_err(&mcap_error)? {
+            LinearReadEvent::ReadRequest(need) => {
+                let buf = reader.insert(need);
+                // Reading from memory: never fails, 0 at the end (the reader then reports it).
+                let got = input.read(buf).unwrap_or(0);
+                reader.notify_read(got);
+            }
+            LinearReadEvent::Record { data, opcode } => on_record(opcode, data)?,
+        }
+    }
+    Ok(())
+}
 
 /// A decoded log: every message of the known topics, in file order.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -322,6 +418,7 @@ pub fn scan(
             .with_validate_chunk_crcs(true)
             .with_validate_data_section_crc(true)
             .with_validate_summary_section_crc(true)
+            .with_emit_chunks(true)
             .with_record_length_limit(RECORD_LIMIT),
     );
     let mut scanner = Scanner {
@@ -332,6 +429,8 @@ pub fn scan(
         past_data_end: false,
     };
     let mut offset = 0u64;
+    // Where the next top-level record starts.
+    let mut record_at = MAGIC.len() as u64;
     while let Some(event) = reader.next_event() {
         match event {
             Ok(LinearReadEvent::ReadRequest(need)) => {
@@ -347,7 +446,18 @@ pub fn scan(
                 offset += got as u64;
             }
             Ok(LinearReadEvent::Record { data, opcode }) => {
-                scanner.record(opcode, data, &mut on_message)?
+                let at = record_at;
+                record_at += 9 + data.len() as u64;
+                if opcode == op::CHUNK {
+                    check_chunk(path, at, data)?;
+                    for_each_chunk_record(
+                        data,
+                        |e| corrupt(path, format!("chunk at byte {at}: {e}")),
+                        |opcode, data| scanner.record(opcode, data, &mut on_message),
+                    )?;
+                } else {
+                    scanner.record(opcode, data, &mut on_message)?;
+                }
             }
             Err(e) => return Err(classify(path, e, offset)),
         }

@@ -126,6 +126,14 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 if r.damaged_chunks > 0 {
                     println!("  {} damaged chunk(s) skipped", r.damaged_chunks);
                 }
+                if r.refused_chunks > 0 {
+                    println!(
+                        "  {} chunk(s) refused unread: each declares over {} MiB uncompressed or inflates more than {}x",
+                        r.refused_chunks,
+                        asv_recorder::reader::CHUNK_LIMIT >> 20,
+                        asv_recorder::reader::INFLATION_LIMIT
+                    );
+                }
                 if r.salvaged_from_partial_chunk > 0 {
                     println!(
                         "  {} message(s) salvaged from the chunk cut off at the end",

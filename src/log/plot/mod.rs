@@ -44,8 +44,30 @@ fn prepare_dir(dir: &Path) -> Result<(), DaemonError> {
     })
 }
 
+/// Writes `bytes` as `path` without following a symlink there: into a new file beside it,
+/// then renamed over the name (a rename replaces a link, never its target). The temporary file
+/// is removed on failure.
+fn replace_file(path: &Path, bytes: &[u8]) -> Result<(), DaemonError> {
+    use std::io::Write;
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    let written = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&tmp)
+        .and_then(|mut f| f.write_all(bytes))
+        .and_then(|()| std::fs::rename(&tmp, path));
+    written.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        DaemonError::io(format!("writing {}", path.display()), e)
+    })
+}
+
 /// Draws the four figures of `data` into `dir` (created if needed) as PNG and SVG and returns
-/// the files written.
+/// the files written. A figure's name that is a symlink is replaced by the figure; its target
+/// is never written.
 pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, DaemonError> {
     prepare_dir(dir)?;
     let mut written = Vec::with_capacity(2 * FIGURES.len());
@@ -58,8 +80,7 @@ pub fn write_figures(data: &PlotData, dir: &Path) -> Result<Vec<PathBuf>, Daemon
         let svg_text = render::svg(&fig).map_err(|e| failed("svg", e))?;
         for (ext, bytes) in [("png", png_bytes.as_slice()), ("svg", svg_text.as_bytes())] {
             let path = dir.join(format!("{}.{ext}", fig.stem));
-            std::fs::write(&path, bytes)
-                .map_err(|e| DaemonError::io(format!("writing {}", path.display()), e))?;
+            replace_file(&path, bytes)?;
             written.push(path);
         }
     }
