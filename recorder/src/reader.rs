@@ -52,9 +52,8 @@ pub fn check_chunk_sizes(uncompressed_size: u64, compressed_size: u64) -> Result
 /// uncompressed CRC, the length of the compression name.
 pub(crate) const CHUNK_HEADER_FIXED: usize = 8 + 8 + 8 + 4 + 4;
 
-/// A chunk's `(uncompressed size, compressed size)` from the start of its record body; the
-/// compressed size is at most the bytes that follow the header in `body` when `body` is the
-/// whole record. `None` if `body` is too short to hold them.
+/// A chunk's declared `(uncompressed size, compressed size)`, from the start of its record
+/// body; `None` if `body` is too short to hold them.
 pub(crate) fn chunk_sizes(body: &[u8]) -> Option<(u64, u64)> {
     let uncompressed = le_u64(body.get(16..24)?);
     let name_len = usize::try_from(le_u32(body.get(28..32)?)).ok()?;

@@ -203,3 +203,55 @@ fn every_truncation_and_byte_flip_is_an_error() {
         }
     }
 }
+
+/// The largest uncompressed/compressed ratio of the chunks of the log at `path`.
+fn max_inflation(path: &std::path::Path) -> f64 {
+    let bytes = std::fs::read(path).expect("read");
+    let summary = mcap::read::Summary::read(&bytes)
+        .expect("summary")
+        .expect("indexed");
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|c| c.uncompressed_size as f64 / c.compressed_size as f64)
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn the_recorders_chunks_stay_far_inside_the_reading_limits() {
+    use asv_recorder::LogWriter;
+    use asv_recorder::reader::{CHUNK_LIMIT, INFLATION_LIMIT, check_chunk_sizes};
+    use asv_shared::messages::VesselState;
+    let dir = Scratch::new("inflation");
+    // A moving vessel, and the most compressible run the recorder writes: a vessel at rest
+    // (every field constant but the counters and stamps), 100 Hz, 1 MiB chunks.
+    let moving = dir.path("moving.mcap");
+    write_run(&moving, 3000, 1000, &[]);
+    let quiet = dir.path("quiet.mcap");
+    let mut w = LogWriter::create(&quiet, &info(), 30.0).expect("create");
+    for k in 0..30_000u64 {
+        let s = VesselState {
+            seq: k,
+            t: k as f64 * 0.01,
+            cmd_seq: k.saturating_sub(1),
+            tick_target_ns: T0_MONO + k * PERIOD_NS,
+            tick_wake_ns: T0_MONO + k * PERIOD_NS + 20_000,
+            publish_ns: T0_MONO + k * PERIOD_NS + 30_000,
+            publish_wall_ns: T0_WALL + k * PERIOD_NS,
+            ..VesselState::default()
+        };
+        w.write_state(&s, T0_WALL + k * PERIOD_NS, T0_MONO + k * PERIOD_NS)
+            .expect("state");
+    }
+    w.finish().expect("finish");
+    let (m, q) = (max_inflation(&moving), max_inflation(&quiet));
+    eprintln!("largest chunk inflation: moving {m:.2}x, at rest {q:.2}x");
+    assert!(m < 8.0 && q < INFLATION_LIMIT as f64 / 2.0, "{m} {q}");
+    // Both logs read (no chunk refused), and the limits are where the docs say.
+    read_log(&moving).expect("moving");
+    read_log(&quiet).expect("quiet");
+    assert_eq!(check_chunk_sizes(CHUNK_LIMIT, CHUNK_LIMIT), Ok(()));
+    assert!(check_chunk_sizes(CHUNK_LIMIT + 1, CHUNK_LIMIT + 1).is_err());
+    assert_eq!(check_chunk_sizes(32 * 1000 + 4096, 1000), Ok(()));
+    assert!(check_chunk_sizes(32 * 1000 + 4097, 1000).is_err());
+}
