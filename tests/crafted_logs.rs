@@ -135,6 +135,7 @@ struct Measured {
 
 /// Runs `asv <args>` and measures its peak resident memory with `wait4` (this child only, not
 /// the other tests' children).
+#[allow(clippy::zombie_processes)] // reaped by wait4, which also gives its resource usage
 fn run_measured(dir: &Path, args: &[&str]) -> Measured {
     let out = dir.join(".stdout");
     let err = dir.join(".stderr");

@@ -32,7 +32,7 @@ pub enum LogError {
     /// it is decompressed (see [`crate::reader::CHUNK_LIMIT`] and
     /// [`crate::reader::INFLATION_LIMIT`]).
     #[error(
-        "{path}: chunk at byte {offset} refused: it declares {uncompressed_size} bytes uncompressed from {compressed_size} compressed, {limit} (the recorder writes chunks of about 1 MiB that inflate 2 to 4 times)"
+        "{path}: chunk at byte {offset} refused: it declares {uncompressed_size} bytes uncompressed from {compressed_size} compressed, {limit} (the recorder's chunks hold about 1 MiB and inflate at most about 8 times)"
     )]
     ChunkTooLarge {
         path: PathBuf,

@@ -24,8 +24,9 @@ pub(crate) const RECORD_LIMIT: usize = 64 << 20;
 pub const CHUNK_LIMIT: u64 = 64 << 20;
 
 /// The most uncompressed bytes per compressed byte a chunk may declare (plus
-/// [`INFLATION_SLACK`]). The recorder's chunks inflate 2 to 4 times (states, commands and
-/// references of a moving vessel, measured on real logs); a chunk claiming more is a crafted or
+/// [`INFLATION_SLACK`]). The recorder's chunks inflate 2 to 4 times (a moving vessel, measured on
+/// real logs), about 8 times for a vessel at rest (`recorder/tests/log_io.rs`); a chunk
+/// claiming more than 32 is a crafted or
 /// corrupt file, and decoding it would make a small file take memory without bound. With this
 /// limit, reading a log takes memory at most about `INFLATION_LIMIT` times its size.
 pub const INFLATION_LIMIT: u64 = 32;
