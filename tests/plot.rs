@@ -354,6 +354,19 @@ fn write_states_only_log(path: &Path) {
     w.finish().expect("finish");
 }
 
+/// `asv log plot PATH -o OUT` succeeds and lists the eight figure files.
+fn plot_log_into(path: &Path, out: &Path) {
+    let (status, stdout, stderr) = run_asv(&[
+        "log",
+        "plot",
+        path.to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(status.success(), "{stderr}");
+    assert_eq!(listed(&stdout), expected_files(out));
+}
+
 #[test]
 fn log_plot_replaces_a_symlinked_figure_and_never_writes_its_target() {
     let tmp = TempDir::new("plot-symlink");
@@ -369,15 +382,7 @@ fn log_plot_replaces_a_symlinked_figure_and_never_writes_its_target() {
     std::os::unix::fs::symlink(&outside, out.join("fig4-errors.svg")).expect("symlink");
     let dangling = tmp.path().join("created-through-a-link.svg");
     std::os::unix::fs::symlink(&dangling, out.join("fig5-inputs.svg")).expect("symlink");
-    let (status, stdout, stderr) = run_asv(&[
-        "log",
-        "plot",
-        path.to_str().expect("utf-8"),
-        "-o",
-        out.to_str().expect("utf-8"),
-    ]);
-    assert!(status.success(), "{stderr}");
-    assert_eq!(listed(&stdout), expected_files(&out));
+    plot_log_into(&path, &out);
     assert_eq!(std::fs::read(&outside).expect("read"), b"keep me\n");
     assert!(
         !dangling.exists(),
@@ -412,15 +417,7 @@ fn log_plot_with_states_only() {
     let path = tmp.path().join("states.mcap");
     write_states_only_log(&path);
     let out = tmp.path().join("out");
-    let (status, stdout, stderr) = run_asv(&[
-        "log",
-        "plot",
-        path.to_str().expect("utf-8"),
-        "-o",
-        out.to_str().expect("utf-8"),
-    ]);
-    assert!(status.success(), "{stderr}");
-    assert_eq!(listed(&stdout), expected_files(&out));
+    plot_log_into(&path, &out);
     let svg = check_svg(&out.join("fig3-path.svg"), size_of("fig3-path"));
     assert!(svg.contains("no commands in the log"));
     assert!(!svg.contains(">\nreference\n</text>"));
