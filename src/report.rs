@@ -16,17 +16,33 @@ fn num(x: f64) -> String {
 const ERRORS: [&str; 3] = ["x", "y", "psi"];
 const THRUST: [&str; 3] = ["surge", "sway", "yaw"];
 
-/// A per-axis metric: its key, its axis names and how to read it.
-type AxisMetric = (&'static str, [&'static str; 3], fn(&Metrics) -> [f64; 3]);
+/// What a table shows for a metric the run does not have (a diverged run's steady error).
+pub const NO_VALUE: &str = "—";
+
+/// Three per-axis values in scientific notation, 11 columns each, or [`NO_VALUE`] for each.
+pub fn axes(v: Option<[f64; 3]>) -> String {
+    match v {
+        Some(v) => format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]),
+        None => format!("{NO_VALUE:>11} {NO_VALUE:>11} {NO_VALUE:>11}"),
+    }
+}
+
+/// A per-axis metric: its key, its axis names and how to read it (`None`: not defined for
+/// this run).
+type AxisMetric = (
+    &'static str,
+    [&'static str; 3],
+    fn(&Metrics) -> Option<[f64; 3]>,
+);
 
 /// The per-axis metrics in table order; `overshoot_x` follows `max_error_steady`.
 const AXES: [AxisMetric; 8] = [
-    ("rms_error", ERRORS, |m| m.rms_error),
+    ("rms_error", ERRORS, |m| Some(m.rms_error)),
     ("rms_error_steady", ERRORS, |m| m.rms_error_steady),
     ("max_error_steady", ERRORS, |m| m.max_error_steady),
     ("settling_time", ERRORS, |m| m.settling_time),
-    ("effort", THRUST, |m| m.effort),
-    ("peak_thrust", THRUST, |m| m.peak_thrust),
+    ("effort", THRUST, |m| Some(m.effort)),
+    ("peak_thrust", THRUST, |m| Some(m.peak_thrust)),
     ("tv_rate_steady", THRUST, |m| m.tv_rate_steady),
     ("chatter_rms_steady", THRUST, |m| m.chatter_rms_steady),
 ];
@@ -53,7 +69,9 @@ pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
             row("overshoot_x", &|m| num(m.overshoot_x));
         }
         for (i, axis) in names.iter().enumerate() {
-            row(&format!("{key} {axis}"), &|m| num(get(m)[i]));
+            row(&format!("{key} {axis}"), &|m| {
+                get(m).map_or_else(|| NO_VALUE.to_owned(), |v| num(v[i]))
+            });
         }
     }
     s

@@ -6,7 +6,7 @@ use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
 
 /// The messages of a lockstep run (stamps zero), as the daemons would publish them.
@@ -71,7 +71,11 @@ pub fn simulate(cfg: &Config) -> SimRun {
             tau: r.command.tau,
         });
     });
-    let metrics = Metrics::compute(&samples, cfg.control_period_s(), diverged);
+    let metrics = Metrics::compute(
+        &samples,
+        cfg.control_period_s(),
+        RunOutcome::from_diverged(diverged),
+    );
     SimRun {
         law: cfg.controller.law,
         samples,

@@ -10,7 +10,7 @@ use asv::log::LogStats;
 use asv_recorder::format::POSE_TOPIC;
 use asv_recorder::{LogWriter, read_log};
 use asv_shared::messages::topic;
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use synthetic::*;
 
 fn close(a: f64, b: f64, rel: f64) -> bool {
@@ -92,7 +92,10 @@ fn stats_of_a_known_log() {
         })
         .collect();
     assert_eq!(s.tracking_samples, 997);
-    assert_eq!(s.tracking, Some(Metrics::compute(&samples, 0.01, false)));
+    assert_eq!(
+        s.tracking,
+        Some(Metrics::compute(&samples, 0.01, RunOutcome::Completed))
+    );
     assert_eq!(s.controller.as_deref(), Some("mp-stsmc"));
 
     // The JSON shape `asv log stats --json` prints.
@@ -113,18 +116,27 @@ fn stats_of_a_known_log() {
     for key in [
         "stable",
         "rms_error",
-        "rms_error_steady",
-        "max_error_steady",
         "overshoot_x",
         "settling_time",
         "effort",
         "peak_thrust",
-        "tv_rate_steady",
-        "chatter_rms_steady",
     ] {
         assert!(!v["tracking"][key].is_null(), "tracking.{key}");
     }
-    assert!(!s.to_text().is_empty());
+    // The log covers 10 s: no steady window (t >= 20 s), so no steady metric, and `—` in text.
+    for key in [
+        "rms_error_steady",
+        "max_error_steady",
+        "tv_rate_steady",
+        "chatter_rms_steady",
+    ] {
+        assert!(v["tracking"][key].is_null(), "tracking.{key}");
+    }
+    assert!(
+        s.to_text()
+            .lines()
+            .any(|l| l.starts_with("tv_rate_steady") && l.contains('—'))
+    );
 }
 
 #[test]

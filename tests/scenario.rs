@@ -33,23 +33,29 @@ fn paper_scenario_reproduces_the_papers_claims() {
         mpst.overshoot_x
     );
     // 2. Conventional MPC keeps a larger steady-state error on every axis.
+    let steady = |m: &Metrics| {
+        (
+            m.rms_error_steady.expect("stable run"),
+            m.max_error_steady.expect("stable run"),
+        )
+    };
+    let ((mpc_rms, mpc_max), (st_rms, st_max), (mpst_rms, mpst_max)) =
+        (steady(&mpc), steady(&st), steady(&mpst));
     for i in 0..3 {
-        assert!(
-            mpc.rms_error_steady[i] > 10.0 * st.rms_error_steady[i].max(mpst.rms_error_steady[i]),
-            "axis {i}"
-        );
-        assert!(
-            mpc.max_error_steady[i] > st.max_error_steady[i].max(mpst.max_error_steady[i]),
-            "axis {i}"
-        );
+        assert!(mpc_rms[i] > 10.0 * st_rms[i].max(mpst_rms[i]), "axis {i}");
+        assert!(mpc_max[i] > st_max[i].max(mpst_max[i]), "axis {i}");
     }
     // 3. MP-STSMC chatters less than STSMC, by both measures, on every thrust component.
+    let chatter = |m: &Metrics| {
+        (
+            m.tv_rate_steady.expect("stable run"),
+            m.chatter_rms_steady.expect("stable run"),
+        )
+    };
+    let ((mpst_tv, mpst_ch), (st_tv, st_ch)) = (chatter(&mpst), chatter(&st));
     for i in 0..3 {
-        assert!(mpst.tv_rate_steady[i] < st.tv_rate_steady[i], "tv axis {i}");
-        assert!(
-            mpst.chatter_rms_steady[i] < st.chatter_rms_steady[i],
-            "chatter axis {i}"
-        );
+        assert!(mpst_tv[i] < st_tv[i], "tv axis {i}");
+        assert!(mpst_ch[i] < st_ch[i], "chatter axis {i}");
     }
     // 4. MP-STSMC uses no more control effort than STSMC.
     for i in 0..3 {
@@ -97,6 +103,12 @@ fn a_diverging_run_is_reported_not_a_crash() {
     cfg.plant.disturbance_scale = 5.0;
     let run = sim::simulate(&cfg);
     assert!(run.diverged && !run.metrics.stable);
+    let m = run.metrics;
+    assert_eq!(
+        (m.rms_error_steady, m.max_error_steady, m.settling_time),
+        (None, None, None)
+    );
+    assert_eq!((m.tv_rate_steady, m.chatter_rms_steady), (None, None));
 }
 
 #[test]

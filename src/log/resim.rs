@@ -12,7 +12,7 @@ use std::fmt::Write as _;
 use asv_controller::{ControlInput, Controller};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{PlantMode, ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
 use serde::Serialize;
 
@@ -252,10 +252,18 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
     }
     let ts = cfg.control_period_s();
     if !sim_samples.is_empty() {
-        report.metrics_resim = Some(Metrics::compute(&sim_samples, ts, diverged));
+        report.metrics_resim = Some(Metrics::compute(
+            &sim_samples,
+            ts,
+            RunOutcome::from_diverged(diverged),
+        ));
     }
     if !rec_samples.is_empty() {
-        report.metrics_recorded = Some(Metrics::compute(&rec_samples, ts, diverged));
+        report.metrics_recorded = Some(Metrics::compute(
+            &rec_samples,
+            ts,
+            RunOutcome::from_diverged(diverged),
+        ));
     }
     if let (Some(a), Some(b)) = (&report.metrics_resim, &report.metrics_recorded) {
         let (a, b) = (serde_json::to_value(a).ok(), serde_json::to_value(b).ok());
@@ -305,8 +313,8 @@ impl ResimReport {
                 "\nmetrics (open loop)     recorded → re-simulated, per axis"
             );
             for (name, x, y) in [
-                ("effort", a.effort, b.effort),
-                ("peak_thrust", a.peak_thrust, b.peak_thrust),
+                ("effort", Some(a.effort), Some(b.effort)),
+                ("peak_thrust", Some(a.peak_thrust), Some(b.peak_thrust)),
                 ("tv_rate_steady", a.tv_rate_steady, b.tv_rate_steady),
                 (
                     "chatter_rms_steady",
@@ -314,7 +322,8 @@ impl ResimReport {
                     b.chatter_rms_steady,
                 ),
             ] {
-                let _ = writeln!(s, "{name:<22} {} → {}", ax(x), ax(y));
+                let (x, y) = (crate::report::axes(x), crate::report::axes(y));
+                let _ = writeln!(s, "{name:<22} {x} → {y}");
             }
             let _ = writeln!(s, "rms_error (recorded states) {}", ax(a.rms_error));
         }

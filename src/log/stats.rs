@@ -9,7 +9,7 @@ use asv_recorder::format::{LogMessage, POSE_TOPIC};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use serde::Serialize;
 
 use super::pairing::{LastRun, answers, command_runs, last_run, reference_runs, state_runs};
@@ -185,10 +185,10 @@ impl LogStats {
             .as_ref()
             .map(Config::control_period_s)
             .or_else(|| median_dt(&log.states));
-        let (samples, diverged) = tracking_samples(&last_run(log));
+        let (samples, outcome) = tracking_samples(&last_run(log));
         let (tracking, tracking_samples) = match ts_s {
             Some(ts) if !samples.is_empty() => (
-                Some(Metrics::compute(&samples, ts, diverged)),
+                Some(Metrics::compute(&samples, ts, outcome)),
                 samples.len() as u64,
             ),
             _ => (None, 0),
@@ -267,7 +267,7 @@ impl LogStats {
             let _ = writeln!(s, "controller: {c}");
         }
         if let Some(m) = &self.tracking {
-            let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);
+            let ax = crate::report::axes;
             let _ = writeln!(
                 s,
                 "\ntracking (SPEC §5, {} samples, Ts = {} s)   x / surge   y / sway   psi / yaw",
@@ -275,12 +275,12 @@ impl LogStats {
                 self.ts_s.unwrap_or(0.0)
             );
             let _ = writeln!(s, "stable: {}", m.stable);
-            let _ = writeln!(s, "rms_error              {}", ax(m.rms_error));
+            let _ = writeln!(s, "rms_error              {}", ax(Some(m.rms_error)));
             let _ = writeln!(s, "rms_error_steady       {}", ax(m.rms_error_steady));
             let _ = writeln!(s, "max_error_steady       {}", ax(m.max_error_steady));
             let _ = writeln!(s, "settling_time (s)      {}", ax(m.settling_time));
-            let _ = writeln!(s, "effort                 {}", ax(m.effort));
-            let _ = writeln!(s, "peak_thrust            {}", ax(m.peak_thrust));
+            let _ = writeln!(s, "effort                 {}", ax(Some(m.effort)));
+            let _ = writeln!(s, "peak_thrust            {}", ax(Some(m.peak_thrust)));
             let _ = writeln!(s, "tv_rate_steady         {}", ax(m.tv_rate_steady));
             let _ = writeln!(s, "chatter_rms_steady     {}", ax(m.chatter_rms_steady));
             let _ = writeln!(s, "overshoot_x (m)        {:>11.4e}", m.overshoot_x);
@@ -353,9 +353,9 @@ fn median_dt(states: &[VesselState]) -> Option<f64> {
 }
 
 /// The tracking samples of the last plant run: each state (once, in seq order, until
-/// divergence) with the reference of the same seq and the command answering it; and whether
-/// the run diverged.
-fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, bool) {
+/// divergence) with the reference of the same seq and the command answering it; and how the
+/// run ended.
+fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, RunOutcome) {
     let diverged_mode = PlantMode::Diverged as u32;
     let diverged = run.states.iter().any(|a| a.state.mode == diverged_mode);
     let samples = run
@@ -372,5 +372,5 @@ fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, bool) {
             })
         })
         .collect();
-    (samples, diverged)
+    (samples, RunOutcome::from_diverged(diverged))
 }
