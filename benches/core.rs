@@ -16,6 +16,7 @@ fn law_steps(c: &mut Criterion) {
         t_s: 12.3,
         eta: Vec3::new(0.45, 0.02, 1.2),
         nu: Vec3::new(0.01, -0.03, 0.2),
+        tau_applied: None,
     };
     let mut group = c.benchmark_group("law_step");
     for law in LawKind::ALL {

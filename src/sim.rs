@@ -41,12 +41,7 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
     let mut controller = Controller::new(cfg);
     while !plant.finished() {
         let state = plant.state();
-        let input = ControlInput {
-            t_s: state.t,
-            eta: Vec3::from(state.eta),
-            nu: Vec3::from(state.nu),
-        };
-        let out = controller.step(&input);
+        let out = controller.step(&ControlInput::from_state(&state));
         let command = controller.command_message(&out, state.seq, state.seq, state.t);
         observe(StepRecord {
             state: &state,

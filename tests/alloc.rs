@@ -69,6 +69,7 @@ fn control_and_physics_steps_do_not_allocate() {
                     t_s: plant.t_s(),
                     eta: plant.eta(),
                     nu: plant.nu(),
+                    tau_applied: Some(plant.thrust()),
                 };
                 let out = controller.step(&input);
                 let _ = controller.command_message(&out, k, k, input.t_s);

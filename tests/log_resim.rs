@@ -9,7 +9,6 @@ use asv::log::resim::{ResimPurpose, resim};
 use asv_controller::{ControlInput, Controller};
 use asv_recorder::{LogWriter, read_log};
 use asv_shared::config::{Config, LawKind};
-use asv_shared::model::Vec3;
 use synthetic::*;
 
 #[test]
@@ -30,11 +29,7 @@ fn recorded_commands_are_reproduced_bit_for_bit() {
             if (30..=32).contains(&k) && cmd_seq < 150 {
                 continue;
             }
-            let out = ctl.step(&ControlInput {
-                t_s: s.t,
-                eta: Vec3::from(s.eta),
-                nu: Vec3::from(s.nu),
-            });
+            let out = ctl.step(&ControlInput::from_state(&s));
             let c = ctl.command_message(&out, cmd_seq, s.seq, s.t);
             cmd_seq += 1;
             w.write_command(&c, now, now).expect("command");

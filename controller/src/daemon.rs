@@ -11,7 +11,6 @@ use asv_shared::ipc::{Events, Ipc, TopicSettings};
 use asv_shared::messages::{
     EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
 };
-use asv_shared::model::Vec3;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
     wall_ns,
@@ -88,11 +87,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         let now = mono_ns();
         if let Some(state) = newest.filter(|s| last != Some((s.seq, s.tick_target_ns))) {
             let recv_ns = now;
-            let input = ControlInput {
-                t_s: state.t,
-                eta: Vec3::from(state.eta),
-                nu: Vec3::from(state.nu),
-            };
+            let input = ControlInput::from_state(&state);
             // Nothing the law cannot act on reaches it: no command for such a state, so a
             // plant sending them meets its own watchdog.
             let refusal = 'answer: {

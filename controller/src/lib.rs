@@ -5,7 +5,7 @@
 pub mod daemon;
 
 use asv_shared::config::{Config, LawKind, SuperTwistingGains};
-use asv_shared::messages::ThrustCommand;
+use asv_shared::messages::{ThrustCommand, VesselState};
 use asv_shared::model::{Vec3, VesselModel, rotation, skew_yaw};
 use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
 use nalgebra::{Matrix2, Vector2};
@@ -19,7 +19,28 @@ pub struct ControlInput {
     pub eta: Vec3,
     /// Body velocity `[u, v, r]`.
     pub nu: Vec3,
+    /// The body thrust the plant reports in effect over the period that ended at this state
+    /// (`VesselState::tau_applied`), if known. When it differs from the command the controller
+    /// last sent, the actuators saturated (or the command did not arrive) and the super-twisting
+    /// integrator does not advance over that period.
+    pub tau_applied: Option<Vec3>,
 }
+
+impl ControlInput {
+    /// The input of one plant state message.
+    pub fn from_state(state: &VesselState) -> Self {
+        Self {
+            t_s: state.t,
+            eta: Vec3::from(state.eta),
+            nu: Vec3::from(state.nu),
+            tau_applied: Some(Vec3::from(state.tau_applied)),
+        }
+    }
+}
+
+/// The super-twisting integrator advances by at most this many control periods between two
+/// answered states (a longer silence is not integrated with a stale sign of σ).
+pub const MAX_INTEGRATOR_PERIODS: f64 = 10.0;
 
 /// Positions farther than this from the earth-frame origin (m) are not a vessel's.
 pub const MAX_POSITION_M: f64 = 1e7;
@@ -120,7 +141,7 @@ pub struct ControlOutput {
     pub z: Vec3,
     /// A thrust component was clipped (the integrator was frozen).
     pub saturated: bool,
-    /// The reference tracked.
+    /// The reference tracked (its heading shifted by whole turns when wrapping is on).
     pub reference: ReferenceSample,
 }
 
@@ -209,6 +230,34 @@ impl Law {
     }
 }
 
+/// What the integrator needs from the last answered state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Answered {
+    t_s: f64,
+    sigma: Vec3,
+    /// The thrust sent (after the controller's own clipping).
+    tau: Vec3,
+    /// The controller clipped it.
+    saturated: bool,
+}
+
+/// Whether the plant applied `sent` (to rounding): otherwise its actuators saturated or the
+/// command did not take effect.
+fn applied_as_sent(applied: &Vec3, sent: &Vec3) -> bool {
+    applied
+        .iter()
+        .zip(sent.iter())
+        .all(|(a, s)| (a - s).abs() <= 1e-9 * (1.0 + s.abs()))
+}
+
+/// The heading offset (a whole number of turns) that puts the first heading error
+/// `psi - (psi_d + offset)` in [-π, π): at e = -π exactly (the paper's start) it is 0, so
+/// wrapping leaves a run that needs none unchanged.
+fn heading_branch(psi_minus_psi_d: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    TAU * ((psi_minus_psi_d + PI) / TAU).floor()
+}
+
 /// A control law with its state (the super-twisting integrator and the heading unwrap).
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -221,6 +270,7 @@ pub struct Controller {
     wrap_heading: bool,
     heading_offset: Option<f64>,
     z: Vec3,
+    last: Option<Answered>,
 }
 
 impl Controller {
@@ -251,6 +301,7 @@ impl Controller {
             wrap_heading: c.wrap_heading,
             heading_offset: None,
             z: Vec3::zeros(),
+            last: None,
         }
     }
 
@@ -259,7 +310,7 @@ impl Controller {
         self.law.kind()
     }
 
-    /// The super-twisting integrator (earth-frame acceleration).
+    /// The super-twisting integrator used in the last step (earth-frame acceleration).
     pub fn integrator(&self) -> Vec3 {
         self.z
     }
@@ -268,6 +319,30 @@ impl Controller {
     pub fn reset(&mut self) {
         self.z = Vec3::zeros();
         self.heading_offset = None;
+        self.last = None;
+    }
+
+    /// Advances the super-twisting integrator over the time since the last answered state:
+    /// `z -= k2 dt sign(σ_last)`, with `dt` that time rounded to whole control periods (states
+    /// come at ticks) and clamped to `0..=MAX_INTEGRATOR_PERIODS` periods; one period when every
+    /// state is answered (lockstep, `asv sim`), more when the daemon skipped stale ones. Frozen
+    /// (anti-windup) when the last thrust was clipped by the controller, or the plant reports
+    /// that it applied something else.
+    fn advance_integrator(&mut self, input: &ControlInput) {
+        let (Some(t), Some(last)) = (self.law.twisting(), self.last) else {
+            return;
+        };
+        let plant_saturated = input
+            .tau_applied
+            .is_some_and(|applied| !applied_as_sent(&applied, &last.tau));
+        if last.saturated || plant_saturated {
+            return;
+        }
+        let periods = ((input.t_s - last.t_s) / self.ts_s)
+            .round()
+            .clamp(0.0, MAX_INTEGRATOR_PERIODS);
+        let dt = periods * self.ts_s;
+        self.z = Vec3::from_fn(|i, _| self.z[i] - t.k2[i] * dt * sign(last.sigma[i]));
     }
 
     /// Turns an earth-frame acceleration command into body thrust with the nominal model:
@@ -279,17 +354,18 @@ impl Controller {
 
     /// One control step at the controller period.
     pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
-        let reference = self.reference.sample(input.t_s);
-        let mut eta_d = reference.eta_d;
+        let mut reference = self.reference.sample(input.t_s);
         if self.wrap_heading {
-            let psi = input.eta[2];
-            let offset = *self.heading_offset.get_or_insert_with(|| {
-                std::f64::consts::TAU * ((psi - eta_d[2]) / std::f64::consts::TAU).round()
-            });
-            eta_d[2] += offset;
+            // Unwrapped once onto the vessel's branch, then tracked continuously (SPEC §2); the
+            // shifted reference is the one reported, published and scored.
+            let offset = *self
+                .heading_offset
+                .get_or_insert_with(|| heading_branch(input.eta[2] - reference.eta_d[2]));
+            reference.eta_d[2] += offset;
         }
+        self.advance_integrator(input);
         let psi = input.eta[2];
-        let error = input.eta - eta_d;
+        let error = input.eta - reference.eta_d;
         let e_dot = rotation(psi) * input.nu - reference.eta_d_dot;
         let sigma = e_dot + self.lambda.component_mul(&error);
         let base = reference.eta_d_ddot - self.lambda.component_mul(&e_dot);
@@ -311,11 +387,12 @@ impl Controller {
             }
             None => (tau_unsaturated, false),
         };
-        if let Some(t) = self.law.twisting()
-            && !saturated
-        {
-            self.z = Vec3::from_fn(|i, _| z[i] - t.k2[i] * self.ts_s * sign(sigma[i]));
-        }
+        self.last = Some(Answered {
+            t_s: input.t_s,
+            sigma,
+            tau,
+            saturated,
+        });
         ControlOutput {
             tau,
             tau_unsaturated,

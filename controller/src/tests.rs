@@ -17,6 +17,17 @@ fn sign_of_zero_is_zero() {
     assert_eq!(sign(-3.0), -1.0);
 }
 
+fn at(t_s: f64) -> ControlInput {
+    ControlInput {
+        t_s,
+        ..ControlInput::default()
+    }
+}
+
+fn k2_of(law: LawKind) -> f64 {
+    if law == LawKind::Stsmc { 0.2 } else { 0.07 }
+}
+
 #[test]
 fn integrator_frozen_while_saturated() {
     for law in [LawKind::Stsmc, LawKind::MpStsmc] {
@@ -24,21 +35,58 @@ fn integrator_frozen_while_saturated() {
         let mut c = controller(law, |cfg| {
             cfg.actuator.thrust_limit = Some([0.01, 0.01, 0.01])
         });
-        for _ in 0..10 {
-            let out = c.step(&ControlInput::default());
+        for k in 0..10 {
+            let out = c.step(&at(f64::from(k) * 0.01));
             assert!(out.saturated);
             assert!(out.tau.iter().all(|t| t.abs() <= 0.01));
+            assert_eq!(out.z, Vec3::zeros(), "{law}");
         }
-        assert_eq!(c.integrator(), Vec3::zeros(), "{law}");
-        // Unlimited: the integrator moves by k2 Ts per step against sign(sigma).
+        // The plant reports that it applied less than was sent (its actuators saturated): the
+        // period is not integrated; applied as sent, it is.
         let mut c = controller(law, |_| {});
-        let out = c.step(&ControlInput::default());
-        assert!(!out.saturated);
-        let k2 = if law == LawKind::Stsmc { 0.2 } else { 0.07 };
-        let expected = Vec3::from_fn(|i, _| -k2 * 0.01 * sign(out.sigma[i]));
-        assert!((c.integrator() - expected).norm() < 1e-15);
+        let first = c.step(&at(0.0));
+        assert!(!first.saturated);
+        let clipped = ControlInput {
+            tau_applied: Some(first.tau * 0.5),
+            ..at(0.01)
+        };
+        let second = c.step(&clipped);
+        assert_eq!(second.z, Vec3::zeros(), "{law}");
+        let as_sent = ControlInput {
+            tau_applied: Some(second.tau),
+            ..at(0.02)
+        };
+        let third = c.step(&as_sent);
+        let expected = Vec3::from_fn(|i, _| -k2_of(law) * 0.01 * sign(second.sigma[i]));
+        assert!((third.z - expected).norm() < 1e-15, "{law}");
         c.reset();
         assert_eq!(c.integrator(), Vec3::zeros());
+    }
+}
+
+#[test]
+fn integrator_advances_by_the_time_since_the_last_answered_state() {
+    for law in [LawKind::Stsmc, LawKind::MpStsmc] {
+        let k2 = k2_of(law);
+        let mut c = controller(law, |_| {});
+        let first = c.step(&at(0.0));
+        assert_eq!(first.z, Vec3::zeros());
+        assert!(first.sigma.iter().all(|s| *s != 0.0));
+        // Every state answered: one period, z = -k2 Ts sign(σ) (SPEC §3).
+        let second = c.step(&at(0.01));
+        let one = Vec3::from_fn(|i, _| -k2 * 0.01 * sign(first.sigma[i]));
+        assert!((second.z - one).norm() < 1e-15, "{law}");
+        // Three stale states skipped by the daemon: four periods with the last σ answered.
+        let third = c.step(&at(0.05));
+        let four = Vec3::from_fn(|i, _| second.z[i] - k2 * 0.04 * sign(second.sigma[i]));
+        assert!((third.z - four).norm() < 1e-15, "{law}");
+        // A long silence is integrated over at most MAX_INTEGRATOR_PERIODS periods.
+        let fourth = c.step(&at(60.0));
+        let most = Vec3::from_fn(|i, _| third.z[i] - k2 * 0.1 * sign(third.sigma[i]));
+        assert!((fourth.z - most).norm() < 1e-15, "{law}");
+        // The same time again (no time passed) does not move it.
+        let fifth = c.step(&at(60.0));
+        assert_eq!(fifth.z, c.step(&at(60.0)).z);
     }
 }
 
@@ -48,6 +96,7 @@ fn laws_differ_only_in_their_terms() {
         t_s: 3.0,
         eta: Vec3::new(0.2, 0.05, 1.0),
         nu: Vec3::new(0.1, -0.02, 0.05),
+        tau_applied: None,
     };
     let outs: Vec<ControlOutput> = LawKind::ALL
         .iter()
@@ -119,7 +168,14 @@ fn heading_wrap_keeps_error_continuous() {
             t_s: t,
             eta: Vec3::new(0.0, 0.0, psi),
             nu: Vec3::new(0.0, 0.0, 2.0),
+            tau_applied: None,
         });
+        // The reference reported (published, scored) is the one tracked.
+        assert!((out.reference.eta_d[2] - (psi - out.error[2])).abs() < 1e-12);
+        if k == 0 {
+            // The first error is put in [-π, π).
+            assert!((-std::f64::consts::PI..std::f64::consts::PI).contains(&out.error[2]));
+        }
         assert!(
             out.error[2].abs() <= std::f64::consts::PI + 4.0,
             "error {}",
@@ -140,8 +196,15 @@ fn heading_wrap_keeps_error_continuous() {
         t_s: 0.0,
         eta: Vec3::new(0.0, 0.0, turns),
         nu: Vec3::zeros(),
+        tau_applied: None,
     });
     assert!((out.error[2] - (turns - std::f64::consts::PI)).abs() < 1e-12);
+    // The paper's start, e = -π exactly, is already on the branch wrapping picks: on == off.
+    let mut on = controller(LawKind::MpStsmc, |cfg| cfg.controller.wrap_heading = true);
+    let mut off = controller(LawKind::MpStsmc, |_| {});
+    let (a, b) = (on.step(&at(0.0)), off.step(&at(0.0)));
+    assert_eq!(a.error[2], -std::f64::consts::PI);
+    assert_eq!(a, b);
 }
 
 #[test]
@@ -151,6 +214,7 @@ fn the_envelope_refuses_what_the_law_cannot_act_on() {
         t_s: 1.0,
         eta: Vec3::new(0.5, -0.1, 3.0),
         nu: Vec3::new(0.2, 0.0, 0.1),
+        tau_applied: None,
     };
     assert_eq!(env.check(&ok), Ok(()));
     let with = |f: fn(&mut ControlInput)| {

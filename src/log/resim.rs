@@ -164,6 +164,7 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
     }
 
     let mut controller = Controller::new(cfg);
+    let reproduce = purpose == ResimPurpose::Reproduce;
     let mut report = ResimReport {
         controller: cfg.controller.law.name().to_owned(),
         recorded_controller: log
@@ -171,7 +172,7 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             .first()
             .and_then(|c| LawKind::from_id(c.controller_id))
             .map(|l| l.name().to_owned()),
-        reproduce: purpose == ResimPurpose::Reproduce,
+        reproduce,
         steps: 0,
         differing: 0,
         first_difference: None,
@@ -195,11 +196,13 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             diverged = false;
         }
         last_seq = Some(s.seq);
-        let out = controller.step(&ControlInput {
-            t_s: s.t,
-            eta: Vec3::from(s.eta),
-            nu: Vec3::from(s.nu),
-        });
+        // The plant's reported thrust is the recorded law's: it says whether that law's command
+        // saturated, nothing about another law's.
+        let input = ControlInput {
+            tau_applied: reproduce.then_some(Vec3::from(s.tau_applied)),
+            ..ControlInput::from_state(s)
+        };
+        let out = controller.step(&input);
         let seq = recorded.map_or(k as u64, |c| c.seq);
         let sim = controller.command_message(&out, seq, s.seq, s.t);
         report.steps += 1;
