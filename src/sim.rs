@@ -6,7 +6,7 @@ use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
 
 /// The messages of a lockstep run (stamps zero), as the daemons would publish them.
@@ -41,12 +41,7 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
     let mut controller = Controller::new(cfg);
     while !plant.finished() {
         let state = plant.state();
-        let input = ControlInput {
-            t_s: state.t,
-            eta: Vec3::from(state.eta),
-            nu: Vec3::from(state.nu),
-        };
-        let out = controller.step(&input);
+        let out = controller.step(&ControlInput::from_state(&state));
         let command = controller.command_message(&out, state.seq, state.seq, state.t);
         observe(StepRecord {
             state: &state,
@@ -71,7 +66,11 @@ pub fn simulate(cfg: &Config) -> SimRun {
             tau: r.command.tau,
         });
     });
-    let metrics = Metrics::compute(&samples, cfg.control_period_s(), diverged);
+    let metrics = Metrics::compute(
+        &samples,
+        cfg.control_period_s(),
+        RunOutcome::from_diverged(diverged),
+    );
     SimRun {
         law: cfg.controller.law,
         samples,
