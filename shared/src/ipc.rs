@@ -8,16 +8,25 @@ use std::fmt::Debug;
 use std::time::Duration;
 
 use iceoryx2::node::{NodeCreationFailure, NodeView};
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::client::{Client, RequestSendError};
 use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
 use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::server::Server;
 use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
+use iceoryx2::port::update_connections::{ConnectionFailure, UpdateConnections};
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
+use iceoryx2::service::builder::request_response::{
+    RequestResponseOpenError, RequestResponseOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::client::ClientCreateError;
+use iceoryx2::service::port_factory::server::ServerCreateError;
 use iceoryx2::service::service_name::ServiceNameError;
 
 use crate::config::RuntimeConfig;
@@ -112,6 +121,36 @@ pub enum IpcError {
         topic: &'static str,
         source: NotifierNotifyError,
     },
+    /// The request-response service of a name could neither be opened nor created.
+    #[error("opening request-response service {service}: {source}")]
+    ServiceOpen {
+        service: &'static str,
+        source: RequestResponseOpenOrCreateError,
+    },
+    /// No server port could be created (another server holds the service).
+    #[error("server on {service}: {source}")]
+    ServerCreate {
+        service: &'static str,
+        source: ServerCreateError,
+    },
+    /// No client port could be created (too many clients).
+    #[error("client on {service}: {source}")]
+    ClientCreate {
+        service: &'static str,
+        source: ClientCreateError,
+    },
+    /// A request could not be sent (no memory, too many requests in flight).
+    #[error("request on {service}: {source}")]
+    RequestSend {
+        service: &'static str,
+        source: RequestSendError,
+    },
+    /// A publisher could not reach its new subscribers (history not delivered).
+    #[error("updating connections on {topic}: {source}")]
+    UpdateConnections {
+        topic: &'static str,
+        source: ConnectionFailure,
+    },
     /// A sample could not be received (too many borrowed, or the connection to a publisher
     /// failed).
     #[error("receive on {topic}: {source}")]
@@ -165,6 +204,17 @@ pub fn is_transient_event_error(e: &EventOpenOrCreateError) -> bool {
     matches!(
         e,
         EventOpenOrCreateError::EventOpenError(
+            Open::ExceedsMaxNumberOfNodes | Open::HangsInCreation | Open::IsMarkedForDestruction
+        )
+    )
+}
+
+/// [`is_transient_topic_error`] for request-response services (the same three conditions).
+pub fn is_transient_service_error(e: &RequestResponseOpenOrCreateError) -> bool {
+    use RequestResponseOpenError as Open;
+    matches!(
+        e,
+        RequestResponseOpenOrCreateError::RequestResponseOpenError(
             Open::ExceedsMaxNumberOfNodes | Open::HangsInCreation | Open::IsMarkedForDestruction
         )
     )
@@ -239,6 +289,20 @@ impl TopicSettings {
         } else {
             Self::real_time()
         }
+    }
+}
+
+/// Samples a topic keeps for subscribers that join later: the settings topic keeps its last
+/// sample, so a (re)started controller gets the current settings at once; others keep none.
+pub fn history_size(topic: &str) -> usize {
+    usize::from(topic == topic::SETTINGS)
+}
+
+/// The event service that wakes a request-response server when a client sent a request.
+fn wake_topic(service: &'static str) -> &'static str {
+    match service {
+        topic::OPERATOR_SERVICE => "/asv/operator/wake",
+        other => other,
     }
 }
 
@@ -336,7 +400,7 @@ impl Ipc {
                 .max_publishers(4)
                 .max_subscribers(8)
                 .max_nodes(32)
-                .history_size(0)
+                .history_size(history_size(topic))
                 .subscriber_max_buffer_size(self.settings.subscriber_max_buffer)
                 .enable_safe_overflow(self.settings.delivery == Delivery::Lossy)
                 .open_or_create()
@@ -399,6 +463,68 @@ impl Ipc {
             publisher,
             notify: self.notifier(topic)?,
             topic,
+        })
+    }
+
+    fn request_response<Req: Message + Default, Resp: Message>(
+        &self,
+        service: &'static str,
+    ) -> Result<
+        iceoryx2::service::port_factory::request_response::PortFactory<
+            ipc::Service,
+            Req,
+            (),
+            Resp,
+            (),
+        >,
+        IpcError,
+    > {
+        let name = self.service_name(service)?;
+        let open = || {
+            self.node
+                .service_builder(&name)
+                .request_response::<Req, Resp>()
+                .max_servers(2)
+                .max_clients(16)
+                .max_nodes(32)
+                .max_active_requests_per_client(2)
+                .open_or_create()
+        };
+        retry_transient(open, is_transient_service_error, clean_and_pause)
+            .map_err(|source| IpcError::ServiceOpen { service, source })
+    }
+
+    /// The server of the request-response `service`, with a listener clients wake.
+    pub fn server<Req: Message + Default, Resp: Message>(
+        &self,
+        service: &'static str,
+    ) -> Result<RpcServer<Req, Resp>, IpcError> {
+        let server = self
+            .request_response::<Req, Resp>(service)?
+            .server_builder()
+            .create()
+            .map_err(|source| IpcError::ServerCreate { service, source })?;
+        Ok(RpcServer {
+            server,
+            wake: self.listener(wake_topic(service))?,
+            service,
+        })
+    }
+
+    /// A client of the request-response `service`.
+    pub fn client<Req: Message + Default, Resp: Message>(
+        &self,
+        service: &'static str,
+    ) -> Result<RpcClient<Req, Resp>, IpcError> {
+        let client = self
+            .request_response::<Req, Resp>(service)?
+            .client_builder()
+            .create()
+            .map_err(|source| IpcError::ClientCreate { service, source })?;
+        Ok(RpcClient {
+            client,
+            wake: self.notifier(wake_topic(service))?,
+            service,
         })
     }
 
@@ -582,6 +708,114 @@ impl<T: Message> Pub<T> {
                 source,
             })?;
         self.notify.notify()
+    }
+}
+
+impl<T: Message> Pub<T> {
+    /// Connects subscribers that joined since the last send and hands them the topic's history
+    /// (see [`history_size`]); a send does this too.
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.publisher
+            .update_connections()
+            .map_err(|source| IpcError::UpdateConnections {
+                topic: self.topic,
+                source,
+            })
+    }
+}
+
+/// The serving side of a request-response service: requests in, one response each.
+pub struct RpcServer<Req: Debug + ZeroCopySend + 'static, Resp: Debug + ZeroCopySend + 'static> {
+    server: Server<ipc::Service, Req, (), Resp, ()>,
+    wake: Listen,
+    service: &'static str,
+}
+
+/// A request received by an [`RpcServer`], to be answered with [`Incoming::respond`].
+pub struct Incoming<Req: Debug + ZeroCopySend + 'static, Resp: Debug + ZeroCopySend + 'static> {
+    active: ActiveRequest<ipc::Service, Req, (), Resp, ()>,
+    service: &'static str,
+}
+
+impl<Req: Message + Default, Resp: Message> Incoming<Req, Resp> {
+    /// The request (copied out of shared memory).
+    pub fn request(&self) -> Req {
+        *self.active.payload()
+    }
+
+    /// Sends the one response (a client that gave up no longer receives it; not an error).
+    pub fn respond(self, response: Resp) -> Result<(), IpcError> {
+        if !self.active.is_connected() {
+            return Ok(());
+        }
+        self.active
+            .send_copy(response)
+            .map_err(|source| IpcError::Send {
+                topic: self.service,
+                source,
+            })
+    }
+}
+
+impl<Req: Message + Default, Resp: Message> RpcServer<Req, Resp> {
+    /// The next request, if any.
+    pub fn try_receive(&self) -> Result<Option<Incoming<Req, Resp>>, IpcError> {
+        match self.server.receive() {
+            Ok(Some(active)) => Ok(Some(Incoming {
+                active,
+                service: self.service,
+            })),
+            Ok(None) => Ok(None),
+            Err(source) => Err(IpcError::Receive {
+                topic: self.service,
+                source,
+            }),
+        }
+    }
+
+    /// Waits up to `timeout` for a client's wake-up; see [`Listen::wait`].
+    pub fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {
+        self.wake.wait(timeout)
+    }
+}
+
+/// The calling side of a request-response service.
+pub struct RpcClient<Req: Debug + ZeroCopySend + 'static, Resp: Debug + ZeroCopySend + 'static> {
+    client: Client<ipc::Service, Req, (), Resp, ()>,
+    wake: Notify,
+    service: &'static str,
+}
+
+impl<Req: Message + Default, Resp: Message> RpcClient<Req, Resp> {
+    /// Sends `request` and waits up to `timeout` for its response; `None` when none came (no
+    /// server, or it did not answer in time).
+    pub fn call(&self, request: Req, timeout: Duration) -> Result<Option<Resp>, IpcError> {
+        let deadline = std::time::Instant::now() + timeout;
+        let pending = self
+            .client
+            .send_copy(request)
+            .map_err(|source| IpcError::RequestSend {
+                service: self.service,
+                source,
+            })?;
+        self.wake.notify()?;
+        loop {
+            match pending.receive() {
+                Ok(Some(response)) => return Ok(Some(*response)),
+                Ok(None) if std::time::Instant::now() < deadline => {
+                    // Responses come with no wake-up of their own: poll at a fine grain (an
+                    // operator tool, not a loop).
+                    std::thread::sleep(Duration::from_micros(200));
+                }
+                Ok(None) => return Ok(None),
+                Err(source) => {
+                    return Err(IpcError::Receive {
+                        topic: self.service,
+                        source,
+                    });
+                }
+            }
+        }
     }
 }
 

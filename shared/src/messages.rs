@@ -17,19 +17,32 @@ pub enum PlantMode {
     Safe = 1,
     /// The state left its valid range; the plant holds it and stops integrating.
     Diverged = 2,
+    /// Operator emergency stop: thrust is zero whatever the controller sends; latched until an
+    /// explicit `auto` or `hold`.
+    Estop = 3,
+    /// Operator hold: commands are applied; the controller keeps the pose where hold began.
+    Hold = 4,
 }
 
 impl PlantMode {
+    pub const ALL: [Self; 5] = [
+        Self::Running,
+        Self::Safe,
+        Self::Diverged,
+        Self::Estop,
+        Self::Hold,
+    ];
+
     pub fn from_u32(v: u32) -> Option<Self> {
-        [Self::Running, Self::Safe, Self::Diverged]
-            .into_iter()
-            .find(|m| *m as u32 == v)
+        Self::ALL.into_iter().find(|m| *m as u32 == v)
     }
     pub fn name(self) -> &'static str {
         match self {
             Self::Running => "running",
             Self::Safe => "safe",
             Self::Diverged => "diverged",
+            Self::Estop => "estop",
+            Self::Hold => "hold",
         }
     }
 }
@@ -174,6 +187,12 @@ pub enum EventCode {
     PlantRestarted = 22,
     MessageLoss = 30,
     RealtimeSetup = 40,
+    /// An operator request was accepted (the text names it).
+    OperatorAccepted = 50,
+    /// An operator request was refused (the text names it and why).
+    OperatorRefused = 51,
+    /// The plant's mode changed at an operator's request (estop, hold, auto).
+    OperatorMode = 52,
 }
 
 /// Maximum text length of an event (bytes, UTF-8, truncated at a character boundary).
@@ -283,6 +302,243 @@ pub struct LoopStats {
     pub overruns: u64,
 }
 
+/// Maximum length of an operator text (a refusal's reason, a request's summary; bytes, UTF-8).
+pub const OPERATOR_TEXT_LEN: usize = 120;
+
+/// Copies `text` into `buf` truncated on a character boundary; returns the length used.
+pub fn write_text(buf: &mut [u8], text: &str) -> u32 {
+    let mut n = text.len().min(buf.len());
+    while !text.is_char_boundary(n) {
+        n -= 1;
+    }
+    buf[..n].copy_from_slice(&text.as_bytes()[..n]);
+    buf[n..].fill(0);
+    n as u32
+}
+
+/// The text `write_text` stored (invalid UTF-8 from a crafted message shows as a marker).
+pub fn read_text(buf: &[u8], len: u32) -> &str {
+    let n = (len as usize).min(buf.len());
+    std::str::from_utf8(&buf[..n]).unwrap_or("<invalid utf-8>")
+}
+
+/// A waypoint route on the wire: `len` points `[x, y, psi, speed]` (the rest zero).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+pub struct RouteWire {
+    pub len: u32,
+    pub _reserved: u32,
+    pub arrival_radius_m: f64,
+    pub points: [[f64; 4]; crate::operator::MAX_WAYPOINTS],
+}
+
+impl Default for RouteWire {
+    fn default() -> Self {
+        Self {
+            len: 0,
+            _reserved: 0,
+            arrival_radius_m: 0.0,
+            points: [[0.0; 4]; crate::operator::MAX_WAYPOINTS],
+        }
+    }
+}
+
+/// Gain changes on the wire: `len` entries of key ([`crate::operator::GainKey`] index), axis
+/// (0..3, or [`GainsWire::ALL_AXES`]) and value.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct GainsWire {
+    pub len: u32,
+    pub _reserved: u32,
+    pub key: [u32; crate::operator::MAX_GAIN_CHANGES],
+    pub axis: [u32; crate::operator::MAX_GAIN_CHANGES],
+    pub value: [f64; crate::operator::MAX_GAIN_CHANGES],
+}
+
+impl GainsWire {
+    /// The axis value meaning "every axis".
+    pub const ALL_AXES: u32 = 3;
+}
+
+/// An operator request (`<instance>/asv/operator` request-response service, client to plant).
+/// Encoded and decoded by [`crate::operator`]; decoding a crafted one yields a refusal.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("asv_msgs::OperatorRequest")]
+#[repr(C)]
+pub struct OperatorRequestMsg {
+    /// The client's number for the request (echoed in the ack).
+    pub id: u64,
+    /// [`crate::operator::RequestKind`] as u32.
+    pub kind: u32,
+    /// Mode (`OperatorMode` index) or law ([`crate::config::LawKind::id`]).
+    pub arg: u32,
+    /// Station pose `[x m, y m, psi rad]`.
+    pub eta_d: [f64; 3],
+    pub gains: GainsWire,
+    pub route: RouteWire,
+}
+
+/// The plant's status (`/asv/status` at 10 Hz; also in every ack).
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("asv_msgs::Status")]
+#[repr(C)]
+pub struct StatusMsg {
+    pub seq: u64,
+    pub stamp_ns: u64,
+    pub stamp_wall_ns: u64,
+    /// Since the plant started (ns).
+    pub uptime_ns: u64,
+    /// [`PlantMode`] as u32.
+    pub mode: u32,
+    /// Law of the latest command ([`crate::config::LawKind::id`]; 0 before the first).
+    pub command_law: u32,
+    /// Law the settings ask for.
+    pub settings_law: u32,
+    /// [`crate::operator::ReferenceKind`] as u32 of the active reference.
+    pub reference_kind: u32,
+    /// Seq of the current settings (0: as configured).
+    pub settings_seq: u64,
+    /// Gains in the settings: λ, then k1 and k2 of the settings' law (zero for laws without).
+    pub lambda: [f64; 3],
+    pub k1: [f64; 3],
+    pub k2: [f64; 3],
+    pub t_d_s: f64,
+    pub lmpc_q: f64,
+    pub lmpc_qd: f64,
+    pub lmpc_r_w: f64,
+    /// Since the plant last received a command (ns; `u64::MAX`: never).
+    pub controller_age_ns: u64,
+    /// 1 while a recorder node of the instance is alive.
+    pub recorder_alive: u32,
+    /// [`EventCode`] of the last fault (safe state, divergence, refused command; 0: none).
+    pub last_fault_code: u32,
+    /// When it happened (monotonic ns).
+    pub last_fault_ns: u64,
+    pub deadline_misses: u64,
+}
+
+/// The answer to an [`OperatorRequestMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("asv_msgs::OperatorAck")]
+#[repr(C)]
+pub struct OperatorAckMsg {
+    /// The request's `id`.
+    pub id: u64,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    pub reason_len: u32,
+    /// Why it was refused (empty when accepted).
+    pub reason: [u8; OPERATOR_TEXT_LEN],
+    /// The status after the request.
+    pub status: StatusMsg,
+}
+
+impl Default for OperatorAckMsg {
+    fn default() -> Self {
+        Self {
+            id: 0,
+            accepted: 0,
+            reason_len: 0,
+            reason: [0; OPERATOR_TEXT_LEN],
+            status: StatusMsg::default(),
+        }
+    }
+}
+
+impl OperatorAckMsg {
+    pub fn reason(&self) -> &str {
+        read_text(&self.reason, self.reason_len)
+    }
+}
+
+/// One operator request and its outcome (`/asv/operator`, recorded: the audit trail).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("asv_msgs::OperatorAudit")]
+#[repr(C)]
+pub struct OperatorAuditMsg {
+    pub seq: u64,
+    /// When the plant received the request (monotonic ns).
+    pub recv_ns: u64,
+    /// When the plant answered it (monotonic ns).
+    pub ack_ns: u64,
+    pub ack_wall_ns: u64,
+    /// The client's request id.
+    pub request_id: u64,
+    /// Settings seq after the request.
+    pub settings_seq: u64,
+    /// [`crate::operator::RequestKind`] as u32.
+    pub kind: u32,
+    /// 1 accepted, 0 refused.
+    pub accepted: u32,
+    /// [`PlantMode`] as u32 after the request.
+    pub mode: u32,
+    pub request_len: u32,
+    /// The request, in the text grammar (routes summarised).
+    pub request: [u8; OPERATOR_TEXT_LEN],
+    pub reason_len: u32,
+    /// Why it was refused (empty when accepted).
+    pub reason: [u8; OPERATOR_TEXT_LEN],
+    pub _reserved: u32,
+}
+
+impl Default for OperatorAuditMsg {
+    fn default() -> Self {
+        Self {
+            seq: 0,
+            recv_ns: 0,
+            ack_ns: 0,
+            ack_wall_ns: 0,
+            request_id: 0,
+            settings_seq: 0,
+            kind: 0,
+            accepted: 0,
+            mode: 0,
+            request_len: 0,
+            request: [0; OPERATOR_TEXT_LEN],
+            reason_len: 0,
+            reason: [0; OPERATOR_TEXT_LEN],
+            _reserved: 0,
+        }
+    }
+}
+
+impl OperatorAuditMsg {
+    pub fn request(&self) -> &str {
+        read_text(&self.request, self.request_len)
+    }
+    pub fn reason(&self) -> &str {
+        read_text(&self.reason, self.reason_len)
+    }
+}
+
+/// The controller's current settings (`/asv/settings`, history 1: a (re)started controller gets
+/// them at once). Encoded and decoded by [`crate::operator`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("asv_msgs::Settings")]
+#[repr(C)]
+pub struct SettingsMsg {
+    /// [`crate::operator::Settings::seq`].
+    pub seq: u64,
+    pub publish_ns: u64,
+    pub publish_wall_ns: u64,
+    /// [`crate::config::LawKind::id`].
+    pub law: u32,
+    /// [`crate::operator::ReferenceKind`] as u32 (0: the configured reference).
+    pub reference_kind: u32,
+    pub lambda: [f64; 3],
+    pub t_d_s: f64,
+    pub stsmc_k1: [f64; 3],
+    pub stsmc_k2: [f64; 3],
+    pub mp_stsmc_k1: [f64; 3],
+    pub mp_stsmc_k2: [f64; 3],
+    pub lmpc_q: f64,
+    pub lmpc_qd: f64,
+    pub lmpc_r_w: f64,
+    /// Station pose (station reference).
+    pub eta_d: [f64; 3],
+    pub route: RouteWire,
+}
+
 /// Topic names (the MCAP channel names; IPC service names are `<instance>/<topic>`).
 pub mod topic {
     pub const STATE: &str = "/asv/state";
@@ -290,6 +546,15 @@ pub mod topic {
     pub const REFERENCE: &str = "/asv/reference";
     pub const EVENTS: &str = "/asv/events";
     pub const LOOP_STATS: &str = "/asv/loop_stats";
+    /// Plant status at 10 Hz ([`super::StatusMsg`]).
+    pub const STATUS: &str = "/asv/status";
+    /// The audit trail of operator requests ([`super::OperatorAuditMsg`]).
+    pub const OPERATOR: &str = "/asv/operator";
+    /// The controller's settings ([`super::SettingsMsg`], history 1).
+    pub const SETTINGS: &str = "/asv/settings";
+    /// The operator request-response service (requests to the plant, acks back); its audit
+    /// topic is [`OPERATOR`] (a different service kind, so the names do not clash).
+    pub const OPERATOR_SERVICE: &str = "/asv/operator";
 }
 
 #[cfg(test)]
@@ -303,6 +568,20 @@ mod tests {
         assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2));
         assert_eq!(std::mem::size_of::<Event>(), 8 * 3 + 16 + EVENT_TEXT_LEN);
         assert_eq!(std::mem::size_of::<LoopStats>(), 8 * (3 + 1 + 11 + 2));
+        let route = 16 + 32 * crate::operator::MAX_WAYPOINTS;
+        assert_eq!(std::mem::size_of::<RouteWire>(), route);
+        let gains = 8 + 16 * crate::operator::MAX_GAIN_CHANGES;
+        assert_eq!(std::mem::size_of::<GainsWire>(), gains);
+        let request = 8 + 8 + 24 + gains + route;
+        assert_eq!(std::mem::size_of::<OperatorRequestMsg>(), request);
+        let status = 8 * 5 + 16 + 8 * 13 + 8 + 8 + 8 + 8;
+        assert_eq!(std::mem::size_of::<StatusMsg>(), status);
+        let ack = 16 + OPERATOR_TEXT_LEN + status;
+        assert_eq!(std::mem::size_of::<OperatorAckMsg>(), ack);
+        let audit = 8 * 6 + 16 + 2 * OPERATOR_TEXT_LEN + 8;
+        assert_eq!(std::mem::size_of::<OperatorAuditMsg>(), audit);
+        let settings = 8 * 3 + 8 + 8 * 22 + route;
+        assert_eq!(std::mem::size_of::<SettingsMsg>(), settings);
     }
 
     #[test]

@@ -17,6 +17,9 @@ use serde::Deserialize;
 
 use crate::config::{ConfigError, ControllerConfig, LawKind, ReferenceConfig};
 
+mod wire;
+pub use wire::{ReferenceKind, RequestKind};
+
 /// Most waypoints in one route.
 pub const MAX_WAYPOINTS: usize = 64;
 /// Most gain changes in one request.
@@ -515,6 +518,10 @@ pub enum Refusal {
     RouteFile {
         reason: RouteFileError,
     },
+    /// A wire message that no encoder writes (a field out of its range).
+    Malformed {
+        field: &'static str,
+    },
 }
 
 impl fmt::Display for Refusal {
@@ -569,6 +576,7 @@ impl fmt::Display for Refusal {
                 ),
                 RouteFileError::Parse(e) => write!(f, "invalid waypoint file: {e}"),
             },
+            Self::Malformed { field } => write!(f, "malformed request message: {field}"),
         }
     }
 }
