@@ -44,6 +44,8 @@ enum Command {
     /// Work with MCAP logs
     #[command(subcommand)]
     Log(crate::log::LogCommand),
+    /// Send one operator request to a running system (mode, law, reference, gains, status)
+    Ctl(crate::ctl::CtlArgs),
 }
 
 #[derive(clap::Args)]
@@ -114,6 +116,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Ctl(a) => crate::ctl::run(a),
     };
     match result {
         Ok(code) => code,

@@ -243,7 +243,12 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
             }
         }
     }
-    info!(instance = %cfg.runtime.instance, log = %logs.join(", "), lockstep, "running {} s scenario '{}'", cfg.duration_s, cfg.name);
+    let length = if cfg.until_stopped() {
+        "until stopped".to_owned()
+    } else {
+        format!("{} s", cfg.duration_s)
+    };
+    info!(instance = %cfg.runtime.instance, log = %logs.join(", "), lockstep, "running scenario '{}' ({length})", cfg.name);
 
     let progress = std::io::stderr().is_terminal();
     let mut last_progress = Instant::now();
@@ -310,9 +315,8 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         if progress && last_progress.elapsed() >= Duration::from_secs(1) {
             last_progress = Instant::now();
             eprint!(
-                "\r  {:.0} s elapsed ({} s scenario{})   ",
+                "\r  {:.0} s elapsed ({length} scenario{})   ",
                 started.elapsed().as_secs_f64(),
-                cfg.duration_s,
                 if lockstep { ", lockstep" } else { "" }
             );
         }

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod ctl;
 pub mod launcher;
 pub mod log;
 pub mod report;

@@ -6,10 +6,12 @@ use std::cell::Cell;
 
 use asv_controller::{ControlInput, Controller};
 use asv_plant::Plant;
+use asv_plant::operator::LoopLink;
 use asv_plant::supervisor::{Supervisor, SupervisorSettings};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{ThrustCommand, VesselState, topic};
+use asv_shared::operator::OperatorMode;
 use asv_shared::timing::LoopWindow;
 
 struct Counting;
@@ -115,6 +117,51 @@ fn supervisor_ticks_do_not_allocate() {
     });
     assert_eq!(n, 0, "{n} allocations in 1000 supervisor ticks");
     assert_eq!(transitions, 2, "the silence went safe and came back");
+}
+
+#[test]
+fn operator_requests_in_the_loop_do_not_allocate() {
+    // The loop's side of the operator server at 100 requests a second (one per tick, the most
+    // the loop takes): poll the slot, hand the mode to the supervisor, tick, report back.
+    let cfg = Config::paper();
+    let settings = SupervisorSettings::from_config(&cfg);
+    let period = settings.period_ns;
+    let start = 1_000_000_000;
+    let mut plant = Plant::new(&cfg);
+    let mut supervisor = Supervisor::new(settings, start);
+    let link = LoopLink::new(true);
+    let mut seen = 0;
+    let mut transitions = 0;
+    let mut posted = 0;
+    let n = allocations_in(|| {
+        for k in 0..1000u64 {
+            let target = start + k * period;
+            // The server's post (another thread in the daemon; here in turn with the loop).
+            let mode = OperatorMode::ALL[(k % 3) as usize];
+            link.post(mode, target.saturating_sub(period / 2));
+            posted += 1;
+            let request = link.poll(&mut seen);
+            if let Some(r) = request {
+                supervisor.request_mode(r.mode, r.recv_ns);
+            }
+            supervisor.tick(k, target, &mut plant, |_| transitions += 1);
+            link.publish_tick(supervisor.mode(), supervisor.deadline_misses());
+            if let Some(r) = request {
+                link.took(r.number);
+            }
+            let c = ThrustCommand {
+                seq: k,
+                state_seq: k,
+                tau: [1.0, 0.0, 0.0],
+                ..ThrustCommand::default()
+            };
+            let _ = supervisor.receive(&c, target + 40_000);
+            link.command_received(c.controller_id, target + 40_000);
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 1000 ticks with operator requests");
+    assert_eq!(seen, posted, "every request was taken");
+    assert!(transitions >= 600, "modes changed: {transitions}");
 }
 
 #[test]

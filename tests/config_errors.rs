@@ -262,6 +262,13 @@ fn combinations_that_size_buffers_or_steps_are_bounded() {
     // Shorter than one control period: a run of zero steps, or a horizon the law cannot have.
     assert_refused(&[("duration_s", 0.005)], "duration_s");
     assert_accepted(&[("duration_s", 0.01)]);
+    // Exactly 0: until stopped (no step count); just above it is still a too-short run.
+    assert_accepted(&[("duration_s", 0.0)]);
+    let forever = Config::from_toml(&config_with(&[("duration_s", 0.0)]), "case.toml")
+        .expect("duration_s = 0 is valid");
+    assert!(forever.until_stopped());
+    assert_eq!(forever.control_steps(), 0);
+    assert_refused(&[("duration_s", 1e-9)], "duration_s");
     assert_refused(&[("controller.t_d_s", 0.005)], "controller.t_d_s");
     // The lmpc Riccati recursion at start-up: 600 s at 1 kHz is 600,000 steps.
     let khz = ("rates.control_hz", 1000.0);

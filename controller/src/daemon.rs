@@ -9,9 +9,11 @@ use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, TopicSettings};
 use asv_shared::messages::{
-    EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
+    EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand, VesselState,
+    topic,
 };
 use asv_shared::model::Vec3;
+use asv_shared::operator::Settings;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
     wall_ns,
@@ -44,6 +46,8 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let references = ipc.publisher::<ReferenceMsg>(topic::REFERENCE)?;
     let events = Events::open(&ipc, Source::Controller)?;
     let stats_pub = ipc.publisher::<LoopStats>(topic::LOOP_STATS)?;
+    // The plant's current settings (history 1: the newest arrives at once after a restart).
+    let settings_sub = ipc.subscriber::<SettingsMsg>(topic::SETTINGS, 4)?;
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
         events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
@@ -77,8 +81,23 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let envelope = Envelope::from_config(&cfg);
     let mut refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
     let mut refused_total: u64 = 0;
+    let mut settings = Settings::from_config(&cfg);
+    let mut new_settings: Option<Settings> = None;
+    let mut settings_refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
+    let period_s = cfg.control_period_s();
 
     while !stop_requested() {
+        while let Some(m) = settings_sub.try_recv()? {
+            match Settings::decode(&m, &cfg.controller, period_s) {
+                Ok(s) if s.seq != settings.seq => new_settings = Some(s),
+                Ok(_) => {}
+                Err(why) => {
+                    let what = format_args!("settings {} refused: {why}", m.seq);
+                    let (severity, code) = (Severity::Error, EventCode::StateRejected);
+                    events.send_limited(&mut settings_refusals, mono_ns(), severity, code, &what);
+                }
+            }
+        }
         let woke = states.wait(silence)?;
         // Answer the newest state only: older ones are stale (in lockstep there is only one).
         let mut newest = None;
@@ -116,6 +135,10 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                         EventCode::PlantResumed,
                         "plant states arriving again",
                     );
+                }
+                if let Some(s) = new_settings.take() {
+                    adopt(&mut controller, &s, &input);
+                    settings = s;
                 }
                 let t0 = mono_ns();
                 let out = controller.step(&input);
@@ -181,4 +204,16 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())
+}
+
+/// Adopts new operator settings before the step on `input`.
+// TODO(H9b merge): replace the body with `controller.adopt(settings, input)` once
+// `Controller::adopt` (controller/src/lib.rs, H9b) is merged; until then settings are received,
+// checked and logged, but the law and gains stay as configured.
+fn adopt(_controller: &mut Controller, settings: &Settings, _input: &ControlInput) {
+    info!(
+        seq = settings.seq,
+        law = %settings.controller.law,
+        "new settings received (adoption pending the Controller::adopt merge)"
+    );
 }

@@ -4,6 +4,7 @@
 //! the [`LockstepPlant`] stepper, waiting for the command answering each state.
 
 use std::cell::Cell;
+use std::sync::Arc;
 use std::time::Duration;
 
 use asv_shared::DaemonError;
@@ -22,7 +23,8 @@ use tracing::{info, warn};
 
 use crate::Plant;
 use crate::lockstep::LockstepPlant;
-use crate::supervisor::{Cause, Supervisor, SupervisorSettings};
+use crate::operator::{LoopLink, OperatorServer};
+use crate::supervisor::{Cause, Supervisor, SupervisorSettings, Transition};
 
 /// Options of `asv plant` / `asv-plant`.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -39,11 +41,14 @@ struct Ports {
     stats: Pub<LoopStats>,
     /// Rejected commands are reported at most once a second, with a count.
     rejections: Cell<ReportLimiter>,
+    /// The loop's side of the operator server.
+    link: Arc<LoopLink>,
 }
 
 impl Ports {
     /// One rate-limited `CommandRejected` event.
     fn report_rejection(&self, now_ns: u64, why: &dyn std::fmt::Display) {
+        self.link.fault(EventCode::CommandRejected, now_ns);
         let mut limiter = self.rejections.get();
         let (severity, code) = (Severity::Error, EventCode::CommandRejected);
         self.events
@@ -52,7 +57,7 @@ impl Ports {
     }
 }
 
-/// Runs the plant for the configured duration or until SIGINT/SIGTERM.
+/// Runs the plant for the configured duration (0: until stopped) or until SIGINT/SIGTERM.
 pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     let cfg = args.config.load()?;
     install_stop_handler();
@@ -67,7 +72,9 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
         events: Events::open(&ipc, Source::Plant)?,
         stats: ipc.publisher(topic::LOOP_STATS)?,
         rejections: Cell::new(ReportLimiter::new(1_000_000_000)),
+        link: Arc::new(LoopLink::new(!cfg.runtime.lockstep)),
     };
+    let _operator = OperatorServer::start(&cfg, ports.link.clone(), mono_ns())?;
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
         ports
@@ -111,6 +118,9 @@ fn publish_state(ports: &Ports, mut s: VesselState) -> Result<(), DaemonError> {
 fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let mut plant = LockstepPlant::new(cfg);
     while !plant.finished() {
+        ports
+            .link
+            .publish_tick(asv_shared::messages::PlantMode::Running, 0);
         let mut state = plant.state();
         let now = mono_ns();
         state.tick_target_ns = now;
@@ -125,7 +135,15 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         }
         if step.newly_diverged {
             warn!(seq = state.seq, "plant state diverged");
-            report(ports, Cause::Diverged);
+            ports.link.fault(EventCode::Diverged, mono_ns());
+            ports
+                .link
+                .publish_tick(asv_shared::messages::PlantMode::Diverged, 0);
+            ports.events.send(
+                Severity::Error,
+                EventCode::Diverged,
+                "state diverged; integration stopped",
+            );
         }
     }
     Ok(())
@@ -160,9 +178,9 @@ fn wait_for_answer(
     }
 }
 
-/// Publishes the event for a supervisor's mode transition.
-fn report(ports: &Ports, cause: Cause) {
-    let (severity, code, text) = match cause {
+/// Publishes the event for a supervisor's mode transition (formatted in place: no allocation).
+fn report(ports: &Ports, t: Transition) {
+    let (severity, code, text) = match t.cause {
         Cause::WatchdogExpired => (
             Severity::Warning,
             EventCode::SafeStateEntered,
@@ -178,8 +196,16 @@ fn report(ports: &Ports, cause: Cause) {
             EventCode::Diverged,
             "state diverged; integration stopped",
         ),
+        Cause::Operator => (Severity::Warning, EventCode::OperatorMode, "operator"),
     };
-    ports.events.send(severity, code, text);
+    if matches!(t.cause, Cause::WatchdogExpired | Cause::Diverged) {
+        ports.link.fault(code, t.at_ns);
+    }
+    ports.events.send_fmt(
+        severity,
+        code,
+        format_args!("{text} ({} -> {})", t.from.name(), t.to.name()),
+    );
 }
 
 /// Receives every queued command, stamping it `recv_ns`; refused ones become events.
@@ -189,8 +215,9 @@ fn receive_commands(
     recv_ns: u64,
 ) -> Result<(), DaemonError> {
     while let Some(c) = ports.command.try_recv()? {
-        if let Err(e) = supervisor.receive(&c, recv_ns) {
-            ports.report_rejection(recv_ns, &e);
+        match supervisor.receive(&c, recv_ns) {
+            Ok(()) => ports.link.command_received(c.controller_id, recv_ns),
+            Err(e) => ports.report_rejection(recv_ns, &e),
         }
     }
     Ok(())
@@ -226,8 +253,14 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let mut overruns: u64 = 0;
     let start_ns = mono_ns() + period_ns;
     let mut supervisor = Supervisor::new(settings, start_ns);
+    let mut seen_request = 0;
+    // duration_s = 0: until stopped.
+    let steps = match cfg.control_steps() {
+        0 => u64::MAX,
+        n => n,
+    };
 
-    for k in 0..cfg.control_steps() {
+    for k in 0..steps {
         let target = start_ns + k * period_ns;
         // Commands are stamped on receipt, so the plant receives them as they arrive during the
         // period: it waits on the command notification with the tick as its deadline
@@ -244,7 +277,17 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         }
         let wake = mono_ns();
         receive_commands(ports, &mut supervisor, wake)?;
-        supervisor.tick(k, target, &mut plant, |t| report(ports, t.cause));
+        let request = ports.link.poll(&mut seen_request);
+        if let Some(r) = request {
+            supervisor.request_mode(r.mode, r.recv_ns);
+        }
+        supervisor.tick(k, target, &mut plant, |t| report(ports, t));
+        ports
+            .link
+            .publish_tick(supervisor.mode(), supervisor.deadline_misses());
+        if let Some(r) = request {
+            ports.link.took(r.number);
+        }
         let mut state = plant.state_message(k, plant.thrust());
         supervisor.annotate(&mut state);
         state.tick_target_ns = target;

@@ -4,6 +4,7 @@
 
 pub mod daemon;
 pub mod lockstep;
+pub mod operator;
 pub mod supervisor;
 
 use asv_shared::config::Config;

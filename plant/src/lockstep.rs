@@ -51,9 +51,9 @@ impl LockstepPlant {
         self.seq
     }
 
-    /// Whether every configured tick has been answered.
+    /// Whether every configured tick has been answered (never, for a run until stopped).
     pub fn finished(&self) -> bool {
-        self.seq >= self.ticks
+        self.ticks != 0 && self.seq >= self.ticks
     }
 
     /// The state message of the current tick (clock stamps zero; the caller stamps them).

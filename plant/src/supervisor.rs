@@ -7,6 +7,12 @@
 //! happened (mode transitions, refused commands) comes back as values; the daemon turns them
 //! into events.
 //!
+//! Modes: `running` (auto) and `hold` apply commands; `safe` (watchdog), `diverged` and `estop`
+//! hold zero thrust. An operator's mode request ([`Supervisor::request_mode`]) takes effect at
+//! the first substep starting at or after its receipt, as a command does. Estop is latched: the
+//! watchdog and fresh commands never leave it, only an explicit `auto` or `hold`. Leaving the
+//! safe state on a fresh command returns to the operator's mode (running or hold).
+//!
 //! Freshness is judged by the time the plant received a command, never by the sender's stamp:
 //! a command received at `recv_ns` takes effect at the first physics substep starting at or
 //! after `recv_ns`, and the watchdog measures the time since the last command taken.
@@ -14,6 +20,7 @@
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, ThrustCommand, VesselState};
 use asv_shared::model::Vec3;
+use asv_shared::operator::OperatorMode;
 
 use crate::{Health, Plant, ThrustRejected};
 
@@ -55,6 +62,8 @@ pub enum Cause {
     FreshCommand,
     /// The physics left its valid range.
     Diverged,
+    /// An operator asked for the mode (estop, hold, auto).
+    Operator,
 }
 
 /// A change of mode, at the start of the substep where it took effect.
@@ -67,8 +76,7 @@ pub struct Transition {
     pub at_ns: u64,
 }
 
-/// What the thrust is in a mode. Operator modes (estop, hold) slot in here: estop is
-/// [`ThrustAuthority::Zero`], hold takes commands like running.
+/// What the thrust is in a mode: hold takes commands like running; estop is zero like safe.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum ThrustAuthority {
     Commands,
@@ -77,8 +85,8 @@ enum ThrustAuthority {
 
 fn authority(mode: PlantMode) -> ThrustAuthority {
     match mode {
-        PlantMode::Running => ThrustAuthority::Commands,
-        PlantMode::Safe | PlantMode::Diverged => ThrustAuthority::Zero,
+        PlantMode::Running | PlantMode::Hold => ThrustAuthority::Commands,
+        PlantMode::Safe | PlantMode::Diverged | PlantMode::Estop => ThrustAuthority::Zero,
     }
 }
 
@@ -137,6 +145,11 @@ pub struct Supervisor {
     previous: Option<(u64, u64)>,
     cmd_seq: u64,
     misses: u64,
+    /// The operator's mode request not yet in effect, with its receive time.
+    operator: Option<(OperatorMode, u64)>,
+    /// The commanding mode the operator chose (running or hold): where a fresh command leads
+    /// back from the safe state.
+    commanding: PlantMode,
 }
 
 impl Supervisor {
@@ -157,7 +170,20 @@ impl Supervisor {
             previous: None,
             cmd_seq: u64::MAX,
             misses: 0,
+            operator: None,
+            commanding: PlantMode::Running,
         }
+    }
+
+    /// Takes an operator's mode request received at `recv_ns`: it takes effect at the first
+    /// substep starting at or after `recv_ns` (a newer request replaces one not yet in effect).
+    pub fn request_mode(&mut self, mode: OperatorMode, recv_ns: u64) {
+        self.operator = Some((mode, recv_ns));
+    }
+
+    /// Whether a mode request is still waiting for its substep.
+    pub fn mode_request_pending(&self) -> bool {
+        self.operator.is_some()
     }
 
     pub fn mode(&self) -> PlantMode {
@@ -228,10 +254,16 @@ impl Supervisor {
     /// newest command due, or zero on entering a mode without thrust.
     fn substep(&mut self, start_ns: u64, emit: &mut impl FnMut(Transition)) -> Option<Vec3> {
         let mut thrust = None;
+        if let Some((mode, recv_ns)) = self.operator
+            && recv_ns <= start_ns
+        {
+            self.operator = None;
+            thrust = self.operate(mode, start_ns, emit);
+        }
         if let Some(r) = self.pending.take_due(start_ns) {
             self.last_taken_ns = Some(r.recv_ns);
             if self.mode == PlantMode::Safe {
-                self.enter(PlantMode::Running, Cause::FreshCommand, start_ns, emit);
+                self.enter(self.commanding, Cause::FreshCommand, start_ns, emit);
             }
             if authority(self.mode) == ThrustAuthority::Commands {
                 self.cmd_seq = r.cmd.seq;
@@ -240,11 +272,38 @@ impl Supervisor {
         }
         let fresh_since = self.last_taken_ns.unwrap_or(0).max(self.start_ns);
         let stale = start_ns.saturating_sub(fresh_since) >= self.settings.watchdog_ns;
-        if self.mode == PlantMode::Running && stale {
+        if authority(self.mode) == ThrustAuthority::Commands && stale {
             self.enter(PlantMode::Safe, Cause::WatchdogExpired, start_ns, emit);
             thrust = Some(Vec3::zeros());
         }
         thrust
+    }
+
+    /// Applies an operator's mode at the substep starting at `start_ns`; zero thrust on estop.
+    fn operate(
+        &mut self,
+        mode: OperatorMode,
+        start_ns: u64,
+        emit: &mut impl FnMut(Transition),
+    ) -> Option<Vec3> {
+        let to = match mode {
+            OperatorMode::Estop => PlantMode::Estop,
+            OperatorMode::Hold => PlantMode::Hold,
+            OperatorMode::Auto => PlantMode::Running,
+        };
+        if to != PlantMode::Estop {
+            self.commanding = to;
+        }
+        // Divergence is final; the watchdog's safe state is left by a fresh command only (into
+        // the operator's commanding mode).
+        if matches!(self.mode, PlantMode::Diverged | PlantMode::Safe) && to != PlantMode::Estop {
+            return None;
+        }
+        if self.mode == PlantMode::Diverged || self.mode == to {
+            return None;
+        }
+        self.enter(to, Cause::Operator, start_ns, emit);
+        (to == PlantMode::Estop).then(Vec3::zeros)
     }
 
     fn enter(

@@ -15,7 +15,8 @@ use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Ipc, Sub, TopicSettings};
 use asv_shared::messages::{
-    Event, EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
+    Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, Severity, Source, StatusMsg,
+    ThrustCommand, VesselState, topic,
 };
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
 use iceoryx2::prelude::ZeroCopySend;
@@ -84,13 +85,15 @@ struct Subs {
     reference: Sub<ReferenceMsg>,
     events: Sub<Event>,
     loop_stats: Sub<LoopStats>,
+    status: Sub<StatusMsg>,
+    operator: Sub<OperatorAuditMsg>,
 }
 
 /// Everything the loop keeps between iterations.
 struct Recorder {
     writer: LogWriter<std::io::BufWriter<std::fs::File>>,
     /// Sequence tracking of state, command, events and loop statistics (per sender).
-    seqs: [TopicSeq; 4],
+    seqs: [TopicSeq; 6],
     /// References carry the state's seq; they are expected for each command's state_seq.
     references: AnswerTracker,
     event_seq: u64,
@@ -102,6 +105,8 @@ const STATE: usize = 0;
 const COMMAND: usize = 1;
 const EVENTS: usize = 2;
 const LOOP_STATS: usize = 3;
+const STATUS: usize = 4;
+const OPERATOR: usize = 5;
 
 impl Recorder {
     /// Writes an event of the recorder itself into the log (not onto IPC).
@@ -177,6 +182,14 @@ impl Recorder {
             self.check_seq(LOOP_STATS, &l)?;
             self.writer.write_loop_stats(&l, wall_ns(), now)
         })?;
+        n += take(&subs.status, |st| {
+            self.check_seq(STATUS, &st)?;
+            self.writer.write_status(&st, wall_ns(), now)
+        })?;
+        n += take(&subs.operator, |a| {
+            self.check_seq(OPERATOR, &a)?;
+            self.writer.write_operator(&a, wall_ns(), now)
+        })?;
         Ok(n)
     }
 
@@ -203,6 +216,8 @@ impl Recorder {
             (topic::REFERENCE, self.references.counts),
             (topic::EVENTS, self.seqs[EVENTS].counts),
             (topic::LOOP_STATS, self.seqs[LOOP_STATS].counts),
+            (topic::STATUS, self.seqs[STATUS].counts),
+            (topic::OPERATOR, self.seqs[OPERATOR].counts),
         ]
     }
 }
@@ -242,6 +257,8 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
         reference: ipc.subscriber(topic::REFERENCE, buffer)?,
         events: ipc.subscriber(topic::EVENTS, buffer)?,
         loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
+        status: ipc.subscriber(topic::STATUS, buffer)?,
+        operator: ipc.subscriber(topic::OPERATOR, buffer)?,
     };
 
     let start_wall_ns = wall_ns();

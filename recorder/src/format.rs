@@ -6,7 +6,9 @@
 //! `recorder/tests/msg_schema.rs` decodes what it writes by the `.msg` text alone, so the two
 //! cannot drift. `docs/log-format.md` is the public description.
 
-use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState, topic};
+use asv_shared::messages::{
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState, topic,
+};
 
 use crate::cdr::{CdrCodec, CdrError, CdrReader, CdrWriter};
 
@@ -226,6 +228,70 @@ impl LogMessage for LoopStats {
     }
     fn source(&self) -> u32 {
         self.source
+    }
+}
+
+impl LogMessage for StatusMsg {
+    const TOPIC: &'static str = topic::STATUS;
+    asv_msg!("Status");
+
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.stamp_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.stamp_ns)?;
+        c.uint64(&mut self.stamp_wall_ns)?;
+        c.uint64(&mut self.uptime_ns)?;
+        c.uint32(&mut self.mode)?;
+        c.uint32(&mut self.command_law)?;
+        c.uint32(&mut self.settings_law)?;
+        c.uint32(&mut self.reference_kind)?;
+        c.uint64(&mut self.settings_seq)?;
+        c.float64_array(&mut self.lambda)?;
+        c.float64_array(&mut self.k1)?;
+        c.float64_array(&mut self.k2)?;
+        c.float64(&mut self.t_d_s)?;
+        c.float64(&mut self.lmpc_q)?;
+        c.float64(&mut self.lmpc_qd)?;
+        c.float64(&mut self.lmpc_r_w)?;
+        c.uint64(&mut self.controller_age_ns)?;
+        c.uint32(&mut self.recorder_alive)?;
+        c.uint32(&mut self.last_fault_code)?;
+        c.uint64(&mut self.last_fault_ns)?;
+        c.uint64(&mut self.deadline_misses)
+    }
+
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn publish_wall_ns(&self) -> u64 {
+        self.stamp_wall_ns
+    }
+}
+
+impl LogMessage for OperatorAuditMsg {
+    const TOPIC: &'static str = topic::OPERATOR;
+    asv_msg!("OperatorAudit");
+
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.ack_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.recv_ns)?;
+        c.uint64(&mut self.ack_ns)?;
+        c.uint64(&mut self.ack_wall_ns)?;
+        c.uint64(&mut self.request_id)?;
+        c.uint64(&mut self.settings_seq)?;
+        c.uint32(&mut self.kind)?;
+        c.uint32(&mut self.accepted)?;
+        c.uint32(&mut self.mode)?;
+        c.counted_string("request_len", &mut self.request_len, &mut self.request)?;
+        c.counted_string("reason_len", &mut self.reason_len, &mut self.reason)
+    }
+
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn publish_wall_ns(&self) -> u64 {
+        self.ack_wall_ns
     }
 }
 

@@ -6,7 +6,9 @@ use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
-use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState,
+};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions};
 
@@ -79,6 +81,8 @@ pub struct ChannelIds {
     pub reference: u16,
     pub events: u16,
     pub loop_stats: u16,
+    pub status: u16,
+    pub operator: u16,
 }
 
 /// An MCAP log being written. Dropping it without [`LogWriter::finish`] still tries to finish
@@ -160,6 +164,8 @@ impl<W: Write + Seek> LogWriter<W> {
             reference: add_channel::<ReferenceMsg, _>(&mut mcap).map_err(err)?,
             events: add_channel::<Event, _>(&mut mcap).map_err(err)?,
             loop_stats: add_channel::<LoopStats, _>(&mut mcap).map_err(err)?,
+            status: add_channel::<StatusMsg, _>(&mut mcap).map_err(err)?,
+            operator: add_channel::<OperatorAuditMsg, _>(&mut mcap).map_err(err)?,
         };
         // The metadata record closes the chunk holding schemas and channels, so a crash at any
         // later point leaves a file whose definitions and run info are complete.
@@ -269,6 +275,24 @@ impl<W: Write + Seek> LogWriter<W> {
         now_mono_ns: u64,
     ) -> Result<(), LogError> {
         self.put(self.ids.loop_stats, l, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_status(
+        &mut self,
+        st: &StatusMsg,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
+        self.put(self.ids.status, st, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_operator(
+        &mut self,
+        a: &OperatorAuditMsg,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
+        self.put(self.ids.operator, a, log_time_ns, now_mono_ns)
     }
 
     /// Closes the open chunk if its first message is at least the chunk interval old at

@@ -38,7 +38,7 @@ impl Limit {
 pub mod limits {
     use super::Limit;
 
-    /// `duration_s` (s); also at least one control period.
+    /// `duration_s` (s); also at least one control period. Exactly 0 means "until stopped".
     pub const DURATION_S: Limit = Limit::new(1e-3, 1e9);
     /// `rates.control_hz` (Hz).
     pub const CONTROL_HZ: Limit = Limit::new(1.0, 10_000.0);
@@ -682,7 +682,12 @@ impl Config {
             .max(2.0 * self.control_period_s())
     }
 
-    /// Number of control steps in a run.
+    /// Whether the run has no fixed length (`duration_s = 0`: until stopped).
+    pub fn until_stopped(&self) -> bool {
+        self.duration_s == 0.0
+    }
+
+    /// Number of control steps in a run (0 when it runs until stopped).
     pub fn control_steps(&self) -> u64 {
         (self.duration_s * self.rates.control_hz).round() as u64
     }
@@ -708,7 +713,9 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(invalid("name", "\"\"", "must not be empty"));
         }
-        within("duration_s", self.duration_s, limits::DURATION_S)?;
+        if !self.until_stopped() {
+            within("duration_s", self.duration_s, limits::DURATION_S)?;
+        }
         within(
             "rates.physics_hz",
             self.rates.physics_hz,
@@ -720,7 +727,9 @@ impl Config {
             limits::CONTROL_HZ,
         )?;
         let period_s = self.control_period_s();
-        at_least_one_period("duration_s", self.duration_s, period_s)?;
+        if !self.until_stopped() {
+            at_least_one_period("duration_s", self.duration_s, period_s)?;
+        }
         let ratio = self.rates.physics_hz / self.rates.control_hz;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
             return Err(invalid(

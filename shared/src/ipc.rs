@@ -7,8 +7,8 @@
 use std::fmt::Debug;
 use std::time::Duration;
 
-use iceoryx2::node::{NodeCreationFailure, NodeView};
 use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::node::{NodeCreationFailure, NodeView};
 use iceoryx2::port::client::{Client, RequestSendError};
 use iceoryx2::port::listener::{Listener, ListenerCreateError, ListenerWaitError};
 use iceoryx2::port::notifier::{Notifier, NotifierCreateError, NotifierNotifyError};
@@ -345,8 +345,7 @@ impl Ipc {
         claim: NodeClaim,
     ) -> Result<Self, IpcError> {
         let node_name = format!("{instance}-{role}");
-        // iceoryx2 warns on stdout that it runs without a config file; that is intended here.
-        set_log_level_from_env_or(LogLevel::Error);
+        quiet_logging();
         cleanup_dead_nodes();
         if claim == NodeClaim::Exclusive
             && let Some(pid) = live_node_pid(&node_name)
@@ -546,6 +545,12 @@ impl Ipc {
             topic,
         })
     }
+}
+
+/// Keeps iceoryx2 to errors (unless its log level is set in the environment): it warns that it
+/// runs without a config file, which is intended here. Called before any other iceoryx2 use.
+pub fn quiet_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
 }
 
 /// Removes the resources of nodes whose processes died (after `kill -9`).

@@ -136,6 +136,8 @@ pub enum Source {
     Recorder = 3,
     Launcher = 4,
     Replay = 5,
+    /// The plant's operator server (its own thread: its own event numbering).
+    Operator = 6,
 }
 
 impl Source {
@@ -146,6 +148,7 @@ impl Source {
             Self::Recorder,
             Self::Launcher,
             Self::Replay,
+            Self::Operator,
         ]
         .into_iter()
         .find(|s| *s as u32 == v)
@@ -157,6 +160,7 @@ impl Source {
             Self::Recorder => "recorder",
             Self::Launcher => "launcher",
             Self::Replay => "replay",
+            Self::Operator => "operator",
         }
     }
 }

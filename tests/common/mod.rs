@@ -169,7 +169,8 @@ impl Probe {
     }
 }
 
-fn wait_for<T: Message>(
+/// Receives from `sub` until `pred` holds for a sample (returned), or `None` after `timeout`.
+pub fn wait_for<T: Message>(
     sub: &Sub<T>,
     timeout: Duration,
     pred: &mut impl FnMut(&T) -> bool,

@@ -313,3 +313,113 @@ fn divergence_zeroes_thrust_and_holds_whatever_is_sent() {
     assert_eq!(rig.plant.thrust(), Vec3::zeros());
     assert_eq!(rig.transitions.len(), 1);
 }
+
+#[test]
+fn estop_zeroes_thrust_from_the_first_substep_after_receipt_and_is_latched() {
+    let mut rig = Rig::new();
+    rig.answered_ticks(0..=4, 50_000);
+    rig.tick(5);
+    rig.receive(cmd(5, 5, [1.0, 0.0, 0.0]), t(5) + 50_000);
+    // Received 1 ns after substep 3 began: substeps 0..=3 still carry the command.
+    rig.sup
+        .request_mode(OperatorMode::Estop, t(5) + 3 * SUB + 1);
+    let before = rig.plant.clone();
+    rig.tick(6);
+    let estop = transition(
+        PlantMode::Running,
+        PlantMode::Estop,
+        Cause::Operator,
+        t(5) + 4 * SUB,
+    );
+    assert_eq!(rig.transitions, [estop]);
+    assert_eq!(rig.plant.thrust(), Vec3::zeros());
+    let mut by_hand = before;
+    by_hand.run_steps(4);
+    by_hand.set_thrust(Vec3::zeros()).ok();
+    by_hand.run_steps(6);
+    assert!(same_state(&rig.plant, &by_hand));
+
+    // Commands keep coming: ignored. Then none for twice the watchdog: still estop, no safe.
+    rig.answered_ticks(7..=20, 50_000);
+    for k in 21..=45 {
+        rig.tick(k);
+    }
+    assert_eq!(rig.sup.mode(), PlantMode::Estop);
+    assert_eq!(rig.sup.cmd_seq(), 5, "no command took effect in estop");
+    assert_eq!(rig.plant.thrust(), Vec3::zeros());
+    assert_eq!(rig.transitions, [estop]);
+    // A (re)started controller's commands do not leave it either.
+    rig.answered_ticks(46..=50, 50_000);
+    assert_eq!(rig.sup.mode(), PlantMode::Estop);
+
+    // Only an explicit auto does; the next command then applies.
+    rig.sup.request_mode(OperatorMode::Auto, t(50) + 60_000);
+    rig.tick(51);
+    let auto = transition(
+        PlantMode::Estop,
+        PlantMode::Running,
+        Cause::Operator,
+        t(50) + SUB,
+    );
+    assert_eq!(rig.transitions[1..], [auto]);
+    assert_eq!(rig.sup.cmd_seq(), 50);
+    assert_eq!(rig.plant.thrust(), Vec3::new(1.0, 0.0, 0.0));
+}
+
+#[test]
+fn hold_applies_commands_and_the_watchdog_returns_to_hold() {
+    let mut rig = Rig::new();
+    rig.answered_ticks(0..=2, 50_000);
+    rig.sup.request_mode(OperatorMode::Hold, t(2) + 60_000);
+    rig.tick(3);
+    assert_eq!(rig.sup.mode(), PlantMode::Hold);
+    rig.receive(cmd(9, 3, [2.0, 1.0, 0.0]), t(3) + 50_000);
+    rig.tick(4);
+    assert_eq!(rig.plant.thrust(), Vec3::new(2.0, 1.0, 0.0));
+    // Silence: safe, then fresh commands lead back to hold, not to running.
+    for k in 5..=16 {
+        rig.tick(k);
+    }
+    assert_eq!(rig.sup.mode(), PlantMode::Safe);
+    rig.receive(cmd(10, 16, [3.0, 0.0, 0.0]), t(16) + 50_000);
+    rig.tick(17);
+    let modes: Vec<_> = rig.transitions.iter().map(|tr| (tr.to, tr.cause)).collect();
+    assert_eq!(
+        modes,
+        [
+            (PlantMode::Hold, Cause::Operator),
+            (PlantMode::Safe, Cause::WatchdogExpired),
+            (PlantMode::Hold, Cause::FreshCommand),
+        ]
+    );
+    // Estop from safe works at once; a repeated request changes nothing.
+    rig.sup.request_mode(OperatorMode::Estop, t(17));
+    rig.tick(18);
+    rig.sup.request_mode(OperatorMode::Estop, t(18));
+    rig.tick(19);
+    assert_eq!(rig.sup.mode(), PlantMode::Estop);
+    assert_eq!(rig.transitions.len(), 4);
+}
+
+#[test]
+fn operator_modes_do_not_leave_divergence() {
+    let mut cfg = calm();
+    cfg.plant.max_speed = 2.0;
+    let mut rig = Rig::with(&cfg);
+    rig.tick(0);
+    rig.receive(cmd(0, 0, [1e4, 0.0, 0.0]), t(0));
+    let mut k = 1;
+    while rig.sup.mode() != PlantMode::Diverged {
+        assert!(k < 1000, "never diverged");
+        rig.tick(k);
+        rig.receive(cmd(k, k, [1e4, 0.0, 0.0]), t(k) + 50_000);
+        k += 1;
+    }
+    for (i, m) in OperatorMode::ALL.into_iter().enumerate() {
+        rig.sup.request_mode(m, t(k + i as u64 - 1));
+        rig.tick(k + i as u64);
+        assert_eq!(rig.sup.mode(), PlantMode::Diverged);
+        assert!(!rig.sup.mode_request_pending());
+    }
+    assert_eq!(rig.plant.thrust(), Vec3::zeros());
+}

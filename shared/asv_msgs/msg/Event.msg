@@ -5,6 +5,7 @@ uint32 SOURCE_CONTROLLER=2
 uint32 SOURCE_RECORDER=3
 uint32 SOURCE_LAUNCHER=4
 uint32 SOURCE_REPLAY=5
+uint32 SOURCE_OPERATOR=6
 uint32 SEVERITY_INFO=0
 uint32 SEVERITY_WARNING=1
 uint32 SEVERITY_ERROR=2
@@ -20,6 +21,9 @@ uint32 CODE_PLANT_RESUMED=21
 uint32 CODE_PLANT_RESTARTED=22
 uint32 CODE_MESSAGE_LOSS=30
 uint32 CODE_REALTIME_SETUP=40
+uint32 CODE_OPERATOR_ACCEPTED=50
+uint32 CODE_OPERATOR_REFUSED=51
+uint32 CODE_OPERATOR_MODE=52
 builtin_interfaces/Time stamp   # stamp_wall_ns
 uint64 seq                      # event number of this source
 uint64 stamp_ns                 # when it happened (monotonic)

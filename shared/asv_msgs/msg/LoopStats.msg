@@ -5,6 +5,7 @@ uint32 SOURCE_CONTROLLER=2
 uint32 SOURCE_RECORDER=3
 uint32 SOURCE_LAUNCHER=4
 uint32 SOURCE_REPLAY=5
+uint32 SOURCE_OPERATOR=6
 builtin_interfaces/Time stamp   # stamp_wall_ns
 uint64 seq                      # report number of this source
 uint64 stamp_ns                 # end of the window (monotonic)

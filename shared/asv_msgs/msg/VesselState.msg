@@ -3,6 +3,8 @@
 uint32 MODE_RUNNING=0
 uint32 MODE_SAFE=1
 uint32 MODE_DIVERGED=2
+uint32 MODE_ESTOP=3
+uint32 MODE_HOLD=4
 builtin_interfaces/Time stamp   # publish_wall_ns
 uint64 seq                      # tick number, from 0 at plant start
 float64 t                       # plant time (s)

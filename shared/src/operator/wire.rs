@@ -186,7 +186,10 @@ impl Request {
         match self {
             Self::Status | Self::Reference(ReferenceRequest::Paper) => {}
             Self::Mode(mode) => {
-                m.arg = OperatorMode::ALL.iter().position(|x| x == mode).unwrap_or(0) as u32
+                m.arg = OperatorMode::ALL
+                    .iter()
+                    .position(|x| x == mode)
+                    .unwrap_or(0) as u32
             }
             Self::Law(law) => m.arg = law.id(),
             Self::Reference(ReferenceRequest::Station { eta_d }) => m.eta_d = *eta_d,
@@ -375,7 +378,10 @@ mod tests {
         for text in requests {
             let r = Request::parse(text).expect(text);
             assert_eq!(Request::decode(&r.encode(7)), Ok(r), "{text}");
-            assert_eq!(RequestKind::from_u32(r.encode(7).kind), Some(RequestKind::of(&r)));
+            assert_eq!(
+                RequestKind::from_u32(r.encode(7).kind),
+                Some(RequestKind::of(&r))
+            );
         }
         let route = Request::Reference(ReferenceRequest::Route(square()));
         assert_eq!(Request::decode(&route.encode(1)), Ok(route));
@@ -386,7 +392,10 @@ mod tests {
         let base = Request::parse("gains k1=2").expect("gains").encode(1);
         let mut m = base;
         m.kind = 99;
-        assert_eq!(Request::decode(&m), Err(Refusal::Malformed { field: "kind" }));
+        assert_eq!(
+            Request::decode(&m),
+            Err(Refusal::Malformed { field: "kind" })
+        );
         let mut m = base;
         m.gains.len = 1000;
         assert_eq!(Request::decode(&m), Err(Refusal::GainCount { count: 1000 }));
