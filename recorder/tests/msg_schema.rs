@@ -15,8 +15,8 @@ use std::path::PathBuf;
 use asv_recorder::format::{LogMessage, POSE_FRAME, PoseStamped};
 use asv_shared::config::LawKind;
 use asv_shared::messages::{
-    Event, EventCode, LoopStats, PlantMode, ReferenceMsg, Severity, Source, ThrustCommand,
-    VesselState,
+    Event, EventCode, LoopStats, OperatorAuditMsg, PlantMode, ReferenceMsg, Severity, Source,
+    StatusMsg, ThrustCommand, VesselState, write_text,
 };
 use common::{Scratch, write_run};
 
@@ -507,6 +507,72 @@ fn expect_event(m: Event) -> Value {
     with_stamp(m.stamp_wall_ns, f)
 }
 
+fn expect_status(m: StatusMsg) -> Value {
+    let f = struct_fields!(
+        m,
+        StatusMsg {
+            seq: u64v,
+            stamp_ns: u64v,
+            stamp_wall_ns: u64v,
+            uptime_ns: u64v,
+            mode: u32v,
+            command_law: u32v,
+            settings_law: u32v,
+            reference_kind: u32v,
+            settings_seq: u64v,
+            lambda: f64s,
+            k1: f64s,
+            k2: f64s,
+            t_d_s: f64v,
+            lmpc_q: f64v,
+            lmpc_qd: f64v,
+            lmpc_r_w: f64v,
+            controller_age_ns: u64v,
+            recorder_alive: u32v,
+            last_fault_code: u32v,
+            last_fault_ns: u64v,
+            deadline_misses: u64v,
+        }
+    );
+    with_stamp(m.stamp_wall_ns, f)
+}
+
+fn expect_audit(m: OperatorAuditMsg) -> Value {
+    // Every field but the alignment word, which is not on the wire.
+    let OperatorAuditMsg {
+        seq,
+        recv_ns,
+        ack_ns,
+        ack_wall_ns,
+        request_id,
+        settings_seq,
+        kind,
+        accepted,
+        mode,
+        request_len,
+        request,
+        reason_len,
+        reason,
+        _reserved: _,
+    } = m;
+    let f = vec![
+        ("seq".to_owned(), u64v(seq)),
+        ("recv_ns".to_owned(), u64v(recv_ns)),
+        ("ack_ns".to_owned(), u64v(ack_ns)),
+        ("ack_wall_ns".to_owned(), u64v(ack_wall_ns)),
+        ("request_id".to_owned(), u64v(request_id)),
+        ("settings_seq".to_owned(), u64v(settings_seq)),
+        ("kind".to_owned(), u32v(kind)),
+        ("accepted".to_owned(), u32v(accepted)),
+        ("mode".to_owned(), u32v(mode)),
+        ("request_len".to_owned(), u32v(request_len)),
+        ("request".to_owned(), padded(request)),
+        ("reason_len".to_owned(), u32v(reason_len)),
+        ("reason".to_owned(), padded(reason)),
+    ];
+    with_stamp(ack_wall_ns, f)
+}
+
 fn expect_loop_stats(m: LoopStats) -> Value {
     let f = struct_fields!(
         m,
@@ -664,6 +730,50 @@ fn event(d: &mut Distinct) -> Event {
     e
 }
 
+fn status(d: &mut Distinct) -> StatusMsg {
+    StatusMsg {
+        seq: d.u64(),
+        stamp_ns: d.u64(),
+        stamp_wall_ns: d.wall(),
+        uptime_ns: d.u64(),
+        mode: d.u32(),
+        command_law: d.u32(),
+        settings_law: d.u32(),
+        reference_kind: d.u32(),
+        settings_seq: d.u64(),
+        lambda: d.f64s(),
+        k1: d.f64s(),
+        k2: d.f64s(),
+        t_d_s: d.f64(),
+        lmpc_q: d.f64(),
+        lmpc_qd: d.f64(),
+        lmpc_r_w: d.f64(),
+        controller_age_ns: d.u64(),
+        recorder_alive: d.u32(),
+        last_fault_code: d.u32(),
+        last_fault_ns: d.u64(),
+        deadline_misses: d.u64(),
+    }
+}
+
+fn audit(d: &mut Distinct) -> OperatorAuditMsg {
+    let mut a = OperatorAuditMsg {
+        seq: d.u64(),
+        recv_ns: d.u64(),
+        ack_ns: d.u64(),
+        ack_wall_ns: d.wall(),
+        request_id: d.u64(),
+        settings_seq: d.u64(),
+        kind: d.u32(),
+        accepted: d.u32(),
+        mode: d.u32(),
+        ..OperatorAuditMsg::default()
+    };
+    a.request_len = write_text(&mut a.request, "gains k2.yaw=0.07 λ=1");
+    a.reason_len = write_text(&mut a.reason, "gain ✗ must be positive");
+    a
+}
+
 fn loop_stats(d: &mut Distinct) -> LoopStats {
     LoopStats {
         seq: d.u64(),
@@ -754,6 +864,8 @@ fn every_message_decodes_by_its_msg_text_field_for_field() {
     check(event(&mut d), expect_event);
     check(loop_stats(&mut d), expect_loop_stats);
     check(pose(&mut d), expect_pose);
+    check(status(&mut d), expect_status);
+    check(audit(&mut d), expect_audit);
 }
 
 #[test]
@@ -764,6 +876,8 @@ fn the_schemas_are_the_msg_files() {
         (ReferenceMsg::SCHEMA_NAME, ReferenceMsg::SCHEMA),
         (Event::SCHEMA_NAME, Event::SCHEMA),
         (LoopStats::SCHEMA_NAME, LoopStats::SCHEMA),
+        (StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA),
+        (OperatorAuditMsg::SCHEMA_NAME, OperatorAuditMsg::SCHEMA),
     ] {
         assert_eq!(schema, msg_file(name), "{name}");
         // Ours need no nested definition (builtin_interfaces/Time is known to every reader).
@@ -849,9 +963,39 @@ fn msg_constants_are_the_rust_values() {
         |prefix: &str, name: &str| format!("{prefix}_{}", name.to_uppercase().replace('-', "_"));
 
     let state = constants(VesselState::SCHEMA_NAME, VesselState::SCHEMA);
-    let modes = [PlantMode::Running, PlantMode::Safe, PlantMode::Diverged];
-    let want: BTreeMap<_, _> = modes.map(|m| (upper("MODE", m.name()), m as u32)).into();
+    let want: BTreeMap<_, _> = PlantMode::ALL
+        .map(|m| (upper("MODE", m.name()), m as u32))
+        .into();
     assert_eq!(state, want);
+    let status = constants(StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA);
+    let modes: BTreeMap<_, _> = status
+        .iter()
+        .filter(|(k, _)| k.starts_with("MODE_"))
+        .map(|(k, v)| (k.clone(), *v))
+        .collect();
+    assert_eq!(modes, want);
+    for kind in asv_shared::operator::ReferenceKind::ALL.into_iter().skip(1) {
+        assert_eq!(
+            status.get(&upper("REFERENCE", kind.name())),
+            Some(&(kind as u32))
+        );
+    }
+    let audit = constants(OperatorAuditMsg::SCHEMA_NAME, OperatorAuditMsg::SCHEMA);
+    let kinds = [
+        "STATUS",
+        "MODE",
+        "LAW",
+        "REFERENCE_PAPER",
+        "REFERENCE_STATION",
+        "REFERENCE_ROUTE",
+        "GAINS",
+    ];
+    let want: BTreeMap<_, _> = asv_shared::operator::RequestKind::ALL
+        .into_iter()
+        .zip(kinds)
+        .map(|(k, name)| (format!("KIND_{name}"), k as u32))
+        .collect();
+    assert_eq!(audit, want);
 
     let command = constants(ThrustCommand::SCHEMA_NAME, ThrustCommand::SCHEMA);
     let want: BTreeMap<_, _> = LawKind::ALL
@@ -863,7 +1007,7 @@ fn msg_constants_are_the_rust_values() {
         .filter_map(Source::from_u32)
         .map(|s| (upper("SOURCE", s.name()), s as u32))
         .collect();
-    assert_eq!(sources.len(), 5);
+    assert_eq!(sources.len(), 6);
     let stats = constants(LoopStats::SCHEMA_NAME, LoopStats::SCHEMA);
     assert_eq!(stats, sources);
 
@@ -887,6 +1031,9 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_PLANT_RESTARTED", EventCode::PlantRestarted as u32),
         ("CODE_MESSAGE_LOSS", EventCode::MessageLoss as u32),
         ("CODE_REALTIME_SETUP", EventCode::RealtimeSetup as u32),
+        ("CODE_OPERATOR_ACCEPTED", EventCode::OperatorAccepted as u32),
+        ("CODE_OPERATOR_REFUSED", EventCode::OperatorRefused as u32),
+        ("CODE_OPERATOR_MODE", EventCode::OperatorMode as u32),
     ] {
         want.insert(name.to_owned(), v);
     }

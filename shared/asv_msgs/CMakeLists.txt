@@ -13,6 +13,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Reference.msg"
   "msg/Event.msg"
   "msg/LoopStats.msg"
+  "msg/Status.msg"
+  "msg/OperatorAudit.msg"
   DEPENDENCIES builtin_interfaces
 )
 
