@@ -132,16 +132,7 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
         vec![sim::simulate(&cfg)]
     };
     if a.json {
-        let controllers: serde_json::Map<String, serde_json::Value> = runs
-            .iter()
-            .map(|r| {
-                (
-                    r.law.name().to_owned(),
-                    serde_json::to_value(r.metrics).unwrap_or_default(),
-                )
-            })
-            .collect();
-        let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
+        let out = crate::report::sim_json(&cfg.name, &runs);
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print!(

@@ -58,3 +58,22 @@ pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
     }
     s
 }
+
+/// The `asv sim --json` object: the scenario, each law's metrics, and for a run that flew a
+/// waypoint route its `route` object (waypoints reached, cross-track RMS).
+pub fn sim_json(scenario: &str, runs: &[crate::sim::SimRun]) -> serde_json::Value {
+    let controllers: serde_json::Map<String, serde_json::Value> = runs
+        .iter()
+        .map(|r| {
+            let mut m = serde_json::to_value(r.metrics).unwrap_or_default();
+            if let (Some(route), Some(obj)) = (&r.route, m.as_object_mut()) {
+                obj.insert(
+                    "route".into(),
+                    serde_json::to_value(route).unwrap_or_default(),
+                );
+            }
+            (r.law.name().to_owned(), m)
+        })
+        .collect();
+    serde_json::json!({ "scenario": scenario, "controllers": controllers })
+}

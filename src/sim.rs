@@ -1,13 +1,14 @@
 //! In-process lockstep simulation: the same plant and controller code as the daemons, with no
 //! IPC and no clock, as fast as the machine allows.
 
-use asv_controller::{ControlInput, Controller};
+use asv_controller::{ControlInput, ControlOutput, Controller};
 use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, TrackingSample};
 use asv_shared::model::Vec3;
+use serde::Serialize;
 
 /// The messages of a lockstep run (stamps zero), as the daemons would publish them.
 #[derive(Debug, Clone, Default)]
@@ -23,6 +24,79 @@ pub struct SimRun {
     pub samples: Vec<TrackingSample>,
     pub diverged: bool,
     pub metrics: Metrics,
+    /// How the last waypoint route flown went (`None`: no route was active).
+    pub route: Option<RouteReport>,
+}
+
+/// One waypoint of a route report.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WaypointReached {
+    pub index: usize,
+    /// Plant time its leg completed (s).
+    pub reached_s: f64,
+    /// The vessel's distance from the waypoint then (m).
+    pub distance_m: f64,
+}
+
+/// A flown route: waypoints reached in order, and how far off the legs the vessel was.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RouteReport {
+    pub legs: usize,
+    pub arrival_radius_m: f64,
+    /// Every waypoint reached before the end of the run.
+    pub done: bool,
+    pub waypoints: Vec<WaypointReached>,
+    /// RMS and largest |cross-track distance| over the steps a leg was being flown (m).
+    pub cross_track_rms_m: f64,
+    pub cross_track_max_m: f64,
+}
+
+/// Builds a [`RouteReport`] step by step.
+#[derive(Debug, Default)]
+struct RouteTally {
+    report: Option<RouteReport>,
+    sum_sq: f64,
+    steps: u64,
+}
+
+impl RouteTally {
+    fn record(&mut self, controller: &Controller, state: &VesselState, out: &ControlOutput) {
+        let (Some(p), Some(route)) = (out.route, controller.route()) else {
+            return;
+        };
+        let restarted = self
+            .report
+            .as_ref()
+            .is_none_or(|r| p.leg < r.waypoints.len() || r.legs != p.legs);
+        if restarted {
+            *self = Self::default();
+        }
+        let r = self.report.get_or_insert_with(|| RouteReport {
+            legs: p.legs,
+            arrival_radius_m: route.arrival_radius_m,
+            done: false,
+            waypoints: Vec::with_capacity(p.legs),
+            cross_track_rms_m: 0.0,
+            cross_track_max_m: 0.0,
+        });
+        while r.waypoints.len() < p.leg {
+            let index = r.waypoints.len();
+            let w = route.points()[index];
+            let (dx, dy) = (state.eta[0] - w.x, state.eta[1] - w.y);
+            r.waypoints.push(WaypointReached {
+                index,
+                reached_s: state.t,
+                distance_m: dx.hypot(dy),
+            });
+        }
+        r.done = p.done;
+        if !p.done {
+            self.steps += 1;
+            self.sum_sq += p.cross_track_m * p.cross_track_m;
+            r.cross_track_max_m = r.cross_track_max_m.max(p.cross_track_m.abs());
+            r.cross_track_rms_m = (self.sum_sq / self.steps as f64).sqrt();
+        }
+    }
 }
 
 /// What a lockstep step hands back to its caller.
@@ -30,28 +104,40 @@ pub struct StepRecord<'a> {
     pub state: &'a VesselState,
     pub command: &'a ThrustCommand,
     pub eta_d: Vec3,
+    /// The controller's full output, and the controller after the step.
+    pub output: &'a ControlOutput,
+    pub controller: &'a Controller,
 }
 
 /// Runs `cfg` in process, calling `observe` with each state and the command answering it, and
 /// returns whether the state diverged. Tick k: the plant's state at t = k Ts, the controller's
 /// command for it, then the physics substeps to (k+1) Ts with that command held (the stepper of
-/// the lockstep plant daemon). Stops at a divergence.
+/// the lockstep plant daemon). The config's `[[operator]]` requests due at tick k are played
+/// first (modes in the plant, settings adopted by the controller at that state). Stops at a
+/// divergence.
 pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bool {
     let mut plant = LockstepPlant::new(cfg);
     let mut controller = Controller::new(cfg);
     while !plant.finished() {
+        let script = plant.play_script(|_| {});
         let state = plant.state();
         let input = ControlInput {
             t_s: state.t,
             eta: Vec3::from(state.eta),
             nu: Vec3::from(state.nu),
         };
+        controller.set_mode(state.mode);
+        if let Some(settings) = &script.settings {
+            controller.adopt(settings, &input);
+        }
         let out = controller.step(&input);
         let command = controller.command_message(&out, state.seq, state.seq, state.t);
         observe(StepRecord {
             state: &state,
             command: &command,
             eta_d: out.reference.eta_d,
+            output: &out,
+            controller: &controller,
         });
         if plant.answer(&command).health == Health::Diverged {
             return true;
@@ -63,6 +149,7 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 /// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.
 pub fn simulate(cfg: &Config) -> SimRun {
     let mut samples = Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize);
+    let mut route = RouteTally::default();
     let diverged = run_observed(cfg, |r| {
         samples.push(TrackingSample {
             t_s: r.state.t,
@@ -70,6 +157,7 @@ pub fn simulate(cfg: &Config) -> SimRun {
             eta_d: r.eta_d.into(),
             tau: r.command.tau,
         });
+        route.record(r.controller, r.state, r.output);
     });
     let metrics = Metrics::compute(&samples, cfg.control_period_s(), diverged);
     SimRun {
@@ -77,6 +165,7 @@ pub fn simulate(cfg: &Config) -> SimRun {
         samples,
         diverged,
         metrics,
+        route: route.report,
     }
 }
 

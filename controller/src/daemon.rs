@@ -133,13 +133,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 cmd.publish_wall_ns = wall_ns();
                 commands.send(cmd)?;
                 references.send(ReferenceMsg {
-                    seq: state.seq,
-                    t: state.t,
-                    eta_d: out.reference.eta_d.into(),
-                    eta_d_dot: out.reference.eta_d_dot.into(),
-                    eta_d_ddot: out.reference.eta_d_ddot.into(),
                     publish_ns: mono_ns(),
                     publish_wall_ns: wall_ns(),
+                    ..Controller::reference_message(&out, state.seq, state.t)
                 })?;
                 cmd_seq += 1;
                 last = Some((state.seq, state.tick_target_ns));

@@ -4,10 +4,15 @@
 
 pub mod daemon;
 
-use asv_shared::config::{Config, LawKind, SuperTwistingGains};
-use asv_shared::messages::ThrustCommand;
+use asv_shared::config::{Config, ControllerConfig, LawKind, ReferenceConfig, SuperTwistingGains};
+use asv_shared::messages::{
+    MODE_ESTOP, MODE_HOLD, PlantMode, ReferenceKind, ReferenceMsg, ThrustCommand,
+};
 use asv_shared::model::{Vec3, VesselModel, rotation, skew_yaw};
-use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
+use asv_shared::operator::{ReferenceRequest, Settings};
+use asv_shared::reference::{
+    Reference, ReferenceSample, RouteFollower, RouteProgress, StationKeeping, Trajectory,
+};
 use nalgebra::{Matrix2, Vector2};
 
 /// What the controller needs from one plant state.
@@ -106,7 +111,7 @@ impl Envelope {
 }
 
 /// One control step's result.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlOutput {
     /// Body thrust after saturation `[N, N, N·m]`.
     pub tau: Vec3,
@@ -122,6 +127,10 @@ pub struct ControlOutput {
     pub saturated: bool,
     /// The reference tracked.
     pub reference: ReferenceSample,
+    /// What it is.
+    pub kind: ReferenceKind,
+    /// The active route's progress (`None` unless a route is active; reported in hold too).
+    pub route: Option<RouteProgress>,
 }
 
 /// `sign` with `sign(0) = 0` (eq. 22); `f64::signum` gives 1 for +0.
@@ -209,18 +218,108 @@ impl Law {
     }
 }
 
-/// A control law with its state (the super-twisting integrator and the heading unwrap).
+impl Law {
+    /// The law `c.law` with the gains of `c`, for a control period of `ts` (s).
+    fn from_config(c: &ControllerConfig, ts: f64) -> Self {
+        let k_mp = 3.0 / (2.0 * c.t_d_s);
+        match c.law {
+            LawKind::SmMpc => Self::SmMpc { k_mp },
+            LawKind::Stsmc => Self::Stsmc((&c.stsmc).into()),
+            LawKind::MpStsmc => Self::MpStsmc {
+                k_mp,
+                twisting: (&c.mp_stsmc).into(),
+            },
+            LawKind::Lmpc => {
+                let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
+                Self::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
+            }
+        }
+    }
+
+    /// The earth-frame acceleration this law commands for `tracking` with integrator `z`, and
+    /// σ = ė + λ e.
+    fn acceleration(&self, lambda: &Vec3, tr: &Tracking, z: &Vec3) -> (Vec3, Vec3) {
+        let sigma = tr.e_dot + lambda.component_mul(&tr.error);
+        let base = tr.eta_d_ddot - lambda.component_mul(&tr.e_dot);
+        let twisting = |k1: &Vec3| {
+            Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
+        };
+        let a = match self {
+            Self::SmMpc { k_mp } => base - *k_mp * sigma,
+            Self::Stsmc(t) => base + twisting(&t.k1),
+            Self::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
+            Self::Lmpc(g) => tr.eta_d_ddot - g.kp * tr.error - g.kd * tr.e_dot,
+        };
+        (a, sigma)
+    }
+}
+
+/// The tracking errors of one state against one reference sample.
+#[derive(Debug, Clone, Copy)]
+struct Tracking {
+    error: Vec3,
+    e_dot: Vec3,
+    eta_d_ddot: Vec3,
+}
+
+/// What the controller tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(clippy::large_enum_variant)] // fixed size on purpose: no heap in a step
+enum Active {
+    /// A trajectory of plant time (the paper's, a station).
+    Trajectory(Reference),
+    /// A waypoint route started at some pose and time.
+    Route(RouteFollower),
+}
+
+impl Active {
+    fn sample(&self, t_s: f64) -> ReferenceSample {
+        match self {
+            Self::Trajectory(r) => r.sample(t_s),
+            Self::Route(f) => f.sample(t_s),
+        }
+    }
+
+    fn kind(&self) -> ReferenceKind {
+        match self {
+            Self::Trajectory(Reference::Paper(_)) => ReferenceKind::Paper,
+            Self::Trajectory(Reference::StationKeeping(_)) => ReferenceKind::Station,
+            Self::Route(_) => ReferenceKind::Route,
+        }
+    }
+}
+
+/// The hold in force: the station at the pose of the first hold state, and when it began.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Hold {
+    station: StationKeeping,
+    since_s: f64,
+}
+
+/// A control law with its state (the super-twisting integrator, the heading unwrap, the
+/// reference being tracked and the operator settings in force).
 #[derive(Debug, Clone)]
 pub struct Controller {
     law: Law,
+    gains: ControllerConfig,
     nominal: VesselModel,
-    reference: Reference,
+    configured: Reference,
+    active: Active,
+    /// The operator's reference request in force (`None`: the configured reference).
+    requested: Option<ReferenceRequest>,
+    settings_seq: u64,
+    mode: u32,
+    hold: Option<Hold>,
+    /// When the hold just left began (a route pauses for it).
+    resume_since_s: Option<f64>,
     lambda: Vec3,
     ts_s: f64,
     limit: Option<Vec3>,
     wrap_heading: bool,
     heading_offset: Option<f64>,
     z: Vec3,
+    /// A step has been computed since the start or the last reset.
+    stepped: bool,
 }
 
 impl Controller {
@@ -228,29 +327,25 @@ impl Controller {
     pub fn new(cfg: &Config) -> Self {
         let c = &cfg.controller;
         let ts = cfg.control_period_s();
-        let k_mp = 3.0 / (2.0 * c.t_d_s);
-        let law = match c.law {
-            LawKind::SmMpc => Law::SmMpc { k_mp },
-            LawKind::Stsmc => Law::Stsmc((&c.stsmc).into()),
-            LawKind::MpStsmc => Law::MpStsmc {
-                k_mp,
-                twisting: (&c.mp_stsmc).into(),
-            },
-            LawKind::Lmpc => {
-                let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
-                Law::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
-            }
-        };
+        let configured = cfg.reference.build();
         Self {
-            law,
+            law: Law::from_config(c, ts),
+            gains: *c,
             nominal: cfg.nominal_model(),
-            reference: cfg.reference.build(),
+            configured,
+            active: Active::Trajectory(configured),
+            requested: None,
+            settings_seq: 0,
+            mode: PlantMode::Running as u32,
+            hold: None,
+            resume_since_s: None,
             lambda: Vec3::from(c.lambda),
             ts_s: ts,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             wrap_heading: c.wrap_heading,
             heading_offset: None,
             z: Vec3::zeros(),
+            stepped: false,
         }
     }
 
@@ -264,10 +359,101 @@ impl Controller {
         self.z
     }
 
+    /// `Settings::seq` of the settings adopted last (0: as configured).
+    pub fn settings_seq(&self) -> u64 {
+        self.settings_seq
+    }
+
+    /// What is being tracked now.
+    pub fn reference_kind(&self) -> ReferenceKind {
+        if self.hold.is_some() {
+            ReferenceKind::Hold
+        } else {
+            self.active.kind()
+        }
+    }
+
     /// Forgets the integrator and the heading unwrap (after a plant restart).
     pub fn reset(&mut self) {
         self.z = Vec3::zeros();
         self.heading_offset = None;
+        self.stepped = false;
+    }
+
+    /// Tells the controller the plant's mode (`VesselState::mode`) for the next steps. In hold
+    /// ([`MODE_HOLD`]) it tracks the pose of the first state stepped in hold, with zero
+    /// velocity; leaving hold resumes the active reference (a route continues where it
+    /// paused; trajectories of plant time continue at the current time). In estop
+    /// ([`MODE_ESTOP`]) the plant applies no thrust, so the integrator is frozen.
+    pub fn set_mode(&mut self, mode: u32) {
+        if mode != MODE_HOLD
+            && let Some(h) = self.hold.take()
+        {
+            self.resume_since_s = Some(h.since_s);
+        }
+        self.mode = mode;
+    }
+
+    /// Adopts operator `settings` at the state `input`: law and gains switched **bumplessly**,
+    /// the reference replaced if it changed. Nothing is reset.
+    ///
+    /// Bumpless: the new law, evaluated on `input`, commands the acceleration the old law
+    /// commands there, so the next step's thrust is the one the old law would have sent. For a
+    /// super-twisting law (`stsmc`, `mp-stsmc`) with `a = base(λ) - k_mp σ - k1 √|σ| sgn σ + z`,
+    /// solving `a_new(σ_new, z) = a_old` gives `z = a_old - a_new(σ_new, 0)` (σ and the base
+    /// term with the new λ). `sm-mpc` and `lmpc` have no state to initialise: their thrust is
+    /// a function of the state alone, so switching to them is continuous only in the state
+    /// (the thrust steps by the difference of the two laws' feedback, including the dropped
+    /// integrator, the old law's disturbance estimate); their z is zero. lmpc gains are rebuilt
+    /// only when its weights or horizon change. Before the first step there is no output to be
+    /// continuous with, and the new law starts as configured (z = 0).
+    ///
+    /// A changed reference takes effect from `input`: a route starts at `input`'s pose and
+    /// time; the heading unwrap is recomputed against it.
+    pub fn adopt(&mut self, settings: &Settings, input: &ControlInput) {
+        let c = &settings.controller;
+        let lambda = Vec3::from(c.lambda);
+        let reuse_lmpc =
+            c.law == LawKind::Lmpc && self.gains.law == LawKind::Lmpc && c.lmpc == self.gains.lmpc;
+        let law = if reuse_lmpc {
+            self.law
+        } else {
+            Law::from_config(c, self.ts_s)
+        };
+        if law != self.law || lambda != self.lambda {
+            if self.stepped {
+                let tr = self.tracking(input, &self.peek(input.t_s));
+                let (a_old, _) = self.law.acceleration(&self.lambda, &tr, &self.z);
+                self.z = match law.twisting() {
+                    Some(_) => a_old - law.acceleration(&lambda, &tr, &Vec3::zeros()).0,
+                    None => Vec3::zeros(),
+                };
+            } else {
+                self.z = Vec3::zeros();
+            }
+            self.law = law;
+            self.lambda = lambda;
+        }
+        self.gains = *c;
+        if settings.reference != self.requested {
+            self.active = match &settings.reference {
+                None => Active::Trajectory(self.configured),
+                Some(ReferenceRequest::Paper) => {
+                    Active::Trajectory(ReferenceConfig::paper().build())
+                }
+                Some(ReferenceRequest::Station { eta_d }) => {
+                    Active::Trajectory(Reference::StationKeeping(StationKeeping {
+                        eta_d: Vec3::from(*eta_d),
+                    }))
+                }
+                Some(ReferenceRequest::Route(route)) => {
+                    Active::Route(RouteFollower::new(route, input.eta, input.t_s))
+                }
+            };
+            self.requested = settings.reference;
+            self.heading_offset = None;
+        }
+        self.settings_seq = settings.seq;
     }
 
     /// Turns an earth-frame acceleration command into body thrust with the nominal model:
@@ -277,32 +463,86 @@ impl Controller {
         self.nominal.mass() * nu_dot + self.nominal.hydrodynamic_force(nu)
     }
 
-    /// One control step at the controller period.
-    pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
-        let reference = self.reference.sample(input.t_s);
-        let mut eta_d = reference.eta_d;
+    /// The reference at `t_s` as tracked (hold station or active reference, heading
+    /// unwrapped), without advancing anything.
+    fn peek(&self, t_s: f64) -> ReferenceSample {
+        let mut r = match &self.hold {
+            Some(h) => h.station.sample(t_s),
+            None => self.active.sample(t_s),
+        };
+        r.eta_d[2] += self.heading_offset.unwrap_or(0.0);
+        r
+    }
+
+    fn tracking(&self, input: &ControlInput, r: &ReferenceSample) -> Tracking {
+        Tracking {
+            error: input.eta - r.eta_d,
+            e_dot: rotation(input.eta[2]) * input.nu - r.eta_d_dot,
+            eta_d_ddot: r.eta_d_ddot,
+        }
+    }
+
+    /// Advances the reference state to `input` (hold entry, heading unwrap, route legs) and
+    /// returns the sample to track.
+    fn advance_reference(&mut self, input: &ControlInput) -> ReferenceSample {
+        if let Some(since) = self.resume_since_s.take()
+            && let Active::Route(f) = &mut self.active
+        {
+            f.delay(input.t_s - since);
+        }
+        if self.mode == MODE_HOLD && self.hold.is_none() {
+            // The hold station in the unwrapped heading frame, so it is the vessel's own pose.
+            let offset = self.heading_offset.unwrap_or(0.0);
+            let station = StationKeeping {
+                eta_d: input.eta - Vec3::new(0.0, 0.0, offset),
+            };
+            self.hold = Some(Hold {
+                station,
+                since_s: input.t_s,
+            });
+        }
+        if let Some(h) = &self.hold {
+            let mut r = h.station.sample(input.t_s);
+            r.eta_d[2] += self.heading_offset.unwrap_or(0.0);
+            return r;
+        }
+        if let Active::Route(f) = &mut self.active {
+            f.advance(input.t_s, &input.eta);
+        }
+        let mut r = self.active.sample(input.t_s);
         if self.wrap_heading {
             let psi = input.eta[2];
             let offset = *self.heading_offset.get_or_insert_with(|| {
-                std::f64::consts::TAU * ((psi - eta_d[2]) / std::f64::consts::TAU).round()
+                std::f64::consts::TAU * ((psi - r.eta_d[2]) / std::f64::consts::TAU).round()
             });
-            eta_d[2] += offset;
+            r.eta_d[2] += offset;
         }
+        r
+    }
+
+    /// The active route, if one is.
+    pub fn route(&self) -> Option<&asv_shared::operator::Route> {
+        match &self.active {
+            Active::Route(f) => Some(f.route()),
+            Active::Trajectory(_) => None,
+        }
+    }
+
+    /// Progress of the active route at `input` (`None` unless a route is active).
+    pub fn route_progress(&self, input: &ControlInput) -> Option<RouteProgress> {
+        match &self.active {
+            Active::Route(f) => Some(f.progress(input.t_s, &input.eta)),
+            Active::Trajectory(_) => None,
+        }
+    }
+
+    /// One control step at the controller period.
+    pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
+        let reference = self.advance_reference(input);
         let psi = input.eta[2];
-        let error = input.eta - eta_d;
-        let e_dot = rotation(psi) * input.nu - reference.eta_d_dot;
-        let sigma = e_dot + self.lambda.component_mul(&error);
-        let base = reference.eta_d_ddot - self.lambda.component_mul(&e_dot);
+        let tr = self.tracking(input, &reference);
         let z = self.z;
-        let twisting = |k1: &Vec3| {
-            Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
-        };
-        let a = match &self.law {
-            Law::SmMpc { k_mp } => base - *k_mp * sigma,
-            Law::Stsmc(t) => base + twisting(&t.k1),
-            Law::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
-            Law::Lmpc(g) => reference.eta_d_ddot - g.kp * error - g.kd * e_dot,
-        };
+        let (a, sigma) = self.law.acceleration(&self.lambda, &tr, &z);
         let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
         let (tau, saturated) = match &self.limit {
             Some(l) => {
@@ -313,17 +553,21 @@ impl Controller {
         };
         if let Some(t) = self.law.twisting()
             && !saturated
+            && self.mode != MODE_ESTOP
         {
             self.z = Vec3::from_fn(|i, _| z[i] - t.k2[i] * self.ts_s * sign(sigma[i]));
         }
+        self.stepped = true;
         ControlOutput {
             tau,
             tau_unsaturated,
-            error,
+            error: tr.error,
             sigma,
             z,
             saturated,
             reference,
+            kind: self.reference_kind(),
+            route: self.route_progress(input),
         }
     }
 
@@ -346,7 +590,28 @@ impl Controller {
             error: out.error.into(),
             sigma: out.sigma.into(),
             z: out.z.into(),
+            settings_seq: self.settings_seq,
             ..ThrustCommand::default()
+        }
+    }
+
+    /// The reference message for `out`, answering state `seq` at plant time `t_s` (stamps left
+    /// zero for the caller).
+    pub fn reference_message(out: &ControlOutput, seq: u64, t_s: f64) -> ReferenceMsg {
+        let route = out.route.unwrap_or_default();
+        ReferenceMsg {
+            seq,
+            t: t_s,
+            eta_d: out.reference.eta_d.into(),
+            eta_d_dot: out.reference.eta_d_dot.into(),
+            eta_d_ddot: out.reference.eta_d_ddot.into(),
+            kind: out.kind as u32,
+            route_leg: route.leg as u32,
+            route_legs: route.legs as u32,
+            route_done: u32::from(route.done),
+            route_fraction: route.fraction,
+            route_cross_track_m: route.cross_track_m,
+            ..ReferenceMsg::default()
         }
     }
 }

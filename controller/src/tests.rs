@@ -1,5 +1,6 @@
 use super::*;
 use asv_shared::config::Config;
+use asv_shared::operator::{Route, Waypoint};
 
 fn controller(law: LawKind, f: impl FnOnce(&mut Config)) -> Controller {
     let mut cfg = Config::paper();
@@ -193,4 +194,235 @@ fn the_envelope_refuses_what_the_law_cannot_act_on() {
         Err(Refusal::OutsideEnvelope { field: "|nu|", .. })
     ));
     assert_eq!(with(|i| i.nu = Vec3::new(14.0, 14.0, 0.0)), Ok(()));
+}
+
+/// A smooth synthetic motion near the paper reference: the state at step `k`.
+fn near_paper(k: usize) -> ControlInput {
+    let t = k as f64 * 0.01;
+    let r = asv_shared::reference::PaperTrajectory::default().sample(t);
+    let wobble = Vec3::new(
+        0.03 * (0.7 * t).sin(),
+        -0.02 * (0.5 * t).cos(),
+        0.05 * t.sin(),
+    );
+    let wobble_dot = Vec3::new(
+        0.021 * (0.7 * t).cos(),
+        0.01 * (0.5 * t).sin(),
+        0.05 * t.cos(),
+    );
+    let eta = r.eta_d + wobble;
+    ControlInput {
+        t_s: t,
+        eta,
+        nu: rotation(eta[2]).transpose() * (r.eta_d_dot + wobble_dot),
+    }
+}
+
+fn settings_of(c: &Controller, f: impl FnOnce(&mut Settings)) -> Settings {
+    let mut cfg = Config::paper();
+    cfg.controller = c.gains;
+    let mut s = Settings::from_config(&cfg);
+    f(&mut s);
+    s.seq += 1;
+    s
+}
+
+/// Thrust of `c` over steps `from..to` of [`near_paper`], with `switch` applied (adopt, then
+/// step) at `at`.
+fn thrusts(c: &mut Controller, to: usize, at: usize, switch: &Settings) -> Vec<Vec3> {
+    (0..to)
+        .map(|k| {
+            let input = near_paper(k);
+            if k == at {
+                c.adopt(switch, &input);
+            }
+            c.step(&input).tau
+        })
+        .collect()
+}
+
+fn largest_step(taus: &[Vec3]) -> f64 {
+    taus.windows(2)
+        .map(|w| (w[1] - w[0]).norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn law_switch_is_bumpless() {
+    let at = 500;
+    for (from, to) in [
+        (LawKind::MpStsmc, LawKind::Stsmc),
+        (LawKind::Stsmc, LawKind::MpStsmc),
+        (LawKind::SmMpc, LawKind::Stsmc),
+        (LawKind::Lmpc, LawKind::MpStsmc),
+    ] {
+        let mut c = controller(from, |_| {});
+        let switch = settings_of(&c, |s| s.controller.law = to);
+        let mut same = controller(from, |_| {});
+        let taus = thrusts(&mut c, at + 100, at, &switch);
+        let reference = thrusts(&mut same, at + 1, usize::MAX, &switch);
+        assert_eq!(c.law(), to);
+        assert_eq!(c.settings_seq(), 1);
+        // The first command of the new law is the one the old law would have sent.
+        assert!((taus[at] - reference[at]).norm() < 1e-9, "{from} -> {to}");
+        // The step into the switch is like the old law's steps; the one after it like the new
+        // law's own (stsmc's √|σ| term steps more than sm-mpc's linear feedback).
+        let before = largest_step(&taus[at - 100..at]);
+        let into = (taus[at] - taus[at - 1]).norm();
+        assert!(into <= 2.0 * before, "{from} -> {to}: {into} vs {before}");
+        let after = largest_step(&taus[at + 1..]);
+        let out_of = (taus[at + 1] - taus[at]).norm();
+        assert!(out_of <= 2.0 * after, "{from} -> {to}: {out_of} vs {after}");
+        // Starting the new law afresh (z = 0) at the switch instead steps much more.
+        let mut fresh = controller(to, |_| {});
+        let fresh_tau = fresh.step(&near_paper(at)).tau;
+        let naive = (fresh_tau - taus[at - 1]).norm();
+        assert!(naive > 2.0 * before, "{from} -> {to}: {naive} vs {before}");
+    }
+}
+
+#[test]
+fn switching_to_a_law_without_integrator_drops_it() {
+    let mut c = controller(LawKind::MpStsmc, |_| {});
+    let switch = settings_of(&c, |s| s.controller.law = LawKind::SmMpc);
+    thrusts(&mut c, 300, 200, &switch);
+    assert_eq!(c.law(), LawKind::SmMpc);
+    assert_eq!(c.integrator(), Vec3::zeros());
+}
+
+#[test]
+fn gain_changes_are_bumpless_too() {
+    let at = 400;
+    let changes: [fn(&mut Settings); 3] = [
+        |s| s.controller.mp_stsmc.k1 = [0.7; 3],
+        |s| s.controller.lambda = [2.0, 1.5, 0.5],
+        |s| s.controller.t_d_s = 0.5,
+    ];
+    for change in changes {
+        let mut c = controller(LawKind::MpStsmc, |_| {});
+        let switch = settings_of(&c, change);
+        let mut same = controller(LawKind::MpStsmc, |_| {});
+        let taus = thrusts(&mut c, at + 1, at, &switch);
+        let reference = thrusts(&mut same, at + 1, usize::MAX, &switch);
+        assert!((taus[at] - reference[at]).norm() < 1e-9);
+        assert_eq!(c.gains, switch.controller);
+    }
+}
+
+#[test]
+fn lmpc_gains_are_rebuilt_only_when_its_weights_change() {
+    let input = near_paper(100);
+    let mut c = controller(LawKind::Lmpc, |_| {});
+    let Law::Lmpc(before) = c.law else {
+        panic!("lmpc expected")
+    };
+    // A change elsewhere (λ is not used by lmpc) keeps the gains.
+    let s = settings_of(&c, |s| s.controller.lambda = [3.0; 3]);
+    c.adopt(&s, &input);
+    assert_eq!(c.law, Law::Lmpc(before));
+    let s = settings_of(&c, |s| s.controller.lmpc.q = 4.0);
+    c.adopt(&s, &input);
+    let Law::Lmpc(after) = c.law else {
+        panic!("lmpc expected")
+    };
+    assert_eq!(after, lmpc_gains(0.01, 100, 4.0, 0.0, 0.25));
+    assert!(after.kp > before.kp);
+}
+
+#[test]
+fn a_new_reference_takes_effect_from_the_adopting_state() {
+    let mut c = controller(LawKind::MpStsmc, |_| {});
+    for k in 0..100 {
+        c.step(&near_paper(k));
+    }
+    let z = c.integrator();
+    let input = near_paper(100);
+    let w = Waypoint {
+        x: 3.0,
+        y: 0.0,
+        psi: 0.0,
+        speed: 0.2,
+    };
+    let route = Route::new(&[w], 0.1).expect("route");
+    let s = settings_of(&c, |s| s.reference = Some(ReferenceRequest::Route(route)));
+    c.adopt(&s, &input);
+    assert_eq!(c.integrator(), z, "a reference change resets nothing");
+    let out = c.step(&input);
+    assert_eq!(out.kind, ReferenceKind::Route);
+    assert_eq!(
+        out.reference.eta_d, input.eta,
+        "the route starts at the vessel's pose"
+    );
+    let p = out.route.expect("route progress");
+    assert_eq!((p.leg, p.legs, p.done), (0, 1, false));
+    let msg = Controller::reference_message(&out, 7, input.t_s);
+    assert_eq!((msg.kind, msg.route_legs, msg.route_done), (2, 1, 0));
+    // Adopting the same settings again does not restart the route.
+    let later = near_paper(300);
+    let before = c.step(&later).reference;
+    c.adopt(&s, &later);
+    assert_eq!(c.step(&later).reference, before);
+    // Station keeping, then back to the configured reference.
+    let station = settings_of(&c, |s| {
+        s.reference = Some(ReferenceRequest::Station {
+            eta_d: [1.0, 2.0, 0.5],
+        })
+    });
+    c.adopt(&station, &later);
+    let out = c.step(&later);
+    assert_eq!(out.reference.eta_d, Vec3::new(1.0, 2.0, 0.5));
+    assert_eq!(out.kind, ReferenceKind::Station);
+    c.adopt(&settings_of(&c, |s| s.reference = None), &later);
+    let paper = asv_shared::reference::PaperTrajectory::default().sample(later.t_s);
+    assert_eq!(c.step(&later).reference, paper);
+    let cmd = c.command_message(&out, 1, 1, later.t_s);
+    assert_eq!(cmd.settings_seq, c.settings_seq());
+}
+
+#[test]
+fn hold_keeps_the_pose_of_the_first_hold_state_and_a_route_pauses() {
+    let mut c = controller(LawKind::MpStsmc, |_| {});
+    let w = Waypoint {
+        x: 3.0,
+        y: 0.0,
+        psi: 0.0,
+        speed: 0.2,
+    };
+    let route = Route::new(&[w], 0.1).expect("route");
+    let at = |t: f64, x: f64| ControlInput {
+        t_s: t,
+        eta: Vec3::new(x, 0.0, 0.0),
+        nu: Vec3::zeros(),
+    };
+    let s = settings_of(&c, |s| s.reference = Some(ReferenceRequest::Route(route)));
+    c.adopt(&s, &at(0.0, 0.0));
+    let on_route = c.step(&at(4.0, 0.0)).reference;
+    c.set_mode(MODE_HOLD);
+    let first = c.step(&at(4.0, 0.1));
+    assert_eq!(first.kind, ReferenceKind::Hold);
+    assert_eq!(first.reference.eta_d, Vec3::new(0.1, 0.0, 0.0));
+    assert_eq!(first.reference.eta_d_dot, Vec3::zeros());
+    let later = c.step(&at(9.0, 0.3));
+    assert_eq!(later.reference.eta_d, Vec3::new(0.1, 0.0, 0.0));
+    assert!(later.route.is_some(), "the route stays active in hold");
+    // Leaving hold after 5 s + 5 s: the route continues where it paused.
+    c.set_mode(PlantMode::Running as u32);
+    let resumed = c.step(&at(14.0, 0.1));
+    assert_eq!(resumed.kind, ReferenceKind::Route);
+    assert!((resumed.reference.eta_d - on_route.eta_d).norm() < 1e-12);
+}
+
+#[test]
+fn estop_freezes_the_integrator() {
+    let mut c = controller(LawKind::Stsmc, |_| {});
+    c.step(&near_paper(0));
+    let z = c.integrator();
+    c.set_mode(MODE_ESTOP);
+    for k in 1..50 {
+        c.step(&near_paper(k));
+    }
+    assert_eq!(c.integrator(), z);
+    c.set_mode(PlantMode::Running as u32);
+    c.step(&near_paper(50));
+    assert_ne!(c.integrator(), z);
 }

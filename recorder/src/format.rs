@@ -125,7 +125,8 @@ impl LogMessage for ThrustCommand {
         c.uint64(&mut self.recv_ns)?;
         c.uint64(&mut self.publish_ns)?;
         c.uint64(&mut self.compute_ns)?;
-        c.uint64(&mut self.publish_wall_ns)
+        c.uint64(&mut self.publish_wall_ns)?;
+        c.uint64(&mut self.settings_seq)
     }
 
     fn seq(&self) -> u64 {
@@ -148,7 +149,13 @@ impl LogMessage for ReferenceMsg {
         c.float64_array(&mut self.eta_d_dot)?;
         c.float64_array(&mut self.eta_d_ddot)?;
         c.uint64(&mut self.publish_ns)?;
-        c.uint64(&mut self.publish_wall_ns)
+        c.uint64(&mut self.publish_wall_ns)?;
+        c.uint32(&mut self.kind)?;
+        c.uint32(&mut self.route_leg)?;
+        c.uint32(&mut self.route_legs)?;
+        c.uint32(&mut self.route_done)?;
+        c.float64(&mut self.route_fraction)?;
+        c.float64(&mut self.route_cross_track_m)
     }
 
     fn seq(&self) -> u64 {

@@ -469,6 +469,7 @@ fn expect_command(m: ThrustCommand) -> Value {
             publish_ns: u64v,
             compute_ns: u64v,
             publish_wall_ns: u64v,
+            settings_seq: u64v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -485,6 +486,12 @@ fn expect_reference(m: ReferenceMsg) -> Value {
             eta_d_ddot: f64s,
             publish_ns: u64v,
             publish_wall_ns: u64v,
+            kind: u32v,
+            route_leg: u32v,
+            route_legs: u32v,
+            route_done: u32v,
+            route_fraction: f64v,
+            route_cross_track_m: f64v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -635,6 +642,7 @@ fn command(d: &mut Distinct) -> ThrustCommand {
         publish_ns: d.u64(),
         compute_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        settings_seq: d.u64(),
     }
 }
 
@@ -647,6 +655,12 @@ fn reference(d: &mut Distinct) -> ReferenceMsg {
         eta_d_ddot: d.f64s(),
         publish_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        kind: d.u32(),
+        route_leg: d.u32(),
+        route_legs: d.u32(),
+        route_done: d.u32(),
+        route_fraction: d.f64(),
+        route_cross_track_m: d.f64(),
     }
 }
 

@@ -11,6 +11,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::model::{ModelPreset, Vec3, VesselModel, VesselParams};
+use crate::operator::{Refusal, Request, ScriptedRequest, Settings};
 use crate::reference::{PaperTrajectory, Reference, StationKeeping};
 
 /// The embedded default scenario (`configs/paper.toml`).
@@ -63,6 +64,10 @@ pub mod limits {
     pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
     /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
     pub const CHUNK_INTERVAL_S: Limit = Limit::new(0.01, 1.0);
+    /// `[[operator]]` `at_s` (s).
+    pub const OPERATOR_AT_S: Limit = Limit::new(0.0, 1e9);
+    /// Most `[[operator]]` entries in one config.
+    pub const OPERATOR_ENTRIES: usize = 1024;
 }
 
 /// The four control laws of SPEC §3.
@@ -143,6 +148,22 @@ pub struct Config {
     pub controller: ControllerConfig,
     pub runtime: RuntimeConfig,
     pub recorder: RecorderConfig,
+    /// Scripted operator requests, in order of `at_s` (`[[operator]]` tables).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub operator: Vec<OperatorEntry>,
+}
+
+/// One scripted operator request: applied at the first control step whose plant time is at
+/// least `at_s`, exactly as the same request from `asv ctl` would be.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorEntry {
+    /// Plant time (s).
+    pub at_s: f64,
+    /// The request in the `asv ctl` grammar ([`Request::parse`]), e.g. `"law stsmc"`,
+    /// `"mode hold"`, `"gains k1.yaw=0.5"`, `"reference waypoints configs/routes/square.toml"`
+    /// (a waypoint file is read, relative to the working directory, when the config is loaded).
+    pub request: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -305,6 +326,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             runtime: RuntimeConfig::default(),
             recorder: RecorderConfig::default(),
+            operator: Vec::new(),
         }
     }
 }
@@ -821,7 +843,53 @@ impl Config {
             self.recorder.chunk_interval_s,
             limits::CHUNK_INTERVAL_S,
         )?;
+        self.operator_requests()?;
         Ok(())
+    }
+
+    /// The `[[operator]]` entries parsed, each checked against the settings the ones before it
+    /// leave (so a scripted gain change that would be refused is a configuration error), with
+    /// `at_s` not decreasing. Errors name `operator[i].at_s` or `operator[i].request`.
+    pub fn operator_requests(&self) -> Result<Vec<ScriptedRequest>, ConfigError> {
+        if self.operator.len() > limits::OPERATOR_ENTRIES {
+            return Err(invalid(
+                "operator",
+                self.operator.len(),
+                &format!("at most {} entries", limits::OPERATOR_ENTRIES),
+            ));
+        }
+        let period_s = self.control_period_s();
+        let mut settings = Settings::from_config(self);
+        let mut previous = 0.0;
+        let mut script = Vec::with_capacity(self.operator.len());
+        for (i, entry) in self.operator.iter().enumerate() {
+            let key = format!("operator[{i}].at_s");
+            within(&key, entry.at_s, limits::OPERATOR_AT_S)?;
+            if entry.at_s < previous {
+                return Err(invalid(
+                    key,
+                    entry.at_s,
+                    &format!("must not be earlier than the entry before it ({previous} s)"),
+                ));
+            }
+            previous = entry.at_s;
+            let refused = |r: Refusal| {
+                invalid(
+                    format!("operator[{i}].request"),
+                    format_args!("{:?}", entry.request),
+                    &r.to_string(),
+                )
+            };
+            let request = Request::parse(&entry.request).map_err(refused)?;
+            if let Some(next) = settings.apply(&request, period_s).map_err(refused)? {
+                settings = next;
+            }
+            script.push(ScriptedRequest {
+                at_s: entry.at_s,
+                request,
+            });
+        }
+        Ok(script)
     }
 
     /// The configuration as TOML (stored in logs so that a log is enough to re-run it).

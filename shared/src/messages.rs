@@ -19,6 +19,22 @@ pub enum PlantMode {
     Diverged = 2,
 }
 
+/// `VesselState::mode` of the operator's emergency stop (zero thrust, latched until `auto` or
+/// `hold`); becomes `PlantMode::Estop` with the plant's operator modes.
+pub const MODE_ESTOP: u32 = 3;
+/// `VesselState::mode` of the operator's hold (the controller keeps the pose where hold was
+/// entered); becomes `PlantMode::Hold`.
+pub const MODE_HOLD: u32 = 4;
+
+/// The name of a raw `VesselState::mode` value (`"unknown"` for none).
+pub fn mode_name(mode: u32) -> &'static str {
+    match mode {
+        MODE_ESTOP => "estop",
+        MODE_HOLD => "hold",
+        m => PlantMode::from_u32(m).map_or("unknown", PlantMode::name),
+    }
+}
+
 impl PlantMode {
     pub fn from_u32(v: u32) -> Option<Self> {
         [Self::Running, Self::Safe, Self::Diverged]
@@ -98,6 +114,8 @@ pub struct ThrustCommand {
     /// Time spent in the control law (ns).
     pub compute_ns: u64,
     pub publish_wall_ns: u64,
+    /// `Settings::seq` of the operator settings the controller ran with (0: as configured).
+    pub settings_seq: u64,
 }
 
 /// The reference the controller tracked for one state (`/asv/reference`).
@@ -112,6 +130,47 @@ pub struct ReferenceMsg {
     pub eta_d_ddot: [f64; 3],
     pub publish_ns: u64,
     pub publish_wall_ns: u64,
+    /// What is tracked: [`ReferenceKind`] as u32.
+    pub kind: u32,
+    /// Route progress (zero unless `kind` is a route): the leg flown (0-based, `route_legs`
+    /// when done), the number of legs, 1 when every waypoint was reached, the fraction of the
+    /// current leg's path covered, and the vessel's signed distance from the leg's line (m,
+    /// positive to the left).
+    pub route_leg: u32,
+    pub route_legs: u32,
+    pub route_done: u32,
+    pub route_fraction: f64,
+    pub route_cross_track_m: f64,
+}
+
+/// What the controller tracks (`ReferenceMsg::kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ReferenceKind {
+    /// Eq. 27.
+    Paper = 0,
+    /// A fixed pose.
+    Station = 1,
+    /// A waypoint route.
+    Route = 2,
+    /// The pose where the plant's hold mode was entered.
+    Hold = 3,
+}
+
+impl ReferenceKind {
+    pub fn from_u32(v: u32) -> Option<Self> {
+        [Self::Paper, Self::Station, Self::Route, Self::Hold]
+            .into_iter()
+            .find(|k| *k as u32 == v)
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Station => "station",
+            Self::Route => "route",
+            Self::Hold => "hold",
+        }
+    }
 }
 
 /// Who sent an event or loop statistics.
@@ -299,8 +358,8 @@ mod tests {
     #[test]
     fn no_implicit_padding() {
         assert_eq!(std::mem::size_of::<VesselState>(), 8 * (2 + 12 + 1 + 1 + 4));
-        assert_eq!(std::mem::size_of::<ThrustCommand>(), 8 * (3 + 1 + 15 + 4));
-        assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2));
+        assert_eq!(std::mem::size_of::<ThrustCommand>(), 8 * (3 + 1 + 15 + 5));
+        assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2 + 2 + 2));
         assert_eq!(std::mem::size_of::<Event>(), 8 * 3 + 16 + EVENT_TEXT_LEN);
         assert_eq!(std::mem::size_of::<LoopStats>(), 8 * (3 + 1 + 11 + 2));
     }

@@ -462,6 +462,88 @@ impl Settings {
     }
 }
 
+/// One `[[operator]]` entry, parsed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScriptedRequest {
+    /// Plant time from which it applies (s).
+    pub at_s: f64,
+    pub request: Request,
+}
+
+/// A request of the script that fell due, and what it did to the settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScriptStep {
+    pub at_s: f64,
+    pub request: Request,
+    /// The new settings (`Ok(None)` for a mode or status request); a config's script was
+    /// checked at load, so a refusal means the settings were changed from elsewhere too.
+    pub outcome: Result<Option<Settings>, Refusal>,
+}
+
+/// A run's `[[operator]]` script being played: each request applies at the first control step
+/// whose plant time reaches its `at_s`, in order, through [`Settings::apply`] — the way `asv sim`,
+/// the lockstep plant and real time all apply it, so runs with requests are reproducible.
+/// Built once; playing it does not allocate (except the text of a refusal).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OperatorScript {
+    entries: Vec<ScriptedRequest>,
+    next: usize,
+    settings: Settings,
+    period_s: f64,
+}
+
+impl OperatorScript {
+    /// The script of a validated `cfg` (its errors are [`crate::Config::operator_requests`]').
+    pub fn new(cfg: &crate::Config) -> Result<Self, ConfigError> {
+        Ok(Self {
+            entries: cfg.operator_requests()?,
+            next: 0,
+            settings: Settings::from_config(cfg),
+            period_s: cfg.control_period_s(),
+        })
+    }
+
+    /// A script with no requests.
+    pub fn empty(cfg: &crate::Config) -> Self {
+        Self {
+            entries: Vec::new(),
+            next: 0,
+            settings: Settings::from_config(cfg),
+            period_s: cfg.control_period_s(),
+        }
+    }
+
+    /// The settings in force (after the requests played so far).
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The next request due by plant time `t_s`, applied to the settings; `None` when none is.
+    /// Call until `None` at each control step.
+    pub fn next_due(&mut self, t_s: f64) -> Option<ScriptStep> {
+        // A nanosecond of slack: plant time is a sum of steps, `at_s` a decimal.
+        let entry = *self
+            .entries
+            .get(self.next)
+            .filter(|e| e.at_s <= t_s + 1e-9)?;
+        self.next += 1;
+        let outcome = self.settings.apply(&entry.request, self.period_s);
+        if let Ok(Some(next)) = &outcome {
+            self.settings = *next;
+        }
+        Some(ScriptStep {
+            at_s: entry.at_s,
+            request: entry.request,
+            outcome,
+        })
+    }
+
+    /// Whether every request has been played.
+    pub fn finished(&self) -> bool {
+        self.next == self.entries.len()
+    }
+}
+
 /// A gain change the configuration checks refused: the key and why.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GainError {

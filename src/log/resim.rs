@@ -14,6 +14,7 @@ use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{PlantMode, ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, TrackingSample};
 use asv_shared::model::Vec3;
+use asv_shared::operator::OperatorScript;
 use serde::Serialize;
 
 use asv_recorder::{Log, LogError};
@@ -164,6 +165,7 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
     }
 
     let mut controller = Controller::new(cfg);
+    let mut script = OperatorScript::new(cfg).map_err(|e| LogError::Invalid(e.to_string()))?;
     let mut report = ResimReport {
         controller: cfg.controller.law.name().to_owned(),
         recorded_controller: log
@@ -195,11 +197,20 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             diverged = false;
         }
         last_seq = Some(s.seq);
-        let out = controller.step(&ControlInput {
+        let input = ControlInput {
             t_s: s.t,
             eta: Vec3::from(s.eta),
             nu: Vec3::from(s.nu),
-        });
+        };
+        // The run's scripted operator requests, as the plant played them; its modes are in
+        // the recorded states.
+        controller.set_mode(s.mode);
+        while let Some(step) = script.next_due(s.t) {
+            if let Ok(Some(settings)) = &step.outcome {
+                controller.adopt(settings, &input);
+            }
+        }
+        let out = controller.step(&input);
         let seq = recorded.map_or(k as u64, |c| c.seq);
         let sim = controller.command_message(&out, seq, s.seq, s.t);
         report.steps += 1;

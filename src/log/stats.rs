@@ -8,7 +8,7 @@ use asv_recorder::Log;
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
-use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState};
+use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState, mode_name};
 use asv_shared::metrics::{Metrics, TrackingSample};
 use serde::Serialize;
 
@@ -44,8 +44,74 @@ pub struct LogStats {
     pub lockstep: Option<bool>,
     /// The version of the software that wrote the log.
     pub version: Option<String>,
+    /// Every change of the plant's mode (running, safe, diverged, estop, hold), in log order.
+    pub mode_changes: Vec<ModeChange>,
+    /// Every change of the controller's operator settings (`settings_seq` of the commands):
+    /// where a law, gain or reference request took effect.
+    pub settings_changes: Vec<SettingsChange>,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
+}
+
+/// The plant's mode changed at a state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModeChange {
+    /// Plant time and seq of the first state in the new mode.
+    pub t_s: f64,
+    pub seq: u64,
+    pub from: &'static str,
+    pub to: &'static str,
+}
+
+/// The controller ran with new operator settings from this command on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SettingsChange {
+    /// Plant time of the state the first such command answered, and the command's seq.
+    pub t_s: f64,
+    pub command_seq: u64,
+    pub settings_seq: u64,
+    /// The law from then on.
+    pub law: String,
+}
+
+/// The mode changes along `states` (the first state's mode is not a change, unless it is not
+/// running).
+pub fn mode_changes(states: &[VesselState]) -> Vec<ModeChange> {
+    let mut prev = PlantMode::Running as u32;
+    let mut out = Vec::new();
+    for s in states {
+        if s.mode != prev {
+            out.push(ModeChange {
+                t_s: s.t,
+                seq: s.seq,
+                from: mode_name(prev),
+                to: mode_name(s.mode),
+            });
+            prev = s.mode;
+        }
+    }
+    out
+}
+
+/// The settings changes along `commands`.
+pub fn settings_changes(commands: &[ThrustCommand]) -> Vec<SettingsChange> {
+    let mut prev = 0;
+    let mut out = Vec::new();
+    for c in commands {
+        if c.settings_seq != prev {
+            out.push(SettingsChange {
+                t_s: c.t,
+                command_seq: c.seq,
+                settings_seq: c.settings_seq,
+                law: asv_shared::config::LawKind::from_id(c.controller_id).map_or_else(
+                    || format!("id {}", c.controller_id),
+                    |l| l.name().to_owned(),
+                ),
+            });
+            prev = c.settings_seq;
+        }
+    }
+    out
 }
 
 impl LogStats {
@@ -218,6 +284,8 @@ impl LogStats {
             controller,
             lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
             version: log.version.clone(),
+            mode_changes: mode_changes(&log.states),
+            settings_changes: settings_changes(&log.commands),
             notes,
         }
     }
@@ -265,6 +333,20 @@ impl LogStats {
         let _ = writeln!(s, "plant time covered: {:.2} s", self.duration_s);
         if let Some(c) = &self.controller {
             let _ = writeln!(s, "controller: {c}");
+        }
+        for m in &self.mode_changes {
+            let _ = writeln!(
+                s,
+                "mode change at t = {:.3} s (state {}): {} -> {}",
+                m.t_s, m.seq, m.from, m.to
+            );
+        }
+        for c in &self.settings_changes {
+            let _ = writeln!(
+                s,
+                "operator settings {} in effect at t = {:.3} s (command {}), law {}",
+                c.settings_seq, c.t_s, c.command_seq, c.law
+            );
         }
         if let Some(m) = &self.tracking {
             let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);

@@ -83,6 +83,7 @@ pub fn command(k: u64) -> ThrustCommand {
         publish_ns: s.publish_ns + 300_000,
         compute_ns: 50_000,
         publish_wall_ns: s.publish_wall_ns + 260_000,
+        settings_seq: k / 100,
     }
 }
 
@@ -96,6 +97,12 @@ pub fn reference(k: u64) -> ReferenceMsg {
         eta_d_ddot: [3.0, 4.0, 5.0],
         publish_ns: s.publish_ns + 310_000,
         publish_wall_ns: s.publish_wall_ns + 270_000,
+        kind: 2,
+        route_leg: (k % 4) as u32,
+        route_legs: 4,
+        route_done: 0,
+        route_fraction: 0.25,
+        route_cross_track_m: -0.01,
     }
 }
 

@@ -19,3 +19,4 @@ uint64 recv_ns                  # when the state arrived at the controller (mono
 uint64 publish_ns               # when the command was published (monotonic)
 uint64 compute_ns               # time spent in the control law (ns)
 uint64 publish_wall_ns          # when the command was published (wall clock)
+uint64 settings_seq             # seq of the operator settings in force (0: as configured)

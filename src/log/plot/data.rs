@@ -32,6 +32,8 @@ pub struct LawSeries {
 pub struct PlotData {
     pub subject: String,
     pub series: Vec<LawSeries>,
+    /// Instants marked on every time axis: the plant's mode changes (`(t, new mode)`).
+    pub marks: Vec<(f64, String)>,
 }
 
 /// The legend name of a law, as the paper calls them.
@@ -79,6 +81,7 @@ impl PlotData {
         Self {
             subject: subject.to_owned(),
             series,
+            marks: Vec::new(),
         }
     }
 
@@ -123,6 +126,11 @@ impl PlotData {
                 tau: a.command.map(|c| c.tau),
             })
             .collect();
+        let states: Vec<_> = run.states.iter().map(|a| *a.state).collect();
+        let marks = crate::log::stats::mode_changes(&states)
+            .into_iter()
+            .map(|m| (m.t_s, m.to.to_owned()))
+            .collect();
         Ok(Self {
             subject: subject.to_owned(),
             series: vec![LawSeries {
@@ -130,6 +138,7 @@ impl PlotData {
                 color,
                 samples,
             }],
+            marks,
         })
     }
 }

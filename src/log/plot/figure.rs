@@ -32,6 +32,8 @@ pub(super) struct Panel {
     pub(super) x_range: (f64, f64),
     pub(super) y_range: (f64, f64),
     pub(super) curves: Vec<Curve>,
+    /// Vertical marks on a time axis: `(t, label)` (mode changes).
+    pub(super) marks: Vec<(f64, String)>,
 }
 
 #[derive(Debug, Clone)]
@@ -171,12 +173,20 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
         |x_label: &str, y_label: String, curves: Vec<Curve>, x_range: Option<(f64, f64)>| {
             let x_range = x_range.unwrap_or_else(|| curves_range(&curves, 0, 0.05));
             let y_range = curves_range(&curves, 1, 0.06);
+            let on_time_axis = x_label == "t (s)";
+            let marks = data
+                .marks
+                .iter()
+                .filter(|(t, _)| on_time_axis && *t >= x_range.0 && *t <= x_range.1)
+                .cloned()
+                .collect();
             Panel {
                 x_label: x_label.to_owned(),
                 y_label,
                 x_range,
                 y_range,
                 curves,
+                marks,
             }
         };
 

@@ -93,6 +93,19 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> D
         .light_line_style(RGBColor(238, 238, 238))
         .axis_style(RGBColor(60, 60, 60))
         .draw()?;
+    // Mode changes: a thin grey line across the panel, the new mode's name at its top.
+    let mark_color = RGBColor(120, 120, 120);
+    for (t, label) in &p.marks {
+        let line = [(*t, y0), (*t, y1)];
+        let style = Color::stroke_width(&mark_color, 1);
+        chart.draw_series(DashedLineSeries::new(line, 4, 4, style))?;
+        let text_style = TextStyle::from((FONT, 14).into_font()).color(&mark_color);
+        chart.draw_series(std::iter::once(Text::new(
+            label.clone(),
+            (*t, y1),
+            text_style,
+        )))?;
+    }
     for c in &p.curves {
         let style = Color::stroke_width(&c.color, 2);
         for line in &c.polylines {
