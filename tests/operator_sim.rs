@@ -203,7 +203,7 @@ fn estop_zeroes_the_applied_thrust_from_the_next_step_and_scripted_runs_repeat()
         let t = r.t[i];
         // tau_applied of a state is the thrust over the step that ended at t.
         // The state of the tick a request falls due already shows its mode.
-        let estopped = t >= 5.0 - 1e-9 && t < 6.0 - 1e-9;
+        let estopped = (5.0 - 1e-9..6.0 - 1e-9).contains(&t);
         assert_eq!(r.mode[i], if estopped { MODE_ESTOP } else { 0 }, "t = {t}");
         // The thrust over the step that ended at t: zero from the first step after the
         // request to the step in which auto arrived.

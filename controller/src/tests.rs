@@ -329,6 +329,17 @@ fn lmpc_gains_are_rebuilt_only_when_its_weights_change() {
     assert!(after.kp > before.kp);
 }
 
+/// One 3 m leg along x at 0.2 m/s.
+fn one_leg_route() -> Route {
+    let w = Waypoint {
+        x: 3.0,
+        y: 0.0,
+        psi: 0.0,
+        speed: 0.2,
+    };
+    Route::new(&[w], 0.1).expect("route")
+}
+
 #[test]
 fn a_new_reference_takes_effect_from_the_adopting_state() {
     let mut c = controller(LawKind::MpStsmc, |_| {});
@@ -337,13 +348,7 @@ fn a_new_reference_takes_effect_from_the_adopting_state() {
     }
     let z = c.integrator();
     let input = near_paper(100);
-    let w = Waypoint {
-        x: 3.0,
-        y: 0.0,
-        psi: 0.0,
-        speed: 0.2,
-    };
-    let route = Route::new(&[w], 0.1).expect("route");
+    let route = one_leg_route();
     let s = settings_of(&c, |s| s.reference = Some(ReferenceRequest::Route(route)));
     c.adopt(&s, &input);
     assert_eq!(c.integrator(), z, "a reference change resets nothing");
@@ -382,13 +387,7 @@ fn a_new_reference_takes_effect_from_the_adopting_state() {
 #[test]
 fn hold_keeps_the_pose_of_the_first_hold_state_and_a_route_pauses() {
     let mut c = controller(LawKind::MpStsmc, |_| {});
-    let w = Waypoint {
-        x: 3.0,
-        y: 0.0,
-        psi: 0.0,
-        speed: 0.2,
-    };
-    let route = Route::new(&[w], 0.1).expect("route");
+    let route = one_leg_route();
     let at = |t: f64, x: f64| ControlInput {
         t_s: t,
         eta: Vec3::new(x, 0.0, 0.0),
