@@ -24,6 +24,16 @@ pub enum PlantMode {
     Hold = 4,
 }
 
+/// `VesselState::mode` of [`PlantMode::Estop`].
+pub const MODE_ESTOP: u32 = PlantMode::Estop as u32;
+/// `VesselState::mode` of [`PlantMode::Hold`].
+pub const MODE_HOLD: u32 = PlantMode::Hold as u32;
+
+/// The name of a raw `VesselState::mode` value (`"unknown"` for none).
+pub fn mode_name(mode: u32) -> &'static str {
+    PlantMode::from_u32(mode).map_or("unknown", PlantMode::name)
+}
+
 impl PlantMode {
     pub const ALL: [Self; 5] = [
         Self::Running,
@@ -111,6 +121,8 @@ pub struct ThrustCommand {
     /// Time spent in the control law (ns).
     pub compute_ns: u64,
     pub publish_wall_ns: u64,
+    /// `Settings::seq` of the operator settings the controller ran with (0: as configured).
+    pub settings_seq: u64,
 }
 
 /// The reference the controller tracked for one state (`/asv/reference`).
@@ -125,6 +137,58 @@ pub struct ReferenceMsg {
     pub eta_d_ddot: [f64; 3],
     pub publish_ns: u64,
     pub publish_wall_ns: u64,
+    /// What is tracked: [`ReferenceKind`] as u32.
+    pub kind: u32,
+    /// Route progress (zero unless `kind` is a route): the leg flown (0-based, `route_legs`
+    /// when done), the number of legs, 1 when every waypoint was reached, the fraction of the
+    /// current leg's path covered, and the vessel's signed distance from the leg's line (m,
+    /// positive to the left).
+    pub route_leg: u32,
+    pub route_legs: u32,
+    pub route_done: u32,
+    pub route_fraction: f64,
+    pub route_cross_track_m: f64,
+}
+
+/// Which reference is tracked (`ReferenceMsg::kind`, `StatusMsg::reference_kind`) or asked for
+/// (`SettingsMsg`, where `Configured` means the configured one).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ReferenceKind {
+    /// The configured reference (settings only: the controller reports what it is).
+    Configured = 0,
+    /// Eq. 27.
+    Paper = 1,
+    /// A fixed pose.
+    Station = 2,
+    /// A waypoint route.
+    Route = 3,
+    /// The pose where the plant's hold mode was entered.
+    Hold = 4,
+}
+
+impl ReferenceKind {
+    pub const ALL: [Self; 5] = [
+        Self::Configured,
+        Self::Paper,
+        Self::Station,
+        Self::Route,
+        Self::Hold,
+    ];
+
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| *k as u32 == v)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Configured => "configured",
+            Self::Paper => "paper",
+            Self::Station => "station",
+            Self::Route => "route",
+            Self::Hold => "hold",
+        }
+    }
 }
 
 /// Who sent an event or loop statistics.
@@ -568,8 +632,8 @@ mod tests {
     #[test]
     fn no_implicit_padding() {
         assert_eq!(std::mem::size_of::<VesselState>(), 8 * (2 + 12 + 1 + 1 + 4));
-        assert_eq!(std::mem::size_of::<ThrustCommand>(), 8 * (3 + 1 + 15 + 4));
-        assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2));
+        assert_eq!(std::mem::size_of::<ThrustCommand>(), 8 * (3 + 1 + 15 + 5));
+        assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2 + 2 + 2));
         assert_eq!(std::mem::size_of::<Event>(), 8 * 3 + 16 + EVENT_TEXT_LEN);
         assert_eq!(std::mem::size_of::<LoopStats>(), 8 * (3 + 1 + 11 + 2));
         let route = 16 + 32 * crate::operator::MAX_WAYPOINTS;

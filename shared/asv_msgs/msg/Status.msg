@@ -8,6 +8,7 @@ uint32 MODE_HOLD=4
 uint32 REFERENCE_PAPER=1
 uint32 REFERENCE_STATION=2
 uint32 REFERENCE_ROUTE=3
+uint32 REFERENCE_HOLD=4
 builtin_interfaces/Time stamp   # stamp_wall_ns
 uint64 seq                      # status number since the plant started
 uint64 stamp_ns                 # when it was taken (monotonic)

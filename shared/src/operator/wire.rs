@@ -10,7 +10,9 @@ use super::{
     ReferenceRequest, Refusal, Request, Route, Settings, Waypoint,
 };
 use crate::config::{ControllerConfig, LawKind, ReferenceConfig};
-use crate::messages::{GainsWire, OperatorRequestMsg, RouteWire, SettingsMsg, StatusMsg};
+use crate::messages::{
+    GainsWire, OperatorRequestMsg, ReferenceKind, RouteWire, SettingsMsg, StatusMsg,
+};
 
 /// What an [`OperatorRequestMsg`] asks (its `kind`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -54,33 +56,7 @@ impl RequestKind {
     }
 }
 
-/// Which reference is active (status and settings messages).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum ReferenceKind {
-    /// The configured reference (settings only; the status names the configured kind).
-    Configured = 0,
-    Paper = 1,
-    Station = 2,
-    Route = 3,
-}
-
 impl ReferenceKind {
-    pub const ALL: [Self; 4] = [Self::Configured, Self::Paper, Self::Station, Self::Route];
-
-    pub fn from_u32(v: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| *k as u32 == v)
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Configured => "configured",
-            Self::Paper => "paper",
-            Self::Station => "station",
-            Self::Route => "route",
-        }
-    }
-
     fn of(r: Option<&ReferenceRequest>) -> Self {
         match r {
             None => Self::Configured,
@@ -309,6 +285,7 @@ impl Settings {
             ReferenceKind::Paper => Some(ReferenceRequest::Paper),
             ReferenceKind::Station => Some(ReferenceRequest::Station { eta_d: m.eta_d }),
             ReferenceKind::Route => Some(ReferenceRequest::Route(Route::from_wire(&m.route)?)),
+            ReferenceKind::Hold => return Err(malformed("reference_kind")),
         };
         if let Some(r) = reference {
             Request::Reference(r).check()?;
