@@ -12,7 +12,6 @@ use asv_shared::messages::{
     EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand, VesselState,
     topic,
 };
-use asv_shared::model::Vec3;
 use asv_shared::operator::Settings;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
@@ -132,8 +131,10 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                         "plant states arriving again",
                     );
                 }
+                controller.set_mode(state.mode);
                 if let Some(s) = new_settings.take() {
-                    adopt(&mut controller, &s, &input);
+                    controller.adopt(&s, &input);
+                    info!(seq = s.seq, law = %s.controller.law, "operator settings adopted");
                     settings = s;
                 }
                 let t0 = mono_ns();
@@ -196,16 +197,4 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     Ok(())
-}
-
-/// Adopts new operator settings before the step on `input`.
-// TODO(H9b merge): replace the body with `controller.adopt(settings, input)` once
-// `Controller::adopt` (controller/src/lib.rs, H9b) is merged; until then settings are received,
-// checked and logged, but the law and gains stay as configured.
-fn adopt(_controller: &mut Controller, settings: &Settings, _input: &ControlInput) {
-    info!(
-        seq = settings.seq,
-        law = %settings.controller.law,
-        "new settings received (adoption pending the Controller::adopt merge)"
-    );
 }
