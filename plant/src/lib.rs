@@ -8,7 +8,9 @@ pub mod supervisor;
 
 use asv_shared::config::Config;
 use asv_shared::messages::{PlantMode, VesselState};
-use asv_shared::model::{Vec3, VesselModel, disturbance, disturbance_force_body, rotation};
+use asv_shared::model::{
+    Vec3, VesselModel, disturbance, disturbance_force_body, disturbance_with_sin,
+};
 
 /// A thrust command the plant refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -98,12 +100,16 @@ impl Plant {
         Ok(self.thrust)
     }
 
-    /// Time derivative of `(η, ν)` at time `t_s` under the held thrust.
-    fn derivative(&self, t_s: f64, eta: &Vec3, nu: &Vec3) -> (Vec3, Vec3) {
-        let gamma = disturbance(t_s, nu, self.disturbance_scale);
+    /// Time derivative of `(η, ν)` under the held thrust, given `sin t` at the stage time
+    /// (stages 2 and 3 share it).
+    fn derivative(&self, sin_t: f64, eta: &Vec3, nu: &Vec3) -> (Vec3, Vec3) {
+        let gamma = disturbance_with_sin(sin_t, nu, self.disturbance_scale);
+        let (s, c) = eta[2].sin_cos();
+        let (u, v) = (nu[0], nu[1]);
         (
-            rotation(eta[2]) * nu,
-            self.model.nu_dot(eta[2], nu, &self.thrust, &gamma),
+            // R(ψ) ν over its nonzero entries.
+            Vec3::new(c * u + -s * v, s * u + c * v, nu[2]),
+            self.model.nu_dot_rotated((s, c), nu, &self.thrust, &gamma),
         )
     }
 
@@ -114,12 +120,11 @@ impl Plant {
         }
         let (h, t) = (self.dt_s, self.t_s());
         let (e, n) = (self.eta, self.nu);
-        let (k1e, k1n) = self.derivative(t, &e, &n);
-        let (k2e, k2n) =
-            self.derivative(t + h / 2.0, &(e + k1e * (h / 2.0)), &(n + k1n * (h / 2.0)));
-        let (k3e, k3n) =
-            self.derivative(t + h / 2.0, &(e + k2e * (h / 2.0)), &(n + k2n * (h / 2.0)));
-        let (k4e, k4n) = self.derivative(t + h, &(e + k3e * h), &(n + k3n * h));
+        let sin_mid = (t + h / 2.0).sin();
+        let (k1e, k1n) = self.derivative(t.sin(), &e, &n);
+        let (k2e, k2n) = self.derivative(sin_mid, &(e + k1e * (h / 2.0)), &(n + k1n * (h / 2.0)));
+        let (k3e, k3n) = self.derivative(sin_mid, &(e + k2e * (h / 2.0)), &(n + k2n * (h / 2.0)));
+        let (k4e, k4n) = self.derivative((t + h).sin(), &(e + k3e * h), &(n + k3n * h));
         let eta = e + (k1e + 2.0 * k2e + 2.0 * k3e + k4e) * (h / 6.0);
         let nu = n + (k1n + 2.0 * k2n + 2.0 * k3n + k4n) * (h / 6.0);
         let valid =

@@ -1,5 +1,5 @@
 use super::*;
-use asv_shared::model::ModelPreset;
+use asv_shared::model::{ModelPreset, rotation};
 
 fn calm(preset: ModelPreset) -> Config {
     let mut cfg = Config::paper();

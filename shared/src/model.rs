@@ -183,8 +183,39 @@ impl VesselModel {
     /// Body-frame acceleration ν̇ of eq. 1 under body thrust `tau_body` and the earth-frame
     /// disturbance acceleration `gamma_earth` (whose body-frame force is `M Rᵀ Γ`).
     pub fn nu_dot(&self, psi: f64, nu_body: &Vec3, tau_body: &Vec3, gamma_earth: &Vec3) -> Vec3 {
-        self.mass_inv * (tau_body - self.hydrodynamic_force(nu_body))
-            + rotation(psi).transpose() * gamma_earth
+        self.nu_dot_rotated(psi.sin_cos(), nu_body, tau_body, gamma_earth)
+    }
+
+    /// [`Self::nu_dot`] with `(sin ψ, cos ψ)` given, written out over the nonzero entries of the
+    /// 3-DOF matrices (M block-diagonal, C and D sparse). The sums run in the order of the dense
+    /// products, so the result is the same to the last bit for finite inputs.
+    pub fn nu_dot_rotated(
+        &self,
+        (s, c): (f64, f64),
+        nu_body: &Vec3,
+        tau_body: &Vec3,
+        gamma_earth: &Vec3,
+    ) -> Vec3 {
+        let p = &self.params;
+        let d = &p.damping;
+        let (u, v, r) = (nu_body[0], nu_body[1], nu_body[2]);
+        let (ua, va, ra) = (u.abs(), v.abs(), r.abs());
+        let lin = |k: &Coeff| k[0] + k[1] * va + k[2] * ra;
+        let a = p.m22 * v + p.m23 * r;
+        let b = p.m11 * u;
+        let d11 = d.d11[0] + d.d11[1] * ua + d.d11[2] * ua * ua;
+        // C(ν) ν + D(ν) ν, term by term.
+        let f0 = -a * r + d11 * u;
+        let f1 = b * r + (lin(&d.d22) * v + lin(&d.d23) * r);
+        let f2 = (a * u + -b * v) + (lin(&d.d32) * v + lin(&d.d33) * r);
+        let (x0, x1, x2) = (tau_body[0] - f0, tau_body[1] - f1, tau_body[2] - f2);
+        let mi = &self.mass_inv;
+        let (g0, g1, g2) = (gamma_earth[0], gamma_earth[1], gamma_earth[2]);
+        Vec3::new(
+            mi[(0, 0)] * x0 + (c * g0 + s * g1),
+            (mi[(1, 1)] * x1 + mi[(1, 2)] * x2) + (-s * g0 + c * g1),
+            (mi[(2, 1)] * x1 + mi[(2, 2)] * x2) + g2,
+        )
     }
 
     /// Kinetic energy ½ νᵀ M ν (J).
@@ -206,8 +237,13 @@ pub fn skew_yaw(r: f64) -> Mat3 {
 
 /// The disturbance acceleration Γ(t, ν) of eq. 3 (earth-fixed, m/s², rad/s²), scaled.
 pub fn disturbance(t_s: f64, nu_body: &Vec3, scale: f64) -> Vec3 {
+    disturbance_with_sin(t_s.sin(), nu_body, scale)
+}
+
+/// [`disturbance`] given `sin t` (an integrator evaluating several stages at one time).
+pub fn disturbance_with_sin(sin_t: f64, nu_body: &Vec3, scale: f64) -> Vec3 {
     let (u, v, r) = (nu_body[0], nu_body[1], nu_body[2]);
-    let s = 0.01 * t_s.sin();
+    let s = 0.01 * sin_t;
     scale
         * Vec3::new(
             0.1 * v * v * v + 0.06 * u + s,
@@ -243,6 +279,25 @@ mod tests {
                 // C(nu) is skew-symmetric for this M, not just on the diagonal of nu.
                 let c = m.coriolis(&nu);
                 assert!((c + c.transpose()).norm() < 1e-12);
+            }
+        }
+    }
+
+    #[test]
+    fn sparse_nu_dot_matches_the_dense_products() {
+        let tau = Vec3::new(3.1, -1.7, 0.4);
+        for preset in [ModelPreset::Paper, ModelPreset::Cybership2] {
+            let m = VesselModel::preset(preset);
+            for (i, nu) in velocities().enumerate() {
+                let psi = -3.0 + 0.37 * i as f64;
+                let gamma = disturbance(0.01 * i as f64, &nu, 1.5);
+                let dense = m.mass_inv() * (tau - m.coriolis(&nu) * nu - m.damping(&nu) * nu)
+                    + rotation(psi).transpose() * gamma;
+                let sparse = m.nu_dot(psi, &nu, &tau, &gamma);
+                assert!(
+                    (sparse - dense).amax() <= 1e-12 * (1.0 + dense.amax()),
+                    "{preset:?} nu={nu:?} psi={psi}: {sparse:?} vs {dense:?}"
+                );
             }
         }
     }
