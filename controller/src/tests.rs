@@ -279,6 +279,7 @@ fn near_paper(k: usize) -> ControlInput {
         t_s: t,
         eta,
         nu: rotation(eta[2]).transpose() * (r.eta_d_dot + wobble_dot),
+        tau_applied: None,
     }
 }
 
@@ -456,6 +457,7 @@ fn hold_keeps_the_pose_of_the_first_hold_state_and_a_route_pauses() {
         t_s: t,
         eta: Vec3::new(x, 0.0, 0.0),
         nu: Vec3::zeros(),
+        tau_applied: None,
     };
     let s = settings_of(&c, |s| s.reference = Some(ReferenceRequest::Route(route)));
     c.adopt(&s, &at(0.0, 0.0));
