@@ -38,6 +38,17 @@ enum Command {
     Controller(asv_controller::daemon::ControllerArgs),
     /// The MCAP recorder daemon (also installed as asv-recorder)
     Recorder(asv_recorder::daemon::RecorderArgs),
+    /// The network gateway: HTTP API, metrics and Foxglove live view (runs asv-gateway)
+    #[command(disable_help_flag = true)]
+    Gateway {
+        /// Options of asv-gateway (see `asv gateway --help`)
+        #[arg(
+            trailing_var_arg = true,
+            allow_hyphen_values = true,
+            value_name = "ARGS"
+        )]
+        args: Vec<OsString>,
+    },
     /// Benchmarks
     #[command(subcommand)]
     Bench(crate::bench::BenchCommand),
@@ -114,6 +125,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Gateway { args } => exec_gateway(args),
     };
     match result {
         Ok(code) => code,
@@ -122,6 +134,23 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             ExitCode::from(e.exit_code())
         }
     }
+}
+
+/// Replaces this process with the `asv-gateway` binary installed beside `asv` (the gateway
+/// keeps tokio and the network stacks out of this binary).
+fn exec_gateway(args: &[OsString]) -> Result<ExitCode, DaemonError> {
+    use std::os::unix::process::CommandExt;
+    let exe =
+        std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
+    let gateway = exe.with_file_name("asv-gateway");
+    let e = std::process::Command::new(&gateway).args(args).exec();
+    Err(DaemonError::io(
+        format!(
+            "starting {} (it is installed beside asv)",
+            gateway.display()
+        ),
+        e,
+    ))
 }
 
 fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {

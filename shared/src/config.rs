@@ -63,6 +63,12 @@ pub mod limits {
     pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
     /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
     pub const CHUNK_INTERVAL_S: Limit = Limit::new(0.01, 1.0);
+    /// `gateway.max_rate_hz` (Hz): the live view's rate per channel and client.
+    pub const GATEWAY_MAX_RATE_HZ: Limit = Limit::new(0.1, 1000.0);
+    /// `gateway.rate_limit_per_s`: HTTP requests per second and client address.
+    pub const GATEWAY_RATE_LIMIT_PER_S: Limit = Limit::new(0.1, 100_000.0);
+    /// `gateway.rate_limit_burst`: requests a client may send at once before the rate applies.
+    pub const GATEWAY_RATE_LIMIT_BURST: Limit = Limit::new(1.0, 100_000.0);
 }
 
 /// The four control laws of SPEC §3.
@@ -143,6 +149,7 @@ pub struct Config {
     pub controller: ControllerConfig,
     pub runtime: RuntimeConfig,
     pub recorder: RecorderConfig,
+    pub gateway: GatewayConfig,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -293,6 +300,75 @@ pub struct RecorderConfig {
     pub chunk_interval_s: f64,
 }
 
+/// The network gateway (`asv-gateway`): its addresses, live-view rate, token and rate limit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatewayConfig {
+    /// HTTP API and metrics (`host:port`; port 0 picks a free port).
+    pub listen: String,
+    /// Foxglove WebSocket live view (`host:port`; port 0 picks a free port).
+    pub foxglove_listen: String,
+    /// Most messages per second per live-view channel (decimated above).
+    pub max_rate_hz: f64,
+    /// File holding the bearer token for commands (must not be group/other-readable);
+    /// `ASV_GATEWAY_TOKEN` is used when absent.
+    pub token_file: Option<String>,
+    /// Sustained HTTP requests per second per client address.
+    pub rate_limit_per_s: f64,
+    /// Requests a client may send at once before the rate applies.
+    pub rate_limit_burst: u32,
+}
+
+impl Default for GatewayConfig {
+    fn default() -> Self {
+        Self {
+            listen: "127.0.0.1:7070".into(),
+            foxglove_listen: "127.0.0.1:8765".into(),
+            max_rate_hz: 20.0,
+            token_file: None,
+            rate_limit_per_s: 50.0,
+            rate_limit_burst: 100,
+        }
+    }
+}
+
+impl GatewayConfig {
+    /// Checks the section; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        for (key, addr) in [
+            ("gateway.listen", &self.listen),
+            ("gateway.foxglove_listen", &self.foxglove_listen),
+        ] {
+            if addr.parse::<std::net::SocketAddr>().is_err() {
+                return Err(invalid(
+                    key,
+                    format!("{addr:?}"),
+                    "must be an IP address and port, e.g. 127.0.0.1:7070",
+                ));
+            }
+        }
+        within(
+            "gateway.max_rate_hz",
+            self.max_rate_hz,
+            limits::GATEWAY_MAX_RATE_HZ,
+        )?;
+        within(
+            "gateway.rate_limit_per_s",
+            self.rate_limit_per_s,
+            limits::GATEWAY_RATE_LIMIT_PER_S,
+        )?;
+        within(
+            "gateway.rate_limit_burst",
+            f64::from(self.rate_limit_burst),
+            limits::GATEWAY_RATE_LIMIT_BURST,
+        )?;
+        if self.token_file.as_deref() == Some("") {
+            return Err(invalid("gateway.token_file", "\"\"", "must not be empty"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for Config {
     fn default() -> Self {
         Self {
@@ -305,6 +381,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             runtime: RuntimeConfig::default(),
             recorder: RecorderConfig::default(),
+            gateway: GatewayConfig::default(),
         }
     }
 }
@@ -821,7 +898,7 @@ impl Config {
             self.recorder.chunk_interval_s,
             limits::CHUNK_INTERVAL_S,
         )?;
-        Ok(())
+        self.gateway.validate()
     }
 
     /// The configuration as TOML (stored in logs so that a log is enough to re-run it).

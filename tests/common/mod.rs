@@ -51,9 +51,15 @@ pub struct Daemon {
 impl Daemon {
     /// Starts `asv <role> <args>` and waits (up to 30 s) for its READY line.
     pub fn start(role: &str, args: &[&str]) -> Self {
+        Self::start_env(role, args, &[])
+    }
+
+    /// [`Daemon::start`] with extra environment variables.
+    pub fn start_env(role: &str, args: &[&str], env: &[(&str, &str)]) -> Self {
         let mut child = Command::new(asv())
             .arg(role)
             .args(args)
+            .envs(env.iter().copied())
             .env(READY_ENV, "1")
             .stdin(Stdio::null())
             .stdout(Stdio::piped())

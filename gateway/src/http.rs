@@ -1,0 +1,430 @@
+//! The HTTP API: status, events and metrics for anyone who can reach it; operator requests only
+//! with the bearer token. Every answer, errors included, is JSON (metrics: Prometheus text).
+
+use std::collections::{BTreeMap, HashMap};
+use std::net::{IpAddr, SocketAddr};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use asv_shared::operator::json::{ack_json, outcome_json, status_json};
+use asv_shared::operator::{ReferenceRequest, Refusal, Request, Route, Waypoint};
+use axum::Router;
+use axum::body::Body;
+use axum::extract::{ConnectInfo, RawQuery, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use tokio::sync::{mpsc, oneshot};
+
+use crate::auth::{Token, bearer};
+use crate::hub::Hub;
+use crate::rpc::{Job, Outcome};
+
+/// Largest request body (bytes).
+pub const MAX_BODY_BYTES: usize = 16 << 10;
+/// Client addresses tracked by the rate limiter; the stalest is forgotten beyond.
+const MAX_TRACKED_CLIENTS: usize = 4096;
+
+/// Per-address token buckets.
+#[derive(Debug)]
+pub struct RateLimiter {
+    per_s: f64,
+    burst: f64,
+    buckets: HashMap<IpAddr, (f64, Instant)>,
+}
+
+impl RateLimiter {
+    pub fn new(per_s: f64, burst: u32) -> Self {
+        Self {
+            per_s,
+            burst: f64::from(burst),
+            buckets: HashMap::new(),
+        }
+    }
+
+    /// Whether `ip` may make a request at `now` (and takes one token if so).
+    pub fn allow(&mut self, ip: IpAddr, now: Instant) -> bool {
+        if self.buckets.len() >= MAX_TRACKED_CLIENTS && !self.buckets.contains_key(&ip) {
+            let stalest = self
+                .buckets
+                .iter()
+                .min_by_key(|(_, (_, t))| *t)
+                .map(|(k, _)| *k);
+            if let Some(k) = stalest {
+                self.buckets.remove(&k);
+            }
+        }
+        let (tokens, at) = self.buckets.entry(ip).or_insert((self.burst, now));
+        *tokens = (*tokens + now.duration_since(*at).as_secs_f64() * self.per_s).min(self.burst);
+        *at = now;
+        if *tokens >= 1.0 {
+            *tokens -= 1.0;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// What the handlers share.
+pub struct AppState {
+    pub hub: Arc<Mutex<Hub>>,
+    pub token: Option<Token>,
+    pub rpc: mpsc::Sender<Job>,
+    pub limiter: Mutex<RateLimiter>,
+    /// Connected live-view clients (read when rendering metrics).
+    pub clients: Box<dyn Fn() -> usize + Send + Sync>,
+}
+
+/// A JSON error answer.
+fn error(code: StatusCode, message: impl Into<String>) -> Response {
+    (code, axum::Json(json!({ "error": message.into() }))).into_response()
+}
+
+fn error_field(code: StatusCode, message: String, field: Option<String>) -> Response {
+    (
+        code,
+        axum::Json(json!({ "error": message, "field": field })),
+    )
+        .into_response()
+}
+
+/// The router of the API.
+pub fn router(state: Arc<AppState>) -> Router {
+    Router::new()
+        .route("/api/status", get(get_status))
+        .route("/api/events", get(get_events))
+        .route("/metrics", get(get_metrics))
+        .route("/api/mode", post(post_mode))
+        .route("/api/law", post(post_law))
+        .route("/api/reference", post(post_reference))
+        .route("/api/gains", post(post_gains))
+        .fallback(|| async { error(StatusCode::NOT_FOUND, "no such route") })
+        .method_not_allowed_fallback(|| async {
+            error(
+                StatusCode::METHOD_NOT_ALLOWED,
+                "method not allowed on this route",
+            )
+        })
+        .layer(middleware::from_fn_with_state(state.clone(), rate_limit))
+        .with_state(state)
+}
+
+async fn rate_limit(
+    State(st): State<Arc<AppState>>,
+    ConnectInfo(peer): ConnectInfo<SocketAddr>,
+    request: axum::extract::Request,
+    next: Next,
+) -> Response {
+    let allowed = st
+        .limiter
+        .lock()
+        .map(|mut l| l.allow(peer.ip(), Instant::now()))
+        .unwrap_or(false);
+    if !allowed {
+        return error(
+            StatusCode::TOO_MANY_REQUESTS,
+            "rate limit exceeded for this client address",
+        );
+    }
+    next.run(request).await
+}
+
+async fn get_status(State(st): State<Arc<AppState>>) -> Response {
+    let status = st.hub.lock().ok().and_then(|h| h.status(Instant::now()));
+    match status {
+        Some(s) => axum::Json(status_json(&s)).into_response(),
+        None => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "no status from a running plant (none received in the last 2 s)",
+        ),
+    }
+}
+
+async fn get_events(State(st): State<Arc<AppState>>, RawQuery(query): RawQuery) -> Response {
+    let mut since = 0;
+    for pair in query
+        .as_deref()
+        .unwrap_or("")
+        .split('&')
+        .filter(|p| !p.is_empty())
+    {
+        match pair.split_once('=') {
+            Some(("since", v)) => match v.parse() {
+                Ok(n) => since = n,
+                Err(_) => {
+                    return error_field(
+                        StatusCode::BAD_REQUEST,
+                        format!("since={v:?} is not a non-negative integer"),
+                        Some("since".into()),
+                    );
+                }
+            },
+            _ => {
+                return error_field(
+                    StatusCode::BAD_REQUEST,
+                    format!("unknown query parameter {pair:?} (expected since=SEQ)"),
+                    Some(pair.split('=').next().unwrap_or(pair).to_owned()),
+                );
+            }
+        }
+    }
+    match st.hub.lock() {
+        Ok(h) => axum::Json(h.events_json(since)).into_response(),
+        Err(_) => error(StatusCode::INTERNAL_SERVER_ERROR, "state unavailable"),
+    }
+}
+
+async fn get_metrics(State(st): State<Arc<AppState>>) -> Response {
+    let clients = (st.clients)();
+    match st.hub.lock() {
+        Ok(h) => (
+            [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+            h.metrics_text(clients),
+        )
+            .into_response(),
+        Err(_) => error(StatusCode::INTERNAL_SERVER_ERROR, "state unavailable"),
+    }
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ModeBody {
+    mode: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LawBody {
+    law: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ReferenceBody {
+    reference: String,
+    x: Option<f64>,
+    y: Option<f64>,
+    psi: Option<f64>,
+    points: Option<Vec<Waypoint>>,
+    arrival_radius_m: Option<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GainsBody {
+    gains: BTreeMap<String, f64>,
+}
+
+/// Why a body does not make a request.
+enum BodyError {
+    /// Malformed: 400, naming the field where known.
+    Malformed(String, Option<String>),
+    /// Well-formed but refused: 422.
+    Refused(Refusal),
+}
+
+impl From<Refusal> for BodyError {
+    fn from(r: Refusal) -> Self {
+        Self::Refused(r)
+    }
+}
+
+fn missing(field: &str) -> BodyError {
+    BodyError::Malformed(format!("missing field `{field}`"), Some(field.to_owned()))
+}
+
+fn mode_request(b: ModeBody) -> Result<Request, BodyError> {
+    Ok(Request::parse_words(&["mode", &b.mode])?)
+}
+
+fn law_request(b: LawBody) -> Result<Request, BodyError> {
+    Ok(Request::parse_words(&["law", &b.law])?)
+}
+
+fn reference_request(b: ReferenceBody) -> Result<Request, BodyError> {
+    let r = match b.reference.as_str() {
+        "paper" => ReferenceRequest::Paper,
+        "station" => ReferenceRequest::Station {
+            eta_d: [
+                b.x.ok_or_else(|| missing("x"))?,
+                b.y.ok_or_else(|| missing("y"))?,
+                b.psi.ok_or_else(|| missing("psi"))?,
+            ],
+        },
+        "waypoints" => {
+            let points = b.points.ok_or_else(|| missing("points"))?;
+            let radius = b
+                .arrival_radius_m
+                .ok_or_else(|| missing("arrival_radius_m"))?;
+            ReferenceRequest::Route(Route::new(&points, radius)?)
+        }
+        _ => return Err(Refusal::Syntax.into()),
+    };
+    let request = Request::Reference(r);
+    request.check()?;
+    Ok(request)
+}
+
+fn gains_request(b: GainsBody) -> Result<Request, BodyError> {
+    let pairs: Vec<String> = b.gains.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let mut words = vec!["gains"];
+    words.extend(pairs.iter().map(String::as_str));
+    if pairs.is_empty() {
+        return Err(Refusal::GainCount { count: 0 }.into());
+    }
+    Ok(Request::parse_words(&words)?)
+}
+
+/// The field a serde_json error names (`unknown field `x``, `missing field `x``).
+fn field_of(e: &serde_json::Error) -> Option<String> {
+    let text = e.to_string();
+    let start = text.find('`')? + 1;
+    let len = text[start..].find('`')?;
+    Some(text[start..start + len].to_owned())
+}
+
+async fn post_mode(st: State<Arc<AppState>>, h: HeaderMap, body: Body) -> Response {
+    command(st, h, body, mode_request).await
+}
+async fn post_law(st: State<Arc<AppState>>, h: HeaderMap, body: Body) -> Response {
+    command(st, h, body, law_request).await
+}
+async fn post_reference(st: State<Arc<AppState>>, h: HeaderMap, body: Body) -> Response {
+    command(st, h, body, reference_request).await
+}
+async fn post_gains(st: State<Arc<AppState>>, h: HeaderMap, body: Body) -> Response {
+    command(st, h, body, gains_request).await
+}
+
+/// Authorise, read, parse and validate a command, send it to the plant, answer its ack.
+async fn command<B: serde::de::DeserializeOwned>(
+    State(st): State<Arc<AppState>>,
+    headers: HeaderMap,
+    body: Body,
+    build: fn(B) -> Result<Request, BodyError>,
+) -> Response {
+    let Some(token) = &st.token else {
+        return error(
+            StatusCode::FORBIDDEN,
+            "commands are disabled: no token configured (gateway.token_file or ASV_GATEWAY_TOKEN)",
+        );
+    };
+    let offered = headers
+        .get(header::AUTHORIZATION)
+        .and_then(|v| bearer(v.as_bytes()));
+    match offered {
+        None => {
+            return error(
+                StatusCode::UNAUTHORIZED,
+                "missing Authorization: Bearer TOKEN",
+            );
+        }
+        Some(t) if !token.matches(t) => return error(StatusCode::UNAUTHORIZED, "wrong token"),
+        Some(_) => {}
+    }
+    let Ok(bytes) = axum::body::to_bytes(body, MAX_BODY_BYTES).await else {
+        return error(
+            StatusCode::PAYLOAD_TOO_LARGE,
+            format!("body larger than {MAX_BODY_BYTES} bytes"),
+        );
+    };
+    let parsed: B = match serde_json::from_slice(&bytes) {
+        Ok(b) => b,
+        Err(e) => {
+            let field = field_of(&e);
+            return error_field(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}"), field);
+        }
+    };
+    let request = match build(parsed) {
+        Ok(r) => r,
+        Err(BodyError::Malformed(m, field)) => {
+            return error_field(StatusCode::BAD_REQUEST, m, field);
+        }
+        Err(BodyError::Refused(r)) => {
+            return (
+                StatusCode::UNPROCESSABLE_ENTITY,
+                axum::Json(outcome_json(false, &r.to_string(), None)),
+            )
+                .into_response();
+        }
+    };
+    let (tx, rx) = oneshot::channel();
+    if st.rpc.try_send((request, tx)).is_err() {
+        return error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "too many operator requests in flight",
+        );
+    }
+    match rx.await {
+        Ok(Outcome::Ack(ack)) => {
+            let code = if ack.accepted == 1 {
+                StatusCode::OK
+            } else {
+                StatusCode::UNPROCESSABLE_ENTITY
+            };
+            (code, axum::Json::<Value>(ack_json(&ack))).into_response()
+        }
+        Ok(Outcome::Unavailable(why)) => error(StatusCode::SERVICE_UNAVAILABLE, why),
+        Err(_) => error(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "the operator request thread stopped",
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Duration;
+
+    #[test]
+    fn token_buckets() {
+        let mut l = RateLimiter::new(10.0, 3);
+        let ip: IpAddr = [127, 0, 0, 1].into();
+        let other: IpAddr = [127, 0, 0, 2].into();
+        let t0 = Instant::now();
+        assert!((0..3).all(|_| l.allow(ip, t0)));
+        assert!(!l.allow(ip, t0));
+        assert!(l.allow(other, t0), "per address");
+        // 0.1 s at 10/s refills one.
+        assert!(l.allow(ip, t0 + Duration::from_millis(100)));
+        assert!(!l.allow(ip, t0 + Duration::from_millis(100)));
+    }
+
+    #[test]
+    fn bodies_to_requests() {
+        let parse = |s: &str| serde_json::from_str::<ReferenceBody>(s).map_err(|e| field_of(&e));
+        let b = parse(r#"{"reference":"station","x":1,"y":2,"psi":0.5}"#).ok();
+        assert!(matches!(
+            b.map(reference_request),
+            Some(Ok(Request::Reference(ReferenceRequest::Station { eta_d }))) if eta_d == [1.0, 2.0, 0.5]
+        ));
+        assert_eq!(
+            parse(r#"{"reference":"station","z":1}"#).err(),
+            Some(Some("z".into()))
+        );
+        let b = parse(r#"{"reference":"station","x":1,"y":2}"#).ok();
+        assert!(matches!(
+            b.map(reference_request),
+            Some(Err(BodyError::Malformed(_, Some(f)))) if f == "psi"
+        ));
+        let g: GainsBody = serde_json::from_str(r#"{"gains":{"k1.surge":2}}"#).expect("json");
+        assert!(matches!(gains_request(g), Ok(Request::Gains(_))));
+        let g: GainsBody = serde_json::from_str(r#"{"gains":{"bogus":2}}"#).expect("json");
+        assert!(matches!(
+            gains_request(g),
+            Err(BodyError::Refused(Refusal::UnknownGain))
+        ));
+        let m = ModeBody {
+            mode: "sideways".into(),
+        };
+        assert!(matches!(
+            mode_request(m),
+            Err(BodyError::Refused(Refusal::UnknownMode))
+        ));
+    }
+}

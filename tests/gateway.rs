@@ -1,0 +1,244 @@
+//! The gateway as a real process, driven by an independent HTTP/1.1 client written here on a
+//! plain TCP socket: every error code of the API, the token rules, the rate limit, metrics, and
+//! the refusal to listen off loopback without a token. Loopback only; every loop bounded.
+
+mod common;
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::{Daemon, TempDir, asv, instance};
+use serde_json::Value;
+
+const TOKEN: &str = "test-token-0123456789";
+
+/// The HTTP address of a gateway from its READY line (`http://ADDR ws://ADDR`).
+fn http_addr(g: &Daemon) -> SocketAddr {
+    let http = g
+        .ready
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("http://"))
+        .expect("READY names the HTTP address");
+    http.parse().expect("socket address")
+}
+
+fn start(name: &str, extra: &[&str], token: Option<&str>) -> Daemon {
+    let inst = instance(name);
+    let mut args = vec![
+        "--instance",
+        &inst,
+        "--gateway-listen",
+        "127.0.0.1:0",
+        "--foxglove-listen",
+        "127.0.0.1:0",
+    ];
+    args.extend_from_slice(extra);
+    match token {
+        Some(t) => Daemon::start_env("gateway", &args, &[("ASV_GATEWAY_TOKEN", t)]),
+        None => Daemon::start_env("gateway", &args, &[]),
+    }
+}
+
+/// One request; the status code and the body.
+fn request(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    headers: &[(&str, &str)],
+    body: &[u8],
+) -> (u16, String) {
+    let mut s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).expect("connect");
+    s.set_read_timeout(Some(Duration::from_secs(10)))
+        .expect("timeout");
+    let mut head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Length: {}\r\n",
+        body.len()
+    );
+    for (k, v) in headers {
+        head.push_str(&format!("{k}: {v}\r\n"));
+    }
+    head.push_str("\r\n");
+    s.write_all(head.as_bytes()).expect("write head");
+    // A server may answer (413) before reading all of a large body.
+    let _ = s.write_all(body);
+    let mut raw = Vec::new();
+    let _ = s.read_to_end(&mut raw);
+    let text = String::from_utf8_lossy(&raw).into_owned();
+    let code = text
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("no status line in {text:?}"));
+    let body = text
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_owned())
+        .unwrap_or_default();
+    (code, body)
+}
+
+fn json_of(body: &str) -> Value {
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("not JSON ({e}): {body:?}"))
+}
+
+fn post(addr: SocketAddr, path: &str, token: Option<&str>, body: &str) -> (u16, Value) {
+    let auth = token.map(|t| format!("Bearer {t}"));
+    let mut headers = vec![("Content-Type", "application/json")];
+    if let Some(a) = &auth {
+        headers.push(("Authorization", a));
+    }
+    let (code, b) = request(addr, "POST", path, &headers, body.as_bytes());
+    (code, json_of(&b))
+}
+
+#[test]
+fn error_codes_without_a_plant() {
+    let g = start("gw-errors", &[], Some(TOKEN));
+    let a = http_addr(&g);
+
+    // No plant: no status, commands cannot be delivered.
+    let (code, body) = request(a, "GET", "/api/status", &[], b"");
+    assert_eq!(code, 503, "{body}");
+    assert!(json_of(&body)["error"].is_string());
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), r#"{"mode":"estop"}"#);
+    assert_eq!(code, 503, "{v}");
+    assert!(
+        v["error"]
+            .as_str()
+            .is_some_and(|e| e.contains("no running plant")),
+        "{v}"
+    );
+
+    // Token: missing, wrong (same length and not), right.
+    assert_eq!(post(a, "/api/mode", None, r#"{"mode":"estop"}"#).0, 401);
+    let wrong: String = TOKEN.chars().rev().collect();
+    assert_eq!(
+        post(a, "/api/mode", Some(&wrong), r#"{"mode":"estop"}"#).0,
+        401
+    );
+    assert_eq!(
+        post(a, "/api/mode", Some("x"), r#"{"mode":"estop"}"#).0,
+        401
+    );
+
+    // Bodies.
+    let big = format!(r#"{{"mode":"{}"}}"#, "e".repeat(17 << 10));
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), &big);
+    assert_eq!(code, 413, "{v}");
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), r#"{"mode":"estop""#);
+    assert_eq!(code, 400, "{v}");
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), r#"{"mode":"estop","speed":3}"#);
+    assert_eq!((code, v["field"].as_str()), (400, Some("speed")), "{v}");
+    let (code, v) = post(
+        a,
+        "/api/reference",
+        Some(TOKEN),
+        r#"{"reference":"station","x":1,"y":2}"#,
+    );
+    assert_eq!((code, v["field"].as_str()), (400, Some("psi")), "{v}");
+
+    // Well-formed but refused by validation: 422 with the acknowledgement.
+    for (path, body) in [
+        ("/api/mode", r#"{"mode":"sideways"}"#),
+        ("/api/law", r#"{"law":"pid"}"#),
+        ("/api/gains", r#"{"gains":{"warp":9}}"#),
+        (
+            "/api/reference",
+            r#"{"reference":"station","x":1e9,"y":0,"psi":0}"#,
+        ),
+    ] {
+        let (code, v) = post(a, path, Some(TOKEN), body);
+        assert_eq!(code, 422, "{path} {body}: {v}");
+        assert_eq!(v["accepted"], false, "{v}");
+        assert!(v["reason"].as_str().is_some_and(|r| !r.is_empty()), "{v}");
+    }
+
+    // Unknown routes and methods answer JSON too.
+    let (code, body) = request(a, "GET", "/nope", &[], b"");
+    assert_eq!(code, 404);
+    assert!(json_of(&body)["error"].is_string());
+    let (code, body) = request(a, "GET", "/api/mode", &[], b"");
+    assert_eq!(code, 405);
+    assert!(json_of(&body)["error"].is_string());
+    let (code, body) = request(a, "GET", "/api/events?since=x", &[], b"");
+    assert_eq!(
+        (code, json_of(&body)["field"].as_str()),
+        (400, Some("since"))
+    );
+    let (code, body) = request(a, "GET", "/api/events?since=0", &[], b"");
+    assert_eq!(code, 200);
+    assert!(json_of(&body)["events"].is_array());
+
+    // Metrics: the families, no plant up, no live-view client.
+    let (code, text) = request(a, "GET", "/metrics", &[], b"");
+    assert_eq!(code, 200);
+    for line in [
+        "asv_daemon_up{daemon=\"plant\"} 0",
+        "asv_gateway_clients 0",
+        "asv_mode -1",
+        "asv_deadline_misses_total 0",
+        "asv_state_to_command_latency_seconds_count 0",
+        "asv_wake_jitter_seconds_bucket{le=\"+Inf\"} 0",
+        "asv_messages_lost_total{topic=\"/asv/state\"} 0",
+    ] {
+        assert!(
+            text.lines().any(|l| l == line),
+            "{line:?} missing in\n{text}"
+        );
+    }
+
+    assert!(g.stop().success(), "clean stop on SIGTERM");
+}
+
+#[test]
+fn no_token_means_no_commands() {
+    let g = start("gw-notoken", &[], None);
+    let a = http_addr(&g);
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), r#"{"mode":"estop"}"#);
+    assert_eq!(code, 403, "{v}");
+    assert_eq!(request(a, "GET", "/metrics", &[], b"").0, 200);
+    assert!(g.stop().success());
+}
+
+#[test]
+fn refuses_non_loopback_without_a_token() {
+    let out = Command::new(asv())
+        .args([
+            "gateway",
+            "--instance",
+            &instance("gw-open"),
+            "--gateway-listen",
+            "0.0.0.0:0",
+            "--foxglove-listen",
+            "127.0.0.1:0",
+        ])
+        .env_remove("ASV_GATEWAY_TOKEN")
+        .stdin(Stdio::null())
+        .output()
+        .expect("run asv gateway");
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0.0.0.0") && err.contains("token"), "{err}");
+}
+
+#[test]
+fn rate_limit_per_client() {
+    let dir = TempDir::new("gw-rate");
+    let cfg = dir.path().join("rate.toml");
+    std::fs::write(
+        &cfg,
+        "[gateway]\nrate_limit_per_s = 0.1\nrate_limit_burst = 5\n",
+    )
+    .expect("write");
+    let g = start("gw-rate", &["--config", cfg.to_str().expect("utf-8")], None);
+    let a = http_addr(&g);
+    let codes: Vec<u16> = (0..8)
+        .map(|_| request(a, "GET", "/metrics", &[], b"").0)
+        .collect();
+    assert_eq!(codes, [200, 200, 200, 200, 200, 429, 429, 429]);
+    let (code, body) = request(a, "GET", "/api/status", &[], b"");
+    assert_eq!(code, 429);
+    assert!(json_of(&body)["error"].is_string());
+    assert!(g.stop().success());
+}
