@@ -55,6 +55,8 @@ enum Command {
     /// Work with MCAP logs
     #[command(subcommand)]
     Log(crate::log::LogCommand),
+    /// Send one operator request to a running system (mode, law, reference, gains, status)
+    Ctl(crate::ctl::CtlArgs),
 }
 
 #[derive(clap::Args)]
@@ -126,6 +128,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
         Command::Gateway { args } => exec_gateway(args),
+        Command::Ctl(a) => crate::ctl::run(a),
     };
     match result {
         Ok(code) => code,
