@@ -242,3 +242,214 @@ fn rate_limit_per_client() {
     assert!(json_of(&body)["error"].is_string());
     assert!(g.stop().success());
 }
+
+/// A minimal Foxglove WebSocket client on a plain TCP socket (RFC 6455 framing, unfragmented
+/// server frames): independent of the SDK the gateway serves with.
+struct FoxgloveClient {
+    reader: std::io::BufReader<TcpStream>,
+    writer: TcpStream,
+}
+
+/// One server frame: opcode and payload.
+type Frame = (u8, Vec<u8>);
+
+impl FoxgloveClient {
+    fn connect(addr: SocketAddr) -> (Self, String) {
+        use std::io::BufRead;
+        let s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).expect("connect ws");
+        s.set_read_timeout(Some(Duration::from_secs(5)))
+            .expect("timeout");
+        let mut writer = s.try_clone().expect("clone");
+        write!(
+            writer,
+            "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+             Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+             Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n\r\n"
+        )
+        .expect("handshake");
+        let mut reader = std::io::BufReader::new(s);
+        let mut head = String::new();
+        for _ in 0..64 {
+            let mut line = String::new();
+            reader.read_line(&mut line).expect("handshake line");
+            if line == "\r\n" || line.is_empty() {
+                break;
+            }
+            head.push_str(&line);
+        }
+        assert!(head.starts_with("HTTP/1.1 101"), "{head}");
+        (Self { reader, writer }, head)
+    }
+
+    fn frame(&mut self) -> Frame {
+        let mut h = [0u8; 2];
+        self.reader.read_exact(&mut h).expect("frame header");
+        let len = match h[1] & 0x7f {
+            126 => {
+                let mut b = [0u8; 2];
+                self.reader.read_exact(&mut b).expect("len16");
+                u64::from(u16::from_be_bytes(b))
+            }
+            127 => {
+                let mut b = [0u8; 8];
+                self.reader.read_exact(&mut b).expect("len64");
+                u64::from_be_bytes(b)
+            }
+            n => u64::from(n),
+        };
+        assert!(len < 16 << 20, "frame of {len} bytes");
+        let mut payload = vec![0u8; len as usize];
+        self.reader.read_exact(&mut payload).expect("payload");
+        (h[0] & 0x0f, payload)
+    }
+
+    /// Sends a text frame (masked, as a client must; the zero mask leaves the bytes as they are).
+    fn send_text(&mut self, text: &str) {
+        let n = text.len();
+        let mut f = vec![0x81u8];
+        if n < 126 {
+            f.push(0x80 | n as u8);
+        } else {
+            f.push(0x80 | 126);
+            f.extend_from_slice(&(n as u16).to_be_bytes());
+        }
+        f.extend_from_slice(&[0; 4]);
+        f.extend_from_slice(text.as_bytes());
+        self.writer.write_all(&f).expect("send");
+    }
+}
+
+fn f64_at(b: &[u8], at: usize) -> f64 {
+    f64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
+}
+
+#[test]
+fn live_view_and_estop_against_a_running_plant() {
+    use std::collections::HashMap;
+    use std::time::Instant;
+
+    let inst = instance("gw-live");
+    let _controller = Daemon::start("controller", &["--instance", &inst]);
+    let _plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
+    let probe = common::Probe::new(&inst);
+    let g = Daemon::start_env(
+        "gateway",
+        &[
+            "--instance",
+            &inst,
+            "--gateway-listen",
+            "127.0.0.1:0",
+            "--foxglove-listen",
+            "127.0.0.1:0",
+        ],
+        &[("ASV_GATEWAY_TOKEN", TOKEN)],
+    );
+    let a = http_addr(&g);
+    let ws: SocketAddr = g
+        .ready
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("ws://"))
+        .expect("READY names the WebSocket address")
+        .parse()
+        .expect("ws address");
+
+    // The live view: advertise, subscribe to /asv/state, decode by the schema's layout.
+    let (mut c, head) = FoxgloveClient::connect(ws);
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("sec-websocket-protocol: foxglove."),
+        "{head}"
+    );
+    let schema_file = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/shared/asv_msgs/msg/VesselState.msg"
+    ))
+    .expect("VesselState.msg");
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let mut state_channel = None;
+    while state_channel.is_none() && Instant::now() < deadline {
+        let (op, p) = c.frame();
+        if op != 1 {
+            continue;
+        }
+        let v: Value = serde_json::from_slice(&p).expect("JSON control message");
+        if v["op"] == "advertise" {
+            for ch in v["channels"].as_array().into_iter().flatten() {
+                if ch["topic"] == "/asv/state" {
+                    assert_eq!(ch["encoding"], "cdr");
+                    assert_eq!(ch["schemaEncoding"], "ros2msg");
+                    assert_eq!(ch["schemaName"], "asv_msgs/msg/VesselState");
+                    assert_eq!(ch["schema"].as_str(), Some(schema_file.as_str()));
+                    state_channel = ch["id"].as_u64();
+                }
+            }
+        }
+    }
+    let channel = state_channel.expect("/asv/state advertised");
+    c.send_text(&format!(
+        r#"{{"op":"subscribe","subscriptions":[{{"id":7,"channelId":{channel}}}]}}"#
+    ));
+    let window = Duration::from_secs(2);
+    let mut received: Vec<(u64, [f64; 3])> = Vec::new();
+    let mut first_at = None;
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while Instant::now() < deadline && first_at.is_none_or(|t: Instant| t.elapsed() < window) {
+        let (op, p) = c.frame();
+        if op != 2 || p.first() != Some(&1) {
+            continue;
+        }
+        assert_eq!(u32::from_le_bytes(p[1..5].try_into().expect("4")), 7);
+        let cdr = &p[13..];
+        assert_eq!(&cdr[..4], &[0, 1, 0, 0], "CDR little-endian header");
+        // After the header: stamp (8), seq (8), t (8), eta (3 × 8).
+        let seq = u64::from_le_bytes(cdr[12..20].try_into().expect("8"));
+        received.push((seq, [f64_at(cdr, 28), f64_at(cdr, 36), f64_at(cdr, 44)]));
+        first_at.get_or_insert_with(Instant::now);
+    }
+    // Default max_rate_hz 20: about 40 in 2 s (decimated from the 100 Hz loop).
+    assert!(
+        (20..=45).contains(&received.len()),
+        "{} messages in {window:?}",
+        received.len()
+    );
+    assert!(
+        received.windows(2).all(|w| w[1].0 > w[0].0 + 1),
+        "decimated, in order"
+    );
+    // Content equals what a plain IPC subscriber saw for the same seq.
+    let mut seen: HashMap<u64, [f64; 3]> = HashMap::new();
+    while let Some(s) = probe.states.try_recv().expect("recv") {
+        seen.insert(s.seq, s.eta);
+    }
+    let matched = received
+        .iter()
+        .filter(|(seq, eta)| seen.get(seq).is_some_and(|e| e == eta))
+        .count();
+    assert!(
+        matched * 10 >= received.len() * 9,
+        "{matched} of {} match",
+        received.len()
+    );
+
+    // Status and metrics of a running system.
+    let (code, body) = request(a, "GET", "/api/status", &[], b"");
+    assert_eq!(code, 200, "{body}");
+    assert!(json_of(&body)["uptime_s"].as_f64().is_some_and(|u| u > 0.0));
+    let (_, text) = request(a, "GET", "/metrics", &[], b"");
+    assert!(
+        text.lines()
+            .any(|l| l == "asv_daemon_up{daemon=\"plant\"} 1"),
+        "{text}"
+    );
+    assert!(text.lines().any(|l| l == "asv_gateway_clients 1"), "{text}");
+
+    // estop through the API: accepted, and the plant applies zero thrust.
+    let (code, v) = post(a, "/api/mode", Some(TOKEN), r#"{"mode":"estop"}"#);
+    assert_eq!(code, 200, "{v}");
+    assert_eq!(v["accepted"], true, "{v}");
+    assert_eq!(v["status"]["mode"], "estop", "{v}");
+    let s = probe.state_where(Duration::from_secs(5), |s| s.mode == 3);
+    let later = probe.state_where(Duration::from_secs(5), |x| x.seq > s.seq + 1);
+    assert_eq!(later.tau_applied, [0.0; 3]);
+    assert!(g.stop().success());
+}

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use asv_shared::ipc::{Ipc, IpcError, Message, Sub, TopicSettings, live_nodes};
 use asv_shared::messages::{
-    Event, LoopStats, ReferenceMsg, StatusMsg, ThrustCommand, VesselState, topic,
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState, topic,
 };
 use asv_shared::timing::mono_ns;
 
@@ -29,6 +29,7 @@ struct Subs {
     events: Sub<Event>,
     loop_stats: Sub<LoopStats>,
     status: Sub<StatusMsg>,
+    audit: Sub<OperatorAuditMsg>,
 }
 
 fn take<T: Message>(sub: &Sub<T>, mut f: impl FnMut(&T)) -> Result<(), IpcError> {
@@ -58,6 +59,7 @@ pub fn run(
         events: ipc.subscriber(topic::EVENTS, buffer)?,
         loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
         status: ipc.subscriber(topic::STATUS, buffer)?,
+        audit: ipc.subscriber(topic::OPERATOR, buffer)?,
     };
     let mut liveness_at: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) {
@@ -77,6 +79,7 @@ pub fn run(
         subs.events.drain_wakeups()?;
         subs.loop_stats.drain_wakeups()?;
         subs.status.drain_wakeups()?;
+        subs.audit.drain_wakeups()?;
     }
     Ok(())
 }
@@ -107,5 +110,6 @@ fn drain(subs: &Subs, hub: &Mutex<Hub>, live: &mut LiveView) -> Result<(), IpcEr
     take(&subs.status, |s| {
         h.on_status(s, now);
         live.status(s, now_ns);
-    })
+    })?;
+    take(&subs.audit, |a| live.audit(a, now_ns))
 }

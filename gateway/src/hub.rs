@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use asv_recorder::seq::TopicSeq;
 use asv_shared::messages::{
-    Event, LoopStats, PlantMode, Severity, Source, StatusMsg, ThrustCommand, VesselState, topic,
+    Event, LoopStats, Severity, Source, StatusMsg, ThrustCommand, VesselState, topic,
 };
 use serde_json::{Value, json};
 
@@ -240,11 +240,6 @@ fn severity_name(v: u32) -> &'static str {
         x if x == Severity::Error as u32 => "error",
         _ => "unknown",
     }
-}
-
-/// The mode name of a status (for logs).
-pub fn mode_name(mode: u32) -> &'static str {
-    PlantMode::from_u32(mode).map_or("unknown", PlantMode::name)
 }
 
 #[cfg(test)]

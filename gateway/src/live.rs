@@ -1,13 +1,14 @@
-//! The Foxglove live view: one channel per recorded topic with the log's ros2msg schema and CDR
-//! payload (the recorder's codecs), the pose for the 3D panel, and `/asv/status` as JSON; each
-//! decimated to at most `gateway.max_rate_hz`. The SDK keeps a bounded backlog per client
+//! The Foxglove live view: one channel per recorded topic (status and the operator audit trail
+//! included) with the log's ros2msg schema and CDR payload (the recorder's codecs) and the pose
+//! for the 3D panel, each decimated to at most `gateway.max_rate_hz`. The SDK keeps a bounded backlog per client
 //! (oldest dropped); no client publishing and no services are offered (no capabilities).
 
 use std::sync::Arc;
 
 use asv_recorder::format::{LogMessage, MESSAGE_ENCODING, PoseStamped, SCHEMA_ENCODING};
-use asv_shared::messages::topic;
-use asv_shared::messages::{Event, LoopStats, ReferenceMsg, StatusMsg, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState,
+};
 use foxglove::{Context, PartialMetadata, RawChannel, Schema};
 
 use crate::GatewayError;
@@ -70,9 +71,6 @@ fn cdr_channel<M: LogMessage>(ctx: &Arc<Context>) -> Result<Arc<RawChannel>, Gat
         .build_raw()?)
 }
 
-/// JSON schema of the status channel (the object of `GET /api/status`).
-const STATUS_SCHEMA: &str = r#"{"title":"asv status","type":"object","properties":{"mode":{"type":"string"},"law":{"type":["string","null"]},"deadline_misses":{"type":"integer"},"uptime_s":{"type":"number"}}}"#;
-
 /// The live view's channels.
 pub struct LiveView {
     state: Feed,
@@ -82,21 +80,13 @@ pub struct LiveView {
     events: Feed,
     loop_stats: Feed,
     status: Feed,
+    audit: Feed,
 }
 
 impl LiveView {
     /// The channels in `ctx`, each at most `max_rate_hz`.
     pub fn new(ctx: &Arc<Context>, max_rate_hz: f64) -> Result<Self, GatewayError> {
         let min = (1e9 / max_rate_hz) as u64;
-        let status = ctx
-            .channel_builder(topic::STATUS)
-            .message_encoding("json")
-            .schema(Schema::new(
-                "asv_msgs/Status",
-                "jsonschema",
-                STATUS_SCHEMA.as_bytes(),
-            ))
-            .build_raw()?;
         Ok(Self {
             state: Feed::new(cdr_channel::<VesselState>(ctx)?, min),
             pose: Feed::new(cdr_channel::<PoseStamped>(ctx)?, min),
@@ -104,7 +94,8 @@ impl LiveView {
             reference: Feed::new(cdr_channel::<ReferenceMsg>(ctx)?, min),
             events: Feed::new(cdr_channel::<Event>(ctx)?, min),
             loop_stats: Feed::new(cdr_channel::<LoopStats>(ctx)?, min),
-            status: Feed::new(status, min),
+            status: Feed::new(cdr_channel::<StatusMsg>(ctx)?, min),
+            audit: Feed::new(cdr_channel::<OperatorAuditMsg>(ctx)?, min),
         })
     }
 
@@ -125,12 +116,9 @@ impl LiveView {
         self.loop_stats.send(l, now_ns);
     }
     pub fn status(&mut self, s: &StatusMsg, now_ns: u64) {
-        if self.status.due(now_ns) {
-            let json = asv_shared::operator::json::status_json(s).to_string();
-            self.status.channel.log_with_meta(
-                json.as_bytes(),
-                PartialMetadata::with_log_time(s.stamp_wall_ns),
-            );
-        }
+        self.status.send(s, now_ns);
+    }
+    pub fn audit(&mut self, a: &OperatorAuditMsg, now_ns: u64) {
+        self.audit.send(a, now_ns);
     }
 }
