@@ -25,10 +25,14 @@ fn http_addr(g: &Daemon) -> SocketAddr {
 }
 
 fn start(name: &str, extra: &[&str], token: Option<&str>) -> Daemon {
-    let inst = instance(name);
+    start_on(&instance(name), extra, token)
+}
+
+/// A gateway of instance `inst` on free loopback ports.
+fn start_on(inst: &str, extra: &[&str], token: Option<&str>) -> Daemon {
     let mut args = vec![
         "--instance",
-        &inst,
+        inst,
         "--gateway-listen",
         "127.0.0.1:0",
         "--foxglove-listen",
@@ -332,18 +336,7 @@ fn live_view_and_estop_against_a_running_plant() {
     let _controller = Daemon::start("controller", &["--instance", &inst]);
     let _plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
     let probe = common::Probe::new(&inst);
-    let g = Daemon::start_env(
-        "gateway",
-        &[
-            "--instance",
-            &inst,
-            "--gateway-listen",
-            "127.0.0.1:0",
-            "--foxglove-listen",
-            "127.0.0.1:0",
-        ],
-        &[("ASV_GATEWAY_TOKEN", TOKEN)],
-    );
+    let g = start_on(&inst, &[], Some(TOKEN));
     let a = http_addr(&g);
     let ws: SocketAddr = g
         .ready
