@@ -426,7 +426,10 @@ fn a_new_reference_takes_effect_from_the_adopting_state() {
     let p = out.route.expect("route progress");
     assert_eq!((p.leg, p.legs, p.done), (0, 1, false));
     let msg = Controller::reference_message(&out, 7, input.t_s);
-    assert_eq!((msg.kind, msg.route_legs, msg.route_done), (2, 1, 0));
+    assert_eq!(
+        (msg.kind, msg.route_legs, msg.route_done),
+        (ReferenceKind::Route as u32, 1, 0)
+    );
     // Adopting the same settings again does not restart the route.
     let later = near_paper(300);
     let before = c.step(&later).reference;

@@ -254,6 +254,9 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let start_ns = mono_ns() + period_ns;
     let mut supervisor = Supervisor::new(settings, start_ns);
     let mut seen_request = 0;
+    // The operator request in the supervisor whose mode has not taken effect yet: the server
+    // answers only once the status shows it.
+    let mut untaken: Option<u64> = None;
     // duration_s = 0: until stopped.
     let steps = match cfg.control_steps() {
         0 => u64::MAX,
@@ -277,16 +280,18 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         }
         let wake = mono_ns();
         receive_commands(ports, &mut supervisor, wake)?;
-        let request = ports.link.poll(&mut seen_request);
-        if let Some(r) = request {
+        if let Some(r) = ports.link.poll(&mut seen_request) {
             supervisor.request_mode(r.mode, r.recv_ns);
+            untaken = Some(r.number);
         }
         supervisor.tick(k, target, &mut plant, |t| report(ports, t));
         ports
             .link
             .publish_tick(supervisor.mode(), supervisor.deadline_misses());
-        if let Some(r) = request {
-            ports.link.took(r.number);
+        if !supervisor.mode_request_pending()
+            && let Some(number) = untaken.take()
+        {
+            ports.link.took(number);
         }
         let mut state = plant.state_message(k, plant.thrust());
         supervisor.annotate(&mut state);

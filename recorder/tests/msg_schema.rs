@@ -905,7 +905,9 @@ fn a_recorded_log_carries_each_msg_file_as_its_schema() {
     let dir = Scratch::new("msg-schema");
     let path = dir.path("run.mcap");
     // A run as write_run makes it, plus the operator topics (status and audit).
-    let mut w = asv_recorder::LogWriter::create(&path, &common::info(), 1.0).expect("create");
+    let operator_path = dir.path("operator.mcap");
+    let mut w =
+        asv_recorder::LogWriter::create(&operator_path, &common::info(), 1.0).expect("create");
     let operator_ticks = 3;
     for k in 0..operator_ticks {
         let st = StatusMsg {
@@ -920,7 +922,7 @@ fn a_recorded_log_carries_each_msg_file_as_its_schema() {
         w.write_operator(&audit, 2 + k, k).expect("audit");
     }
     w.finish().expect("finish");
-    let operator_bytes = std::fs::read(&path).expect("read");
+    let operator_bytes = std::fs::read(&operator_path).expect("read");
     write_run(&path, 120, 40, &[]);
     let run_bytes = std::fs::read(&path).expect("read");
 
