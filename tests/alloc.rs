@@ -86,14 +86,18 @@ fn control_and_physics_steps_do_not_allocate() {
     }
 }
 
-#[test]
-fn supervisor_ticks_do_not_allocate() {
+/// The paper plant and its supervisor, started at 1 s: (period ns, start ns, plant, supervisor).
+fn paper_supervisor() -> (u64, u64, Plant, Supervisor) {
     let cfg = Config::paper();
     let settings = SupervisorSettings::from_config(&cfg);
-    let period = settings.period_ns;
     let start = 1_000_000_000;
-    let mut plant = Plant::new(&cfg);
-    let mut supervisor = Supervisor::new(settings, start);
+    let supervisor = Supervisor::new(settings, start);
+    (settings.period_ns, start, Plant::new(&cfg), supervisor)
+}
+
+#[test]
+fn supervisor_ticks_do_not_allocate() {
+    let (period, start, mut plant, mut supervisor) = paper_supervisor();
     let mut transitions = 0;
     let mut state = VesselState::default();
     // Answered ticks, a burst, refused commands, silence past the watchdog and recovery.
@@ -124,12 +128,7 @@ fn supervisor_ticks_do_not_allocate() {
 fn operator_requests_in_the_loop_do_not_allocate() {
     // The loop's side of the operator server at 100 requests a second (one per tick, the most
     // the loop takes): poll the slot, hand the mode to the supervisor, tick, report back.
-    let cfg = Config::paper();
-    let settings = SupervisorSettings::from_config(&cfg);
-    let period = settings.period_ns;
-    let start = 1_000_000_000;
-    let mut plant = Plant::new(&cfg);
-    let mut supervisor = Supervisor::new(settings, start);
+    let (period, start, mut plant, mut supervisor) = paper_supervisor();
     let link = LoopLink::new(true);
     let mut seen = 0;
     let mut transitions = 0;
