@@ -218,25 +218,34 @@ fn any_request_without_a_running_plant_is_refused_as_no_running_system() {
     assert!(stderr.contains("no running system"), "{stderr}");
 }
 
-/// Deadline misses over the states received until `until_ns`.
-fn misses_until(probe: &OperatorProbe, until_ns: u64) -> (u32, u32) {
+/// Deadline misses of the ticks due in `[from_ns, until_ns]`, from the states received.
+fn misses_between(probe: &OperatorProbe, from_ns: u64, until_ns: u64) -> u32 {
     let states = probe.states_until(until_ns);
-    let first = states.first().expect("states").deadline_misses;
-    let last = states.last().expect("states").deadline_misses;
-    (first, last)
+    let window: Vec<_> = states
+        .iter()
+        .filter(|s| s.tick_target_ns >= from_ns)
+        .collect();
+    let first = window.first().expect("states in the window");
+    let last = window.last().expect("states in the window");
+    last.deadline_misses - first.deadline_misses
 }
 
 #[test]
 fn a_hundred_requests_a_second_for_ten_seconds_cost_the_loop_no_deadline_miss() {
-    let inst = instance("flood");
-    let probe = OperatorProbe::new(&inst);
-    let (controller, plant) = start_system(&inst);
-    let s0 = probe.state_where(|s| s.seq >= 100 && s.cmd_seq != u64::MAX);
-    // Ten seconds without requests: the baseline of this host.
-    let (a, b) = misses_until(&probe, s0.tick_target_ns + 10_000_000_000);
-    let baseline = b - a;
+    // Two systems side by side over the same ten seconds, one flooded with requests and one
+    // left alone: host stalls hit both, so the difference is what the requests cost.
+    let (flood_inst, quiet_inst) = (instance("flood"), instance("quiet"));
+    let (flood_probe, quiet_probe) = (
+        OperatorProbe::new(&flood_inst),
+        OperatorProbe::new(&quiet_inst),
+    );
+    let (flood_controller, flood_plant) = start_system(&flood_inst);
+    let (quiet_controller, quiet_plant) = start_system(&quiet_inst);
+    for probe in [&flood_probe, &quiet_probe] {
+        probe.state_where(|s| s.seq >= 100 && s.cmd_seq != u64::MAX);
+    }
 
-    let ipc = Ipc::open(&inst, "flood", TopicSettings::real_time()).expect("ipc");
+    let ipc = Ipc::open(&flood_inst, "flood", TopicSettings::real_time()).expect("ipc");
     let client = ipc
         .client::<OperatorRequestMsg, OperatorAckMsg>(topic::OPERATOR_SERVICE)
         .expect("client");
@@ -247,8 +256,8 @@ fn a_hundred_requests_a_second_for_ten_seconds_cost_the_loop_no_deadline_miss() 
         "gains k1.yaw=0.3",
     ]
     .map(|t| Request::parse(t).expect(t));
+    let start_ns = asv_shared::timing::mono_ns();
     let start = Instant::now();
-    let first = probe.state_where(|_| true);
     let mut answered = 0;
     for i in 0..1000u64 {
         let due = start + Duration::from_millis(10 * i);
@@ -263,24 +272,27 @@ fn a_hundred_requests_a_second_for_ten_seconds_cost_the_loop_no_deadline_miss() 
         assert_eq!((ack.id, ack.accepted), (i, 1), "{:?}", ack.reason());
         answered += 1;
     }
-    let elapsed = start.elapsed();
-    let (_, last) = misses_until(&probe, first.tick_target_ns + elapsed.as_nanos() as u64);
-    let flood = last - first.deadline_misses;
+    let end_ns = asv_shared::timing::mono_ns();
+    let flood = misses_between(&flood_probe, start_ns, end_ns);
+    let quiet = misses_between(&quiet_probe, start_ns, end_ns);
+    let ticks = ((end_ns - start_ns) / PERIOD_NS) as u32;
     eprintln!(
-        "deadline misses: {baseline} in 10 s without requests, {flood} in {:.1} s with {answered} requests",
-        elapsed.as_secs_f64()
+        "deadline misses over {ticks} ticks: {flood} with {answered} requests, {quiet} in the \
+         system beside it without requests"
     );
-    // The server is not in the loop: the flood may not add misses beyond the host's own. The
-    // bound is loose (twice the baseline plus 1 % of the ticks) so host stalls on a loaded
-    // 2-core machine cannot fail it; the measured pair is printed above.
-    let ticks = (elapsed.as_nanos() / u128::from(PERIOD_NS)) as u32;
+    // The server is not in the loop: the flood may not add misses beyond the host's own. A
+    // server that held the loop while it answers (it waits up to a tick for the loop to take a
+    // request) would miss a large share of the 1000 ticks that carry one; the bound (twice
+    // the quiet system's misses plus 5 % of the ticks) leaves room for a stall that hits one
+    // system and not the other on a loaded 2-core machine.
     assert!(
-        flood <= 2 * baseline + ticks / 100,
-        "{flood} misses with requests vs {baseline} without ({ticks} ticks)"
+        flood <= 2 * quiet + ticks / 20,
+        "{flood} misses with requests vs {quiet} without ({ticks} ticks)"
     );
-    let status = wait_for(&probe.status, WAIT, &mut |_| true).expect("a status");
+    let status = wait_for(&flood_probe.status, WAIT, &mut |_| true).expect("a status");
     assert_eq!(status.mode, PlantMode::Running as u32);
 
-    assert!(plant.stop().success());
-    assert!(controller.stop().success());
+    for daemon in [flood_plant, flood_controller, quiet_plant, quiet_controller] {
+        assert!(daemon.stop().success());
+    }
 }
