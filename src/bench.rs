@@ -25,6 +25,8 @@ use crate::log::{LoopAnalysis, Percentiles, analyse};
 pub enum BenchCommand {
     /// Loop jitter and latency against the IPC and OS floors, in one run
     Loop(LoopBenchArgs),
+    /// What the network gateway costs the loop under a bounded loopback load
+    Gateway(crate::gateway_bench::GatewayBenchArgs),
     /// The echo side of the IPC ping-pong (started by `asv bench loop`)
     #[command(hide = true)]
     Pong {

@@ -95,22 +95,10 @@ impl Command {
     }
 }
 
-fn init_logging(format: LogFormat) {
-    let filter =
-        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
-    let builder = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr);
-    match format {
-        LogFormat::Human => builder.init(),
-        LogFormat::Json => builder.json().init(),
-    }
-}
-
 /// Parses `args` (program name first) and runs the command.
 pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     let cli = Cli::parse_from(args);
-    init_logging(cli.log_format);
+    cli.log_format.init();
     if let Some(name) = cli.command.process_name() {
         set_process_name(name);
     }
@@ -123,11 +111,14 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Bench(crate::bench::BenchCommand::Loop(a)) => {
             crate::bench::run_loop(a).map(|()| ExitCode::SUCCESS)
         }
+        Command::Bench(crate::bench::BenchCommand::Gateway(a)) => {
+            crate::gateway_bench::run(a).map(|()| ExitCode::SUCCESS)
+        }
         Command::Bench(crate::bench::BenchCommand::Pong { config }) => {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
-        Command::Gateway { args } => exec_gateway(args),
+        Command::Gateway { args } => exec_gateway(cli.log_format, args),
         Command::Ctl(a) => crate::ctl::run(a),
     };
     match result {
@@ -141,15 +132,21 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
 
 /// Replaces this process with the `asv-gateway` binary installed beside `asv` (the gateway
 /// keeps tokio and the network stacks out of this binary).
-fn exec_gateway(args: &[OsString]) -> Result<ExitCode, DaemonError> {
+fn exec_gateway(log_format: LogFormat, args: &[OsString]) -> Result<ExitCode, DaemonError> {
     use std::os::unix::process::CommandExt;
     let exe =
         std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
     let gateway = exe.with_file_name("asv-gateway");
-    let e = std::process::Command::new(&gateway).args(args).exec();
+    let mut cmd = std::process::Command::new(&gateway);
+    // `--log-format` is a global option of asv: it was taken before the gateway's own.
+    if log_format == LogFormat::Json {
+        cmd.args(["--log-format", "json"]);
+    }
+    let e = cmd.args(args).exec();
     Err(DaemonError::io(
         format!(
-            "starting {} (it is installed beside asv)",
+            "starting {} (the gateway is its own binary, installed beside asv; \
+             `asv run --no-gateway` runs without it)",
             gateway.display()
         ),
         e,

@@ -1,8 +1,10 @@
-//! `asv run`: starts recorder, controller and plant as child processes with one config,
-//! supervises them (restarting a daemon that died, with back-off), and on completion or Ctrl-C
-//! stops them in order — plant and controller first, the recorder last so nothing is lost.
+//! `asv run`: starts recorder, controller, plant and (unless `--no-gateway`) the network
+//! gateway as child processes with one config, supervises them (restarting a daemon that died,
+//! with back-off), and on completion or Ctrl-C stops them in order — the gateway, plant and
+//! controller first, the recorder last so nothing is lost.
 
 use std::io::{BufRead, BufReader, IsTerminal};
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::sync::mpsc;
@@ -28,14 +30,24 @@ pub struct RunArgs {
     /// Print the summary as JSON on stdout
     #[arg(long)]
     pub json: bool,
+    /// Do not start the network gateway (HTTP API, metrics, Foxglove live view)
+    #[arg(long)]
+    pub no_gateway: bool,
+    /// The gateway's HTTP address (overrides gateway.listen; port 0 picks a free port)
+    #[arg(long, value_name = "ADDR")]
+    pub gateway_listen: Option<String>,
+    /// The gateway's Foxglove WebSocket address (overrides gateway.foxglove_listen)
+    #[arg(long, value_name = "ADDR")]
+    pub foxglove_listen: Option<String>,
 }
 
-/// The three daemons, in start order.
+/// The daemons, in start order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Role {
     Recorder,
     Controller,
     Plant,
+    Gateway,
 }
 
 impl Role {
@@ -44,6 +56,7 @@ impl Role {
             Self::Recorder => "recorder",
             Self::Controller => "controller",
             Self::Plant => "plant",
+            Self::Gateway => "gateway",
         }
     }
 
@@ -53,6 +66,7 @@ impl Role {
             Self::Recorder => process_name::RECORDER,
             Self::Controller => process_name::CONTROLLER,
             Self::Plant => process_name::PLANT,
+            Self::Gateway => "asv-gateway",
         }
     }
 }
@@ -84,6 +98,8 @@ struct Launcher {
     exe: PathBuf,
     common: Vec<String>,
     out: Option<PathBuf>,
+    /// The gateway's own options (listen addresses).
+    gateway: Vec<String>,
     log_format: LogFormat,
 }
 
@@ -113,6 +129,9 @@ impl Launcher {
         cmd.args(&self.common);
         if let (Role::Recorder, Some(out)) = (role, &self.out) {
             cmd.arg("--out").arg(out);
+        }
+        if role == Role::Gateway {
+            cmd.args(&self.gateway);
         }
         spawn_ready(cmd, role.name())
     }
@@ -203,6 +222,27 @@ pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitS
     child.wait().ok()
 }
 
+/// The two addresses of a gateway's READY detail (`http://ADDR ws://ADDR`).
+pub fn gateway_addresses(detail: &str) -> Option<(SocketAddr, SocketAddr)> {
+    let find = |scheme: &str| {
+        detail
+            .split_whitespace()
+            .find_map(|w| w.strip_prefix(scheme))
+            .and_then(|a| a.parse().ok())
+    };
+    Some((find("http://")?, find("ws://")?))
+}
+
+/// Logs the gateway's two URLs from its READY detail.
+fn announce_gateway(detail: &str) {
+    match gateway_addresses(detail) {
+        Some((http, ws)) => {
+            info!("gateway: HTTP API and metrics at http://{http}, Foxglove live view at ws://{ws}")
+        }
+        None => warn!("the gateway's READY line names no addresses: {detail:?}"),
+    }
+}
+
 /// Runs `asv run`. `log_format` is forwarded to the daemons.
 pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonError> {
     let cfg = args.config.load()?;
@@ -212,21 +252,46 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     // The daemons load the same config with the same overrides.
     let common = args.config.to_args();
     let lockstep = cfg.runtime.lockstep;
+    let mut gateway = Vec::new();
+    if let Some(a) = &args.gateway_listen {
+        gateway.extend(["--gateway-listen".to_owned(), a.clone()]);
+    }
+    if let Some(a) = &args.foxglove_listen {
+        gateway.extend(["--foxglove-listen".to_owned(), a.clone()]);
+    }
     let launcher = Launcher {
         exe,
         common,
         out: args.out.clone(),
+        gateway,
         log_format,
     };
+    let mut roles = vec![Role::Recorder, Role::Controller, Role::Plant];
+    if !args.no_gateway {
+        // The gateway is its own binary (the network stack stays out of asv); `cargo run`
+        // builds only asv.
+        let gateway = launcher.exe.with_file_name(Role::Gateway.process_name());
+        if gateway.is_file() {
+            roles.push(Role::Gateway);
+        } else {
+            warn!(
+                "{} is not installed beside asv: running without the network gateway \
+                 (`cargo build --release --workspace` builds it; --no-gateway silences this)",
+                gateway.display()
+            );
+        }
+    }
     let started = Instant::now();
     let mut daemons: Vec<Daemon> = Vec::new();
     // Every log of the run: a restarted recorder starts a new file.
     let mut logs: Vec<String> = Vec::new();
-    for role in [Role::Recorder, Role::Controller, Role::Plant] {
+    for &role in &roles {
         match launcher.spawn(role) {
             Ok((child, detail)) => {
-                if role == Role::Recorder {
-                    logs.push(detail);
+                match role {
+                    Role::Recorder => logs.push(detail),
+                    Role::Gateway => announce_gateway(&detail),
+                    _ => {}
                 }
                 daemons.push(Daemon {
                     role,
@@ -297,8 +362,10 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         for role in due {
             match launcher.spawn(role) {
                 Ok((child, detail)) => {
-                    if role == Role::Recorder {
-                        logs.push(detail);
+                    match role {
+                        Role::Recorder => logs.push(detail),
+                        Role::Gateway => announce_gateway(&detail),
+                        _ => {}
                     }
                     if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
                         d.child = child;
@@ -328,8 +395,8 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     if stop_requested() {
         info!("stop requested; stopping the daemons in order");
     }
-    // Plant and controller first, then the recorder, so that it sees every message.
-    for role in [Role::Plant, Role::Controller, Role::Recorder] {
+    // The gateway, plant and controller first, then the recorder, so that it sees every message.
+    for role in [Role::Gateway, Role::Plant, Role::Controller, Role::Recorder] {
         if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
             let grace = Duration::from_secs(if role == Role::Recorder { 30 } else { 5 });
             match terminate(&mut d.child, role.name(), grace) {

@@ -9,19 +9,23 @@ use std::net::{SocketAddr, TcpStream};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use asv::gateway_bench::FoxgloveClient;
 use common::{Daemon, TempDir, asv, instance};
 use serde_json::Value;
 
 const TOKEN: &str = "test-token-0123456789";
 
-/// The HTTP address of a gateway from its READY line (`http://ADDR ws://ADDR`).
+/// The HTTP and WebSocket addresses of a gateway from its READY line.
+fn addrs(g: &Daemon) -> (SocketAddr, SocketAddr) {
+    asv::launcher::gateway_addresses(&g.ready).expect("READY names both addresses")
+}
+
 fn http_addr(g: &Daemon) -> SocketAddr {
-    let http = g
-        .ready
-        .split_whitespace()
-        .find_map(|w| w.strip_prefix("http://"))
-        .expect("READY names the HTTP address");
-    http.parse().expect("socket address")
+    addrs(g).0
+}
+
+fn ws_addr(g: &Daemon) -> SocketAddr {
+    addrs(g).1
 }
 
 fn start(name: &str, extra: &[&str], token: Option<&str>) -> Daemon {
@@ -247,82 +251,6 @@ fn rate_limit_per_client() {
     assert!(g.stop().success());
 }
 
-/// A minimal Foxglove WebSocket client on a plain TCP socket (RFC 6455 framing, unfragmented
-/// server frames): independent of the SDK the gateway serves with.
-struct FoxgloveClient {
-    reader: std::io::BufReader<TcpStream>,
-    writer: TcpStream,
-}
-
-/// One server frame: opcode and payload.
-type Frame = (u8, Vec<u8>);
-
-impl FoxgloveClient {
-    fn connect(addr: SocketAddr) -> (Self, String) {
-        use std::io::BufRead;
-        let s = TcpStream::connect_timeout(&addr, Duration::from_secs(5)).expect("connect ws");
-        s.set_read_timeout(Some(Duration::from_secs(5)))
-            .expect("timeout");
-        let mut writer = s.try_clone().expect("clone");
-        write!(
-            writer,
-            "GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
-             Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
-             Sec-WebSocket-Protocol: foxglove.sdk.v1, foxglove.websocket.v1\r\n\r\n"
-        )
-        .expect("handshake");
-        let mut reader = std::io::BufReader::new(s);
-        let mut head = String::new();
-        for _ in 0..64 {
-            let mut line = String::new();
-            reader.read_line(&mut line).expect("handshake line");
-            if line == "\r\n" || line.is_empty() {
-                break;
-            }
-            head.push_str(&line);
-        }
-        assert!(head.starts_with("HTTP/1.1 101"), "{head}");
-        (Self { reader, writer }, head)
-    }
-
-    fn frame(&mut self) -> Frame {
-        let mut h = [0u8; 2];
-        self.reader.read_exact(&mut h).expect("frame header");
-        let len = match h[1] & 0x7f {
-            126 => {
-                let mut b = [0u8; 2];
-                self.reader.read_exact(&mut b).expect("len16");
-                u64::from(u16::from_be_bytes(b))
-            }
-            127 => {
-                let mut b = [0u8; 8];
-                self.reader.read_exact(&mut b).expect("len64");
-                u64::from_be_bytes(b)
-            }
-            n => u64::from(n),
-        };
-        assert!(len < 16 << 20, "frame of {len} bytes");
-        let mut payload = vec![0u8; len as usize];
-        self.reader.read_exact(&mut payload).expect("payload");
-        (h[0] & 0x0f, payload)
-    }
-
-    /// Sends a text frame (masked, as a client must; the zero mask leaves the bytes as they are).
-    fn send_text(&mut self, text: &str) {
-        let n = text.len();
-        let mut f = vec![0x81u8];
-        if n < 126 {
-            f.push(0x80 | n as u8);
-        } else {
-            f.push(0x80 | 126);
-            f.extend_from_slice(&(n as u16).to_be_bytes());
-        }
-        f.extend_from_slice(&[0; 4]);
-        f.extend_from_slice(text.as_bytes());
-        self.writer.write_all(&f).expect("send");
-    }
-}
-
 fn f64_at(b: &[u8], at: usize) -> f64 {
     f64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
 }
@@ -338,20 +266,16 @@ fn live_view_and_estop_against_a_running_plant() {
     let probe = common::Probe::new(&inst);
     let g = start_on(&inst, &[], Some(TOKEN));
     let a = http_addr(&g);
-    let ws: SocketAddr = g
-        .ready
-        .split_whitespace()
-        .find_map(|w| w.strip_prefix("ws://"))
-        .expect("READY names the WebSocket address")
-        .parse()
-        .expect("ws address");
+    let ws = ws_addr(&g);
 
     // The live view: advertise, subscribe to /asv/state, decode by the schema's layout.
-    let (mut c, head) = FoxgloveClient::connect(ws);
+    let mut c = FoxgloveClient::connect(ws).expect("WebSocket upgrade");
     assert!(
-        head.to_ascii_lowercase()
+        c.handshake
+            .to_ascii_lowercase()
             .contains("sec-websocket-protocol: foxglove."),
-        "{head}"
+        "{}",
+        c.handshake
     );
     let schema_file = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -361,7 +285,7 @@ fn live_view_and_estop_against_a_running_plant() {
     let deadline = Instant::now() + Duration::from_secs(10);
     let mut state_channel = None;
     while state_channel.is_none() && Instant::now() < deadline {
-        let (op, p) = c.frame();
+        let (op, p) = c.frame().expect("frame");
         if op != 1 {
             continue;
         }
@@ -381,13 +305,14 @@ fn live_view_and_estop_against_a_running_plant() {
     let channel = state_channel.expect("/asv/state advertised");
     c.send_text(&format!(
         r#"{{"op":"subscribe","subscriptions":[{{"id":7,"channelId":{channel}}}]}}"#
-    ));
+    ))
+    .expect("subscribe");
     let window = Duration::from_secs(2);
     let mut received: Vec<(u64, [f64; 3])> = Vec::new();
     let mut first_at = None;
     let deadline = Instant::now() + Duration::from_secs(10);
     while Instant::now() < deadline && first_at.is_none_or(|t: Instant| t.elapsed() < window) {
-        let (op, p) = c.frame();
+        let (op, p) = c.frame().expect("frame");
         if op != 2 || p.first() != Some(&1) {
             continue;
         }
@@ -445,4 +370,175 @@ fn live_view_and_estop_against_a_running_plant() {
     let later = probe.state_where(Duration::from_secs(5), |x| x.seq > s.seq + 1);
     assert_eq!(later.tau_applied, [0.0; 3]);
     assert!(g.stop().success());
+}
+
+/// Runs one of the Python clients in tests/python and parses its JSON output.
+fn python(script: &str, args: &[&str]) -> Value {
+    let path = format!("{}/tests/python/{script}", env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("python3")
+        .arg(&path)
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the script prints JSON")
+}
+
+#[test]
+fn eight_python_foxglove_clients_at_once_and_the_official_prometheus_parser() {
+    use std::collections::HashMap;
+
+    let inst = instance("gw-python");
+    let _controller = Daemon::start("controller", &["--instance", &inst]);
+    let _plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
+    let probe = common::Probe::new(&inst);
+    let g = start_on(&inst, &[], None);
+
+    // Eight independent clients (the `websockets` library) at once, each decoding /asv/state
+    // with the advertised schema through the official mcap-ros2-support CDR decoder.
+    let url = format!("ws://{}", ws_addr(&g));
+    let out = python("foxglove_clients.py", &[&url, "/asv/state", "8", "2"]);
+    let clients = out["clients"].as_array().expect("clients");
+    assert_eq!(clients.len(), 8);
+    let mut seen: HashMap<u64, Vec<u64>> = HashMap::new();
+    while let Some(s) = probe.states.try_recv().expect("recv") {
+        seen.insert(s.seq, s.eta.map(f64::to_bits).to_vec());
+    }
+    for c in clients {
+        assert_eq!(c["schema"], "asv_msgs/msg/VesselState");
+        let msgs = c["messages"].as_array().expect("messages");
+        // Default max_rate_hz 20 per client: about 40 in 2 s, decimated from 100 Hz.
+        assert!((20..=45).contains(&msgs.len()), "{} messages", msgs.len());
+        let seqs: Vec<u64> = msgs
+            .iter()
+            .map(|m| m["seq"].as_u64().expect("seq"))
+            .collect();
+        assert!(
+            seqs.windows(2).all(|w| w[1] > w[0] + 1),
+            "decimated, in order"
+        );
+        let matched = msgs
+            .iter()
+            .filter(|m| {
+                let eta: Vec<u64> = m["eta"]
+                    .as_array()
+                    .expect("eta")
+                    .iter()
+                    .filter_map(Value::as_u64)
+                    .collect();
+                m["seq"].as_u64().and_then(|q| seen.get(&q)) == Some(&eta)
+            })
+            .count();
+        assert!(
+            matched * 10 >= msgs.len() * 9,
+            "{matched} of {} match the bus",
+            msgs.len()
+        );
+    }
+
+    // /metrics through the official Prometheus parser: every family the issue names, typed.
+    let http = http_addr(&g);
+    let m = python("prometheus_parse.py", &[&format!("http://{http}/metrics")]);
+    assert!(
+        m["content_type"]
+            .as_str()
+            .is_some_and(|t| t.starts_with("text/plain; version=0.0.4")),
+        "{}",
+        m["content_type"]
+    );
+    let families = &m["families"];
+    // The parser names a counter's family without its `_total` suffix.
+    for (family, kind) in [
+        ("asv_deadline_misses", "counter"),
+        ("asv_state_to_command_latency_seconds", "histogram"),
+        ("asv_wake_jitter_seconds", "histogram"),
+        ("asv_messages_lost", "counter"),
+        ("asv_mode", "gauge"),
+        ("asv_daemon_up", "gauge"),
+        ("asv_gateway_clients", "gauge"),
+    ] {
+        assert_eq!(families[family]["type"], kind, "{family} in {families}");
+    }
+    let samples = |family: &str| {
+        families[family]["samples"]
+            .as_array()
+            .expect("samples")
+            .clone()
+    };
+    let up: Vec<_> = samples("asv_daemon_up")
+        .into_iter()
+        .filter(|s| s["labels"]["daemon"] == "plant")
+        .collect();
+    assert_eq!(up.len(), 1);
+    assert_eq!(up[0]["value"], 1.0);
+    assert!(
+        samples("asv_messages_lost")
+            .iter()
+            .any(|s| s["labels"]["topic"] == "/asv/state"),
+        "per-topic loss counters"
+    );
+    let latency_count = samples("asv_state_to_command_latency_seconds")
+        .into_iter()
+        .find(|s| s["name"] == "asv_state_to_command_latency_seconds_count")
+        .expect("a histogram count");
+    assert!(
+        latency_count["value"].as_f64().is_some_and(|n| n > 0.0),
+        "{latency_count}"
+    );
+    assert!(g.stop().success());
+}
+
+/// `GET /api/status` until it answers 200 (a new gateway has no status until the plant's next
+/// one, at 10 Hz), at most 10 s.
+fn status_once_up(addr: SocketAddr) -> Value {
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let (code, body) = request(addr, "GET", "/api/status", &[], b"");
+        if code == 200 {
+            return json_of(&body);
+        }
+        assert!(
+            code == 503 && std::time::Instant::now() < deadline,
+            "{code}: {body}"
+        );
+        std::thread::sleep(Duration::from_millis(50)); // polling a condition, bounded above
+    }
+}
+
+#[test]
+fn killing_the_gateway_leaves_the_loop_alone_and_a_restarted_one_serves_again() {
+    let inst = instance("gw-kill");
+    let _controller = Daemon::start("controller", &["--instance", &inst]);
+    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
+    let probe = common::Probe::new(&inst);
+    let mut g = start_on(&inst, &[], None);
+    let before = probe.state_where(Duration::from_secs(10), |s| s.cmd_seq != u64::MAX);
+    assert_eq!(status_once_up(http_addr(&g))["mode"], "running");
+
+    g.signal(libc::SIGKILL);
+    let status = g.wait(Duration::from_secs(10));
+    assert!(!status.success());
+    // Two seconds of loop after the kill: commands keep coming, running, the misses those of
+    // the host (loose: 5 % of the ticks).
+    let after = probe.state_where(Duration::from_secs(10), |s| s.seq >= before.seq + 200);
+    assert_eq!(after.mode, asv_shared::messages::PlantMode::Running as u32);
+    assert!(
+        after.cmd_seq >= before.cmd_seq + 150,
+        "commands stopped: {after:?}"
+    );
+    assert!(
+        after.deadline_misses - before.deadline_misses <= 10,
+        "{} misses after the kill",
+        after.deadline_misses - before.deadline_misses
+    );
+
+    // A new gateway on the same instance takes over the dead one's node and serves.
+    let g2 = start_on(&inst, &[], None);
+    assert_eq!(status_once_up(http_addr(&g2))["mode"], "running");
+    assert!(g2.stop().success());
+    assert!(plant.stop().success());
 }

@@ -56,13 +56,25 @@ impl Drop for Running {
 
 /// Starts `<asv> run` on a fresh instance, waits until the loop runs (a state answered by a
 /// command, so all three daemons are up), and asserts each daemon's names.
-fn assert_daemon_names(asv: &Path, name: &str) {
+fn assert_daemon_names(asv: &Path, name: &str, gateway: bool) {
     let dir = TempDir::new(name);
     let inst = instance(name);
     let probe = Probe::new(&inst);
     let run = Running(
         Command::new(asv)
-            .args(["run", "--duration", "120", "--instance", &inst, "--out"])
+            .args(["run", "--duration", "120", "--instance", &inst])
+            .args(if gateway {
+                [
+                    "--gateway-listen",
+                    "127.0.0.1:0",
+                    "--foxglove-listen",
+                    "127.0.0.1:0",
+                ]
+                .as_slice()
+            } else {
+                ["--no-gateway"].as_slice()
+            })
+            .arg("--out")
             .arg(dir.path())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -72,11 +84,14 @@ fn assert_daemon_names(asv: &Path, name: &str) {
     );
     let run_pid = i64::from(run.0.id());
     probe.state_where(Duration::from_secs(30), |s| s.cmd_seq != u64::MAX);
-    let roles = [
+    let mut roles = vec![
         ("plant", "asv-plant"),
         ("controller", "asv-controller"),
         ("recorder", "asv-recorder"),
     ];
+    if gateway {
+        roles.push(("gateway", "asv-gateway"));
+    }
     // Read everything while the run is up, assert after stopping it (a failed assertion must not
     // leave daemons running).
     let seen: Vec<_> = roles
@@ -99,7 +114,8 @@ fn assert_daemon_names(asv: &Path, name: &str) {
 #[test]
 fn asv_run_starts_the_daemons_under_their_own_names() {
     // Cargo builds asv-plant, asv-controller and asv-recorder beside asv.
-    assert_daemon_names(Path::new(common::asv()), "names");
+    // Cargo builds asv-gateway beside them too.
+    assert_daemon_names(Path::new(common::asv()), "names", true);
 }
 
 #[test]
@@ -107,5 +123,6 @@ fn daemons_have_their_names_when_only_asv_is_installed() {
     let bin = TempDir::new("names-asv-only");
     let asv = bin.path().join("asv");
     std::fs::copy(common::asv(), &asv).expect("copy asv");
-    assert_daemon_names(&asv, "names-only");
+    // The gateway is its own binary (the network stack stays out of asv): not installed here.
+    assert_daemon_names(&asv, "names-only", false);
 }

@@ -3,7 +3,7 @@
 use std::net::SocketAddr;
 
 use asv_shared::Config;
-use asv_shared::cli::ConfigArgs;
+use asv_shared::cli::{ConfigArgs, LogFormat};
 
 use crate::GatewayError;
 
@@ -17,6 +17,9 @@ use crate::GatewayError;
 pub struct GatewayArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
+    /// Log format on stderr
+    #[arg(long, value_enum, default_value_t = LogFormat::Human)]
+    pub log_format: LogFormat,
     /// HTTP API address host:port (overrides gateway.listen; port 0 picks a free port)
     #[arg(long, value_name = "ADDR")]
     pub gateway_listen: Option<String>,

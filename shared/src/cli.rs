@@ -13,6 +13,22 @@ pub enum LogFormat {
     Json,
 }
 
+impl LogFormat {
+    /// Installs the process's tracing subscriber: this format on stderr, the level from
+    /// `RUST_LOG` (default `info`).
+    pub fn init(self) {
+        let filter =
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+        let builder = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr);
+        match self {
+            Self::Human => builder.init(),
+            Self::Json => builder.json().init(),
+        }
+    }
+}
+
 /// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`,
 /// `--lockstep`.
 #[derive(Debug, Clone, Default, clap::Args)]
