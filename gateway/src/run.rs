@@ -101,8 +101,12 @@ async fn serve(
     });
     let app = router(state.clone()).into_make_service_with_connect_info::<SocketAddr>();
 
-    println!("gateway http://{http_addr}");
-    println!("foxglove ws://{ws_addr}");
+    // On a terminal the two addresses go to stdout; under a supervisor the READY line carries
+    // them (and stdout is the supervisor's, e.g. `asv run --json`).
+    if std::env::var_os(asv_shared::daemon::READY_ENV).is_none() {
+        println!("gateway http://{http_addr}");
+        println!("foxglove ws://{ws_addr}");
+    }
     info!(http = %http_addr, foxglove = %ws_addr, instance = %instance, commands = state.token.is_some(), "gateway listening");
     notify_ready(&format!("http://{http_addr} ws://{ws_addr}"));
 
