@@ -283,6 +283,8 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     }
     let started = Instant::now();
     let mut daemons: Vec<Daemon> = Vec::new();
+    // Set when the gateway failed to start or was given up: the loop ran on without it.
+    let mut gateway_lost = false;
     // Every log of the run: a restarted recorder starts a new file.
     let mut logs: Vec<String> = Vec::new();
     for &role in &roles {
@@ -299,6 +301,11 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
                     restarts: 0,
                     failed: false,
                 });
+            }
+            // The gateway is never in the loop: the run goes on without it.
+            Err(e) if role == Role::Gateway => {
+                error!("the gateway did not start: {e}; running without it");
+                gateway_lost = true;
             }
             Err(e) => {
                 for d in daemons.iter_mut().rev() {
@@ -342,7 +349,11 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
                     "died {} times; giving up",
                     d.restarts + 1
                 );
-                failure = true;
+                if d.role == Role::Gateway {
+                    gateway_lost = true;
+                } else {
+                    failure = true;
+                }
             } else {
                 let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
                 warn!(daemon = d.role.name(), "restarting in {:?}", backoff);
@@ -351,6 +362,9 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         }
         if failure {
             break;
+        }
+        if gateway_lost {
+            daemons.retain(|d| d.role != Role::Gateway);
         }
         let now = Instant::now();
         let due: Vec<Role> = respawn_at
@@ -421,7 +435,7 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
             unreadable = true;
         }
     }
-    Ok(if any_failed || failure || unreadable {
+    Ok(if any_failed || failure || unreadable || gateway_lost {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

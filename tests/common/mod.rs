@@ -223,13 +223,15 @@ pub fn the_log_in(dir: &Path) -> PathBuf {
     logs[0].clone()
 }
 
-/// Runs `asv run --lockstep --duration <duration_s> --instance <instance> --out <dir> <extra>`,
-/// asserts it succeeded, and returns its one log.
+/// Runs `asv run --lockstep --no-gateway --duration <duration_s> --instance <instance>
+/// --out <dir> <extra>`, asserts it succeeded, and returns its one log. (Without the gateway:
+/// parallel runs would contend for its default ports; tests/gateway.rs covers it.)
 pub fn lockstep_log(dir: &Path, instance: &str, duration_s: &str, extra: &[&str]) -> PathBuf {
     let out = dir.to_str().expect("utf-8 path");
     let mut args = vec![
         "run",
         "--lockstep",
+        "--no-gateway",
         "--duration",
         duration_s,
         "--instance",
