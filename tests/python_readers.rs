@@ -103,6 +103,13 @@ fn expected_fields(payload: &Payload) -> Vec<(&'static str, Value)> {
             ("period_mean_ns", json!(l.period_mean_ns)),
             ("deadline_misses", json!(l.deadline_misses)),
         ],
+        Payload::Operator(a) => vec![
+            ("seq", json!(a.seq)),
+            ("source", json!(a.source)),
+            ("accepted", json!(a.accepted)),
+            ("request", json!(a.request())),
+            ("t", bits(&[a.t])),
+        ],
         Payload::Pose(p) => vec![
             ("x", bits(&p.position[..1])),
             ("y", bits(&p.position[1..2])),

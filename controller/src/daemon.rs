@@ -86,6 +86,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let period_s = cfg.control_period_s();
 
     while !stop_requested() {
+        let woke = states.wait(silence)?;
+        // After the wake: settings published before a state (a lockstep plant playing its
+        // script) are adopted at that state.
         while let Some(m) = settings_sub.try_recv()? {
             match Settings::decode(&m, &cfg.controller, period_s) {
                 Ok(s) if s.seq != settings.seq => new_settings = Some(s),
@@ -97,7 +100,6 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 }
             }
         }
-        let woke = states.wait(silence)?;
         // Answer the newest state only: older ones are stale (in lockstep there is only one).
         let mut newest = None;
         while let Some(s) = states.try_recv()? {

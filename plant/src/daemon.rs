@@ -13,7 +13,7 @@ use asv_shared::config::Config;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, Pub, Sub, TopicSettings};
 use asv_shared::messages::{
-    EventCode, LoopStats, Severity, Source, ThrustCommand, VesselState, topic,
+    EventCode, LoopStats, PlantMode, Severity, Source, ThrustCommand, VesselState, topic,
 };
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
@@ -117,11 +117,14 @@ fn publish_state(ports: &Ports, mut s: VesselState) -> Result<(), DaemonError> {
 
 fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     let mut plant = LockstepPlant::new(cfg);
+    let mut seen_request = 0;
     while !plant.finished() {
-        ports
-            .link
-            .publish_tick(asv_shared::messages::PlantMode::Running, 0);
+        if !play_script_lockstep(ports, &mut plant, &mut seen_request)? {
+            return Ok(());
+        }
         let mut state = plant.state();
+        let mode = PlantMode::from_u32(state.mode).unwrap_or(PlantMode::Running);
+        ports.link.publish_tick(mode, 0);
         let now = mono_ns();
         state.tick_target_ns = now;
         state.tick_wake_ns = now;
@@ -136,9 +139,7 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         if step.newly_diverged {
             warn!(seq = state.seq, "plant state diverged");
             ports.link.fault(EventCode::Diverged, mono_ns());
-            ports
-                .link
-                .publish_tick(asv_shared::messages::PlantMode::Diverged, 0);
+            ports.link.publish_tick(PlantMode::Diverged, 0);
             ports.events.send(
                 Severity::Error,
                 EventCode::Diverged,
@@ -148,6 +149,41 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
     }
     Ok(())
 }
+
+/// Publishes the tick's plant time and, when a scripted request is due, waits until the operator
+/// server has played it (settings published before the state; a mode handed to `plant`), as
+/// `asv sim` plays the script at the same tick. `false` when a stop was requested.
+fn play_script_lockstep(
+    ports: &Ports,
+    plant: &mut LockstepPlant,
+    seen_request: &mut u64,
+) -> Result<bool, DaemonError> {
+    let t_s = plant.t_s();
+    ports.link.publish_time(t_s, mono_ns());
+    let deadline = mono_ns() + SCRIPT_TIMEOUT_NS;
+    while ports.link.script_pending(t_s) {
+        if let Some(r) = ports.link.poll(seen_request) {
+            plant.set_mode(r.mode);
+            let mode = PlantMode::from_u32(plant.state().mode).unwrap_or(PlantMode::Running);
+            ports.link.publish_tick(mode, 0);
+            ports.link.took(r.number);
+        }
+        if stop_requested() {
+            return Ok(false);
+        }
+        if mono_ns() > deadline {
+            return Err(DaemonError::Io {
+                what: format!("playing the [[operator]] script at t = {t_s} s"),
+                source: std::io::Error::other("the operator server did not play it"),
+            });
+        }
+        std::thread::sleep(Duration::from_micros(50));
+    }
+    Ok(true)
+}
+
+/// How long a lockstep tick waits for the operator server to play a due scripted request.
+const SCRIPT_TIMEOUT_NS: u64 = 5_000_000_000;
 
 /// Waits for the command answering `state`, republishing the state now and then so that a
 /// controller that (re)joined late sees it. `None` when a stop was requested.
@@ -288,6 +324,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         ports
             .link
             .publish_tick(supervisor.mode(), supervisor.deadline_misses());
+        ports.link.publish_time(plant.t_s(), target);
         if !supervisor.mode_request_pending()
             && let Some(number) = untaken.take()
         {

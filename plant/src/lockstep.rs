@@ -96,6 +96,11 @@ impl LockstepPlant {
         };
     }
 
+    /// Plant time of the current tick (s).
+    pub fn t_s(&self) -> f64 {
+        self.plant.t_s()
+    }
+
     /// The current tick's number, `seq` of its state.
     pub fn seq(&self) -> u64 {
         self.seq

@@ -6,6 +6,12 @@
 //! requests to the loop through [`LoopLink`], a lock-free single-writer slot the loop polls once
 //! per tick (atomics only: no lock, no allocation on the loop's side). A mode request is answered
 //! only after the loop took it (bounded wait), with the status that resulted.
+//!
+//! The config's `[[operator]]` script is played here too, through the same checks, effects and
+//! audit as a client's request (audited with source "script"): each entry when the plant time
+//! the loop publishes reaches its `at_s`. A lockstep loop waits at such a tick until the server
+//! has played the entry (and hands it any mode it asked for), so the settings are published
+//! before the state the controller adopts them at — as `asv sim` plays them.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
@@ -18,7 +24,9 @@ use asv_shared::messages::{
     EventCode, OperatorAckMsg, OperatorAuditMsg, OperatorRequestMsg, PlantMode, SettingsMsg,
     Severity, Source, StatusMsg, topic, write_text,
 };
-use asv_shared::operator::{OperatorMode, Request, RequestKind, Settings};
+use asv_shared::operator::{
+    OperatorMode, Request, RequestKind, RequestSource, ScriptedRequest, Settings, is_due,
+};
 use asv_shared::timing::{mono_ns, wall_ns};
 use tracing::{info, warn};
 
@@ -26,6 +34,8 @@ use tracing::{info, warn};
 pub const STATUS_PERIOD: Duration = Duration::from_millis(100);
 /// How long the server waits for the loop to take a mode request.
 pub const TAKE_TIMEOUT: Duration = Duration::from_secs(1);
+/// How often a lockstep plant's server looks for scripted requests the loop waits for.
+const LOCKSTEP_POLL: Duration = Duration::from_millis(1);
 
 /// What the loop and the server share: mode requests one way, the loop's status the other.
 /// Every field is an atomic; the loop only loads and stores.
@@ -48,6 +58,12 @@ pub struct LoopLink {
     finished: AtomicBool,
     /// Whether the loop takes mode requests (real time); lockstep refuses them.
     serves_modes: AtomicBool,
+    /// Plant time of the latest tick (f64 bits) and that tick's deadline (monotonic ns; 0:
+    /// no tick yet).
+    plant_t_bits: AtomicU64,
+    tick_ns: AtomicU64,
+    /// `at_s` (f64 bits) of the next scripted request the server has not played; +∞: none.
+    script_due_bits: AtomicU64,
 }
 
 /// A mode request handed to the loop.
@@ -74,7 +90,37 @@ impl LoopLink {
             last_fault_ns: AtomicU64::new(0),
             finished: AtomicBool::new(false),
             serves_modes: AtomicBool::new(serves_modes),
+            plant_t_bits: AtomicU64::new(0),
+            tick_ns: AtomicU64::new(0),
+            script_due_bits: AtomicU64::new(f64::INFINITY.to_bits()),
         }
+    }
+
+    /// Loop side: the plant time of the tick due at `tick_ns`.
+    pub fn publish_time(&self, t_s: f64, tick_ns: u64) {
+        self.plant_t_bits.store(t_s.to_bits(), Ordering::Relaxed);
+        self.tick_ns.store(tick_ns, Ordering::Release);
+    }
+
+    fn plant_time(&self) -> (f64, u64) {
+        let tick_ns = self.tick_ns.load(Ordering::Acquire);
+        (
+            f64::from_bits(self.plant_t_bits.load(Ordering::Relaxed)),
+            tick_ns,
+        )
+    }
+
+    /// Loop side: whether a scripted request is due at plant time `t_s` and not yet played.
+    pub fn script_pending(&self, t_s: f64) -> bool {
+        is_due(
+            f64::from_bits(self.script_due_bits.load(Ordering::Acquire)),
+            t_s,
+        )
+    }
+
+    fn set_script_due(&self, at_s: f64) {
+        self.script_due_bits
+            .store(at_s.to_bits(), Ordering::Release);
     }
 
     /// Server side: posts a mode request; returns its number.
@@ -248,6 +294,10 @@ struct Server {
     settings_pub: Pub<SettingsMsg>,
     events: Events,
     recorder_node: String,
+    /// The config's `[[operator]]` entries and the index of the next one to play.
+    script: Vec<ScriptedRequest>,
+    script_next: usize,
+    lockstep: bool,
 }
 
 impl Server {
@@ -272,9 +322,14 @@ impl Server {
             start_ns,
             period_s: cfg.control_period_s(),
             settings: Settings::from_config(cfg),
+            // A loaded config's script was checked at load.
+            script: cfg.operator_requests().unwrap_or_default(),
+            script_next: 0,
+            lockstep: cfg.runtime.lockstep,
             _ipc: ipc,
         };
         server.publish_settings()?;
+        server.link.set_script_due(server.next_script_at_s());
         Ok(server)
     }
 
@@ -284,6 +339,7 @@ impl Server {
             while let Some(incoming) = self.rpc.try_receive()? {
                 self.serve(incoming)?;
             }
+            self.play_script()?;
             let now = mono_ns();
             if now >= next_status {
                 let st = self.status_now();
@@ -292,7 +348,11 @@ impl Server {
                 self.settings_pub.update_connections()?;
                 next_status = now + STATUS_PERIOD.as_nanos() as u64;
             }
-            let left = Duration::from_nanos(next_status.saturating_sub(mono_ns()));
+            let wake = next_status.min(self.script_wake_ns());
+            let mut left = Duration::from_nanos(wake.saturating_sub(mono_ns()));
+            if self.lockstep && self.script_next < self.script.len() {
+                left = left.min(LOCKSTEP_POLL);
+            }
             self.rpc.wait(left.max(Duration::from_millis(1)))?;
         }
         Ok(())
@@ -322,11 +382,64 @@ impl Server {
         st
     }
 
+    fn next_script_at_s(&self) -> f64 {
+        self.script
+            .get(self.script_next)
+            .map_or(f64::INFINITY, |e| e.at_s)
+    }
+
+    /// When the next scripted request falls due (monotonic ns, from the latest tick's plant
+    /// time and deadline); `u64::MAX` when none is left or no tick ran yet.
+    fn script_wake_ns(&self) -> u64 {
+        let (t_s, tick_ns) = self.link.plant_time();
+        let at_s = self.next_script_at_s();
+        if tick_ns == 0 || !at_s.is_finite() {
+            return u64::MAX;
+        }
+        let ahead_ns = ((at_s - t_s).max(0.0) * 1e9).min(u64::MAX as f64 / 2.0) as u64;
+        tick_ns.saturating_add(ahead_ns)
+    }
+
+    /// Plays every scripted request due at the loop's plant time, each through [`Self::decide`]
+    /// and audited with source "script"; then tells the loop which is next.
+    fn play_script(&mut self) -> Result<(), DaemonError> {
+        let (t_s, _) = self.link.plant_time();
+        while let Some(entry) = self
+            .script
+            .get(self.script_next)
+            .copied()
+            .filter(|e| is_due(e.at_s, t_s))
+        {
+            let index = self.script_next as u64;
+            self.script_next += 1;
+            let recv_ns = mono_ns();
+            let outcome = self.decide(&entry.request, recv_ns, RequestSource::Script);
+            let status = self.status_now();
+            let decoded = Ok(entry.request);
+            let origin = Origin {
+                source: RequestSource::Script,
+                request_id: index,
+                kind: RequestKind::of(&entry.request) as u32,
+                recv_ns,
+            };
+            self.record(&origin, &decoded, &outcome, &status)?;
+            self.link.set_script_due(self.next_script_at_s());
+        }
+        Ok(())
+    }
+
     /// Decides one request: `Ok` accepted, `Err(reason)` refused (nothing changed).
-    fn decide(&mut self, msg: &OperatorRequestMsg, recv_ns: u64) -> Result<(), String> {
-        let request = Request::decode(msg).map_err(|r| r.to_string())?;
-        if let Request::Mode(mode) = request {
-            if !self.link.serves_modes.load(Ordering::Relaxed) {
+    fn decide(
+        &mut self,
+        request: &Request,
+        recv_ns: u64,
+        source: RequestSource,
+    ) -> Result<(), String> {
+        if let Request::Mode(mode) = *request {
+            // A lockstep loop takes the script's modes while it waits for the script.
+            let lockstep_client =
+                source == RequestSource::Client && !self.link.serves_modes.load(Ordering::Relaxed);
+            if lockstep_client {
                 return Err("mode changes are not served by a lockstep plant \
                             (script them with [[operator]] entries)"
                     .into());
@@ -344,7 +457,7 @@ impl Server {
         }
         if let Some(next) = self
             .settings
-            .apply(&request, self.period_s)
+            .apply(request, self.period_s)
             .map_err(|r| r.to_string())?
         {
             self.settings = next;
@@ -359,7 +472,11 @@ impl Server {
     ) -> Result<(), DaemonError> {
         let recv_ns = mono_ns();
         let msg = incoming.request();
-        let outcome = self.decide(&msg, recv_ns);
+        let decoded = Request::decode(&msg);
+        let outcome = match &decoded {
+            Ok(request) => self.decide(request, recv_ns, RequestSource::Client),
+            Err(refusal) => Err(refusal.to_string()),
+        };
         let mut ack = OperatorAckMsg {
             id: msg.id,
             accepted: u32::from(outcome.is_ok()),
@@ -369,48 +486,80 @@ impl Server {
         let reason = outcome.as_ref().err().map_or("", String::as_str);
         ack.reason_len = write_text(&mut ack.reason, reason);
         incoming.respond(ack)?;
+        let origin = Origin {
+            source: RequestSource::Client,
+            request_id: msg.id,
+            kind: RequestKind::from_u32(msg.kind).map_or(u32::MAX, |k| k as u32),
+            recv_ns,
+        };
+        let decoded = decoded.map_err(|_| msg.kind);
+        self.record(&origin, &decoded, &outcome, &ack.status)
+    }
 
-        let summary = Request::decode(&msg).map_or_else(
-            |_| format!("undecodable request (kind {})", msg.kind),
-            |r| r.summary(),
-        );
+    /// The audit record and the event of one decided request (`decoded`: the request, or the
+    /// raw kind of one that could not be decoded).
+    fn record(
+        &mut self,
+        origin: &Origin,
+        decoded: &Result<Request, u32>,
+        outcome: &Result<(), String>,
+        status: &StatusMsg,
+    ) -> Result<(), DaemonError> {
+        let summary = match decoded {
+            Ok(r) => r.summary(),
+            Err(kind) => format!("undecodable request (kind {kind})"),
+        };
+        let reason = outcome.as_ref().err().map_or("", String::as_str);
         let ack_ns = mono_ns();
         let mut audit = OperatorAuditMsg {
             seq: self.audit_seq,
-            recv_ns,
+            recv_ns: origin.recv_ns,
             ack_ns,
             ack_wall_ns: wall_ns(),
-            request_id: msg.id,
+            request_id: origin.request_id,
             settings_seq: self.settings.seq,
-            kind: RequestKind::from_u32(msg.kind).map_or(u32::MAX, |k| k as u32),
-            accepted: ack.accepted,
-            mode: ack.status.mode,
+            kind: origin.kind,
+            accepted: u32::from(outcome.is_ok()),
+            mode: status.mode,
+            source: origin.source as u32,
+            t: self.link.plant_time().0,
             ..OperatorAuditMsg::default()
         };
         self.audit_seq += 1;
         audit.request_len = write_text(&mut audit.request, &summary);
         audit.reason_len = write_text(&mut audit.reason, reason);
         self.audit.send(audit)?;
-        match &outcome {
+        let source = origin.source.name();
+        match outcome {
             Ok(()) => {
-                info!(request = %summary, "operator request accepted");
+                info!(request = %summary, source, "operator request accepted");
                 self.events.send(
                     Severity::Info,
                     EventCode::OperatorAccepted,
-                    &format!("accepted: {summary}"),
+                    &format!("accepted ({source}): {summary}"),
                 );
             }
             Err(why) => {
-                warn!(request = %summary, "operator request refused: {why}");
+                warn!(request = %summary, source, "operator request refused: {why}");
                 self.events.send(
                     Severity::Warning,
                     EventCode::OperatorRefused,
-                    &format!("refused: {summary}: {why}"),
+                    &format!("refused ({source}): {summary}: {why}"),
                 );
             }
         }
         Ok(())
     }
+}
+
+/// Where a request came from, for its audit record.
+struct Origin {
+    source: RequestSource,
+    /// The client's id, or the script entry's index.
+    request_id: u64,
+    /// [`RequestKind`] as u32 (`u32::MAX`: not decodable).
+    kind: u32,
+    recv_ns: u64,
 }
 
 #[cfg(test)]

@@ -291,7 +291,9 @@ impl LogMessage for OperatorAuditMsg {
         c.uint32(&mut self.accepted)?;
         c.uint32(&mut self.mode)?;
         c.counted_string("request_len", &mut self.request_len, &mut self.request)?;
-        c.counted_string("reason_len", &mut self.reason_len, &mut self.reason)
+        c.counted_string("reason_len", &mut self.reason_len, &mut self.reason)?;
+        c.uint32(&mut self.source)?;
+        c.float64(&mut self.t)
     }
 
     fn seq(&self) -> u64 {

@@ -6,7 +6,9 @@ use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, ThrustCommand, VesselState,
+};
 use mcap::records::{Record, op};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::{MAGIC, McapError};
@@ -122,6 +124,8 @@ pub struct Log {
     pub references: Vec<ReferenceMsg>,
     pub events: Vec<Event>,
     pub loop_stats: Vec<LoopStats>,
+    /// The audit trail of operator requests (`/asv/operator`).
+    pub operator: Vec<OperatorAuditMsg>,
     /// The run's configuration (TOML) as stored by the recorder, if any.
     pub config_toml: Option<String>,
     /// The version of the software that wrote the log, if stored.
@@ -141,6 +145,7 @@ pub enum Payload {
     Reference(ReferenceMsg),
     Event(Event),
     LoopStats(LoopStats),
+    Operator(OperatorAuditMsg),
 }
 
 /// One message with its MCAP times.
@@ -163,6 +168,7 @@ enum Kind {
     Reference,
     Events,
     LoopStats,
+    Operator,
     /// A channel of another topic: counted, not decoded.
     Other,
 }
@@ -176,6 +182,7 @@ impl Kind {
             ReferenceMsg::TOPIC => (Self::Reference, Some(ReferenceMsg::SCHEMA_NAME)),
             Event::TOPIC => (Self::Events, Some(Event::SCHEMA_NAME)),
             LoopStats::TOPIC => (Self::LoopStats, Some(LoopStats::SCHEMA_NAME)),
+            OperatorAuditMsg::TOPIC => (Self::Operator, Some(OperatorAuditMsg::SCHEMA_NAME)),
             _ => (Self::Other, None),
         }
     }
@@ -360,6 +367,7 @@ impl Scanner<'_> {
             Kind::Reference => ReferenceMsg::decode(payload).map(Payload::Reference),
             Kind::Events => Event::decode(payload).map(Payload::Event),
             Kind::LoopStats => LoopStats::decode(payload).map(Payload::LoopStats),
+            Kind::Operator => OperatorAuditMsg::decode(payload).map(Payload::Operator),
             Kind::Other => return Ok(()),
         };
         let payload = decoded.map_err(|e| LogError::Decode {
@@ -483,6 +491,7 @@ impl Log {
             Payload::Reference(r) => self.references.push(r),
             Payload::Event(e) => self.events.push(e),
             Payload::LoopStats(l) => self.loop_stats.push(l),
+            Payload::Operator(a) => self.operator.push(a),
         }
     }
 

@@ -545,7 +545,6 @@ fn expect_status(m: StatusMsg) -> Value {
 }
 
 fn expect_audit(m: OperatorAuditMsg) -> Value {
-    // Every field but the alignment word, which is not on the wire.
     let OperatorAuditMsg {
         seq,
         recv_ns,
@@ -560,7 +559,8 @@ fn expect_audit(m: OperatorAuditMsg) -> Value {
         request,
         reason_len,
         reason,
-        _reserved: _,
+        source,
+        t,
     } = m;
     let f = vec![
         ("seq".to_owned(), u64v(seq)),
@@ -576,6 +576,8 @@ fn expect_audit(m: OperatorAuditMsg) -> Value {
         ("request".to_owned(), padded(request)),
         ("reason_len".to_owned(), u32v(reason_len)),
         ("reason".to_owned(), padded(reason)),
+        ("source".to_owned(), u32v(source)),
+        ("t".to_owned(), f64v(t)),
     ];
     with_stamp(ack_wall_ns, f)
 }
@@ -781,6 +783,8 @@ fn audit(d: &mut Distinct) -> OperatorAuditMsg {
         kind: d.u32(),
         accepted: d.u32(),
         mode: d.u32(),
+        source: d.u32(),
+        t: d.f64(),
         ..OperatorAuditMsg::default()
     };
     a.request_len = write_text(&mut a.request, "gains k2.yaw=0.07 λ=1");
@@ -1028,11 +1032,14 @@ fn msg_constants_are_the_rust_values() {
         "REFERENCE_ROUTE",
         "GAINS",
     ];
-    let want: BTreeMap<_, _> = asv_shared::operator::RequestKind::ALL
+    let mut want: BTreeMap<_, _> = asv_shared::operator::RequestKind::ALL
         .into_iter()
         .zip(kinds)
         .map(|(k, name)| (format!("KIND_{name}"), k as u32))
         .collect();
+    for source in asv_shared::operator::RequestSource::ALL {
+        want.insert(upper("SOURCE", source.name()), source as u32);
+    }
     assert_eq!(audit, want);
 
     let command = constants(ThrustCommand::SCHEMA_NAME, ThrustCommand::SCHEMA);

@@ -546,7 +546,10 @@ pub struct OperatorAuditMsg {
     pub reason_len: u32,
     /// Why it was refused (empty when accepted).
     pub reason: [u8; OPERATOR_TEXT_LEN],
-    pub _reserved: u32,
+    /// Who sent it: [`crate::operator::RequestSource`] as u32 (0 client, 1 script).
+    pub source: u32,
+    /// Plant time of the latest tick when the request was decided (s).
+    pub t: f64,
 }
 
 impl Default for OperatorAuditMsg {
@@ -565,7 +568,8 @@ impl Default for OperatorAuditMsg {
             request: [0; OPERATOR_TEXT_LEN],
             reason_len: 0,
             reason: [0; OPERATOR_TEXT_LEN],
-            _reserved: 0,
+            source: 0,
+            t: 0.0,
         }
     }
 }
@@ -646,7 +650,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<StatusMsg>(), status);
         let ack = 16 + OPERATOR_TEXT_LEN + status;
         assert_eq!(std::mem::size_of::<OperatorAckMsg>(), ack);
-        let audit = 8 * 6 + 16 + 2 * OPERATOR_TEXT_LEN + 8;
+        let audit = 8 * 6 + 16 + 2 * OPERATOR_TEXT_LEN + 8 + 8;
         assert_eq!(std::mem::size_of::<OperatorAuditMsg>(), audit);
         let settings = 8 * 3 + 8 + 8 * 22 + route;
         assert_eq!(std::mem::size_of::<SettingsMsg>(), settings);

@@ -58,6 +58,36 @@ impl OperatorMode {
     }
 }
 
+/// Who sent a request: an IPC client (`asv ctl`, later the gateway) or the config's
+/// `[[operator]]` script (`OperatorAuditMsg::source`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RequestSource {
+    Client = 0,
+    Script = 1,
+}
+
+impl RequestSource {
+    pub const ALL: [Self; 2] = [Self::Client, Self::Script];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Client => "client",
+            Self::Script => "script",
+        }
+    }
+
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| *s as u32 == v)
+    }
+}
+
+/// Whether a scripted request at `at_s` is due at plant time `t_s`: a nanosecond of slack, as
+/// plant time is a sum of steps and `at_s` a decimal. The one test of every player.
+pub fn is_due(at_s: f64, t_s: f64) -> bool {
+    at_s <= t_s + 1e-9
+}
+
 /// One leg's end point and the speed to fly the leg at.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -525,11 +555,10 @@ impl OperatorScript {
     /// The next request due by plant time `t_s`, applied to the settings; `None` when none is.
     /// Call until `None` at each control step.
     pub fn next_due(&mut self, t_s: f64) -> Option<ScriptStep> {
-        // A nanosecond of slack: plant time is a sum of steps, `at_s` a decimal.
         let entry = *self
             .entries
             .get(self.next)
-            .filter(|e| e.at_s <= t_s + 1e-9)?;
+            .filter(|e| is_due(e.at_s, t_s))?;
         self.next += 1;
         let outcome = self.settings.apply(&entry.request, self.period_s);
         if let Ok(Some(next)) = &outcome {

@@ -113,7 +113,7 @@ pub fn schedule(path: &Path, opts: &ReplayOptions) -> Result<Schedule, LogError>
             Payload::Reference(_) => topic::REFERENCE,
             Payload::Event(_) => topic::EVENTS,
             Payload::LoopStats(_) => topic::LOOP_STATS,
-            Payload::Pose(_) => return false,
+            Payload::Pose(_) | Payload::Operator(_) => return false,
         };
         opts.topics.is_empty() || opts.topics.iter().any(|t| t == name)
     };
@@ -271,7 +271,7 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
                 Payload::Reference(r) => send(&pubs.reference, r)?,
                 Payload::Event(e) => send(&pubs.events, e)?,
                 Payload::LoopStats(l) => send(&pubs.loop_stats, l)?,
-                Payload::Pose(_) => {}
+                Payload::Pose(_) | Payload::Operator(_) => {}
             }
             report.published += 1;
             if progress && now >= next_progress {

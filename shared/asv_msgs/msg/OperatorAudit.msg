@@ -7,6 +7,8 @@ uint32 KIND_REFERENCE_PAPER=3
 uint32 KIND_REFERENCE_STATION=4
 uint32 KIND_REFERENCE_ROUTE=5
 uint32 KIND_GAINS=6
+uint32 SOURCE_CLIENT=0
+uint32 SOURCE_SCRIPT=1
 builtin_interfaces/Time stamp   # ack_wall_ns
 uint64 seq                      # audit record number since the plant started
 uint64 recv_ns                  # when the plant received the request (monotonic)
@@ -21,3 +23,5 @@ uint32 request_len              # bytes of request
 string request                  # the request in the asv ctl grammar (routes summarised), at most 120 bytes
 uint32 reason_len               # bytes of reason
 string reason                   # why it was refused (empty when accepted), at most 120 bytes
+uint32 source                   # SOURCE_*: an IPC client (asv ctl) or the config's [[operator]] script
+float64 t                       # plant time of the latest tick when the request was decided (s)
