@@ -10,11 +10,11 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use asv_shared::DaemonError;
-use asv_shared::config::{Config, LawKind};
+use asv_shared::config::Config;
 use asv_shared::ipc::{Ipc, TopicSettings, live_node_pid};
-use asv_shared::messages::{OperatorAckMsg, OperatorRequestMsg, PlantMode, StatusMsg, topic};
-use asv_shared::operator::{ReferenceKind, Refusal, Request};
-use serde_json::{Value, json};
+use asv_shared::messages::{OperatorAckMsg, OperatorRequestMsg, StatusMsg, topic};
+use asv_shared::operator::json::{outcome_json, status_json};
+use asv_shared::operator::{Refusal, Request};
 
 /// How long `asv ctl` waits for the plant's answer.
 pub const ANSWER_TIMEOUT: Duration = Duration::from_secs(3);
@@ -123,57 +123,13 @@ fn send(instance: &str, request: &Request) -> Result<Outcome, DaemonError> {
     }
 }
 
-fn law_name(id: u32) -> Value {
-    LawKind::from_id(id).map_or(Value::Null, |l| json!(l.name()))
-}
-
-fn seconds(ns: u64) -> Value {
-    if ns == u64::MAX {
-        Value::Null
-    } else {
-        json!(ns as f64 * 1e-9)
-    }
-}
-
-/// The status as the JSON object of `asv ctl --json`.
-pub fn status_json(st: &StatusMsg) -> Value {
-    let mode = PlantMode::from_u32(st.mode).map_or("unknown", PlantMode::name);
-    let reference = ReferenceKind::from_u32(st.reference_kind).map_or("unknown", |k| k.name());
-    let law = match law_name(st.command_law) {
-        Value::Null => law_name(st.settings_law),
-        l => l,
-    };
-    json!({
-        "mode": mode,
-        "law": law,
-        "settings_law": law_name(st.settings_law),
-        "settings_seq": st.settings_seq,
-        "reference": { "kind": reference },
-        "gains": {
-            "lambda": st.lambda,
-            "k1": st.k1,
-            "k2": st.k2,
-            "t_d": st.t_d_s,
-            "lmpc": { "q": st.lmpc_q, "qd": st.lmpc_qd, "r_w": st.lmpc_r_w },
-        },
-        "daemons": {
-            "plant": { "alive": true },
-            "controller": { "last_command_age_s": seconds(st.controller_age_ns) },
-            "recorder": { "alive": st.recorder_alive == 1 },
-        },
-        "last_fault": { "code": st.last_fault_code, "at_ns": st.last_fault_ns },
-        "deadline_misses": st.deadline_misses,
-        "uptime_s": st.uptime_ns as f64 * 1e-9,
-    })
-}
-
 fn status_lines(st: &StatusMsg) -> String {
     let j = status_json(st);
     let age = match st.controller_age_ns {
         u64::MAX => "never".to_owned(),
         ns => format!("{:.3} s ago", ns as f64 * 1e-9),
     };
-    format!(
+    let mut text = format!(
         "mode {}  law {}  reference {}  settings #{}\n\
          gains lambda {:?} k1 {:?} k2 {:?} t_d {}\n\
          controller: last command {age}; recorder: {}\n\
@@ -193,7 +149,23 @@ fn status_lines(st: &StatusMsg) -> String {
         },
         st.deadline_misses,
         st.uptime_ns as f64 * 1e-9,
-    )
+    );
+    text.push_str(&route_line(st));
+    text
+}
+
+/// The route progress line of the status text (empty when no route is flown).
+fn route_line(st: &StatusMsg) -> String {
+    match (st.route_legs, st.route_done) {
+        (0, _) => String::new(),
+        (legs, 1) => format!("route: done, all {legs} waypoints reached\n"),
+        (legs, _) => format!(
+            "route: leg {} of {legs}, {:.0} % of the leg flown, cross-track {:.3} m\n",
+            st.route_leg + 1,
+            100.0 * st.route_fraction,
+            st.route_cross_track_m
+        ),
+    }
 }
 
 /// Runs `asv ctl`.
@@ -211,11 +183,7 @@ pub fn run(args: &CtlArgs) -> Result<ExitCode, DaemonError> {
         Outcome::NoSystem(why) => (false, why.clone(), None),
     };
     if args.json {
-        let out = json!({
-            "accepted": accepted,
-            "reason": reason,
-            "status": status.as_ref().map_or(Value::Null, status_json),
-        });
+        let out = outcome_json(accepted, &reason, status.as_ref());
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         if accepted {
@@ -260,6 +228,30 @@ mod tests {
                 "{bad}"
             );
         }
+    }
+
+    #[test]
+    fn the_status_text_shows_the_route_progress() {
+        let st = StatusMsg {
+            route_leg: 1,
+            route_legs: 4,
+            route_fraction: 0.375,
+            route_cross_track_m: 0.0125,
+            ..StatusMsg::default()
+        };
+        assert!(
+            status_lines(&st)
+                .ends_with("route: leg 2 of 4, 38 % of the leg flown, cross-track 0.013 m\n"),
+            "{}",
+            status_lines(&st)
+        );
+        let done = StatusMsg {
+            route_done: 1,
+            route_leg: 4,
+            ..st
+        };
+        assert!(status_lines(&done).ends_with("route: done, all 4 waypoints reached\n"));
+        assert!(!status_lines(&StatusMsg::default()).contains("route"));
     }
 
     #[test]

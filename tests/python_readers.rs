@@ -13,13 +13,14 @@ use common::{TempDir, instance};
 use serde_json::Value;
 
 /// The topics our reader decodes (the others it counts).
-const KNOWN_TOPICS: [&str; 6] = [
+const KNOWN_TOPICS: [&str; 7] = [
     "/asv/state",
     "/asv/pose",
     "/asv/command",
     "/asv/reference",
     "/asv/events",
     "/asv/loop_stats",
+    "/asv/operator",
 ];
 
 /// Every message the Python readers decoded, one JSON object each.

@@ -19,10 +19,10 @@ use std::time::Duration;
 
 use asv_shared::DaemonError;
 use asv_shared::config::Config;
-use asv_shared::ipc::{Events, Incoming, Ipc, Pub, TopicSettings, live_node_pid};
+use asv_shared::ipc::{Events, Incoming, Ipc, Pub, Sub, TopicSettings, live_node_pid};
 use asv_shared::messages::{
-    EventCode, OperatorAckMsg, OperatorAuditMsg, OperatorRequestMsg, PlantMode, SettingsMsg,
-    Severity, Source, StatusMsg, topic, write_text,
+    EventCode, OperatorAckMsg, OperatorAuditMsg, OperatorRequestMsg, PlantMode, ReferenceMsg,
+    SettingsMsg, Severity, Source, StatusMsg, topic, write_text,
 };
 use asv_shared::operator::{
     OperatorMode, Request, RequestKind, RequestSource, ScriptedRequest, Settings, is_due,
@@ -36,6 +36,9 @@ pub const STATUS_PERIOD: Duration = Duration::from_millis(100);
 pub const TAKE_TIMEOUT: Duration = Duration::from_secs(1);
 /// How often a lockstep plant's server looks for scripted requests the loop waits for.
 const LOCKSTEP_POLL: Duration = Duration::from_millis(1);
+/// The longest a lockstep plant's server leaves the references unread: lockstep topics are
+/// lossless, so a full queue would hold up the controller (4096 samples in 10 ms: 400 kHz).
+const LOCKSTEP_DRAIN: Duration = Duration::from_millis(10);
 
 /// What the loop and the server share: mode requests one way, the loop's status the other.
 /// Every field is an atomic; the loop only loads and stores.
@@ -294,6 +297,9 @@ struct Server {
     settings_pub: Pub<SettingsMsg>,
     events: Events,
     recorder_node: String,
+    /// The controller's references, for the route progress in the status; the newest kept.
+    references: Sub<ReferenceMsg>,
+    reference: ReferenceMsg,
     /// The config's `[[operator]]` entries and the index of the next one to play.
     script: Vec<ScriptedRequest>,
     script_next: usize,
@@ -317,6 +323,8 @@ impl Server {
             settings_pub: ipc.publisher(topic::SETTINGS)?,
             events: Events::open(&ipc, Source::Operator)?,
             recorder_node: format!("{instance}-recorder"),
+            references: ipc.subscriber(topic::REFERENCE, 4096)?,
+            reference: ReferenceMsg::default(),
             cfg: cfg.clone(),
             link,
             start_ns,
@@ -340,18 +348,27 @@ impl Server {
                 self.serve(incoming)?;
             }
             self.play_script()?;
+            while let Some(r) = self.references.try_recv()? {
+                self.reference = r;
+            }
             let now = mono_ns();
             if now >= next_status {
                 let st = self.status_now();
                 self.status.send(st)?;
+                // Counted per published status (acks carry one too, without a number).
+                self.status_seq += 1;
                 // Hands the current settings to a controller that joined since (history 1).
                 self.settings_pub.update_connections()?;
                 next_status = now + STATUS_PERIOD.as_nanos() as u64;
             }
             let wake = next_status.min(self.script_wake_ns());
             let mut left = Duration::from_nanos(wake.saturating_sub(mono_ns()));
-            if self.lockstep && self.script_next < self.script.len() {
-                left = left.min(LOCKSTEP_POLL);
+            if self.lockstep {
+                left = left.min(if self.script_next < self.script.len() {
+                    LOCKSTEP_POLL
+                } else {
+                    LOCKSTEP_DRAIN
+                });
             }
             self.rpc.wait(left.max(Duration::from_millis(1)))?;
         }
@@ -366,7 +383,7 @@ impl Server {
         Ok(())
     }
 
-    fn status_now(&mut self) -> StatusMsg {
+    fn status_now(&self) -> StatusMsg {
         let now = mono_ns();
         let mut st = StatusMsg {
             seq: self.status_seq,
@@ -376,9 +393,15 @@ impl Server {
             recorder_alive: u32::from(live_node_pid(&self.recorder_node).is_some()),
             ..StatusMsg::default()
         };
-        self.status_seq += 1;
         self.link.fill_status(now, &mut st);
         self.settings.fill_status(&self.cfg.reference, &mut st);
+        let r = &self.reference;
+        st.tracked_kind = r.kind;
+        st.route_leg = r.route_leg;
+        st.route_legs = r.route_legs;
+        st.route_done = r.route_done;
+        st.route_fraction = r.route_fraction;
+        st.route_cross_track_m = r.route_cross_track_m;
         st
     }
 

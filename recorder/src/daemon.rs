@@ -15,8 +15,8 @@ use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Ipc, Sub, TopicSettings};
 use asv_shared::messages::{
-    Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, Severity, Source, StatusMsg,
-    ThrustCommand, VesselState, topic,
+    Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, Severity, Source,
+    StatusMsg, ThrustCommand, VesselState, topic,
 };
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
 use iceoryx2::prelude::ZeroCopySend;
@@ -87,13 +87,14 @@ struct Subs {
     loop_stats: Sub<LoopStats>,
     status: Sub<StatusMsg>,
     operator: Sub<OperatorAuditMsg>,
+    settings: Sub<SettingsMsg>,
 }
 
 /// Everything the loop keeps between iterations.
 struct Recorder {
     writer: LogWriter<std::io::BufWriter<std::fs::File>>,
     /// Sequence tracking of state, command, events and loop statistics (per sender).
-    seqs: [TopicSeq; 6],
+    seqs: [TopicSeq; 7],
     /// References carry the state's seq; they are expected for each command's state_seq.
     references: AnswerTracker,
     event_seq: u64,
@@ -107,6 +108,7 @@ const EVENTS: usize = 2;
 const LOOP_STATS: usize = 3;
 const STATUS: usize = 4;
 const OPERATOR: usize = 5;
+const SETTINGS: usize = 6;
 
 impl Recorder {
     /// Writes an event of the recorder itself into the log (not onto IPC).
@@ -190,6 +192,10 @@ impl Recorder {
             self.check_seq(OPERATOR, &a)?;
             self.writer.write_operator(&a, wall_ns(), now)
         })?;
+        n += take(&subs.settings, |st| {
+            self.check_seq(SETTINGS, &st)?;
+            self.writer.write_settings(&st, wall_ns(), now)
+        })?;
         Ok(n)
     }
 
@@ -218,6 +224,7 @@ impl Recorder {
             (topic::LOOP_STATS, self.seqs[LOOP_STATS].counts),
             (topic::STATUS, self.seqs[STATUS].counts),
             (topic::OPERATOR, self.seqs[OPERATOR].counts),
+            (topic::SETTINGS, self.seqs[SETTINGS].counts),
         ]
     }
 }
@@ -259,6 +266,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
         loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
         status: ipc.subscriber(topic::STATUS, buffer)?,
         operator: ipc.subscriber(topic::OPERATOR, buffer)?,
+        settings: ipc.subscriber(topic::SETTINGS, buffer)?,
     };
 
     let start_wall_ns = wall_ns();

@@ -7,7 +7,8 @@
 //! cannot drift. `docs/log-format.md` is the public description.
 
 use asv_shared::messages::{
-    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState, topic,
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, StatusMsg, ThrustCommand,
+    VesselState, topic,
 };
 
 use crate::cdr::{CdrCodec, CdrError, CdrReader, CdrWriter};
@@ -264,7 +265,13 @@ impl LogMessage for StatusMsg {
         c.uint32(&mut self.recorder_alive)?;
         c.uint32(&mut self.last_fault_code)?;
         c.uint64(&mut self.last_fault_ns)?;
-        c.uint64(&mut self.deadline_misses)
+        c.uint64(&mut self.deadline_misses)?;
+        c.uint32(&mut self.tracked_kind)?;
+        c.uint32(&mut self.route_leg)?;
+        c.uint32(&mut self.route_legs)?;
+        c.uint32(&mut self.route_done)?;
+        c.float64(&mut self.route_fraction)?;
+        c.float64(&mut self.route_cross_track_m)
     }
 
     fn seq(&self) -> u64 {
@@ -301,6 +308,44 @@ impl LogMessage for OperatorAuditMsg {
     }
     fn publish_wall_ns(&self) -> u64 {
         self.ack_wall_ns
+    }
+}
+
+impl LogMessage for SettingsMsg {
+    const TOPIC: &'static str = topic::SETTINGS;
+    asv_msg!("Settings");
+
+    fn fields<C: CdrCodec>(&mut self, c: &mut C) -> Result<(), C::Error> {
+        c.builtin_time(&mut self.publish_wall_ns)?;
+        c.uint64(&mut self.seq)?;
+        c.uint64(&mut self.publish_ns)?;
+        c.uint64(&mut self.publish_wall_ns)?;
+        c.uint32(&mut self.law)?;
+        c.uint32(&mut self.reference_kind)?;
+        c.float64_array(&mut self.lambda)?;
+        c.float64(&mut self.t_d_s)?;
+        c.float64_array(&mut self.stsmc_k1)?;
+        c.float64_array(&mut self.stsmc_k2)?;
+        c.float64_array(&mut self.mp_stsmc_k1)?;
+        c.float64_array(&mut self.mp_stsmc_k2)?;
+        c.float64(&mut self.lmpc_q)?;
+        c.float64(&mut self.lmpc_qd)?;
+        c.float64(&mut self.lmpc_r_w)?;
+        c.float64_array(&mut self.eta_d)?;
+        c.uint32(&mut self.route.len)?;
+        c.float64(&mut self.route.arrival_radius_m)?;
+        // float64[256]: the points row by row (a CDR array has no length and no gaps).
+        for point in &mut self.route.points {
+            c.float64_array(point)?;
+        }
+        Ok(())
+    }
+
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn publish_wall_ns(&self) -> u64 {
+        self.publish_wall_ns
     }
 }
 
@@ -372,13 +417,16 @@ float64 w
 }
 
 /// The channels of a log, in the order the recorder creates them.
-pub const TOPICS: [&str; 6] = [
+pub const TOPICS: [&str; 9] = [
     topic::STATE,
     POSE_TOPIC,
     topic::COMMAND,
     topic::REFERENCE,
     topic::EVENTS,
     topic::LOOP_STATS,
+    topic::STATUS,
+    topic::OPERATOR,
+    topic::SETTINGS,
 ];
 
 #[cfg(test)]

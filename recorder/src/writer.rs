@@ -7,7 +7,8 @@ use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
 use asv_shared::messages::{
-    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState,
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, StatusMsg, ThrustCommand,
+    VesselState,
 };
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions};
@@ -83,6 +84,7 @@ pub struct ChannelIds {
     pub loop_stats: u16,
     pub status: u16,
     pub operator: u16,
+    pub settings: u16,
 }
 
 /// An MCAP log being written. Dropping it without [`LogWriter::finish`] still tries to finish
@@ -166,6 +168,7 @@ impl<W: Write + Seek> LogWriter<W> {
             loop_stats: add_channel::<LoopStats, _>(&mut mcap).map_err(err)?,
             status: add_channel::<StatusMsg, _>(&mut mcap).map_err(err)?,
             operator: add_channel::<OperatorAuditMsg, _>(&mut mcap).map_err(err)?,
+            settings: add_channel::<SettingsMsg, _>(&mut mcap).map_err(err)?,
         };
         // The metadata record closes the chunk holding schemas and channels, so a crash at any
         // later point leaves a file whose definitions and run info are complete.
@@ -293,6 +296,15 @@ impl<W: Write + Seek> LogWriter<W> {
         now_mono_ns: u64,
     ) -> Result<(), LogError> {
         self.put(self.ids.operator, a, log_time_ns, now_mono_ns)
+    }
+
+    pub fn write_settings(
+        &mut self,
+        s: &SettingsMsg,
+        log_time_ns: u64,
+        now_mono_ns: u64,
+    ) -> Result<(), LogError> {
+        self.put(self.ids.settings, s, log_time_ns, now_mono_ns)
     }
 
     /// Closes the open chunk if its first message is at least the chunk interval old at

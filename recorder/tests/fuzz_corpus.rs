@@ -64,7 +64,7 @@ fn the_committed_seed_corpus_is_made_from_current_logs() {
     let seeds = seeds();
     for (target, name, bytes) in &seeds {
         assert!(
-            bytes.len() <= 24 << 10,
+            bytes.len() <= 32 << 10,
             "{target}/{name}: {} bytes; seeds stay small",
             bytes.len()
         );

@@ -15,8 +15,8 @@ use std::path::PathBuf;
 use asv_recorder::format::{LogMessage, POSE_FRAME, PoseStamped};
 use asv_shared::config::LawKind;
 use asv_shared::messages::{
-    Event, EventCode, LoopStats, OperatorAuditMsg, PlantMode, ReferenceMsg, Severity, Source,
-    StatusMsg, ThrustCommand, VesselState, write_text,
+    Event, EventCode, LoopStats, OperatorAuditMsg, PlantMode, ReferenceMsg, RouteWire, SettingsMsg,
+    Severity, Source, StatusMsg, ThrustCommand, VesselState, write_text,
 };
 use common::{Scratch, write_run};
 
@@ -539,9 +539,65 @@ fn expect_status(m: StatusMsg) -> Value {
             last_fault_code: u32v,
             last_fault_ns: u64v,
             deadline_misses: u64v,
+            tracked_kind: u32v,
+            route_leg: u32v,
+            route_legs: u32v,
+            route_done: u32v,
+            route_fraction: f64v,
+            route_cross_track_m: f64v,
         }
     );
     with_stamp(m.stamp_wall_ns, f)
+}
+
+fn expect_settings(m: SettingsMsg) -> Value {
+    let SettingsMsg {
+        seq,
+        publish_ns,
+        publish_wall_ns,
+        law,
+        reference_kind,
+        lambda,
+        t_d_s,
+        stsmc_k1,
+        stsmc_k2,
+        mp_stsmc_k1,
+        mp_stsmc_k2,
+        lmpc_q,
+        lmpc_qd,
+        lmpc_r_w,
+        eta_d,
+        route,
+    } = m;
+    // The route's alignment word is not on the wire; its points are one flat array.
+    let RouteWire {
+        len,
+        _reserved: _,
+        arrival_radius_m,
+        points,
+    } = route;
+    let flat: Vec<Value> = points.iter().flatten().map(|&v| f64v(v)).collect();
+    let f = vec![
+        ("seq".to_owned(), u64v(seq)),
+        ("publish_ns".to_owned(), u64v(publish_ns)),
+        ("publish_wall_ns".to_owned(), u64v(publish_wall_ns)),
+        ("law".to_owned(), u32v(law)),
+        ("reference_kind".to_owned(), u32v(reference_kind)),
+        ("lambda".to_owned(), f64s(lambda)),
+        ("t_d_s".to_owned(), f64v(t_d_s)),
+        ("stsmc_k1".to_owned(), f64s(stsmc_k1)),
+        ("stsmc_k2".to_owned(), f64s(stsmc_k2)),
+        ("mp_stsmc_k1".to_owned(), f64s(mp_stsmc_k1)),
+        ("mp_stsmc_k2".to_owned(), f64s(mp_stsmc_k2)),
+        ("lmpc_q".to_owned(), f64v(lmpc_q)),
+        ("lmpc_qd".to_owned(), f64v(lmpc_qd)),
+        ("lmpc_r_w".to_owned(), f64v(lmpc_r_w)),
+        ("eta_d".to_owned(), f64s(eta_d)),
+        ("route_len".to_owned(), u32v(len)),
+        ("route_arrival_radius_m".to_owned(), f64v(arrival_radius_m)),
+        ("route_points".to_owned(), Value::Array(flat)),
+    ];
+    with_stamp(publish_wall_ns, f)
 }
 
 fn expect_audit(m: OperatorAuditMsg) -> Value {
@@ -769,6 +825,41 @@ fn status(d: &mut Distinct) -> StatusMsg {
         last_fault_code: d.u32(),
         last_fault_ns: d.u64(),
         deadline_misses: d.u64(),
+        tracked_kind: d.u32(),
+        route_leg: d.u32(),
+        route_legs: d.u32(),
+        route_done: d.u32(),
+        route_fraction: d.f64(),
+        route_cross_track_m: d.f64(),
+    }
+}
+
+fn settings(d: &mut Distinct) -> SettingsMsg {
+    let mut route = RouteWire {
+        len: d.u32(),
+        arrival_radius_m: d.f64(),
+        ..RouteWire::default()
+    };
+    for p in &mut route.points {
+        *p = d.f64s();
+    }
+    SettingsMsg {
+        seq: d.u64(),
+        publish_ns: d.u64(),
+        publish_wall_ns: d.wall(),
+        law: d.u32(),
+        reference_kind: d.u32(),
+        lambda: d.f64s(),
+        t_d_s: d.f64(),
+        stsmc_k1: d.f64s(),
+        stsmc_k2: d.f64s(),
+        mp_stsmc_k1: d.f64s(),
+        mp_stsmc_k2: d.f64s(),
+        lmpc_q: d.f64(),
+        lmpc_qd: d.f64(),
+        lmpc_r_w: d.f64(),
+        eta_d: d.f64s(),
+        route,
     }
 }
 
@@ -884,6 +975,7 @@ fn every_message_decodes_by_its_msg_text_field_for_field() {
     check(pose(&mut d), expect_pose);
     check(status(&mut d), expect_status);
     check(audit(&mut d), expect_audit);
+    check(settings(&mut d), expect_settings);
 }
 
 #[test]
@@ -896,6 +988,7 @@ fn the_schemas_are_the_msg_files() {
         (LoopStats::SCHEMA_NAME, LoopStats::SCHEMA),
         (StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA),
         (OperatorAuditMsg::SCHEMA_NAME, OperatorAuditMsg::SCHEMA),
+        (SettingsMsg::SCHEMA_NAME, SettingsMsg::SCHEMA),
     ] {
         assert_eq!(schema, msg_file(name), "{name}");
         // Ours need no nested definition (builtin_interfaces/Time is known to every reader).
@@ -908,7 +1001,7 @@ fn the_schemas_are_the_msg_files() {
 fn a_recorded_log_carries_each_msg_file_as_its_schema() {
     let dir = Scratch::new("msg-schema");
     let path = dir.path("run.mcap");
-    // A run as write_run makes it, plus the operator topics (status and audit).
+    // A run as write_run makes it, plus the operator topics (status, audit and settings).
     let operator_path = dir.path("operator.mcap");
     let mut w =
         asv_recorder::LogWriter::create(&operator_path, &common::info(), 1.0).expect("create");
@@ -924,6 +1017,11 @@ fn a_recorded_log_carries_each_msg_file_as_its_schema() {
         };
         w.write_status(&st, 1 + k, k).expect("status");
         w.write_operator(&audit, 2 + k, k).expect("audit");
+        let settings = SettingsMsg {
+            seq: k,
+            ..SettingsMsg::default()
+        };
+        w.write_settings(&settings, 3 + k, k).expect("settings");
     }
     w.finish().expect("finish");
     let operator_bytes = std::fs::read(&operator_path).expect("read");
@@ -947,7 +1045,7 @@ fn a_recorded_log_carries_each_msg_file_as_its_schema() {
         decode(&schema, &m.data).unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
         decoded += 1;
     }
-    assert_eq!(decoded, 120 * 4 + 2 + 3 + 2 * operator_ticks);
+    assert_eq!(decoded, 120 * 4 + 2 + 3 + 3 * operator_ticks);
     // ... and the summary sections.
     let summaries = [&run_bytes, &operator_bytes].map(|b| {
         mcap::read::Summary::read(b)

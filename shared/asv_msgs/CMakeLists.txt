@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LoopStats.msg"
   "msg/Status.msg"
   "msg/OperatorAudit.msg"
+  "msg/Settings.msg"
   DEPENDENCIES builtin_interfaces
 )
 

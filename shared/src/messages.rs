@@ -483,6 +483,18 @@ pub struct StatusMsg {
     /// When it happened (monotonic ns).
     pub last_fault_ns: u64,
     pub deadline_misses: u64,
+    /// What the controller tracks, from its latest `/asv/reference` ([`ReferenceKind`] as u32;
+    /// 0: no reference seen yet): unlike `reference_kind`, this shows hold.
+    pub tracked_kind: u32,
+    /// Route progress from that reference (zero unless a route is flown): the leg flown
+    /// (0-based; `route_legs` when done), the number of legs, 1 when every waypoint was reached.
+    pub route_leg: u32,
+    pub route_legs: u32,
+    pub route_done: u32,
+    /// Fraction of the current leg's path covered (0 to 1).
+    pub route_fraction: f64,
+    /// The vessel's signed distance from the leg's line (m, positive to the left).
+    pub route_cross_track_m: f64,
 }
 
 /// The answer to an [`OperatorRequestMsg`].
@@ -646,7 +658,7 @@ mod tests {
         assert_eq!(std::mem::size_of::<GainsWire>(), gains);
         let request = 8 + 8 + 24 + gains + route;
         assert_eq!(std::mem::size_of::<OperatorRequestMsg>(), request);
-        let status = 8 * 5 + 16 + 8 * 13 + 8 + 8 + 8 + 8;
+        let status = 8 * 5 + 16 + 8 * 13 + 8 + 8 + 8 + 8 + 16 + 16;
         assert_eq!(std::mem::size_of::<StatusMsg>(), status);
         let ack = 16 + OPERATOR_TEXT_LEN + status;
         assert_eq!(std::mem::size_of::<OperatorAckMsg>(), ack);

@@ -17,6 +17,7 @@ use serde::Deserialize;
 
 use crate::config::{ConfigError, ControllerConfig, LawKind, ReferenceConfig};
 
+pub mod json;
 mod wire;
 pub use crate::messages::ReferenceKind;
 pub use wire::RequestKind;

@@ -31,3 +31,9 @@ uint32 recorder_alive           # 1 while a recorder of the instance runs
 uint32 last_fault_code          # Event CODE_* of the last fault (0: none)
 uint64 last_fault_ns            # when it happened (monotonic)
 uint64 deadline_misses          # plant deadline misses so far
+uint32 tracked_kind             # REFERENCE_* the controller tracks (its latest reference; 0: none yet)
+uint32 route_leg                # route leg flown (0-based; route_legs when done); 0 unless a route
+uint32 route_legs               # legs of the route (0: no route)
+uint32 route_done               # 1 when every waypoint was reached
+float64 route_fraction          # fraction of the current leg's path covered (0 to 1)
+float64 route_cross_track_m     # signed distance from the leg's line (m, positive to the left)
