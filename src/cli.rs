@@ -129,6 +129,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
 
 fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     let cfg = a.config.load()?;
+    sim::check_bounded(&cfg)?;
     let runs = if a.compare {
         sim::compare(&cfg)
     } else {

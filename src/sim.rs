@@ -4,6 +4,7 @@
 use asv_controller::{ControlInput, ControlOutput, Controller};
 use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
+use asv_shared::DaemonError;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
@@ -99,6 +100,19 @@ impl RouteTally {
     }
 }
 
+/// A simulation runs a fixed number of steps: `duration_s = 0` (until stopped) is for the
+/// daemons, and `asv sim` refuses it (a usage error, exit 2) rather than running forever.
+pub fn check_bounded(cfg: &Config) -> Result<(), DaemonError> {
+    if cfg.control_steps() == 0 {
+        return Err(DaemonError::Usage(
+            "asv sim: duration 0 means \"run until stopped\", which a simulation cannot do \
+             (it has no operator to stop it); give --duration in seconds (> 0)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
 /// What a lockstep step hands back to its caller.
 pub struct StepRecord<'a> {
     pub state: &'a VesselState,
@@ -114,8 +128,11 @@ pub struct StepRecord<'a> {
 /// command for it, then the physics substeps to (k+1) Ts with that command held (the stepper of
 /// the lockstep plant daemon). The config's `[[operator]]` requests due at tick k are played
 /// first (modes in the plant, settings adopted by the controller at that state). Stops at a
-/// divergence.
+/// divergence. A run until stopped (`duration_s = 0`, see [`check_bounded`]) runs no step.
 pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bool {
+    if cfg.control_steps() == 0 {
+        return false;
+    }
     let mut plant = LockstepPlant::new(cfg);
     let mut controller = Controller::new(cfg);
     while !plant.finished() {

@@ -8,8 +8,11 @@ use asv_recorder::Log;
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
-use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState, mode_name};
+use asv_shared::messages::{
+    OperatorAuditMsg, PlantMode, Source, ThrustCommand, VesselState, mode_name,
+};
 use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
+use asv_shared::operator::RequestSource;
 use serde::Serialize;
 
 use super::pairing::{LastRun, answers, command_runs, last_run, reference_runs, state_runs};
@@ -49,6 +52,8 @@ pub struct LogStats {
     /// Every change of the controller's operator settings (`settings_seq` of the commands):
     /// where a law, gain or reference request took effect.
     pub settings_changes: Vec<SettingsChange>,
+    /// Every operator request of the audit trail (`/asv/operator`), in log order.
+    pub requests: Vec<RequestRecord>,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
 }
@@ -72,6 +77,39 @@ pub struct SettingsChange {
     pub settings_seq: u64,
     /// The law from then on.
     pub law: String,
+}
+
+/// One operator request and its outcome, from the audit trail.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RequestRecord {
+    /// Plant time of the latest tick when the plant decided it (s).
+    pub t_s: f64,
+    /// `client` (`asv ctl`, the gateway) or `script` (the config's `[[operator]]`).
+    pub source: &'static str,
+    /// The request in the `asv ctl` grammar (routes summarised).
+    pub request: String,
+    pub accepted: bool,
+    /// Why it was refused (empty when accepted).
+    pub reason: String,
+    /// The plant's mode and the settings' seq after it.
+    pub mode: &'static str,
+    pub settings_seq: u64,
+}
+
+/// The requests of an audit trail.
+pub fn requests(audit: &[OperatorAuditMsg]) -> Vec<RequestRecord> {
+    audit
+        .iter()
+        .map(|a| RequestRecord {
+            t_s: a.t,
+            source: RequestSource::from_u32(a.source).map_or("unknown", RequestSource::name),
+            request: a.request().to_owned(),
+            accepted: a.accepted == 1,
+            reason: a.reason().to_owned(),
+            mode: mode_name(a.mode),
+            settings_seq: a.settings_seq,
+        })
+        .collect()
 }
 
 /// The mode changes along `states` (the first state's mode is not a change, unless it is not
@@ -160,6 +198,10 @@ impl LogStats {
         track(
             asv_shared::messages::topic::LOOP_STATS,
             &mut log.loop_stats.iter().map(|m| (m.source, m.seq)),
+        );
+        track(
+            OperatorAuditMsg::TOPIC,
+            &mut log.operator.iter().map(|m| (0, m.seq)),
         );
         topics.insert(
             asv_shared::messages::topic::REFERENCE.to_owned(),
@@ -286,6 +328,7 @@ impl LogStats {
             version: log.version.clone(),
             mode_changes: mode_changes(&log.states),
             settings_changes: settings_changes(&log.commands),
+            requests: requests(&log.operator),
             notes,
         }
     }
@@ -346,6 +389,18 @@ impl LogStats {
                 s,
                 "operator settings {} in effect at t = {:.3} s (command {}), law {}",
                 c.settings_seq, c.t_s, c.command_seq, c.law
+            );
+        }
+        for r in &self.requests {
+            let outcome = if r.accepted {
+                "accepted".to_owned()
+            } else {
+                format!("refused: {}", r.reason)
+            };
+            let _ = writeln!(
+                s,
+                "operator request at t = {:.3} s ({}): {}: {outcome}",
+                r.t_s, r.source, r.request
             );
         }
         if let Some(m) = &self.tracking {

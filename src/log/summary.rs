@@ -82,9 +82,15 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
         })
         .collect();
     let stats = LogStats::compute(&log);
-    // Simulate what ran: a run stopped early is compared over the plant time it covered.
+    // Simulate what ran: a run stopped early, or run until stopped (duration 0), is compared
+    // over the plant time it covered.
     let mut sim_cfg = cfg.clone();
-    sim_cfg.duration_s = (stats.duration_s + cfg.control_period_s()).min(cfg.duration_s);
+    let covered_s = stats.duration_s + cfg.control_period_s();
+    sim_cfg.duration_s = if cfg.duration_s > 0.0 {
+        covered_s.min(cfg.duration_s)
+    } else {
+        covered_s
+    };
     Ok(RunSummary {
         log: path.display().to_string(),
         stats,
