@@ -102,6 +102,21 @@ fn law_switch_mid_run_is_bumpless_and_settles_like_the_new_law() {
     );
     assert!(into <= 2.0 * before, "{into} vs {before}");
     assert!(after <= 2.0 * own, "{after} vs {own}");
+    // What "bumpless" guarantees (docs/operator.md): the first command of the new law is the
+    // one the old law would have sent at that state (to rounding) ...
+    let mut mp = cfg.clone();
+    mp.operator.clear();
+    let old_law = run(&mp);
+    assert_eq!(r.eta[k], old_law.eta[k], "the same state at the switch");
+    let gap = norm([0, 1, 2].map(|a| r.tau[k][a] - old_law.tau[k][a]));
+    eprintln!(
+        "first stsmc command vs mp-stsmc's at the same state: {gap:.3e} N (|tau| {:.3e} N)",
+        norm(old_law.tau[k])
+    );
+    assert!(gap <= 1e-9 * (1.0 + norm(old_law.tau[k])), "{gap}");
+    // ... and from the next step on the thrust is the new law's own, not the old law's.
+    let next_gap = norm([0, 1, 2].map(|a| r.tau[k + 1][a] - old_law.tau[k + 1][a]));
+    assert!(next_gap > 1e3 * gap.max(1e-12), "{next_gap} vs {gap}");
     // 10 s later the steady errors are within 2x those of stsmc all along.
     let (switched, reference) = (rms_error(&r, 30.0, 40.0), rms_error(&all_along, 30.0, 40.0));
     eprintln!("rms error 30-40 s: switched {switched:?}, stsmc all along {reference:?}");
