@@ -155,6 +155,7 @@ fn exec_gateway(log_format: LogFormat, args: &[OsString]) -> Result<ExitCode, Da
 
 fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     let cfg = a.config.load()?;
+    sim::check_bounded(&cfg)?;
     let runs = if a.compare {
         sim::compare(&cfg)
     } else {

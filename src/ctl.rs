@@ -129,7 +129,7 @@ fn status_lines(st: &StatusMsg) -> String {
         u64::MAX => "never".to_owned(),
         ns => format!("{:.3} s ago", ns as f64 * 1e-9),
     };
-    format!(
+    let mut text = format!(
         "mode {}  law {}  reference {}  settings #{}\n\
          gains lambda {:?} k1 {:?} k2 {:?} t_d {}\n\
          controller: last command {age}; recorder: {}\n\
@@ -149,7 +149,23 @@ fn status_lines(st: &StatusMsg) -> String {
         },
         st.deadline_misses,
         st.uptime_ns as f64 * 1e-9,
-    )
+    );
+    text.push_str(&route_line(st));
+    text
+}
+
+/// The route progress line of the status text (empty when no route is flown).
+fn route_line(st: &StatusMsg) -> String {
+    match (st.route_legs, st.route_done) {
+        (0, _) => String::new(),
+        (legs, 1) => format!("route: done, all {legs} waypoints reached\n"),
+        (legs, _) => format!(
+            "route: leg {} of {legs}, {:.0} % of the leg flown, cross-track {:.3} m\n",
+            st.route_leg + 1,
+            100.0 * st.route_fraction,
+            st.route_cross_track_m
+        ),
+    }
 }
 
 /// Runs `asv ctl`.
@@ -212,6 +228,30 @@ mod tests {
                 "{bad}"
             );
         }
+    }
+
+    #[test]
+    fn the_status_text_shows_the_route_progress() {
+        let st = StatusMsg {
+            route_leg: 1,
+            route_legs: 4,
+            route_fraction: 0.375,
+            route_cross_track_m: 0.0125,
+            ..StatusMsg::default()
+        };
+        assert!(
+            status_lines(&st)
+                .ends_with("route: leg 2 of 4, 38 % of the leg flown, cross-track 0.013 m\n"),
+            "{}",
+            status_lines(&st)
+        );
+        let done = StatusMsg {
+            route_done: 1,
+            route_leg: 4,
+            ..st
+        };
+        assert!(status_lines(&done).ends_with("route: done, all 4 waypoints reached\n"));
+        assert!(!status_lines(&StatusMsg::default()).contains("route"));
     }
 
     #[test]

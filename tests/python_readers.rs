@@ -13,13 +13,14 @@ use common::{TempDir, instance};
 use serde_json::Value;
 
 /// The topics our reader decodes (the others it counts).
-const KNOWN_TOPICS: [&str; 6] = [
+const KNOWN_TOPICS: [&str; 7] = [
     "/asv/state",
     "/asv/pose",
     "/asv/command",
     "/asv/reference",
     "/asv/events",
     "/asv/loop_stats",
+    "/asv/operator",
 ];
 
 /// Every message the Python readers decoded, one JSON object each.
@@ -102,6 +103,13 @@ fn expected_fields(payload: &Payload) -> Vec<(&'static str, Value)> {
             ("iterations", json!(l.iterations)),
             ("period_mean_ns", json!(l.period_mean_ns)),
             ("deadline_misses", json!(l.deadline_misses)),
+        ],
+        Payload::Operator(a) => vec![
+            ("seq", json!(a.seq)),
+            ("source", json!(a.source)),
+            ("accepted", json!(a.accepted)),
+            ("request", json!(a.request())),
+            ("t", bits(&[a.t])),
         ],
         Payload::Pose(p) => vec![
             ("x", bits(&p.position[..1])),

@@ -483,6 +483,18 @@ pub struct StatusMsg {
     /// When it happened (monotonic ns).
     pub last_fault_ns: u64,
     pub deadline_misses: u64,
+    /// What the controller tracks, from its latest `/asv/reference` ([`ReferenceKind`] as u32;
+    /// 0: no reference seen yet): unlike `reference_kind`, this shows hold.
+    pub tracked_kind: u32,
+    /// Route progress from that reference (zero unless a route is flown): the leg flown
+    /// (0-based; `route_legs` when done), the number of legs, 1 when every waypoint was reached.
+    pub route_leg: u32,
+    pub route_legs: u32,
+    pub route_done: u32,
+    /// Fraction of the current leg's path covered (0 to 1).
+    pub route_fraction: f64,
+    /// The vessel's signed distance from the leg's line (m, positive to the left).
+    pub route_cross_track_m: f64,
 }
 
 /// The answer to an [`OperatorRequestMsg`].
@@ -546,7 +558,10 @@ pub struct OperatorAuditMsg {
     pub reason_len: u32,
     /// Why it was refused (empty when accepted).
     pub reason: [u8; OPERATOR_TEXT_LEN],
-    pub _reserved: u32,
+    /// Who sent it: [`crate::operator::RequestSource`] as u32 (0 client, 1 script).
+    pub source: u32,
+    /// Plant time of the latest tick when the request was decided (s).
+    pub t: f64,
 }
 
 impl Default for OperatorAuditMsg {
@@ -565,7 +580,8 @@ impl Default for OperatorAuditMsg {
             request: [0; OPERATOR_TEXT_LEN],
             reason_len: 0,
             reason: [0; OPERATOR_TEXT_LEN],
-            _reserved: 0,
+            source: 0,
+            t: 0.0,
         }
     }
 }
@@ -642,11 +658,11 @@ mod tests {
         assert_eq!(std::mem::size_of::<GainsWire>(), gains);
         let request = 8 + 8 + 24 + gains + route;
         assert_eq!(std::mem::size_of::<OperatorRequestMsg>(), request);
-        let status = 8 * 5 + 16 + 8 * 13 + 8 + 8 + 8 + 8;
+        let status = 8 * 5 + 16 + 8 * 13 + 8 + 8 + 8 + 8 + 16 + 16;
         assert_eq!(std::mem::size_of::<StatusMsg>(), status);
         let ack = 16 + OPERATOR_TEXT_LEN + status;
         assert_eq!(std::mem::size_of::<OperatorAckMsg>(), ack);
-        let audit = 8 * 6 + 16 + 2 * OPERATOR_TEXT_LEN + 8;
+        let audit = 8 * 6 + 16 + 2 * OPERATOR_TEXT_LEN + 8 + 8;
         assert_eq!(std::mem::size_of::<OperatorAuditMsg>(), audit);
         let settings = 8 * 3 + 8 + 8 * 22 + route;
         assert_eq!(std::mem::size_of::<SettingsMsg>(), settings);

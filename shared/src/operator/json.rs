@@ -21,8 +21,24 @@ fn seconds_or_null(ns: u64) -> Value {
     }
 }
 
+/// The route progress of a status (`null` unless the controller flies a route).
+fn route_json(st: &StatusMsg) -> Value {
+    if st.route_legs == 0 {
+        return Value::Null;
+    }
+    json!({
+        "leg": st.route_leg,
+        "legs": st.route_legs,
+        "done": st.route_done == 1,
+        "leg_fraction": st.route_fraction,
+        "cross_track_m": st.route_cross_track_m,
+    })
+}
+
 /// The status object. `law` is the law of the latest command (the settings' law before the
-/// first command); `settings_law` the one asked for.
+/// first command); `settings_law` the one asked for. `reference.kind` is the reference the
+/// settings ask for, `reference.tracked` what the controller tracks (hold included; null
+/// before its first reference), `reference.route` the route's progress.
 pub fn status_json(st: &StatusMsg) -> Value {
     let mode = PlantMode::from_u32(st.mode).map_or("unknown", PlantMode::name);
     let reference = ReferenceKind::from_u32(st.reference_kind).map_or("unknown", |k| k.name());
@@ -35,7 +51,14 @@ pub fn status_json(st: &StatusMsg) -> Value {
         "law": law,
         "settings_law": law_name(st.settings_law),
         "settings_seq": st.settings_seq,
-        "reference": { "kind": reference },
+        "reference": {
+            "kind": reference,
+            "tracked": match st.tracked_kind {
+                0 => Value::Null,
+                k => json!(ReferenceKind::from_u32(k).map_or("unknown", |k| k.name())),
+            },
+            "route": route_json(st),
+        },
         "gains": {
             "lambda": st.lambda,
             "k1": st.k1,
@@ -107,6 +130,31 @@ mod tests {
             ..st
         });
         assert_eq!(j["law"], "lmpc");
+        assert_eq!(j["reference"]["tracked"], Value::Null);
+        assert_eq!(j["reference"]["route"], Value::Null);
+    }
+
+    #[test]
+    fn route_progress() {
+        let st = StatusMsg {
+            reference_kind: ReferenceKind::Route as u32,
+            tracked_kind: ReferenceKind::Hold as u32,
+            route_leg: 2,
+            route_legs: 4,
+            route_fraction: 0.25,
+            route_cross_track_m: -0.5,
+            ..StatusMsg::default()
+        };
+        let j = status_json(&st);
+        assert_eq!(j["reference"]["kind"], "route");
+        assert_eq!(j["reference"]["tracked"], "hold");
+        let route = &j["reference"]["route"];
+        assert_eq!(
+            (&route["leg"], &route["legs"], &route["done"]),
+            (&json!(2), &json!(4), &json!(false))
+        );
+        assert_eq!(route["leg_fraction"], 0.25);
+        assert_eq!(route["cross_track_m"], -0.5);
     }
 
     #[test]
