@@ -6,10 +6,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use asv_recorder::topics::RecordedSubs;
 use asv_shared::ipc::{Ipc, IpcError, Message, Sub, TopicSettings, live_nodes};
-use asv_shared::messages::{
-    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState, topic,
-};
 use asv_shared::timing::mono_ns;
 
 use crate::hub::{DAEMONS, Hub};
@@ -22,15 +20,6 @@ const BATCH: usize = 256;
 /// How often daemon liveness is refreshed.
 const LIVENESS_EVERY: Duration = Duration::from_secs(1);
 
-struct Subs {
-    state: Sub<VesselState>,
-    command: Sub<ThrustCommand>,
-    reference: Sub<ReferenceMsg>,
-    events: Sub<Event>,
-    loop_stats: Sub<LoopStats>,
-    status: Sub<StatusMsg>,
-    audit: Sub<OperatorAuditMsg>,
-}
 
 fn take<T: Message>(sub: &Sub<T>, mut f: impl FnMut(&T)) -> Result<(), IpcError> {
     for _ in 0..BATCH {
@@ -51,16 +40,7 @@ pub fn run(
 ) -> Result<(), IpcError> {
     let settings = TopicSettings::real_time();
     let ipc = Ipc::open_exclusive(instance, "gateway", settings)?;
-    let buffer = settings.subscriber_max_buffer;
-    let subs = Subs {
-        state: ipc.subscriber(topic::STATE, buffer)?,
-        command: ipc.subscriber(topic::COMMAND, buffer)?,
-        reference: ipc.subscriber(topic::REFERENCE, buffer)?,
-        events: ipc.subscriber(topic::EVENTS, buffer)?,
-        loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
-        status: ipc.subscriber(topic::STATUS, buffer)?,
-        audit: ipc.subscriber(topic::OPERATOR, buffer)?,
-    };
+    let subs = RecordedSubs::open(&ipc, settings.subscriber_max_buffer)?;
     let mut liveness_at: Option<Instant> = None;
     while !stop.load(Ordering::Relaxed) {
         let now = Instant::now();
@@ -74,17 +54,12 @@ pub fn run(
         }
         drain(&subs, hub, &mut live)?;
         subs.state.wait(WAIT)?;
-        subs.command.drain_wakeups()?;
-        subs.reference.drain_wakeups()?;
-        subs.events.drain_wakeups()?;
-        subs.loop_stats.drain_wakeups()?;
-        subs.status.drain_wakeups()?;
-        subs.audit.drain_wakeups()?;
+        subs.drain_wakeups()?;
     }
     Ok(())
 }
 
-fn drain(subs: &Subs, hub: &Mutex<Hub>, live: &mut LiveView) -> Result<(), IpcError> {
+fn drain(subs: &RecordedSubs, hub: &Mutex<Hub>, live: &mut LiveView) -> Result<(), IpcError> {
     let Ok(mut h) = hub.lock() else {
         return Ok(());
     };
@@ -111,5 +86,6 @@ fn drain(subs: &Subs, hub: &Mutex<Hub>, live: &mut LiveView) -> Result<(), IpcEr
         h.on_status(s, now);
         live.status(s, now_ns);
     })?;
-    take(&subs.audit, |a| live.audit(a, now_ns))
+    take(&subs.operator, |a| live.audit(a, now_ns))?;
+    take(&subs.settings, |s| live.settings(s, now_ns))
 }

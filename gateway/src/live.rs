@@ -1,5 +1,5 @@
-//! The Foxglove live view: one channel per recorded topic (status and the operator audit trail
-//! included) with the log's ros2msg schema and CDR payload (the recorder's codecs) and the pose
+//! The Foxglove live view: one channel per recorded topic (status, the operator audit trail and
+//! the settings included) with the log's ros2msg schema and CDR payload (the recorder's codecs) and the pose
 //! for the 3D panel, each decimated to at most `gateway.max_rate_hz`. The SDK keeps a bounded backlog per client
 //! (oldest dropped); no client publishing and no services are offered (no capabilities).
 
@@ -7,7 +7,8 @@ use std::sync::Arc;
 
 use asv_recorder::format::{LogMessage, MESSAGE_ENCODING, PoseStamped, SCHEMA_ENCODING};
 use asv_shared::messages::{
-    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, StatusMsg, ThrustCommand, VesselState,
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, StatusMsg, ThrustCommand,
+    VesselState,
 };
 use foxglove::{Context, PartialMetadata, RawChannel, Schema};
 
@@ -81,6 +82,7 @@ pub struct LiveView {
     loop_stats: Feed,
     status: Feed,
     audit: Feed,
+    settings: Feed,
 }
 
 impl LiveView {
@@ -96,6 +98,7 @@ impl LiveView {
             loop_stats: Feed::new(cdr_channel::<LoopStats>(ctx)?, min),
             status: Feed::new(cdr_channel::<StatusMsg>(ctx)?, min),
             audit: Feed::new(cdr_channel::<OperatorAuditMsg>(ctx)?, min),
+            settings: Feed::new(cdr_channel::<SettingsMsg>(ctx)?, min),
         })
     }
 
@@ -120,5 +123,8 @@ impl LiveView {
     }
     pub fn audit(&mut self, a: &OperatorAuditMsg, now_ns: u64) {
         self.audit.send(a, now_ns);
+    }
+    pub fn settings(&mut self, s: &SettingsMsg, now_ns: u64) {
+        self.settings.send(s, now_ns);
     }
 }

@@ -13,7 +13,7 @@ use std::time::Duration;
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
-use asv_shared::ipc::{Ipc, Sub, TopicSettings};
+use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{
     Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, Severity, Source,
     StatusMsg, ThrustCommand, VesselState, topic,
@@ -25,6 +25,7 @@ use tracing::{info, warn};
 use crate::LogError;
 use crate::format::LogMessage;
 use crate::seq::{AnswerTracker, SeqCounts, SeqEvent, TopicSeq};
+use crate::topics::RecordedSubs;
 use crate::writer::{LogWriter, RunInfo};
 
 /// Options of `asv recorder` / `asv-recorder`.
@@ -79,16 +80,6 @@ pub fn utc_stamp(unix_s: u64) -> String {
     )
 }
 
-struct Subs {
-    state: Sub<VesselState>,
-    command: Sub<ThrustCommand>,
-    reference: Sub<ReferenceMsg>,
-    events: Sub<Event>,
-    loop_stats: Sub<LoopStats>,
-    status: Sub<StatusMsg>,
-    operator: Sub<OperatorAuditMsg>,
-    settings: Sub<SettingsMsg>,
-}
 
 /// Everything the loop keeps between iterations.
 struct Recorder {
@@ -158,7 +149,7 @@ impl Recorder {
     }
 
     /// Takes up to [`BATCH`] samples from every subscriber; returns how many it took.
-    fn drain(&mut self, subs: &Subs) -> Result<usize, DaemonError> {
+    fn drain(&mut self, subs: &RecordedSubs) -> Result<usize, DaemonError> {
         let now = mono_ns();
         let mut n = 0;
         n += take(&subs.state, |s| {
@@ -258,16 +249,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     let settings = TopicSettings::for_runtime(&cfg.runtime);
     let ipc = Ipc::open_exclusive(&cfg.runtime.instance, "recorder", settings)?;
     let buffer = settings.subscriber_max_buffer;
-    let subs = Subs {
-        state: ipc.subscriber(topic::STATE, buffer)?,
-        command: ipc.subscriber(topic::COMMAND, buffer)?,
-        reference: ipc.subscriber(topic::REFERENCE, buffer)?,
-        events: ipc.subscriber(topic::EVENTS, buffer)?,
-        loop_stats: ipc.subscriber(topic::LOOP_STATS, buffer)?,
-        status: ipc.subscriber(topic::STATUS, buffer)?,
-        operator: ipc.subscriber(topic::OPERATOR, buffer)?,
-        settings: ipc.subscriber(topic::SETTINGS, buffer)?,
-    };
+    let subs = RecordedSubs::open(&ipc, buffer)?;
 
     let start_wall_ns = wall_ns();
     let path = log_file_path(&dir, start_wall_ns, &cfg.runtime.instance);
@@ -330,7 +312,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     Ok(())
 }
 
-fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
+fn record_loop(rec: &mut Recorder, subs: &RecordedSubs) -> Result<(), DaemonError> {
     while !stop_requested() {
         let n = rec.drain(subs)?;
         rec.housekeeping()?;
@@ -339,10 +321,7 @@ fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
             // the recorder on a CPU exactly when the controller needs one.
             subs.reference.wait(IDLE_WAIT)?;
             // Wake-ups of the other topics are not waited for; consume them so they do not pile up.
-            subs.state.drain_wakeups()?;
-            subs.command.drain_wakeups()?;
-            subs.events.drain_wakeups()?;
-            subs.loop_stats.drain_wakeups()?;
+            subs.drain_wakeups()?;
         }
     }
     Ok(())
