@@ -22,6 +22,8 @@ use crate::{ControlInput, Controller, Envelope, Refusal};
 
 /// Refused states are reported at most this often, with a count.
 const REFUSAL_REPORT_INTERVAL_NS: u64 = 1_000_000_000;
+/// QP fallbacks are reported at most this often, with a count.
+const FALLBACK_REPORT_INTERVAL_NS: u64 = 1_000_000_000;
 
 /// Options of `asv controller` / `asv-controller`.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -77,6 +79,8 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let envelope = Envelope::from_config(&cfg);
     let mut refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
     let mut refused_total: u64 = 0;
+    let mut fallback_reports = ReportLimiter::new(FALLBACK_REPORT_INTERVAL_NS);
+    let mut fallbacks_seen: u64 = 0;
 
     while !stop_requested() {
         let woke = states.wait(silence)?;
@@ -132,6 +136,18 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 cmd.publish_ns = mono_ns();
                 cmd.publish_wall_ns = wall_ns();
                 commands.send(cmd)?;
+                if out.qp_fallbacks > fallbacks_seen {
+                    fallbacks_seen = out.qp_fallbacks;
+                    let status = crate::qp::QpStatus::from_u32(cmd.qp_status)
+                        .map_or("unknown", crate::qp::QpStatus::name);
+                    let what = format_args!(
+                        "state {}: QP {status} after {} iterations, {} ns; clipped \
+                         unconstrained law applied ({} fallbacks so far)",
+                        state.seq, cmd.qp_iterations, cmd.qp_solve_ns, out.qp_fallbacks
+                    );
+                    let (severity, code) = (Severity::Warning, EventCode::QpFallback);
+                    events.send_limited(&mut fallback_reports, now, severity, code, &what);
+                }
                 references.send(ReferenceMsg {
                     seq: state.seq,
                     t: state.t,
@@ -177,6 +193,12 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     stats_pub.send(stats)?;
     if refused_total > 0 {
         warn!(refused_total, "states refused over the run");
+    }
+    if fallbacks_seen > 0 {
+        warn!(
+            qp_fallbacks = fallbacks_seen,
+            "QP steps fell back to the clipped unconstrained law over the run"
+        );
     }
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");

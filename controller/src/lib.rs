@@ -2,13 +2,18 @@
 //! [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
 //! that wires it to IPC is in [`daemon`].
 
+pub mod cmpc;
 pub mod daemon;
+pub mod qp;
 
 use asv_shared::config::{Config, LawKind, SuperTwistingGains};
 use asv_shared::messages::ThrustCommand;
 use asv_shared::model::{Vec3, VesselModel, rotation, skew_yaw};
 use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
 use nalgebra::{Matrix2, Vector2};
+
+use crate::cmpc::{Cmpc, MpStsmcQp, ThrustMap};
+use crate::qp::QpStats;
 
 /// What the controller needs from one plant state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -122,6 +127,10 @@ pub struct ControlOutput {
     pub saturated: bool,
     /// The reference tracked.
     pub reference: ReferenceSample,
+    /// The QP solve of this step (status `None` for the unconstrained laws).
+    pub qp: QpStats,
+    /// Steps so far whose QP was not usable and fell back to the clipped unconstrained law.
+    pub qp_fallbacks: u64,
 }
 
 /// `sign` with `sign(0) = 0` (eq. 22); `f64::signum` gives 1 for +0.
@@ -179,7 +188,7 @@ impl From<&SuperTwistingGains> for Twisting {
 }
 
 /// A law with the parameters only it uses.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 enum Law {
     /// Eq. 19: `a = base - k_mp σ`.
     SmMpc { k_mp: f64 },
@@ -189,6 +198,13 @@ enum Law {
     MpStsmc { k_mp: f64, twisting: Twisting },
     /// The unconstrained linear MPC.
     Lmpc(LmpcGains),
+    /// The constrained linear MPC (`cmpc.rs`).
+    Cmpc(Box<Cmpc>),
+    /// MP-STSMC with the eq. 19 part solved under the limits (`cmpc.rs`).
+    MpStsmcQp {
+        twisting: Twisting,
+        qp: Box<MpStsmcQp>,
+    },
 }
 
 impl Law {
@@ -198,13 +214,25 @@ impl Law {
             Self::Stsmc(_) => LawKind::Stsmc,
             Self::MpStsmc { .. } => LawKind::MpStsmc,
             Self::Lmpc(_) => LawKind::Lmpc,
+            Self::Cmpc(_) => LawKind::Cmpc,
+            Self::MpStsmcQp { .. } => LawKind::MpStsmcQp,
+        }
+    }
+
+    fn qp_fallbacks(&self) -> u64 {
+        match self {
+            Self::Cmpc(c) => c.fallbacks(),
+            Self::MpStsmcQp { qp, .. } => qp.fallbacks(),
+            _ => 0,
         }
     }
 
     fn twisting(&self) -> Option<&Twisting> {
         match self {
-            Self::Stsmc(t) | Self::MpStsmc { twisting: t, .. } => Some(t),
-            Self::SmMpc { .. } | Self::Lmpc(_) => None,
+            Self::Stsmc(t)
+            | Self::MpStsmc { twisting: t, .. }
+            | Self::MpStsmcQp { twisting: t, .. } => Some(t),
+            Self::SmMpc { .. } | Self::Lmpc(_) | Self::Cmpc(_) => None,
         }
     }
 }
@@ -240,6 +268,11 @@ impl Controller {
                 let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
                 Law::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
             }
+            LawKind::Cmpc => Law::Cmpc(Box::new(Cmpc::new(cfg))),
+            LawKind::MpStsmcQp => Law::MpStsmcQp {
+                twisting: (&c.mp_stsmc).into(),
+                qp: Box::new(MpStsmcQp::new(cfg, k_mp)),
+            },
         };
         Self {
             law,
@@ -268,6 +301,11 @@ impl Controller {
     pub fn reset(&mut self) {
         self.z = Vec3::zeros();
         self.heading_offset = None;
+        match &mut self.law {
+            Law::Cmpc(c) => c.reset(),
+            Law::MpStsmcQp { qp, .. } => qp.reset(),
+            _ => {}
+        }
     }
 
     /// Turns an earth-frame acceleration command into body thrust with the nominal model:
@@ -297,22 +335,49 @@ impl Controller {
         let twisting = |k1: &Vec3| {
             Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
         };
-        let a = match &self.law {
-            Law::SmMpc { k_mp } => base - *k_mp * sigma,
-            Law::Stsmc(t) => base + twisting(&t.k1),
-            Law::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
-            Law::Lmpc(g) => reference.eta_d_ddot - g.kp * error - g.kd * e_dot,
-        };
-        let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
-        let (tau, saturated) = match &self.limit {
-            Some(l) => {
-                let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
-                (t, t != tau_unsaturated)
+        let map = ThrustMap::at(&self.nominal, psi, &input.nu);
+        let constrained = match &mut self.law {
+            Law::Cmpc(c) => Some(c.step(&map, &self.reference, input.t_s, &error, &e_dot)),
+            Law::MpStsmcQp { twisting: t, qp } => {
+                Some(qp.step(&map, &sigma, &base, &twisting(&t.k1)))
             }
-            None => (tau_unsaturated, false),
+            _ => None,
+        };
+        let (tau, tau_unsaturated, saturated, freeze, qp) = match constrained {
+            Some(m) => (
+                m.tau,
+                m.tau_unsaturated,
+                m.saturated,
+                m.freeze_integrator,
+                m.stats,
+            ),
+            None => {
+                let a = match &self.law {
+                    Law::SmMpc { k_mp } => base - *k_mp * sigma,
+                    Law::Stsmc(t) => base + twisting(&t.k1),
+                    Law::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
+                    Law::Lmpc(g) => reference.eta_d_ddot - g.kp * error - g.kd * e_dot,
+                    Law::Cmpc(_) | Law::MpStsmcQp { .. } => unreachable!("answered above"),
+                };
+                let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
+                let (tau, saturated) = match &self.limit {
+                    Some(l) => {
+                        let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
+                        (t, t != tau_unsaturated)
+                    }
+                    None => (tau_unsaturated, false),
+                };
+                (
+                    tau,
+                    tau_unsaturated,
+                    saturated,
+                    saturated,
+                    QpStats::default(),
+                )
+            }
         };
         if let Some(t) = self.law.twisting()
-            && !saturated
+            && !freeze
         {
             self.z = Vec3::from_fn(|i, _| z[i] - t.k2[i] * self.ts_s * sign(sigma[i]));
         }
@@ -324,6 +389,8 @@ impl Controller {
             z,
             saturated,
             reference,
+            qp,
+            qp_fallbacks: self.law.qp_fallbacks(),
         }
     }
 
@@ -346,6 +413,10 @@ impl Controller {
             error: out.error.into(),
             sigma: out.sigma.into(),
             z: out.z.into(),
+            qp_status: out.qp.status as u32,
+            qp_iterations: out.qp.iterations,
+            qp_solve_ns: out.qp.solve_ns,
+            qp_fallbacks: out.qp_fallbacks,
             ..ThrustCommand::default()
         }
     }

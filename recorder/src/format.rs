@@ -125,7 +125,11 @@ impl LogMessage for ThrustCommand {
         c.uint64(&mut self.recv_ns)?;
         c.uint64(&mut self.publish_ns)?;
         c.uint64(&mut self.compute_ns)?;
-        c.uint64(&mut self.publish_wall_ns)
+        c.uint64(&mut self.publish_wall_ns)?;
+        c.uint32(&mut self.qp_status)?;
+        c.uint32(&mut self.qp_iterations)?;
+        c.uint64(&mut self.qp_solve_ns)?;
+        c.uint64(&mut self.qp_fallbacks)
     }
 
     fn seq(&self) -> u64 {

@@ -469,6 +469,10 @@ fn expect_command(m: ThrustCommand) -> Value {
             publish_ns: u64v,
             compute_ns: u64v,
             publish_wall_ns: u64v,
+            qp_status: u32v,
+            qp_iterations: u32v,
+            qp_solve_ns: u64v,
+            qp_fallbacks: u64v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -635,6 +639,10 @@ fn command(d: &mut Distinct) -> ThrustCommand {
         publish_ns: d.u64(),
         compute_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        qp_status: d.u32(),
+        qp_iterations: d.u32(),
+        qp_solve_ns: d.u64(),
+        qp_fallbacks: d.u64(),
     }
 }
 
@@ -887,6 +895,7 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_PLANT_RESTARTED", EventCode::PlantRestarted as u32),
         ("CODE_MESSAGE_LOSS", EventCode::MessageLoss as u32),
         ("CODE_REALTIME_SETUP", EventCode::RealtimeSetup as u32),
+        ("CODE_QP_FALLBACK", EventCode::QpFallback as u32),
     ] {
         want.insert(name.to_owned(), v);
     }

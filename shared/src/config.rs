@@ -63,9 +63,23 @@ pub mod limits {
     pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
     /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
     pub const CHUNK_INTERVAL_S: Limit = Limit::new(0.01, 1.0);
+    /// `controller.cmpc.horizon_s` (s); also at least one control period.
+    pub const CMPC_HORIZON_S: Limit = Limit::new(1e-4, 60.0);
+    /// Blocks of the cmpc horizon (`horizon_s / block_s`, rounded up): the QP has three
+    /// variables per block, so this bounds its size and the solve time.
+    pub const CMPC_BLOCKS: f64 = 50.0;
+    /// Steps of the cmpc horizon (`horizon_s × control_hz`): the condensing at start-up.
+    pub const CMPC_HORIZON_STEPS: f64 = 100_000.0;
+    /// `controller.cmpc.max_iter`: interior-point iterations per solve.
+    pub const CMPC_MAX_ITER: Limit = Limit::new(1.0, 1000.0);
+    /// `controller.cmpc.tolerance`: the solver's gap and feasibility tolerances.
+    pub const CMPC_TOLERANCE: Limit = Limit::new(1e-12, 1e-2);
+    /// `controller.cmpc.time_budget_s` (s); also below one control period.
+    pub const CMPC_TIME_BUDGET_S: Limit = Limit::new(1e-5, 1.0);
 }
 
-/// The four control laws of SPEC §3.
+/// The four control laws of SPEC §3 and the two constrained (QP) laws of
+/// `docs/constrained-mpc.md`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum LawKind {
@@ -73,15 +87,19 @@ pub enum LawKind {
     Stsmc,
     MpStsmc,
     Lmpc,
+    Cmpc,
+    MpStsmcQp,
 }
 
 impl LawKind {
     /// Every law, in the order reports list them.
-    pub const ALL: [LawKind; 4] = [
+    pub const ALL: [LawKind; 6] = [
         LawKind::MpStsmc,
         LawKind::SmMpc,
         LawKind::Stsmc,
         LawKind::Lmpc,
+        LawKind::Cmpc,
+        LawKind::MpStsmcQp,
     ];
 
     /// The name used in configs, on the command line and in reports.
@@ -91,6 +109,8 @@ impl LawKind {
             Self::Stsmc => "stsmc",
             Self::MpStsmc => "mp-stsmc",
             Self::Lmpc => "lmpc",
+            Self::Cmpc => "cmpc",
+            Self::MpStsmcQp => "mp-stsmc-qp",
         }
     }
 
@@ -101,6 +121,8 @@ impl LawKind {
             Self::Stsmc => 2,
             Self::MpStsmc => 3,
             Self::Lmpc => 4,
+            Self::Cmpc => 5,
+            Self::MpStsmcQp => 6,
         }
     }
 
@@ -123,7 +145,10 @@ impl std::str::FromStr for LawKind {
             .into_iter()
             .find(|l| l.name() == s)
             .ok_or_else(|| {
-                format!("unknown controller '{s}' (expected one of sm-mpc, stsmc, mp-stsmc, lmpc)")
+                format!(
+                    "unknown controller '{s}' (expected one of sm-mpc, stsmc, mp-stsmc, lmpc, \
+                     cmpc, mp-stsmc-qp)"
+                )
             })
     }
 }
@@ -222,6 +247,10 @@ pub struct ActuatorConfig {
     /// Symmetric thrust limits `[surge N, sway N, yaw N·m]`; absent = unlimited. The controller
     /// clips to them and the plant's actuators saturate at them.
     pub thrust_limit: Option<[f64; 3]>,
+    /// Symmetric thrust-rate limits `[surge N/s, sway N/s, yaw N·m/s]`; absent = unlimited.
+    /// Constraints of the QP laws (`cmpc`, `mp-stsmc-qp`, and their fallback); the other laws
+    /// and the plant do not use them.
+    pub rate_limit: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -239,6 +268,31 @@ pub struct ControllerConfig {
     pub stsmc: SuperTwistingGains,
     pub mp_stsmc: SuperTwistingGains,
     pub lmpc: LmpcConfig,
+    pub cmpc: CmpcConfig,
+}
+
+/// The constrained MPC (`cmpc`) and the QP solves of both QP laws (`docs/constrained-mpc.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CmpcConfig {
+    /// Prediction horizon (s), discretised at the control period.
+    pub horizon_s: f64,
+    /// Move blocking: the acceleration is held over blocks of this length (s), rounded to whole
+    /// control periods; three QP variables per block.
+    pub block_s: f64,
+    /// Position error weight.
+    pub q: f64,
+    /// Velocity error weight.
+    pub qd: f64,
+    /// Acceleration weight.
+    pub r_w: f64,
+    /// Interior-point iterations per solve; past them the step falls back.
+    pub max_iter: u32,
+    /// Wall time per solve (s); past it the step falls back. At most half the control period
+    /// is used.
+    pub time_budget_s: f64,
+    /// Solver tolerance on the duality gap (absolute and relative) and on feasibility.
+    pub tolerance: f64,
 }
 
 /// Super-twisting gains per axis, in acceleration units (SPEC §3).
@@ -372,6 +426,22 @@ impl Default for ControllerConfig {
                 k2: [0.07; 3],
             },
             lmpc: LmpcConfig::default(),
+            cmpc: CmpcConfig::default(),
+        }
+    }
+}
+
+impl Default for CmpcConfig {
+    fn default() -> Self {
+        Self {
+            horizon_s: 1.0,
+            block_s: 0.1,
+            q: 1.0,
+            qd: 0.0,
+            r_w: 0.25,
+            max_iter: 50,
+            time_budget_s: 0.004,
+            tolerance: 1e-7,
         }
     }
 }
@@ -557,6 +627,73 @@ impl ModelConfig {
     }
 }
 
+impl CmpcConfig {
+    /// Horizon steps and steps per block at the control period `period_s` (validated configs).
+    pub fn steps(&self, period_s: f64) -> (usize, usize) {
+        let n = (self.horizon_s / period_s).round().max(1.0) as usize;
+        let m = (self.block_s / period_s).round().clamp(1.0, n as f64) as usize;
+        (n, m)
+    }
+
+    fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
+        let key = |k: &str| format!("controller.cmpc.{k}");
+        // Horizon and blocks shorter than a period are used as one period (any law may be
+        // switched to at run time, so nothing here refuses a rate).
+        within(&key("horizon_s"), self.horizon_s, limits::CMPC_HORIZON_S)?;
+        if self.horizon_s / period_s > limits::CMPC_HORIZON_STEPS {
+            return Err(invalid(
+                key("horizon_s"),
+                self.horizon_s,
+                &format!(
+                    "spans more than {} control periods",
+                    limits::CMPC_HORIZON_STEPS
+                ),
+            ));
+        }
+        positive(&key("block_s"), self.block_s)?;
+        if self.block_s > self.horizon_s {
+            return Err(invalid(
+                key("block_s"),
+                self.block_s,
+                &format!("must not exceed the horizon ({} s)", self.horizon_s),
+            ));
+        }
+        let (n, m) = self.steps(period_s);
+        if n.div_ceil(m) as f64 > limits::CMPC_BLOCKS {
+            return Err(invalid(
+                key("block_s"),
+                self.block_s,
+                &format!(
+                    "makes more than {} blocks of the {} s horizon",
+                    limits::CMPC_BLOCKS,
+                    self.horizon_s
+                ),
+            ));
+        }
+        positive(&key("q"), self.q)?;
+        non_negative(&key("qd"), self.qd)?;
+        positive(&key("r_w"), self.r_w)?;
+        within(
+            &key("max_iter"),
+            f64::from(self.max_iter),
+            limits::CMPC_MAX_ITER,
+        )?;
+        within(&key("tolerance"), self.tolerance, limits::CMPC_TOLERANCE)?;
+        within(
+            &key("time_budget_s"),
+            self.time_budget_s,
+            limits::CMPC_TIME_BUDGET_S,
+        )?;
+        Ok(())
+    }
+
+    /// The solve time budget in use (s): the configured one, but never more than half the
+    /// control period `period_s`.
+    pub fn time_budget_used_s(&self, period_s: f64) -> f64 {
+        self.time_budget_s.min(0.5 * period_s)
+    }
+}
+
 impl ReferenceConfig {
     /// The trajectory this configures.
     pub fn build(&self) -> Reference {
@@ -712,6 +849,9 @@ impl Config {
         if let Some(l) = &self.actuator.thrust_limit {
             each("actuator.thrust_limit", l, positive)?;
         }
+        if let Some(l) = &self.actuator.rate_limit {
+            each("actuator.rate_limit", l, positive)?;
+        }
         let c = &self.controller;
         c.nominal.build("controller.nominal")?;
         each("controller.lambda", &c.lambda, positive)?;
@@ -743,6 +883,7 @@ impl Config {
                 ),
             ));
         }
+        c.cmpc.validate(period_s)?;
         let r = &self.runtime;
         let valid_instance = !r.instance.is_empty()
             && r.instance.len() <= 64

@@ -98,6 +98,14 @@ pub struct ThrustCommand {
     /// Time spent in the control law (ns).
     pub compute_ns: u64,
     pub publish_wall_ns: u64,
+    /// QP laws: how this step's solve ended (`asv_controller::qp::QpStatus`; 0 = no QP).
+    pub qp_status: u32,
+    /// QP laws: solver iterations of this step.
+    pub qp_iterations: u32,
+    /// QP laws: solver wall time of this step (ns).
+    pub qp_solve_ns: u64,
+    /// QP laws: steps so far that fell back to the clipped unconstrained law.
+    pub qp_fallbacks: u64,
 }
 
 /// The reference the controller tracked for one state (`/asv/reference`).
@@ -174,6 +182,8 @@ pub enum EventCode {
     PlantRestarted = 22,
     MessageLoss = 30,
     RealtimeSetup = 40,
+    /// A QP law's solve failed or ran out of budget; the clipped unconstrained law answered.
+    QpFallback = 50,
 }
 
 /// Maximum text length of an event (bytes, UTF-8, truncated at a character boundary).
@@ -299,7 +309,11 @@ mod tests {
     #[test]
     fn no_implicit_padding() {
         assert_eq!(std::mem::size_of::<VesselState>(), 8 * (2 + 12 + 1 + 1 + 4));
-        assert_eq!(std::mem::size_of::<ThrustCommand>(), 8 * (3 + 1 + 15 + 4));
+        // ... + the QP tail: two u32 in one word, two u64.
+        assert_eq!(
+            std::mem::size_of::<ThrustCommand>(),
+            8 * (3 + 1 + 15 + 4 + 3)
+        );
         assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2));
         assert_eq!(std::mem::size_of::<Event>(), 8 * 3 + 16 + EVENT_TEXT_LEN);
         assert_eq!(std::mem::size_of::<LoopStats>(), 8 * (3 + 1 + 11 + 2));

@@ -28,6 +28,8 @@ pub struct LogStats {
     pub state_to_command_us: Option<Percentiles>,
     /// Controller `compute_ns`.
     pub compute_us: Option<Percentiles>,
+    /// The QP laws' solver statistics (`None` when no command carries a QP solve).
+    pub qp: Option<QpSolveStats>,
     /// Deadline misses reported by the plant.
     pub deadline_misses: u64,
     /// SPEC §5 metrics over the states, references and commands matched by sequence number.
@@ -46,6 +48,46 @@ pub struct LogStats {
     pub version: Option<String>,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
+}
+
+/// What the QP laws' commands say about their solves (`qp_*` fields of `ThrustCommand`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct QpSolveStats {
+    /// Commands per solve status (by name; `unconstrained` = no limits, closed form).
+    pub status: BTreeMap<String, u64>,
+    /// Solver iterations per solve (as µs-free counts in the percentile type).
+    pub iterations: Percentiles,
+    /// Solver wall time per solve.
+    pub solve_us: Option<Percentiles>,
+    /// Steps that fell back to the clipped unconstrained law (the last command's count).
+    pub fallbacks: u64,
+}
+
+impl QpSolveStats {
+    fn of(commands: &[ThrustCommand]) -> Option<Self> {
+        let solves: Vec<&ThrustCommand> = commands.iter().filter(|c| c.qp_status != 0).collect();
+        if solves.is_empty() {
+            return None;
+        }
+        let mut status = BTreeMap::new();
+        let mut solve = NsHistogram::new();
+        let mut iterations = Vec::with_capacity(solves.len());
+        for c in &solves {
+            let name = asv_controller::qp::QpStatus::from_u32(c.qp_status)
+                .map_or_else(|| format!("unknown ({})", c.qp_status), |s| s.name().into());
+            *status.entry(name).or_insert(0) += 1;
+            if c.qp_iterations > 0 {
+                solve.record(c.qp_solve_ns);
+                iterations.push(f64::from(c.qp_iterations));
+            }
+        }
+        Some(Self {
+            status,
+            iterations: Percentiles::of(&mut iterations),
+            solve_us: solve.percentiles(),
+            fallbacks: solves.last().map_or(0, |c| c.qp_fallbacks),
+        })
+    }
 }
 
 impl LogStats {
@@ -210,6 +252,7 @@ impl LogStats {
             wake_jitter_us: wake.percentiles(),
             state_to_command_us: latency.percentiles(),
             compute_us: compute.percentiles(),
+            qp: QpSolveStats::of(&log.commands),
             deadline_misses,
             tracking,
             tracking_samples,
@@ -246,6 +289,7 @@ impl LogStats {
             ("wake jitter", &self.wake_jitter_us),
             ("state → command", &self.state_to_command_us),
             ("controller compute", &self.compute_us),
+            ("QP solve", &self.qp.as_ref().and_then(|q| q.solve_us)),
         ] {
             match p {
                 Some(p) => {
@@ -262,6 +306,19 @@ impl LogStats {
         }
         let _ = writeln!(s);
         let _ = writeln!(s, "deadline misses: {}", self.deadline_misses);
+        if let Some(q) = &self.qp {
+            let statuses: Vec<String> = q.status.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            let i = &q.iterations;
+            let _ = writeln!(
+                s,
+                "QP solves: {}; iterations p50 {} p99 {} max {}; fallbacks to the clipped law: {}",
+                statuses.join(", "),
+                i.p50,
+                i.p99,
+                i.max,
+                q.fallbacks
+            );
+        }
         let _ = writeln!(s, "plant time covered: {:.2} s", self.duration_s);
         if let Some(c) = &self.controller {
             let _ = writeln!(s, "controller: {c}");

@@ -83,6 +83,7 @@ pub fn command(k: u64) -> ThrustCommand {
         publish_ns: s.publish_ns + 300_000,
         compute_ns: 50_000,
         publish_wall_ns: s.publish_wall_ns + 260_000,
+        ..ThrustCommand::default()
     }
 }
 

@@ -20,6 +20,7 @@ uint32 CODE_PLANT_RESUMED=21
 uint32 CODE_PLANT_RESTARTED=22
 uint32 CODE_MESSAGE_LOSS=30
 uint32 CODE_REALTIME_SETUP=40
+uint32 CODE_QP_FALLBACK=50
 builtin_interfaces/Time stamp   # stamp_wall_ns
 uint64 seq                      # event number of this source
 uint64 stamp_ns                 # when it happened (monotonic)

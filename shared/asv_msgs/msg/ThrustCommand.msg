@@ -4,6 +4,8 @@ uint32 CONTROLLER_SM_MPC=1
 uint32 CONTROLLER_STSMC=2
 uint32 CONTROLLER_MP_STSMC=3
 uint32 CONTROLLER_LMPC=4
+uint32 CONTROLLER_CMPC=5
+uint32 CONTROLLER_MP_STSMC_QP=6
 builtin_interfaces/Time stamp   # publish_wall_ns
 uint64 seq                      # command number, from 0 at controller start
 uint64 state_seq                # seq of the VesselState this answers
@@ -19,3 +21,7 @@ uint64 recv_ns                  # when the state arrived at the controller (mono
 uint64 publish_ns               # when the command was published (monotonic)
 uint64 compute_ns               # time spent in the control law (ns)
 uint64 publish_wall_ns          # when the command was published (wall clock)
+uint32 qp_status                # QP solve: 0 none (not a QP law), 1 solved, 2 almost solved, 3 iteration cap, 4 time budget, 5 infeasible, 6 failed, 7 unconstrained (no limits)
+uint32 qp_iterations            # solver iterations of this step
+uint64 qp_solve_ns              # solver wall time of this step (ns)
+uint64 qp_fallbacks             # steps so far whose QP was not usable: the clipped unconstrained law answered

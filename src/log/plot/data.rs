@@ -41,6 +41,8 @@ pub fn law_label(law: LawKind) -> &'static str {
         LawKind::SmMpc => "SM-MPC",
         LawKind::Stsmc => "STSMC",
         LawKind::Lmpc => "MPC (lmpc)",
+        LawKind::Cmpc => "constrained MPC (cmpc)",
+        LawKind::MpStsmcQp => "MP-STSMC-QP",
     }
 }
 
@@ -51,6 +53,8 @@ pub fn law_color(law: LawKind) -> RGBColor {
         LawKind::SmMpc => RGBColor(255, 127, 14),
         LawKind::Stsmc => RGBColor(31, 119, 180),
         LawKind::Lmpc => RGBColor(44, 160, 44),
+        LawKind::Cmpc => RGBColor(148, 103, 189),
+        LawKind::MpStsmcQp => RGBColor(140, 86, 75),
     }
 }
 

@@ -1,0 +1,107 @@
+//! One control step of every law on a closed loop (the nominal model, Euler at 1 ms, the
+//! paper's reference), timed per step and with its heap allocations counted after setup. Prints
+//! one JSON line per law and scenario:
+//! `cargo bench -p asv-controller --bench qp_step [-- STEPS]`.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Instant;
+
+use asv_controller::{ControlInput, Controller};
+use asv_shared::config::{Config, LawKind};
+use asv_shared::model::{Vec3, rotation};
+
+struct Counting;
+
+static COUNTING: AtomicBool = AtomicBool::new(false);
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        if COUNTING.load(Ordering::Relaxed) {
+            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        }
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn percentile(sorted: &[u64], p: f64) -> f64 {
+    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
+    sorted[i] as f64 / 1000.0
+}
+
+fn main() {
+    let steps: usize = std::env::args()
+        .skip(1)
+        .find_map(|a| a.parse().ok())
+        .unwrap_or(4000);
+    let scenarios: [(&str, Option<[f64; 3]>, Option<[f64; 3]>); 3] = [
+        ("thrust-limits", Some([8.0, 6.0, 2.0]), None),
+        (
+            "tight-limits+rate",
+            Some([3.0, 2.0, 0.6]),
+            Some([20.0, 15.0, 5.0]),
+        ),
+        ("unlimited", None, None),
+    ];
+    for (scenario, limit, rate) in scenarios {
+        for law in LawKind::ALL {
+            let mut cfg = Config::paper();
+            cfg.controller.law = law;
+            cfg.actuator.thrust_limit = limit;
+            cfg.actuator.rate_limit = rate;
+            let model = cfg.nominal_model();
+            let mut controller = Controller::new(&cfg);
+            let (mut eta, mut nu) = (Vec3::zeros(), Vec3::zeros());
+            let mut times = Vec::with_capacity(steps);
+            let (mut iterations, mut fallbacks) = (0u64, 0u64);
+            ALLOCATIONS.store(0, Ordering::Relaxed);
+            for k in 0..steps {
+                let input = ControlInput {
+                    t_s: k as f64 * 0.01,
+                    eta,
+                    nu,
+                };
+                COUNTING.store(true, Ordering::Relaxed);
+                let t0 = Instant::now();
+                let out = controller.step(&input);
+                let dt = t0.elapsed();
+                COUNTING.store(false, Ordering::Relaxed);
+                times.push(dt.as_nanos() as u64);
+                iterations += u64::from(out.qp.iterations);
+                fallbacks = out.qp_fallbacks;
+                for _ in 0..10 {
+                    let nu_dot = model.nu_dot(eta[2], &nu, &out.tau, &Vec3::zeros());
+                    eta += rotation(eta[2]) * nu * 1e-3;
+                    nu += nu_dot * 1e-3;
+                }
+            }
+            let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+            times.sort_unstable();
+            println!(
+                "{{\"bench\":\"law_step\",\"law\":\"{law}\",\"scenario\":\"{scenario}\",\
+                 \"steps\":{steps},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
+                 \"mean_iterations\":{:.2},\"fallbacks\":{fallbacks},\
+                 \"allocations_per_step\":{:.3}}}",
+                percentile(&times, 0.5),
+                percentile(&times, 0.99),
+                percentile(&times, 1.0),
+                iterations as f64 / steps as f64,
+                allocations as f64 / steps as f64,
+            );
+        }
+    }
+}

@@ -1,0 +1,498 @@
+//! The two constrained laws of `docs/constrained-mpc.md`: `cmpc`, a linear MPC on the error
+//! double integrator with the actuator limits as constraints, and `mp-stsmc-qp`, MP-STSMC whose
+//! eq. 19 MPC part is solved subject to the same constraints. Both write their QP into a
+//! [`Qp`] of fixed shape each step and fall back to the clipped unconstrained law when the
+//! solve is not usable.
+
+use asv_shared::config::Config;
+use asv_shared::model::{Mat3, Vec3, VesselModel, rotation, skew_yaw};
+use asv_shared::reference::{Reference, Trajectory};
+use nalgebra::{DMatrix, Matrix2};
+
+use crate::qp::{Qp, QpBudget, QpStats, QpStatus};
+
+/// The nominal-model map of SPEC §3 at one state, written out as the affine map it is in the
+/// earth-frame acceleration: `τ = A a + c`, `A = M̂ Rᵀ(ψ)`, `c = Ĉ(ν)ν + D̂(ν)ν - M̂ S(r) ν`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThrustMap {
+    pub a: Mat3,
+    pub c: Vec3,
+    // The factors, to evaluate the map in the operation order of
+    // `Controller::thrust_for_acceleration` (identical results without limits).
+    mass: Mat3,
+    r_t: Mat3,
+    s_nu: Vec3,
+    hydro: Vec3,
+}
+
+impl ThrustMap {
+    /// The map of `nominal` at heading `psi` and body velocity `nu`.
+    pub fn at(nominal: &VesselModel, psi: f64, nu: &Vec3) -> Self {
+        let mass = *nominal.mass();
+        let r_t = rotation(psi).transpose();
+        let s_nu = skew_yaw(nu[2]) * nu;
+        let hydro = nominal.hydrodynamic_force(nu);
+        Self {
+            a: mass * r_t,
+            c: hydro - mass * s_nu,
+            mass,
+            r_t,
+            s_nu,
+            hydro,
+        }
+    }
+
+    /// Body thrust for the earth-frame acceleration `a_earth`.
+    pub fn thrust(&self, a_earth: &Vec3) -> Vec3 {
+        self.mass * (self.r_t * a_earth - self.s_nu) + self.hydro
+    }
+}
+
+/// The actuator limits the QP laws honour (`actuator.thrust_limit`, `actuator.rate_limit`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// |τᵢ| ≤ thrustᵢ.
+    pub thrust: Option<Vec3>,
+    /// |τᵢ[k] - τᵢ[k-1]| ≤ rateᵢ Ts (per second).
+    pub rate: Option<Vec3>,
+}
+
+impl Limits {
+    pub fn from_config(cfg: &Config) -> Self {
+        Self {
+            thrust: cfg.actuator.thrust_limit.map(Vec3::from),
+            rate: cfg.actuator.rate_limit.map(Vec3::from),
+        }
+    }
+
+    /// Constraint rows per move: two per component and limit.
+    fn rows_per_move(&self) -> usize {
+        6 * (usize::from(self.thrust.is_some()) + usize::from(self.rate.is_some()))
+    }
+
+    /// The box `[lo, hi]` the thrust may take this step, after `prev` over one period `ts`.
+    pub fn bounds(&self, prev: &Vec3, ts: f64) -> (Vec3, Vec3) {
+        let t = self.thrust.unwrap_or(Vec3::repeat(f64::INFINITY));
+        let r = self.rate.map_or(Vec3::repeat(f64::INFINITY), |l| l * ts);
+        let lo = Vec3::from_fn(|i, _| (-t[i]).max(prev[i] - r[i]));
+        let hi = Vec3::from_fn(|i, _| t[i].min(prev[i] + r[i]));
+        (lo, hi)
+    }
+}
+
+/// What a QP law applies in one step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct QpMove {
+    /// Body thrust, inside the limits.
+    pub tau: Vec3,
+    /// The unconstrained law's thrust (what clipping would have started from).
+    pub tau_unsaturated: Vec3,
+    /// A thrust or rate constraint is active (or the fallback clipped).
+    pub saturated: bool,
+    /// The super-twisting integrator must not move this step (anti-windup).
+    pub freeze_integrator: bool,
+    pub stats: QpStats,
+}
+
+/// Rows `|A_τ (Σ sₖ u_{bₖ}) + c| ≤ w` of one move, normalised by `w`: two per thrust component.
+struct MoveRows<'a> {
+    /// `(block, sign)` of each acceleration block in the difference.
+    terms: &'a [(usize, f64)],
+    /// The thrust's constant part.
+    c: Vec3,
+    /// The half-width of the allowed interval.
+    w: Vec3,
+}
+
+/// The part both QP laws share: the limits, the solver, the constraint matrix being written,
+/// the previous thrust (for the rate limit) and the count of fallbacks.
+#[derive(Debug, Clone)]
+struct Constrained {
+    limits: Limits,
+    ts_s: f64,
+    blocks: usize,
+    /// `None` without limits: the unconstrained optimum is the answer.
+    qp: Option<Qp>,
+    a: DMatrix<f64>,
+    prev_tau: Vec3,
+    fallbacks: u64,
+}
+
+impl Constrained {
+    /// `blocks` acceleration blocks (three variables each) with the cost `p` over them.
+    fn new(cfg: &Config, p: DMatrix<f64>, blocks: usize, write: impl Fn(&mut Self, &Mat3)) -> Self {
+        let limits = Limits::from_config(cfg);
+        let rows = limits.rows_per_move() * blocks;
+        let mut this = Self {
+            limits,
+            ts_s: cfg.control_period_s(),
+            blocks,
+            qp: None,
+            a: DMatrix::zeros(rows, 3 * blocks),
+            prev_tau: Vec3::zeros(),
+            fallbacks: 0,
+        };
+        if rows > 0 {
+            // The pattern: every entry the law's row writer touches, found by writing once with
+            // a map of ones.
+            write(&mut this, &Mat3::repeat(1.0));
+            let a = std::mem::replace(&mut this.a, DMatrix::zeros(rows, 3 * blocks));
+            this.qp = Qp::new(&p, rows, |r, col| a[(r, col)] != 0.0, cmpc_settings(cfg)).ok();
+        }
+        this
+    }
+
+    fn reset(&mut self) {
+        self.prev_tau = Vec3::zeros();
+    }
+
+    /// Writes `rows` of one move at `row` (of `self.a` and the QP's `b`).
+    fn write(&mut self, row: usize, map_a: &Mat3, rows: &MoveRows<'_>) {
+        let b = self.qp.as_mut().map(Qp::b_mut);
+        let mut scratch = [0.0; 6];
+        let b = match b {
+            Some(b) => &mut b[row..row + 6],
+            None => &mut scratch[..],
+        };
+        for i in 0..3 {
+            for &(block, sign) in rows.terms {
+                for j in 0..3 {
+                    let v = sign * map_a[(i, j)] / rows.w[i];
+                    self.a[(row + 2 * i, j * self.blocks + block)] = v;
+                    self.a[(row + 2 * i + 1, j * self.blocks + block)] = -v;
+                }
+            }
+            b[2 * i] = 1.0 - rows.c[i] / rows.w[i];
+            b[2 * i + 1] = 1.0 + rows.c[i] / rows.w[i];
+        }
+    }
+
+    /// Solves the written QP; `Unconstrained` without limits.
+    fn solve(&mut self) -> QpStats {
+        match &mut self.qp {
+            Some(qp) => {
+                qp.set_a(&self.a);
+                qp.solve()
+            }
+            None if self.limits.rows_per_move() == 0 => QpStats {
+                status: QpStatus::Unconstrained,
+                ..QpStats::default()
+            },
+            None => QpStats {
+                status: QpStatus::Failed,
+                ..QpStats::default()
+            },
+        }
+    }
+
+    /// The acceleration of axis `j` in the solution's first block.
+    fn first_move(&self, j: usize) -> f64 {
+        self.qp.as_ref().map_or(0.0, |qp| qp.x()[j * self.blocks])
+    }
+
+    /// Ends a step: `tau` (the constrained thrust when `solved`, else the unconstrained one) is
+    /// clipped into this step's box, remembered for the rate limit and returned with whether a
+    /// bound is active.
+    fn finish(&mut self, tau: Vec3, stats: &QpStats) -> (Vec3, bool) {
+        let (lo, hi) = self.limits.bounds(&self.prev_tau, self.ts_s);
+        let clipped = Vec3::from_fn(|i, _| tau[i].clamp(lo[i], hi[i]));
+        // Active: on a bound within a small fraction of the box (the solver's tolerance).
+        let active = (0..3).any(|i| {
+            let tol = 1e-6 * (hi[i] - lo[i]).min(1e6).max(1e-9);
+            clipped[i] <= lo[i] + tol || clipped[i] >= hi[i] - tol
+        });
+        if !stats.status.usable() {
+            self.fallbacks += 1;
+        }
+        self.prev_tau = clipped;
+        (clipped, active)
+    }
+}
+
+fn cmpc_settings(cfg: &Config) -> QpBudget {
+    let c = &cfg.controller.cmpc;
+    QpBudget {
+        max_iter: c.max_iter,
+        time_budget_s: c.time_budget_used_s(cfg.control_period_s()),
+        tolerance: c.tolerance,
+    }
+}
+
+/// The condensed cost of the per-axis error double integrator with move blocking:
+/// `H` (blocks × blocks) and `F` (blocks × 2) with `J = ½ uᵀ H u + (F s₀)ᵀ u + const`, both
+/// scaled so that `H`'s largest diagonal entry is 1.
+pub fn condensed_cost(
+    ts: f64,
+    steps: usize,
+    block_steps: usize,
+    q: f64,
+    qd: f64,
+    r_w: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let blocks = steps.div_ceil(block_steps);
+    let q_m = Matrix2::new(q, 0.0, 0.0, qd);
+    let mut h = DMatrix::<f64>::zeros(blocks, blocks);
+    let mut f = DMatrix::<f64>::zeros(blocks, 2);
+    // Column b of G_k: the effect of block b on s_k = [e, ė] after k steps.
+    let mut g = DMatrix::<f64>::zeros(2, blocks);
+    for k in 1..=steps {
+        // s_k = A s_{k-1} + B w_{k-1}: advance G by one step and add the input of step k-1.
+        for b in 0..blocks {
+            let (e, v) = (g[(0, b)], g[(1, b)]);
+            g[(0, b)] = e + ts * v;
+        }
+        let b_in = (k - 1) / block_steps;
+        g[(0, b_in)] += ts * ts / 2.0;
+        g[(1, b_in)] += ts;
+        let phi = Matrix2::new(1.0, k as f64 * ts, 0.0, 1.0);
+        let qg = q_m * &g;
+        h += g.transpose() * &qg;
+        f += qg.transpose() * phi;
+        h[(b_in, b_in)] += r_w;
+    }
+    let scale = (0..blocks).map(|b| h[(b, b)]).fold(0.0, f64::max);
+    (h / scale, f / scale)
+}
+
+/// The constrained linear MPC (`cmpc`).
+#[derive(Debug, Clone)]
+pub struct Cmpc {
+    core: Constrained,
+    block_steps: usize,
+    f: DMatrix<f64>,
+    /// The reference acceleration at the start of each block (this step's).
+    acc_d: Vec<Vec3>,
+    /// The unconstrained first move, `w₀ = -kp e - kd ė` (the fallback and `tau_unsaturated`).
+    kp: f64,
+    kd: f64,
+}
+
+impl Cmpc {
+    pub fn new(cfg: &Config) -> Self {
+        let c = &cfg.controller.cmpc;
+        let ts = cfg.control_period_s();
+        let (steps, block_steps) = c.steps(ts);
+        let (h, f) = condensed_cost(ts, steps, block_steps, c.q, c.qd, c.r_w);
+        let blocks = h.nrows();
+        let k = h
+            .clone()
+            .cholesky()
+            .map(|ch| ch.solve(&f))
+            .unwrap_or_else(|| DMatrix::zeros(blocks, 2));
+        let p = DMatrix::from_fn(3 * blocks, 3 * blocks, |r, col| {
+            if r / blocks == col / blocks {
+                h[(r % blocks, col % blocks)]
+            } else {
+                0.0
+            }
+        });
+        let zero_acc = vec![Vec3::zeros(); blocks];
+        let core = Constrained::new(cfg, p, blocks, |core, ones| {
+            Self::write_rows(core, block_steps, ones, &Vec3::zeros(), &zero_acc);
+        });
+        Self {
+            core,
+            block_steps,
+            f,
+            acc_d: vec![Vec3::zeros(); blocks],
+            kp: k[(0, 0)],
+            kd: k[(0, 1)],
+        }
+    }
+
+    /// Number of acceleration blocks.
+    pub fn blocks(&self) -> usize {
+        self.core.blocks
+    }
+
+    /// Unconstrained first-move gains `(kp, kd)`.
+    pub fn gains(&self) -> (f64, f64) {
+        (self.kp, self.kd)
+    }
+
+    pub fn fallbacks(&self) -> u64 {
+        self.core.fallbacks
+    }
+
+    pub fn reset(&mut self) {
+        self.core.reset();
+    }
+
+    /// The thrust and rate rows of every block; `acc_d[b]` is the reference acceleration at
+    /// the start of block b.
+    fn write_rows(
+        core: &mut Constrained,
+        block_steps: usize,
+        map_a: &Mat3,
+        map_c: &Vec3,
+        acc_d: &[Vec3],
+    ) {
+        let per_move = core.limits.rows_per_move();
+        let ts = core.ts_s;
+        let mut row = 0;
+        for b in 0..core.blocks {
+            let c = map_a * acc_d[b] + map_c;
+            if let Some(l) = core.limits.thrust {
+                let rows = MoveRows {
+                    terms: &[(b, 1.0)],
+                    c,
+                    w: l,
+                };
+                core.write(row, map_a, &rows);
+                row += 6;
+            }
+            if let Some(r) = core.limits.rate {
+                let rows = if b == 0 {
+                    MoveRows {
+                        terms: &[(0, 1.0)],
+                        c: c - core.prev_tau,
+                        w: r * ts,
+                    }
+                } else {
+                    MoveRows {
+                        terms: &[(b, 1.0), (b - 1, -1.0)],
+                        c: map_a * (acc_d[b] - acc_d[b - 1]),
+                        w: r * (ts * block_steps as f64),
+                    }
+                };
+                core.write(row, map_a, &rows);
+                row += 6;
+            }
+            debug_assert_eq!(row, (b + 1) * per_move);
+        }
+    }
+
+    /// One step at plant time `t_s` with the errors `e`, `ė` (earth frame).
+    pub fn step(
+        &mut self,
+        map: &ThrustMap,
+        reference: &Reference,
+        t_s: f64,
+        e: &Vec3,
+        e_dot: &Vec3,
+    ) -> QpMove {
+        let blocks = self.core.blocks;
+        let dt_block = self.block_steps as f64 * self.core.ts_s;
+        for (b, a) in self.acc_d.iter_mut().enumerate() {
+            *a = reference.sample(t_s + b as f64 * dt_block).eta_d_ddot;
+        }
+        let acc_d = &self.acc_d;
+        if let Some(qp) = &mut self.core.qp {
+            let q = qp.q_mut();
+            for j in 0..3 {
+                for b in 0..blocks {
+                    q[j * blocks + b] = self.f[(b, 0)] * e[j] + self.f[(b, 1)] * e_dot[j];
+                }
+            }
+        }
+        Self::write_rows(&mut self.core, self.block_steps, &map.a, &map.c, acc_d);
+        let acc_d0 = acc_d[0];
+        let stats = self.core.solve();
+        let w_free = -self.kp * e - self.kd * e_dot;
+        let tau_unsaturated = map.thrust(&(acc_d0 + w_free));
+        let tau = match stats.status {
+            QpStatus::Solved | QpStatus::AlmostSolved => {
+                let w = Vec3::from_fn(|j, _| self.core.first_move(j));
+                map.thrust(&(acc_d0 + w))
+            }
+            _ => tau_unsaturated,
+        };
+        let (tau, active) = self.core.finish(tau, &stats);
+        QpMove {
+            tau,
+            tau_unsaturated,
+            saturated: active,
+            freeze_integrator: true,
+            stats,
+        }
+    }
+}
+
+/// MP-STSMC with its eq. 19 MPC part solved under the limits (`mp-stsmc-qp`).
+#[derive(Debug, Clone)]
+pub struct MpStsmcQp {
+    core: Constrained,
+    k_mp: f64,
+}
+
+impl MpStsmcQp {
+    pub fn new(cfg: &Config, k_mp: f64) -> Self {
+        let core = Constrained::new(cfg, DMatrix::identity(3, 3), 1, |core, ones| {
+            Self::write_rows(core, ones, &Vec3::zeros());
+        });
+        Self { core, k_mp }
+    }
+
+    pub fn fallbacks(&self) -> u64 {
+        self.core.fallbacks
+    }
+
+    pub fn reset(&mut self) {
+        self.core.reset();
+    }
+
+    /// Rows of the one move; `c` is the thrust at `v = 0`.
+    fn write_rows(core: &mut Constrained, map_a: &Mat3, c: &Vec3) {
+        let mut row = 0;
+        if let Some(l) = core.limits.thrust {
+            let rows = MoveRows {
+                terms: &[(0, 1.0)],
+                c: *c,
+                w: l,
+            };
+            core.write(row, map_a, &rows);
+            row += 6;
+        }
+        if let Some(r) = core.limits.rate {
+            let rows = MoveRows {
+                terms: &[(0, 1.0)],
+                c: c - core.prev_tau,
+                w: r * core.ts_s,
+            };
+            core.write(row, map_a, &rows);
+        }
+    }
+
+    /// One step. `base = η̈_d - λ ė`; `twisting` the super-twisting acceleration
+    /// `-k1 √|σ| sign σ + z`. The eq. 19 part `v = σ̇` minimises
+    /// `(t_d³/6) |v|² + (t_d²/2) σᵀ v` (scaled: `½ |v|² + k_mp σᵀ v`) under the limits; the
+    /// twisting force is then cut into the margin the MPC part left.
+    pub fn step(&mut self, map: &ThrustMap, sigma: &Vec3, base: &Vec3, twisting: &Vec3) -> QpMove {
+        if let Some(qp) = &mut self.core.qp {
+            let q = qp.q_mut();
+            for j in 0..3 {
+                q[j] = self.k_mp * sigma[j];
+            }
+        }
+        Self::write_rows(&mut self.core, &map.a, &map.thrust(base));
+        let stats = self.core.solve();
+        let free = map.thrust(&(base - self.k_mp * sigma + twisting));
+        let (lo, hi) = self.core.limits.bounds(&self.core.prev_tau, self.core.ts_s);
+        let (tau, cut) = match stats.status {
+            QpStatus::Solved | QpStatus::AlmostSolved => {
+                let v = Vec3::from_fn(|j, _| self.core.first_move(j));
+                let mp = map.thrust(&(base + v));
+                let mp = Vec3::from_fn(|i, _| mp[i].clamp(lo[i], hi[i]));
+                let push = map.a * twisting;
+                let fitted = Vec3::from_fn(|i, _| push[i].clamp(lo[i] - mp[i], hi[i] - mp[i]));
+                (mp + fitted, fitted != push)
+            }
+            // Without limits this is MP-STSMC itself; on a failed solve its clipped form.
+            _ => {
+                let clipped = Vec3::from_fn(|i, _| free[i].clamp(lo[i], hi[i]));
+                (free, clipped != free)
+            }
+        };
+        let (tau, active) = self.core.finish(tau, &stats);
+        QpMove {
+            tau,
+            tau_unsaturated: free,
+            saturated: active || cut,
+            freeze_integrator: cut,
+            stats,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;

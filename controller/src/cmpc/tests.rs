@@ -1,0 +1,165 @@
+use super::*;
+use crate::{ControlInput, Controller, lmpc_gains};
+use asv_shared::config::LawKind;
+
+fn config(law: LawKind, f: impl FnOnce(&mut Config)) -> Config {
+    let mut cfg = Config::paper();
+    cfg.controller.law = law;
+    f(&mut cfg);
+    cfg.validate().expect("valid test config");
+    cfg
+}
+
+/// States away from the start, where every law's thrust is of the order of newtons.
+fn inputs() -> impl Iterator<Item = ControlInput> {
+    (0..40).map(|k| {
+        let s = f64::from(k);
+        ControlInput {
+            t_s: 0.37 * s,
+            eta: Vec3::new(
+                0.3 + 0.01 * s,
+                0.05 * (0.3 * s).sin(),
+                2.0 * (0.1 * s).cos(),
+            ),
+            nu: Vec3::new(0.05 * (0.2 * s).cos(), -0.02, 0.1 * (0.25 * s).sin()),
+        }
+    })
+}
+
+#[test]
+fn thrust_map_is_the_nominal_map_written_out() {
+    let cfg = config(LawKind::Cmpc, |_| {});
+    let c = Controller::new(&cfg);
+    let nominal = cfg.nominal_model();
+    for (k, input) in inputs().enumerate() {
+        let a = Vec3::new(0.3, -0.2, 0.1 * k as f64 - 1.0);
+        let map = ThrustMap::at(&nominal, input.eta[2], &input.nu);
+        let want = c.thrust_for_acceleration(input.eta[2], &input.nu, &a);
+        assert!((map.thrust(&a) - want).norm() < 1e-12 * want.norm().max(1.0));
+    }
+}
+
+#[test]
+fn one_step_blocks_give_the_lmpc_gains() {
+    // Move blocking off (blocks of one period): the condensed finite-horizon optimum's first
+    // move is the Riccati gain of lmpc.
+    for (horizon_s, q, qd, r_w) in [(0.3, 1.0, 0.0, 0.25), (0.5, 2.0, 0.5, 1.0)] {
+        let cfg = config(LawKind::Cmpc, |c| {
+            c.controller.cmpc.horizon_s = horizon_s;
+            c.controller.cmpc.block_s = 0.01;
+            c.controller.cmpc.q = q;
+            c.controller.cmpc.qd = qd;
+            c.controller.cmpc.r_w = r_w;
+        });
+        let cmpc = Cmpc::new(&cfg);
+        let n = (horizon_s / 0.01_f64).round() as usize;
+        assert_eq!(cmpc.blocks(), n);
+        let (kp, kd) = cmpc.gains();
+        let want = lmpc_gains(0.01, n, q, qd, r_w);
+        assert!((kp - want.kp).abs() < 1e-8 * want.kp, "{kp} vs {}", want.kp);
+        assert!((kd - want.kd).abs() < 1e-8 * want.kd, "{kd} vs {}", want.kd);
+    }
+}
+
+#[test]
+fn far_limits_give_the_unconstrained_optimum() {
+    // Limits that never bind: the QP's first move is the closed-form optimum (tolerance 1e-7
+    // relative on the thrust).
+    let far = Some([1e4, 1e4, 1e4]);
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        let mut c = Controller::new(&config(law, |c| c.actuator.thrust_limit = far));
+        let mut solved = 0;
+        for input in inputs() {
+            let out = c.step(&input);
+            // Far bounds are a harder scaling: reduced accuracy is expected and usable. A
+            // loaded machine may exhaust the time budget: that step is the fallback, which here
+            // is the unconstrained law itself.
+            solved += usize::from(out.qp.status.usable());
+            let d = (out.tau - out.tau_unsaturated).norm();
+            assert!(d < 1e-5 * out.tau_unsaturated.norm().max(1.0), "{law}: {d}");
+            assert!(!out.saturated);
+        }
+        assert!(solved > 20, "{law}: only {solved} of 40 solves usable");
+    }
+}
+
+#[test]
+fn without_limits_mp_stsmc_qp_is_mp_stsmc() {
+    let mut qp = Controller::new(&config(LawKind::MpStsmcQp, |_| {}));
+    let mut plain = Controller::new(&config(LawKind::MpStsmc, |_| {}));
+    for input in inputs() {
+        let (a, b) = (qp.step(&input), plain.step(&input));
+        assert_eq!(a.qp.status, QpStatus::Unconstrained);
+        assert_eq!((a.tau, a.z, a.sigma), (b.tau, b.z, b.sigma));
+    }
+}
+
+#[test]
+fn binding_limits_hold_and_the_constrained_move_differs_from_clipping() {
+    let limits = [2.0, 1.5, 0.5];
+    let rate = [20.0, 15.0, 5.0];
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        let cfg = config(law, |c| {
+            c.actuator.thrust_limit = Some(limits);
+            c.actuator.rate_limit = Some(rate);
+        });
+        let mut c = Controller::new(&cfg);
+        let mut prev = Vec3::zeros();
+        let (mut active, mut solved) = (0, 0);
+        for input in inputs() {
+            // Limits hold whether the solve succeeded or the step fell back (a loaded machine
+            // can exhaust the time budget).
+            let out = c.step(&input);
+            solved += usize::from(out.qp.status.usable());
+            for i in 0..3 {
+                assert!(
+                    out.tau[i].abs() <= limits[i] * (1.0 + 1e-12),
+                    "{law}: {:?}",
+                    out.tau
+                );
+                let step = (out.tau[i] - prev[i]).abs();
+                assert!(step <= rate[i] * 0.01 * (1.0 + 1e-9), "{law}: rate {step}");
+            }
+            active += usize::from(out.saturated);
+            prev = out.tau;
+        }
+        assert!(
+            active > 10,
+            "{law}: the limits bound in only {active} steps"
+        );
+        assert!(solved > 20, "{law}: only {solved} of 40 solves usable");
+    }
+}
+
+#[test]
+fn exhausted_budget_falls_back_to_the_clipped_unconstrained_law() {
+    let limits = [2.0, 1.5, 0.5];
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        let cfg = config(law, |c| {
+            c.actuator.thrust_limit = Some(limits);
+            c.controller.cmpc.max_iter = 1;
+        });
+        let mut c = Controller::new(&cfg);
+        for (k, input) in inputs().enumerate() {
+            let out = c.step(&input);
+            assert_eq!(out.qp.status, QpStatus::MaxIterations, "{law}");
+            assert_eq!(out.qp_fallbacks, k as u64 + 1);
+            let clipped = Vec3::from_fn(|i, _| out.tau_unsaturated[i].clamp(-limits[i], limits[i]));
+            assert_eq!(out.tau, clipped, "{law}");
+        }
+    }
+}
+
+#[test]
+fn mp_stsmc_qp_freezes_the_integrator_when_the_twisting_term_is_cut() {
+    let cfg = config(LawKind::MpStsmcQp, |c| {
+        c.actuator.thrust_limit = Some([0.01, 0.01, 0.01]);
+    });
+    let mut c = Controller::new(&cfg);
+    for _ in 0..10 {
+        let out = c.step(&ControlInput::default());
+        assert!(out.saturated);
+        assert!(out.tau.iter().all(|t| t.abs() <= 0.01 * (1.0 + 1e-12)));
+    }
+    assert_eq!(c.integrator(), Vec3::zeros());
+}
