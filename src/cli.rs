@@ -44,6 +44,8 @@ enum Command {
     /// Work with MCAP logs
     #[command(subcommand)]
     Log(crate::log::LogCommand),
+    /// Send one operator request to a running system (mode, law, reference, gains, status)
+    Ctl(crate::ctl::CtlArgs),
 }
 
 #[derive(clap::Args)]
@@ -114,6 +116,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
+        Command::Ctl(a) => crate::ctl::run(a),
     };
     match result {
         Ok(code) => code,
@@ -132,16 +135,7 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
         vec![sim::simulate(&cfg)]
     };
     if a.json {
-        let controllers: serde_json::Map<String, serde_json::Value> = runs
-            .iter()
-            .map(|r| {
-                (
-                    r.law.name().to_owned(),
-                    serde_json::to_value(r.metrics).unwrap_or_default(),
-                )
-            })
-            .collect();
-        let out = serde_json::json!({ "scenario": cfg.name, "controllers": controllers });
+        let out = crate::report::sim_json(&cfg.name, &runs);
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         print!(

@@ -74,6 +74,7 @@ fn main() {
                     t_s: k as f64 * 0.01,
                     eta,
                     nu,
+                    tau_applied: None,
                 };
                 COUNTING.store(true, Ordering::Relaxed);
                 let t0 = Instant::now();

@@ -6,10 +6,11 @@
 
 use asv_shared::config::Config;
 use asv_shared::model::{Mat3, Vec3, VesselModel, rotation, skew_yaw};
-use asv_shared::reference::{Reference, Trajectory};
+use asv_shared::reference::ReferenceSample;
 use nalgebra::{DMatrix, Matrix2};
 
 use crate::qp::{Qp, QpBudget, QpStats, QpStatus};
+use crate::{ControlInput, LmpcGains};
 
 /// The nominal-model map of SPEC §3 at one state, written out as the affine map it is in the
 /// earth-frame acceleration: `τ = A a + c`, `A = M̂ Rᵀ(ψ)`, `c = Ĉ(ν)ν + D̂(ν)ν - M̂ S(r) ν`.
@@ -120,7 +121,14 @@ struct Constrained {
 
 impl Constrained {
     /// `blocks` acceleration blocks (three variables each) with the cost `p` over them.
-    fn new(cfg: &Config, p: DMatrix<f64>, blocks: usize, write: impl Fn(&mut Self, &Mat3)) -> Self {
+    /// `timed`: the solve is also bounded by the time budget (the real-time daemon only).
+    fn new(
+        cfg: &Config,
+        timed: bool,
+        p: DMatrix<f64>,
+        blocks: usize,
+        write: impl Fn(&mut Self, &Mat3),
+    ) -> Self {
         let limits = Limits::from_config(cfg);
         let rows = limits.rows_per_move() * blocks;
         let mut this = Self {
@@ -137,13 +145,10 @@ impl Constrained {
             // a map of ones.
             write(&mut this, &Mat3::repeat(1.0));
             let a = std::mem::replace(&mut this.a, DMatrix::zeros(rows, 3 * blocks));
-            this.qp = Qp::new(&p, rows, |r, col| a[(r, col)] != 0.0, cmpc_settings(cfg)).ok();
+            let budget = cmpc_budget(cfg, timed);
+            this.qp = Qp::new(&p, rows, |r, col| a[(r, col)] != 0.0, budget).ok();
         }
         this
-    }
-
-    fn reset(&mut self) {
-        self.prev_tau = Vec3::zeros();
     }
 
     /// Writes `rows` of one move at `row` (of `self.a` and the QP's `b`).
@@ -209,11 +214,17 @@ impl Constrained {
     }
 }
 
-fn cmpc_settings(cfg: &Config) -> QpBudget {
+/// The solver budget of `controller.cmpc`: the iteration cap, and the time budget only when
+/// `timed` (otherwise a solve's outcome would depend on the machine's load).
+fn cmpc_budget(cfg: &Config, timed: bool) -> QpBudget {
     let c = &cfg.controller.cmpc;
     QpBudget {
         max_iter: c.max_iter,
-        time_budget_s: c.time_budget_used_s(cfg.control_period_s()),
+        time_budget_s: if timed {
+            c.time_budget_used_s(cfg.control_period_s())
+        } else {
+            f64::INFINITY
+        },
         tolerance: c.tolerance,
     }
 }
@@ -268,7 +279,8 @@ pub struct Cmpc {
 }
 
 impl Cmpc {
-    pub fn new(cfg: &Config) -> Self {
+    /// `timed`: solves bounded by the time budget too (see [`crate::Controller::real_time`]).
+    pub fn new(cfg: &Config, timed: bool) -> Self {
         let c = &cfg.controller.cmpc;
         let ts = cfg.control_period_s();
         let (steps, block_steps) = c.steps(ts);
@@ -287,7 +299,7 @@ impl Cmpc {
             }
         });
         let zero_acc = vec![Vec3::zeros(); blocks];
-        let core = Constrained::new(cfg, p, blocks, |core, ones| {
+        let core = Constrained::new(cfg, timed, p, blocks, |core, ones| {
             Self::write_rows(core, block_steps, ones, &Vec3::zeros(), &zero_acc);
         });
         Self {
@@ -305,17 +317,21 @@ impl Cmpc {
         self.core.blocks
     }
 
-    /// Unconstrained first-move gains `(kp, kd)`.
-    pub fn gains(&self) -> (f64, f64) {
-        (self.kp, self.kd)
+    /// The unconstrained first-move gains: `a = η̈_d - kp e - kd ė`.
+    pub fn gains(&self) -> LmpcGains {
+        LmpcGains {
+            kp: self.kp,
+            kd: self.kd,
+        }
     }
 
     pub fn fallbacks(&self) -> u64 {
         self.core.fallbacks
     }
 
-    pub fn reset(&mut self) {
-        self.core.reset();
+    /// The thrust the rate limit runs from (the last one sent; zero after a restart).
+    pub fn set_previous_thrust(&mut self, tau: &Vec3) {
+        self.core.prev_tau = *tau;
     }
 
     /// The thrust and rate rows of every block; `acc_d[b]` is the reference acceleration at
@@ -362,19 +378,23 @@ impl Cmpc {
         }
     }
 
-    /// One step at plant time `t_s` with the errors `e`, `ė` (earth frame).
+    /// One step on `input` with the errors `e`, `ė` (earth frame); `preview(t)` is the
+    /// reference tracked at plant time t, `tau_free` the unconstrained first move's thrust.
+    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
         map: &ThrustMap,
-        reference: &Reference,
-        t_s: f64,
+        _nominal: &VesselModel,
+        preview: &impl Fn(f64) -> ReferenceSample,
+        input: &ControlInput,
         e: &Vec3,
         e_dot: &Vec3,
+        tau_free: &Vec3,
     ) -> QpMove {
         let blocks = self.core.blocks;
         let dt_block = self.block_steps as f64 * self.core.ts_s;
         for (b, a) in self.acc_d.iter_mut().enumerate() {
-            *a = reference.sample(t_s + b as f64 * dt_block).eta_d_ddot;
+            *a = preview(input.t_s + b as f64 * dt_block).eta_d_ddot;
         }
         let acc_d = &self.acc_d;
         if let Some(qp) = &mut self.core.qp {
@@ -388,8 +408,7 @@ impl Cmpc {
         Self::write_rows(&mut self.core, self.block_steps, &map.a, &map.c, acc_d);
         let acc_d0 = acc_d[0];
         let stats = self.core.solve();
-        let w_free = -self.kp * e - self.kd * e_dot;
-        let tau_unsaturated = map.thrust(&(acc_d0 + w_free));
+        let tau_unsaturated = *tau_free;
         let tau = match stats.status {
             QpStatus::Solved | QpStatus::AlmostSolved => {
                 let w = Vec3::from_fn(|j, _| self.core.first_move(j));
@@ -412,23 +431,24 @@ impl Cmpc {
 #[derive(Debug, Clone)]
 pub struct MpStsmcQp {
     core: Constrained,
-    k_mp: f64,
 }
 
 impl MpStsmcQp {
-    pub fn new(cfg: &Config, k_mp: f64) -> Self {
-        let core = Constrained::new(cfg, DMatrix::identity(3, 3), 1, |core, ones| {
+    /// `timed`: solves bounded by the time budget too (see [`crate::Controller::real_time`]).
+    pub fn new(cfg: &Config, timed: bool) -> Self {
+        let core = Constrained::new(cfg, timed, DMatrix::identity(3, 3), 1, |core, ones| {
             Self::write_rows(core, ones, &Vec3::zeros());
         });
-        Self { core, k_mp }
+        Self { core }
     }
 
     pub fn fallbacks(&self) -> u64 {
         self.core.fallbacks
     }
 
-    pub fn reset(&mut self) {
-        self.core.reset();
+    /// The thrust the rate limit runs from (the last one sent; zero after a restart).
+    pub fn set_previous_thrust(&mut self, tau: &Vec3) {
+        self.core.prev_tau = *tau;
     }
 
     /// Rows of the one move; `c` is the thrust at `v = 0`.
@@ -457,16 +477,25 @@ impl MpStsmcQp {
     /// `-k1 √|σ| sign σ + z`. The eq. 19 part `v = σ̇` minimises
     /// `(t_d³/6) |v|² + (t_d²/2) σᵀ v` (scaled: `½ |v|² + k_mp σᵀ v`) under the limits; the
     /// twisting force is then cut into the margin the MPC part left.
-    pub fn step(&mut self, map: &ThrustMap, sigma: &Vec3, base: &Vec3, twisting: &Vec3) -> QpMove {
+    /// `tau_free` is MP-STSMC's own thrust (`base - k_mp σ + twisting`).
+    pub fn step(
+        &mut self,
+        map: &ThrustMap,
+        k_mp: f64,
+        sigma: &Vec3,
+        base: &Vec3,
+        twisting: &Vec3,
+        tau_free: &Vec3,
+    ) -> QpMove {
         if let Some(qp) = &mut self.core.qp {
             let q = qp.q_mut();
             for j in 0..3 {
-                q[j] = self.k_mp * sigma[j];
+                q[j] = k_mp * sigma[j];
             }
         }
         Self::write_rows(&mut self.core, &map.a, &map.thrust(base));
         let stats = self.core.solve();
-        let free = map.thrust(&(base - self.k_mp * sigma + twisting));
+        let free = *tau_free;
         let (lo, hi) = self.core.limits.bounds(&self.core.prev_tau, self.core.ts_s);
         let (tau, cut) = match stats.status {
             QpStatus::Solved | QpStatus::AlmostSolved => {

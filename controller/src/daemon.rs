@@ -9,9 +9,10 @@ use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, TopicSettings};
 use asv_shared::messages::{
-    EventCode, LoopStats, ReferenceMsg, Severity, Source, ThrustCommand, VesselState, topic,
+    EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand, VesselState,
+    topic,
 };
-use asv_shared::model::Vec3;
+use asv_shared::operator::Settings;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
     wall_ns,
@@ -46,11 +47,13 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let references = ipc.publisher::<ReferenceMsg>(topic::REFERENCE)?;
     let events = Events::open(&ipc, Source::Controller)?;
     let stats_pub = ipc.publisher::<LoopStats>(topic::LOOP_STATS)?;
+    // The plant's current settings (history 1: the newest arrives at once after a restart).
+    let settings_sub = ipc.subscriber::<SettingsMsg>(topic::SETTINGS, 4)?;
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
         events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
     }
-    let mut controller = Controller::new(&cfg);
+    let mut controller = Controller::real_time(&cfg);
     info!(instance = %cfg.runtime.instance, law = %controller.law(), "controller started");
     events.send(
         Severity::Info,
@@ -79,10 +82,25 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let envelope = Envelope::from_config(&cfg);
     let mut refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
     let mut refused_total: u64 = 0;
+    let mut settings = Settings::from_config(&cfg);
+    let mut new_settings: Option<Settings> = None;
+    let mut settings_refusals = ReportLimiter::new(REFUSAL_REPORT_INTERVAL_NS);
+    let period_s = cfg.control_period_s();
     let mut fallback_reports = ReportLimiter::new(FALLBACK_REPORT_INTERVAL_NS);
     let mut fallbacks_seen: u64 = 0;
 
     while !stop_requested() {
+        while let Some(m) = settings_sub.try_recv()? {
+            match Settings::decode(&m, &cfg.controller, period_s) {
+                Ok(s) if s.seq != settings.seq => new_settings = Some(s),
+                Ok(_) => {}
+                Err(why) => {
+                    let what = format_args!("settings {} refused: {why}", m.seq);
+                    let (severity, code) = (Severity::Error, EventCode::StateRejected);
+                    events.send_limited(&mut settings_refusals, mono_ns(), severity, code, &what);
+                }
+            }
+        }
         let woke = states.wait(silence)?;
         // Answer the newest state only: older ones are stale (in lockstep there is only one).
         let mut newest = None;
@@ -92,11 +110,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         let now = mono_ns();
         if let Some(state) = newest.filter(|s| last != Some((s.seq, s.tick_target_ns))) {
             let recv_ns = now;
-            let input = ControlInput {
-                t_s: state.t,
-                eta: Vec3::from(state.eta),
-                nu: Vec3::from(state.nu),
-            };
+            let input = ControlInput::from_state(&state);
             // Nothing the law cannot act on reaches it: no command for such a state, so a
             // plant sending them meets its own watchdog.
             let refusal = 'answer: {
@@ -120,6 +134,12 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                         EventCode::PlantResumed,
                         "plant states arriving again",
                     );
+                }
+                controller.set_mode(state.mode);
+                if let Some(s) = new_settings.take() {
+                    controller.adopt(&s, &input);
+                    info!(seq = s.seq, law = %s.controller.law, "operator settings adopted");
+                    settings = s;
                 }
                 let t0 = mono_ns();
                 let out = controller.step(&input);
@@ -149,13 +169,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                     events.send_limited(&mut fallback_reports, now, severity, code, &what);
                 }
                 references.send(ReferenceMsg {
-                    seq: state.seq,
-                    t: state.t,
-                    eta_d: out.reference.eta_d.into(),
-                    eta_d_dot: out.reference.eta_d_dot.into(),
-                    eta_d_ddot: out.reference.eta_d_ddot.into(),
                     publish_ns: mono_ns(),
                     publish_wall_ns: wall_ns(),
+                    ..Controller::reference_message(&out, state.seq, state.t)
                 })?;
                 cmd_seq += 1;
                 last = Some((state.seq, state.tick_target_ns));

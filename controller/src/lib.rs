@@ -1,18 +1,23 @@
-//! The control laws of SPEC §3 (`sm-mpc`, `stsmc`, `mp-stsmc`, `lmpc`) behind one interface,
-//! [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
+//! The control laws of SPEC §3 (`sm-mpc`, `stsmc`, `mp-stsmc`, `lmpc`) and the constrained
+//! laws of docs/constrained-mpc.md (`cmpc`, `mp-stsmc-qp`) behind one interface, [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
 //! that wires it to IPC is in [`daemon`].
 
 pub mod cmpc;
 pub mod daemon;
 pub mod qp;
 
-use asv_shared::config::{Config, LawKind, SuperTwistingGains};
-use asv_shared::messages::ThrustCommand;
+use asv_shared::config::{Config, ControllerConfig, LawKind, ReferenceConfig, SuperTwistingGains};
+use asv_shared::messages::{
+    MODE_ESTOP, MODE_HOLD, PlantMode, ReferenceKind, ReferenceMsg, ThrustCommand, VesselState,
+};
 use asv_shared::model::{Vec3, VesselModel, rotation, skew_yaw};
-use asv_shared::reference::{Reference, ReferenceSample, Trajectory};
+use asv_shared::operator::{ReferenceRequest, Settings};
+use asv_shared::reference::{
+    Reference, ReferenceSample, RouteFollower, RouteProgress, StationKeeping, Trajectory,
+};
 use nalgebra::{Matrix2, Vector2};
 
-use crate::cmpc::{Cmpc, MpStsmcQp, ThrustMap};
+use crate::cmpc::{Cmpc, MpStsmcQp, QpMove, ThrustMap};
 use crate::qp::QpStats;
 
 /// What the controller needs from one plant state.
@@ -24,7 +29,28 @@ pub struct ControlInput {
     pub eta: Vec3,
     /// Body velocity `[u, v, r]`.
     pub nu: Vec3,
+    /// The body thrust the plant reports in effect over the period that ended at this state
+    /// (`VesselState::tau_applied`), if known. When it differs from the command the controller
+    /// last sent, the actuators saturated (or the command did not arrive) and the super-twisting
+    /// integrator does not advance over that period.
+    pub tau_applied: Option<Vec3>,
 }
+
+impl ControlInput {
+    /// The input of one plant state message.
+    pub fn from_state(state: &VesselState) -> Self {
+        Self {
+            t_s: state.t,
+            eta: Vec3::from(state.eta),
+            nu: Vec3::from(state.nu),
+            tau_applied: Some(Vec3::from(state.tau_applied)),
+        }
+    }
+}
+
+/// The super-twisting integrator advances by at most this many control periods between two
+/// answered states (a longer silence is not integrated with a stale sign of σ).
+pub const MAX_INTEGRATOR_PERIODS: f64 = 10.0;
 
 /// Positions farther than this from the earth-frame origin (m) are not a vessel's.
 pub const MAX_POSITION_M: f64 = 1e7;
@@ -111,7 +137,7 @@ impl Envelope {
 }
 
 /// One control step's result.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlOutput {
     /// Body thrust after saturation `[N, N, N·m]`.
     pub tau: Vec3,
@@ -125,8 +151,12 @@ pub struct ControlOutput {
     pub z: Vec3,
     /// A thrust component was clipped (the integrator was frozen).
     pub saturated: bool,
-    /// The reference tracked.
+    /// The reference tracked (its heading shifted by whole turns when wrapping is on).
     pub reference: ReferenceSample,
+    /// What it is.
+    pub kind: ReferenceKind,
+    /// The active route's progress (`None` unless a route is active; reported in hold too).
+    pub route: Option<RouteProgress>,
     /// The QP solve of this step (status `None` for the unconstrained laws).
     pub qp: QpStats,
     /// Steps so far whose QP was not usable and fell back to the clipped unconstrained law.
@@ -188,7 +218,7 @@ impl From<&SuperTwistingGains> for Twisting {
 }
 
 /// A law with the parameters only it uses.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 enum Law {
     /// Eq. 19: `a = base - k_mp σ`.
     SmMpc { k_mp: f64 },
@@ -198,13 +228,12 @@ enum Law {
     MpStsmc { k_mp: f64, twisting: Twisting },
     /// The unconstrained linear MPC.
     Lmpc(LmpcGains),
-    /// The constrained linear MPC (`cmpc.rs`).
-    Cmpc(Box<Cmpc>),
-    /// MP-STSMC with the eq. 19 part solved under the limits (`cmpc.rs`).
-    MpStsmcQp {
-        twisting: Twisting,
-        qp: Box<MpStsmcQp>,
-    },
+    /// The constrained linear MPC (`cmpc.rs`); the gains are its unconstrained first move,
+    /// the law itself when no limit binds and its fallback otherwise.
+    Cmpc(LmpcGains),
+    /// MP-STSMC with the eq. 19 part solved under the limits (`cmpc.rs`); unconstrained it is
+    /// MP-STSMC.
+    MpStsmcQp { k_mp: f64, twisting: Twisting },
 }
 
 impl Law {
@@ -219,14 +248,6 @@ impl Law {
         }
     }
 
-    fn qp_fallbacks(&self) -> u64 {
-        match self {
-            Self::Cmpc(c) => c.fallbacks(),
-            Self::MpStsmcQp { qp, .. } => qp.fallbacks(),
-            _ => 0,
-        }
-    }
-
     fn twisting(&self) -> Option<&Twisting> {
         match self {
             Self::Stsmc(t)
@@ -237,53 +258,219 @@ impl Law {
     }
 }
 
-/// A control law with its state (the super-twisting integrator and the heading unwrap).
-#[derive(Debug, Clone)]
-pub struct Controller {
-    law: Law,
-    nominal: VesselModel,
-    reference: Reference,
-    lambda: Vec3,
-    ts_s: f64,
-    limit: Option<Vec3>,
-    wrap_heading: bool,
-    heading_offset: Option<f64>,
-    z: Vec3,
-}
-
-impl Controller {
-    /// The law `cfg.controller.law` configured from a validated `cfg`.
-    pub fn new(cfg: &Config) -> Self {
-        let c = &cfg.controller;
-        let ts = cfg.control_period_s();
+impl Law {
+    /// The law `c.law` with the gains of `c`, for a control period of `ts` (s); `cmpc` the
+    /// unconstrained first-move gains of the (fixed) `controller.cmpc` settings.
+    fn from_config(c: &ControllerConfig, ts: f64, cmpc: LmpcGains) -> Self {
         let k_mp = 3.0 / (2.0 * c.t_d_s);
-        let law = match c.law {
-            LawKind::SmMpc => Law::SmMpc { k_mp },
-            LawKind::Stsmc => Law::Stsmc((&c.stsmc).into()),
-            LawKind::MpStsmc => Law::MpStsmc {
+        match c.law {
+            LawKind::SmMpc => Self::SmMpc { k_mp },
+            LawKind::Stsmc => Self::Stsmc((&c.stsmc).into()),
+            LawKind::MpStsmc => Self::MpStsmc {
                 k_mp,
                 twisting: (&c.mp_stsmc).into(),
             },
             LawKind::Lmpc => {
                 let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
-                Law::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
+                Self::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
             }
-            LawKind::Cmpc => Law::Cmpc(Box::new(Cmpc::new(cfg))),
-            LawKind::MpStsmcQp => Law::MpStsmcQp {
+            LawKind::Cmpc => Self::Cmpc(cmpc),
+            LawKind::MpStsmcQp => Self::MpStsmcQp {
+                k_mp,
                 twisting: (&c.mp_stsmc).into(),
-                qp: Box::new(MpStsmcQp::new(cfg, k_mp)),
             },
+        }
+    }
+
+    /// The earth-frame acceleration this law commands for `tracking` with integrator `z`, and
+    /// σ = ė + λ e.
+    fn acceleration(&self, lambda: &Vec3, tr: &Tracking, z: &Vec3) -> (Vec3, Vec3) {
+        let sigma = tr.e_dot + lambda.component_mul(&tr.error);
+        let base = tr.eta_d_ddot - lambda.component_mul(&tr.e_dot);
+        let a = match self {
+            Self::SmMpc { k_mp } => base - *k_mp * sigma,
+            Self::Stsmc(t) => base + t.push(&sigma, z),
+            Self::MpStsmc { k_mp, twisting: t } | Self::MpStsmcQp { k_mp, twisting: t } => {
+                base - *k_mp * sigma + t.push(&sigma, z)
+            }
+            Self::Lmpc(g) | Self::Cmpc(g) => tr.eta_d_ddot - g.kp * tr.error - g.kd * tr.e_dot,
         };
+        (a, sigma)
+    }
+}
+
+impl Twisting {
+    /// The super-twisting acceleration `-k1 √|σ| sign σ + z`.
+    fn push(&self, sigma: &Vec3, z: &Vec3) -> Vec3 {
+        Vec3::from_fn(|i, _| -self.k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
+    }
+}
+
+/// The solver state of the two QP laws, set up once with the controller (the operator may
+/// switch to either at run time, and a switch must not allocate).
+#[derive(Debug, Clone)]
+struct QpLaws {
+    cmpc: Cmpc,
+    mp_stsmc: MpStsmcQp,
+}
+
+/// The tracking errors of one state against one reference sample.
+#[derive(Debug, Clone, Copy)]
+struct Tracking {
+    error: Vec3,
+    e_dot: Vec3,
+    eta_d_ddot: Vec3,
+}
+
+/// What the controller tracks.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(clippy::large_enum_variant)] // fixed size on purpose: no heap in a step
+enum Active {
+    /// A trajectory of plant time (the paper's, a station).
+    Trajectory(Reference),
+    /// A waypoint route started at some pose and time.
+    Route(RouteFollower),
+}
+
+impl Active {
+    fn sample(&self, t_s: f64) -> ReferenceSample {
+        match self {
+            Self::Trajectory(r) => r.sample(t_s),
+            Self::Route(f) => f.sample(t_s),
+        }
+    }
+
+    fn kind(&self) -> ReferenceKind {
+        match self {
+            Self::Trajectory(Reference::Paper(_)) => ReferenceKind::Paper,
+            Self::Trajectory(Reference::StationKeeping(_)) => ReferenceKind::Station,
+            Self::Route(_) => ReferenceKind::Route,
+        }
+    }
+}
+
+/// The hold in force: the station at the pose of the first hold state, and when it began.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Hold {
+    station: StationKeeping,
+    since_s: f64,
+}
+
+/// What the integrator needs from the last answered state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Answered {
+    t_s: f64,
+    sigma: Vec3,
+    /// The thrust sent (after the controller's own clipping).
+    tau: Vec3,
+    /// The controller clipped it (or a QP law cut its super-twisting term): the integrator
+    /// does not advance over the next period.
+    saturated: bool,
+}
+
+/// Whether the plant applied `sent` (to rounding): otherwise its actuators saturated or the
+/// command did not take effect.
+fn applied_as_sent(applied: &Vec3, sent: &Vec3) -> bool {
+    applied
+        .iter()
+        .zip(sent.iter())
+        .all(|(a, s)| (a - s).abs() <= 1e-9 * (1.0 + s.abs()))
+}
+
+/// The heading offset (a whole number of turns) that puts the first heading error
+/// `psi - (psi_d + offset)` in [-π, π): at e = -π exactly (the paper's start) it is 0, so
+/// wrapping leaves a run that needs none unchanged.
+fn heading_branch(psi_minus_psi_d: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    TAU * ((psi_minus_psi_d + PI) / TAU).floor()
+}
+
+/// The reference tracked at `t_s`: the hold station or the active reference, its heading
+/// shifted by the unwrap `heading_offset`.
+fn sample_tracked(
+    hold: Option<&Hold>,
+    active: &Active,
+    heading_offset: Option<f64>,
+    t_s: f64,
+) -> ReferenceSample {
+    let mut r = match hold {
+        Some(h) => h.station.sample(t_s),
+        None => active.sample(t_s),
+    };
+    r.eta_d[2] += heading_offset.unwrap_or(0.0);
+    r
+}
+
+/// A control law with its state (the super-twisting integrator, the heading unwrap, the
+/// reference being tracked and the operator settings in force).
+#[derive(Debug, Clone)]
+pub struct Controller {
+    law: Law,
+    gains: ControllerConfig,
+    nominal: VesselModel,
+    configured: Reference,
+    active: Active,
+    /// The operator's reference request in force (`None`: the configured reference).
+    requested: Option<ReferenceRequest>,
+    settings_seq: u64,
+    mode: u32,
+    hold: Option<Hold>,
+    /// When the hold just left began (a route pauses for it).
+    resume_since_s: Option<f64>,
+    lambda: Vec3,
+    ts_s: f64,
+    limit: Option<Vec3>,
+    qp: Box<QpLaws>,
+    wrap_heading: bool,
+    heading_offset: Option<f64>,
+    z: Vec3,
+    /// The last answered state (`None` at the start, after a reset, and right after a law
+    /// change has set the integrator).
+    last: Option<Answered>,
+}
+
+impl Controller {
+    /// The law `cfg.controller.law` configured from a validated `cfg`. The QP laws' solves are
+    /// bounded by the iteration cap only, so a run is the same on any machine (`asv sim`,
+    /// `asv log resim`, tests); the daemon uses [`Controller::real_time`].
+    pub fn new(cfg: &Config) -> Self {
+        Self::with_budget(cfg, false)
+    }
+
+    /// As [`Controller::new`], with the QP solves also bounded by
+    /// `controller.cmpc.time_budget_s` (at most half the control period): a solve that runs out
+    /// falls back, whatever the machine's load. For the real-time daemon only.
+    pub fn real_time(cfg: &Config) -> Self {
+        Self::with_budget(cfg, true)
+    }
+
+    fn with_budget(cfg: &Config, timed: bool) -> Self {
+        let c = &cfg.controller;
+        let ts = cfg.control_period_s();
+        let configured = cfg.reference.build();
+        let qp = Box::new(QpLaws {
+            cmpc: Cmpc::new(cfg, timed),
+            mp_stsmc: MpStsmcQp::new(cfg, timed),
+        });
         Self {
-            law,
+            law: Law::from_config(c, ts, qp.cmpc.gains()),
+            gains: *c,
             nominal: cfg.nominal_model(),
-            reference: cfg.reference.build(),
+            configured,
+            active: Active::Trajectory(configured),
+            requested: None,
+            settings_seq: 0,
+            mode: PlantMode::Running as u32,
+            hold: None,
+            resume_since_s: None,
             lambda: Vec3::from(c.lambda),
             ts_s: ts,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
+            qp,
             wrap_heading: c.wrap_heading,
             heading_offset: None,
             z: Vec3::zeros(),
+            last: None,
         }
     }
 
@@ -292,20 +479,144 @@ impl Controller {
         self.law.kind()
     }
 
-    /// The super-twisting integrator (earth-frame acceleration).
+    /// The super-twisting integrator used in the last step (earth-frame acceleration).
     pub fn integrator(&self) -> Vec3 {
         self.z
     }
 
-    /// Forgets the integrator and the heading unwrap (after a plant restart).
+    /// `Settings::seq` of the settings adopted last (0: as configured).
+    pub fn settings_seq(&self) -> u64 {
+        self.settings_seq
+    }
+
+    /// What is being tracked now.
+    pub fn reference_kind(&self) -> ReferenceKind {
+        if self.hold.is_some() {
+            ReferenceKind::Hold
+        } else {
+            self.active.kind()
+        }
+    }
+
+    /// Forgets the integrator, the heading unwrap and the last thrust (after a plant restart).
     pub fn reset(&mut self) {
         self.z = Vec3::zeros();
         self.heading_offset = None;
-        match &mut self.law {
-            Law::Cmpc(c) => c.reset(),
-            Law::MpStsmcQp { qp, .. } => qp.reset(),
-            _ => {}
+        self.last = None;
+        self.qp.cmpc.set_previous_thrust(&Vec3::zeros());
+        self.qp.mp_stsmc.set_previous_thrust(&Vec3::zeros());
+    }
+
+    /// Advances the super-twisting integrator over the time since the last answered state:
+    /// `z -= k2 dt sign(σ_last)`, with `dt` that time rounded to whole control periods (states
+    /// come at ticks) and clamped to `0..=MAX_INTEGRATOR_PERIODS` periods; one period when every
+    /// state is answered (lockstep, `asv sim`), more when the daemon skipped stale ones. Frozen
+    /// (anti-windup) when the last thrust was clipped by the controller, the plant reports
+    /// that it applied something else, or the plant is in estop.
+    fn advance_integrator(&mut self, input: &ControlInput) {
+        let (Some(t), Some(last)) = (self.law.twisting(), self.last) else {
+            return;
+        };
+        let plant_saturated = input
+            .tau_applied
+            .is_some_and(|applied| !applied_as_sent(&applied, &last.tau));
+        if last.saturated || plant_saturated || self.mode == MODE_ESTOP {
+            return;
         }
+        let periods = ((input.t_s - last.t_s) / self.ts_s)
+            .round()
+            .clamp(0.0, MAX_INTEGRATOR_PERIODS);
+        let dt = periods * self.ts_s;
+        self.z = Vec3::from_fn(|i, _| self.z[i] - t.k2[i] * dt * sign(last.sigma[i]));
+    }
+
+    /// Tells the controller the plant's mode (`VesselState::mode`) for the next steps. In hold
+    /// ([`MODE_HOLD`]) it tracks the pose of the first state stepped in hold, with zero
+    /// velocity; leaving hold resumes the active reference (a route continues where it
+    /// paused; trajectories of plant time continue at the current time). In estop
+    /// ([`MODE_ESTOP`]) the plant applies no thrust, so the integrator is frozen.
+    pub fn set_mode(&mut self, mode: u32) {
+        if mode != MODE_HOLD
+            && let Some(h) = self.hold.take()
+        {
+            self.resume_since_s = Some(h.since_s);
+        }
+        self.mode = mode;
+    }
+
+    /// Adopts operator `settings` at the state `input`: law and gains switched **bumplessly**,
+    /// the reference replaced if it changed. Nothing is reset.
+    ///
+    /// Bumpless: the new law, evaluated on `input`, commands the acceleration the old law
+    /// commands there, so the next step's thrust is the one the old law would have sent. For a
+    /// super-twisting law (`stsmc`, `mp-stsmc`) with `a = base(λ) - k_mp σ - k1 √|σ| sgn σ + z`,
+    /// solving `a_new(σ_new, z) = a_old` gives `z = a_old - a_new(σ_new, 0)` (σ and the base
+    /// term with the new λ). `sm-mpc` and `lmpc` have no state to initialise: their thrust is
+    /// a function of the state alone, so switching to them is continuous only in the state
+    /// (the thrust steps by the difference of the two laws' feedback, including the dropped
+    /// integrator, the old law's disturbance estimate); their z is zero. lmpc gains are rebuilt
+    /// only when its weights or horizon change. Before the first step there is no output to be
+    /// continuous with, and the new law starts as configured (z = 0). The QP laws are their
+    /// unconstrained forms here (`mp-stsmc-qp` is `mp-stsmc`, `cmpc` its first-move gains, like
+    /// `lmpc`): where no limit binds that is the law; where one does, the new law answers
+    /// `input` inside the limits and, with a rate limit, within one rate step of the last
+    /// thrust sent, whichever law sent it.
+    ///
+    /// A changed reference takes effect from `input`: a route starts at `input`'s pose and
+    /// time; the heading unwrap is recomputed against it.
+    pub fn adopt(&mut self, settings: &Settings, input: &ControlInput) {
+        let c = &settings.controller;
+        let lambda = Vec3::from(c.lambda);
+        let reuse_lmpc =
+            c.law == LawKind::Lmpc && self.gains.law == LawKind::Lmpc && c.lmpc == self.gains.lmpc;
+        let law = if reuse_lmpc {
+            self.law
+        } else {
+            Law::from_config(c, self.ts_s, self.qp.cmpc.gains())
+        };
+        if law != self.law || lambda != self.lambda {
+            if let Some(last) = self.last {
+                if law.kind() != self.law.kind() {
+                    // The rate limit runs from the thrust the old law sent.
+                    self.qp.cmpc.set_previous_thrust(&last.tau);
+                    self.qp.mp_stsmc.set_previous_thrust(&last.tau);
+                }
+                // The old law's integrator as its step on `input` would use it; the new law's
+                // z then replaces it, and that step does not advance it again.
+                self.advance_integrator(input);
+                self.last = None;
+                let tr = self.tracking(input, &self.peek(input.t_s));
+                let (a_old, _) = self.law.acceleration(&self.lambda, &tr, &self.z);
+                self.z = match law.twisting() {
+                    Some(_) => a_old - law.acceleration(&lambda, &tr, &Vec3::zeros()).0,
+                    None => Vec3::zeros(),
+                };
+            } else {
+                self.z = Vec3::zeros();
+            }
+            self.law = law;
+            self.lambda = lambda;
+        }
+        self.gains = *c;
+        if settings.reference != self.requested {
+            self.active = match &settings.reference {
+                None => Active::Trajectory(self.configured),
+                Some(ReferenceRequest::Paper) => {
+                    Active::Trajectory(ReferenceConfig::paper().build())
+                }
+                Some(ReferenceRequest::Station { eta_d }) => {
+                    Active::Trajectory(Reference::StationKeeping(StationKeeping {
+                        eta_d: Vec3::from(*eta_d),
+                    }))
+                }
+                Some(ReferenceRequest::Route(route)) => {
+                    Active::Route(RouteFollower::new(route, input.eta, input.t_s))
+                }
+            };
+            self.requested = settings.reference;
+            self.heading_offset = None;
+        }
+        self.settings_seq = settings.seq;
     }
 
     /// Turns an earth-frame acceleration command into body thrust with the nominal model:
@@ -315,82 +626,149 @@ impl Controller {
         self.nominal.mass() * nu_dot + self.nominal.hydrodynamic_force(nu)
     }
 
+    /// The reference at `t_s` as tracked (hold station or active reference, heading
+    /// unwrapped), without advancing anything.
+    fn peek(&self, t_s: f64) -> ReferenceSample {
+        sample_tracked(self.hold.as_ref(), &self.active, self.heading_offset, t_s)
+    }
+
+    fn tracking(&self, input: &ControlInput, r: &ReferenceSample) -> Tracking {
+        Tracking {
+            error: input.eta - r.eta_d,
+            e_dot: rotation(input.eta[2]) * input.nu - r.eta_d_dot,
+            eta_d_ddot: r.eta_d_ddot,
+        }
+    }
+
+    /// Advances the reference state to `input` (hold entry, heading unwrap, route legs) and
+    /// returns the sample to track.
+    fn advance_reference(&mut self, input: &ControlInput) -> ReferenceSample {
+        if let Some(since) = self.resume_since_s.take()
+            && let Active::Route(f) = &mut self.active
+        {
+            f.delay(input.t_s - since);
+        }
+        if self.mode == MODE_HOLD && self.hold.is_none() {
+            // The hold station in the unwrapped heading frame, so it is the vessel's own pose.
+            let offset = self.heading_offset.unwrap_or(0.0);
+            let station = StationKeeping {
+                eta_d: input.eta - Vec3::new(0.0, 0.0, offset),
+            };
+            self.hold = Some(Hold {
+                station,
+                since_s: input.t_s,
+            });
+        }
+        if let Some(h) = &self.hold {
+            let mut r = h.station.sample(input.t_s);
+            r.eta_d[2] += self.heading_offset.unwrap_or(0.0);
+            return r;
+        }
+        if let Active::Route(f) = &mut self.active {
+            f.advance(input.t_s, &input.eta);
+        }
+        let mut r = self.active.sample(input.t_s);
+        if self.wrap_heading {
+            // Unwrapped once onto the vessel's branch, then tracked continuously (SPEC §2); the
+            // shifted reference is the one reported, published and scored.
+            let offset = *self
+                .heading_offset
+                .get_or_insert_with(|| heading_branch(input.eta[2] - r.eta_d[2]));
+            r.eta_d[2] += offset;
+        }
+        r
+    }
+
+    /// The active route, if one is.
+    pub fn route(&self) -> Option<&asv_shared::operator::Route> {
+        match &self.active {
+            Active::Route(f) => Some(f.route()),
+            Active::Trajectory(_) => None,
+        }
+    }
+
+    /// Progress of the active route at `input` (`None` unless a route is active).
+    pub fn route_progress(&self, input: &ControlInput) -> Option<RouteProgress> {
+        match &self.active {
+            Active::Route(f) => Some(f.progress(input.t_s, &input.eta)),
+            Active::Trajectory(_) => None,
+        }
+    }
+
     /// One control step at the controller period.
     pub fn step(&mut self, input: &ControlInput) -> ControlOutput {
-        let reference = self.reference.sample(input.t_s);
-        let mut eta_d = reference.eta_d;
-        if self.wrap_heading {
-            let psi = input.eta[2];
-            let offset = *self.heading_offset.get_or_insert_with(|| {
-                std::f64::consts::TAU * ((psi - eta_d[2]) / std::f64::consts::TAU).round()
-            });
-            eta_d[2] += offset;
-        }
+        let reference = self.advance_reference(input);
+        self.advance_integrator(input);
         let psi = input.eta[2];
-        let error = input.eta - eta_d;
-        let e_dot = rotation(psi) * input.nu - reference.eta_d_dot;
-        let sigma = e_dot + self.lambda.component_mul(&error);
-        let base = reference.eta_d_ddot - self.lambda.component_mul(&e_dot);
+        let tr = self.tracking(input, &reference);
         let z = self.z;
-        let twisting = |k1: &Vec3| {
-            Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
-        };
-        let map = ThrustMap::at(&self.nominal, psi, &input.nu);
-        let constrained = match &mut self.law {
-            Law::Cmpc(c) => Some(c.step(&map, &self.reference, input.t_s, &error, &e_dot)),
-            Law::MpStsmcQp { twisting: t, qp } => {
-                Some(qp.step(&map, &sigma, &base, &twisting(&t.k1)))
+        let (a, sigma) = self.law.acceleration(&self.lambda, &tr, &z);
+        let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
+        let constrained = match self.law {
+            Law::Cmpc(_) => {
+                let map = ThrustMap::at(&self.nominal, psi, &input.nu);
+                let (hold, active, offset) =
+                    (self.hold.as_ref(), &self.active, self.heading_offset);
+                let preview = |t_s: f64| sample_tracked(hold, active, offset, t_s);
+                Some(self.qp.cmpc.step(
+                    &map,
+                    &self.nominal,
+                    &preview,
+                    input,
+                    &tr.error,
+                    &tr.e_dot,
+                    &tau_unsaturated,
+                ))
+            }
+            Law::MpStsmcQp { k_mp, twisting } => {
+                let map = ThrustMap::at(&self.nominal, psi, &input.nu);
+                let base = tr.eta_d_ddot - self.lambda.component_mul(&tr.e_dot);
+                let push = twisting.push(&sigma, &z);
+                let qp = &mut self.qp.mp_stsmc;
+                Some(qp.step(&map, k_mp, &sigma, &base, &push, &tau_unsaturated))
             }
             _ => None,
         };
-        let (tau, tau_unsaturated, saturated, freeze, qp) = match constrained {
-            Some(m) => (
-                m.tau,
-                m.tau_unsaturated,
-                m.saturated,
-                m.freeze_integrator,
-                m.stats,
-            ),
-            None => {
-                let a = match &self.law {
-                    Law::SmMpc { k_mp } => base - *k_mp * sigma,
-                    Law::Stsmc(t) => base + twisting(&t.k1),
-                    Law::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
-                    Law::Lmpc(g) => reference.eta_d_ddot - g.kp * error - g.kd * e_dot,
-                    Law::Cmpc(_) | Law::MpStsmcQp { .. } => unreachable!("answered above"),
-                };
-                let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
-                let (tau, saturated) = match &self.limit {
-                    Some(l) => {
-                        let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
-                        (t, t != tau_unsaturated)
-                    }
-                    None => (tau_unsaturated, false),
-                };
-                (
-                    tau,
-                    tau_unsaturated,
-                    saturated,
-                    saturated,
-                    QpStats::default(),
-                )
+        let QpMove {
+            tau,
+            saturated,
+            freeze_integrator,
+            stats: qp,
+            ..
+        } = constrained.unwrap_or_else(|| {
+            let (tau, saturated) = match &self.limit {
+                Some(l) => {
+                    let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
+                    (t, t != tau_unsaturated)
+                }
+                None => (tau_unsaturated, false),
+            };
+            QpMove {
+                tau,
+                tau_unsaturated,
+                saturated,
+                freeze_integrator: saturated,
+                stats: QpStats::default(),
             }
-        };
-        if let Some(t) = self.law.twisting()
-            && !freeze
-        {
-            self.z = Vec3::from_fn(|i, _| z[i] - t.k2[i] * self.ts_s * sign(sigma[i]));
-        }
+        });
+        self.last = Some(Answered {
+            t_s: input.t_s,
+            sigma,
+            tau,
+            saturated: freeze_integrator,
+        });
         ControlOutput {
             tau,
             tau_unsaturated,
-            error,
+            error: tr.error,
             sigma,
             z,
             saturated,
             reference,
+            kind: self.reference_kind(),
+            route: self.route_progress(input),
             qp,
-            qp_fallbacks: self.law.qp_fallbacks(),
+            qp_fallbacks: self.qp.cmpc.fallbacks() + self.qp.mp_stsmc.fallbacks(),
         }
     }
 
@@ -413,11 +791,32 @@ impl Controller {
             error: out.error.into(),
             sigma: out.sigma.into(),
             z: out.z.into(),
+            settings_seq: self.settings_seq,
             qp_status: out.qp.status as u32,
             qp_iterations: out.qp.iterations,
             qp_solve_ns: out.qp.solve_ns,
             qp_fallbacks: out.qp_fallbacks,
             ..ThrustCommand::default()
+        }
+    }
+
+    /// The reference message for `out`, answering state `seq` at plant time `t_s` (stamps left
+    /// zero for the caller).
+    pub fn reference_message(out: &ControlOutput, seq: u64, t_s: f64) -> ReferenceMsg {
+        let route = out.route.unwrap_or_default();
+        ReferenceMsg {
+            seq,
+            t: t_s,
+            eta_d: out.reference.eta_d.into(),
+            eta_d_dot: out.reference.eta_d_dot.into(),
+            eta_d_ddot: out.reference.eta_d_ddot.into(),
+            kind: out.kind as u32,
+            route_leg: route.leg as u32,
+            route_legs: route.legs as u32,
+            route_done: u32::from(route.done),
+            route_fraction: route.fraction,
+            route_cross_track_m: route.cross_track_m,
+            ..ReferenceMsg::default()
         }
     }
 }

@@ -15,8 +15,8 @@ use std::path::PathBuf;
 use asv_recorder::format::{LogMessage, POSE_FRAME, PoseStamped};
 use asv_shared::config::LawKind;
 use asv_shared::messages::{
-    Event, EventCode, LoopStats, PlantMode, ReferenceMsg, Severity, Source, ThrustCommand,
-    VesselState,
+    Event, EventCode, LoopStats, OperatorAuditMsg, PlantMode, ReferenceMsg, Severity, Source,
+    StatusMsg, ThrustCommand, VesselState, write_text,
 };
 use common::{Scratch, write_run};
 
@@ -469,6 +469,7 @@ fn expect_command(m: ThrustCommand) -> Value {
             publish_ns: u64v,
             compute_ns: u64v,
             publish_wall_ns: u64v,
+            settings_seq: u64v,
             qp_status: u32v,
             qp_iterations: u32v,
             qp_solve_ns: u64v,
@@ -489,6 +490,12 @@ fn expect_reference(m: ReferenceMsg) -> Value {
             eta_d_ddot: f64s,
             publish_ns: u64v,
             publish_wall_ns: u64v,
+            kind: u32v,
+            route_leg: u32v,
+            route_legs: u32v,
+            route_done: u32v,
+            route_fraction: f64v,
+            route_cross_track_m: f64v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -509,6 +516,72 @@ fn expect_event(m: Event) -> Value {
         }
     );
     with_stamp(m.stamp_wall_ns, f)
+}
+
+fn expect_status(m: StatusMsg) -> Value {
+    let f = struct_fields!(
+        m,
+        StatusMsg {
+            seq: u64v,
+            stamp_ns: u64v,
+            stamp_wall_ns: u64v,
+            uptime_ns: u64v,
+            mode: u32v,
+            command_law: u32v,
+            settings_law: u32v,
+            reference_kind: u32v,
+            settings_seq: u64v,
+            lambda: f64s,
+            k1: f64s,
+            k2: f64s,
+            t_d_s: f64v,
+            lmpc_q: f64v,
+            lmpc_qd: f64v,
+            lmpc_r_w: f64v,
+            controller_age_ns: u64v,
+            recorder_alive: u32v,
+            last_fault_code: u32v,
+            last_fault_ns: u64v,
+            deadline_misses: u64v,
+        }
+    );
+    with_stamp(m.stamp_wall_ns, f)
+}
+
+fn expect_audit(m: OperatorAuditMsg) -> Value {
+    // Every field but the alignment word, which is not on the wire.
+    let OperatorAuditMsg {
+        seq,
+        recv_ns,
+        ack_ns,
+        ack_wall_ns,
+        request_id,
+        settings_seq,
+        kind,
+        accepted,
+        mode,
+        request_len,
+        request,
+        reason_len,
+        reason,
+        _reserved: _,
+    } = m;
+    let f = vec![
+        ("seq".to_owned(), u64v(seq)),
+        ("recv_ns".to_owned(), u64v(recv_ns)),
+        ("ack_ns".to_owned(), u64v(ack_ns)),
+        ("ack_wall_ns".to_owned(), u64v(ack_wall_ns)),
+        ("request_id".to_owned(), u64v(request_id)),
+        ("settings_seq".to_owned(), u64v(settings_seq)),
+        ("kind".to_owned(), u32v(kind)),
+        ("accepted".to_owned(), u32v(accepted)),
+        ("mode".to_owned(), u32v(mode)),
+        ("request_len".to_owned(), u32v(request_len)),
+        ("request".to_owned(), padded(request)),
+        ("reason_len".to_owned(), u32v(reason_len)),
+        ("reason".to_owned(), padded(reason)),
+    ];
+    with_stamp(ack_wall_ns, f)
 }
 
 fn expect_loop_stats(m: LoopStats) -> Value {
@@ -639,6 +712,7 @@ fn command(d: &mut Distinct) -> ThrustCommand {
         publish_ns: d.u64(),
         compute_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        settings_seq: d.u64(),
         qp_status: d.u32(),
         qp_iterations: d.u32(),
         qp_solve_ns: d.u64(),
@@ -655,6 +729,12 @@ fn reference(d: &mut Distinct) -> ReferenceMsg {
         eta_d_ddot: d.f64s(),
         publish_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        kind: d.u32(),
+        route_leg: d.u32(),
+        route_legs: d.u32(),
+        route_done: d.u32(),
+        route_fraction: d.f64(),
+        route_cross_track_m: d.f64(),
     }
 }
 
@@ -670,6 +750,50 @@ fn event(d: &mut Distinct) -> Event {
     e.stamp_wall_ns = d.wall();
     (e.source, e.severity, e.code) = (d.u32(), d.u32(), d.u32());
     e
+}
+
+fn status(d: &mut Distinct) -> StatusMsg {
+    StatusMsg {
+        seq: d.u64(),
+        stamp_ns: d.u64(),
+        stamp_wall_ns: d.wall(),
+        uptime_ns: d.u64(),
+        mode: d.u32(),
+        command_law: d.u32(),
+        settings_law: d.u32(),
+        reference_kind: d.u32(),
+        settings_seq: d.u64(),
+        lambda: d.f64s(),
+        k1: d.f64s(),
+        k2: d.f64s(),
+        t_d_s: d.f64(),
+        lmpc_q: d.f64(),
+        lmpc_qd: d.f64(),
+        lmpc_r_w: d.f64(),
+        controller_age_ns: d.u64(),
+        recorder_alive: d.u32(),
+        last_fault_code: d.u32(),
+        last_fault_ns: d.u64(),
+        deadline_misses: d.u64(),
+    }
+}
+
+fn audit(d: &mut Distinct) -> OperatorAuditMsg {
+    let mut a = OperatorAuditMsg {
+        seq: d.u64(),
+        recv_ns: d.u64(),
+        ack_ns: d.u64(),
+        ack_wall_ns: d.wall(),
+        request_id: d.u64(),
+        settings_seq: d.u64(),
+        kind: d.u32(),
+        accepted: d.u32(),
+        mode: d.u32(),
+        ..OperatorAuditMsg::default()
+    };
+    a.request_len = write_text(&mut a.request, "gains k2.yaw=0.07 λ=1");
+    a.reason_len = write_text(&mut a.reason, "gain ✗ must be positive");
+    a
 }
 
 fn loop_stats(d: &mut Distinct) -> LoopStats {
@@ -762,6 +886,8 @@ fn every_message_decodes_by_its_msg_text_field_for_field() {
     check(event(&mut d), expect_event);
     check(loop_stats(&mut d), expect_loop_stats);
     check(pose(&mut d), expect_pose);
+    check(status(&mut d), expect_status);
+    check(audit(&mut d), expect_audit);
 }
 
 #[test]
@@ -772,6 +898,8 @@ fn the_schemas_are_the_msg_files() {
         (ReferenceMsg::SCHEMA_NAME, ReferenceMsg::SCHEMA),
         (Event::SCHEMA_NAME, Event::SCHEMA),
         (LoopStats::SCHEMA_NAME, LoopStats::SCHEMA),
+        (StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA),
+        (OperatorAuditMsg::SCHEMA_NAME, OperatorAuditMsg::SCHEMA),
     ] {
         assert_eq!(schema, msg_file(name), "{name}");
         // Ours need no nested definition (builtin_interfaces/Time is known to every reader).
@@ -784,13 +912,35 @@ fn the_schemas_are_the_msg_files() {
 fn a_recorded_log_carries_each_msg_file_as_its_schema() {
     let dir = Scratch::new("msg-schema");
     let path = dir.path("run.mcap");
+    // A run as write_run makes it, plus the operator topics (status and audit).
+    let operator_path = dir.path("operator.mcap");
+    let mut w =
+        asv_recorder::LogWriter::create(&operator_path, &common::info(), 1.0).expect("create");
+    let operator_ticks = 3;
+    for k in 0..operator_ticks {
+        let st = StatusMsg {
+            seq: k,
+            ..StatusMsg::default()
+        };
+        let audit = OperatorAuditMsg {
+            seq: k,
+            ..OperatorAuditMsg::default()
+        };
+        w.write_status(&st, 1 + k, k).expect("status");
+        w.write_operator(&audit, 2 + k, k).expect("audit");
+    }
+    w.finish().expect("finish");
+    let operator_bytes = std::fs::read(&operator_path).expect("read");
     write_run(&path, 120, 40, &[]);
-    let bytes = std::fs::read(&path).expect("read");
+    let run_bytes = std::fs::read(&path).expect("read");
 
     // The data section (channels as the messages reference them) ...
     let mut schemas = BTreeMap::new();
     let mut decoded = 0;
-    for m in mcap::MessageStream::new(&bytes).expect("stream") {
+    let messages = mcap::MessageStream::new(&run_bytes)
+        .expect("stream")
+        .chain(mcap::MessageStream::new(&operator_bytes).expect("stream"));
+    for m in messages {
         let m = m.expect("message");
         let s = m.channel.schema.as_ref().expect("schema");
         assert_eq!(s.encoding, "ros2msg");
@@ -801,12 +951,14 @@ fn a_recorded_log_carries_each_msg_file_as_its_schema() {
         decode(&schema, &m.data).unwrap_or_else(|e| panic!("{}: {e}", m.channel.topic));
         decoded += 1;
     }
-    assert_eq!(decoded, 120 * 4 + 2 + 3);
-    // ... and the summary section.
-    let summary = mcap::read::Summary::read(&bytes)
-        .expect("summary")
-        .expect("has one");
-    for s in summary.schemas.values() {
+    assert_eq!(decoded, 120 * 4 + 2 + 3 + 2 * operator_ticks);
+    // ... and the summary sections.
+    let summaries = [&run_bytes, &operator_bytes].map(|b| {
+        mcap::read::Summary::read(b)
+            .expect("summary")
+            .expect("has one")
+    });
+    for s in summaries.iter().flat_map(|s| s.schemas.values()) {
         assert_eq!(
             schemas.get(&s.name).map(String::as_bytes),
             Some(s.data.as_ref()),
@@ -857,9 +1009,39 @@ fn msg_constants_are_the_rust_values() {
         |prefix: &str, name: &str| format!("{prefix}_{}", name.to_uppercase().replace('-', "_"));
 
     let state = constants(VesselState::SCHEMA_NAME, VesselState::SCHEMA);
-    let modes = [PlantMode::Running, PlantMode::Safe, PlantMode::Diverged];
-    let want: BTreeMap<_, _> = modes.map(|m| (upper("MODE", m.name()), m as u32)).into();
+    let want: BTreeMap<_, _> = PlantMode::ALL
+        .map(|m| (upper("MODE", m.name()), m as u32))
+        .into();
     assert_eq!(state, want);
+    let status = constants(StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA);
+    let modes: BTreeMap<_, _> = status
+        .iter()
+        .filter(|(k, _)| k.starts_with("MODE_"))
+        .map(|(k, v)| (k.clone(), *v))
+        .collect();
+    assert_eq!(modes, want);
+    for kind in asv_shared::operator::ReferenceKind::ALL.into_iter().skip(1) {
+        assert_eq!(
+            status.get(&upper("REFERENCE", kind.name())),
+            Some(&(kind as u32))
+        );
+    }
+    let audit = constants(OperatorAuditMsg::SCHEMA_NAME, OperatorAuditMsg::SCHEMA);
+    let kinds = [
+        "STATUS",
+        "MODE",
+        "LAW",
+        "REFERENCE_PAPER",
+        "REFERENCE_STATION",
+        "REFERENCE_ROUTE",
+        "GAINS",
+    ];
+    let want: BTreeMap<_, _> = asv_shared::operator::RequestKind::ALL
+        .into_iter()
+        .zip(kinds)
+        .map(|(k, name)| (format!("KIND_{name}"), k as u32))
+        .collect();
+    assert_eq!(audit, want);
 
     let command = constants(ThrustCommand::SCHEMA_NAME, ThrustCommand::SCHEMA);
     let want: BTreeMap<_, _> = LawKind::ALL
@@ -871,7 +1053,7 @@ fn msg_constants_are_the_rust_values() {
         .filter_map(Source::from_u32)
         .map(|s| (upper("SOURCE", s.name()), s as u32))
         .collect();
-    assert_eq!(sources.len(), 5);
+    assert_eq!(sources.len(), 6);
     let stats = constants(LoopStats::SCHEMA_NAME, LoopStats::SCHEMA);
     assert_eq!(stats, sources);
 
@@ -895,6 +1077,9 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_PLANT_RESTARTED", EventCode::PlantRestarted as u32),
         ("CODE_MESSAGE_LOSS", EventCode::MessageLoss as u32),
         ("CODE_REALTIME_SETUP", EventCode::RealtimeSetup as u32),
+        ("CODE_OPERATOR_ACCEPTED", EventCode::OperatorAccepted as u32),
+        ("CODE_OPERATOR_REFUSED", EventCode::OperatorRefused as u32),
+        ("CODE_OPERATOR_MODE", EventCode::OperatorMode as u32),
         ("CODE_QP_FALLBACK", EventCode::QpFallback as u32),
     ] {
         want.insert(name.to_owned(), v);

@@ -11,6 +11,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::model::{ModelPreset, Vec3, VesselModel, VesselParams};
+use crate::operator::{Refusal, Request, ScriptedRequest, Settings};
 use crate::reference::{PaperTrajectory, Reference, StationKeeping};
 
 /// The embedded default scenario (`configs/paper.toml`).
@@ -38,7 +39,7 @@ impl Limit {
 pub mod limits {
     use super::Limit;
 
-    /// `duration_s` (s); also at least one control period.
+    /// `duration_s` (s); also at least one control period. Exactly 0 means "until stopped".
     pub const DURATION_S: Limit = Limit::new(1e-3, 1e9);
     /// `rates.control_hz` (Hz).
     pub const CONTROL_HZ: Limit = Limit::new(1.0, 10_000.0);
@@ -76,6 +77,10 @@ pub mod limits {
     pub const CMPC_TOLERANCE: Limit = Limit::new(1e-12, 1e-2);
     /// `controller.cmpc.time_budget_s` (s); also below one control period.
     pub const CMPC_TIME_BUDGET_S: Limit = Limit::new(1e-5, 1.0);
+    /// `[[operator]]` `at_s` (s).
+    pub const OPERATOR_AT_S: Limit = Limit::new(0.0, 1e9);
+    /// Most `[[operator]]` entries in one config.
+    pub const OPERATOR_ENTRIES: usize = 1024;
 }
 
 /// The four control laws of SPEC §3 and the two constrained (QP) laws of
@@ -168,6 +173,22 @@ pub struct Config {
     pub controller: ControllerConfig,
     pub runtime: RuntimeConfig,
     pub recorder: RecorderConfig,
+    /// Scripted operator requests, in order of `at_s` (`[[operator]]` tables).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub operator: Vec<OperatorEntry>,
+}
+
+/// One scripted operator request: applied at the first control step whose plant time is at
+/// least `at_s`, exactly as the same request from `asv ctl` would be.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorEntry {
+    /// Plant time (s).
+    pub at_s: f64,
+    /// The request in the `asv ctl` grammar ([`Request::parse`]), e.g. `"law stsmc"`,
+    /// `"mode hold"`, `"gains k1.yaw=0.5"`, `"reference waypoints configs/routes/square.toml"`
+    /// (a waypoint file is read, relative to the working directory, when the config is loaded).
+    pub request: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -359,6 +380,7 @@ impl Default for Config {
             controller: ControllerConfig::default(),
             runtime: RuntimeConfig::default(),
             recorder: RecorderConfig::default(),
+            operator: Vec::new(),
         }
     }
 }
@@ -374,12 +396,7 @@ impl Default for Rates {
 
 impl Default for ReferenceConfig {
     fn default() -> Self {
-        Self::Paper {
-            x_d_m: default_x_d(),
-            y_amplitude_m: default_y_amp(),
-            psi_amplitude_rad: default_psi_amp(),
-            period_s: default_period(),
-        }
+        Self::paper()
     }
 }
 
@@ -627,6 +644,44 @@ impl ModelConfig {
     }
 }
 
+impl ControllerConfig {
+    /// Checks the controller section (gains, horizons) for a control period of `period_s`;
+    /// operator gain changes go through the same checks.
+    pub fn validate(&self, period_s: f64) -> Result<(), ConfigError> {
+        self.nominal.build("controller.nominal")?;
+        each("controller.lambda", &self.lambda, positive)?;
+        within("controller.t_d_s", self.t_d_s, limits::T_D_S)?;
+        at_least_one_period("controller.t_d_s", self.t_d_s, period_s)?;
+        for (key, g) in [
+            ("controller.stsmc", &self.stsmc),
+            ("controller.mp_stsmc", &self.mp_stsmc),
+        ] {
+            each(&format!("{key}.k1"), &g.k1, positive)?;
+            each(&format!("{key}.k2"), &g.k2, positive)?;
+        }
+        positive("controller.lmpc.q", self.lmpc.q)?;
+        non_negative("controller.lmpc.qd", self.lmpc.qd)?;
+        positive("controller.lmpc.r_w", self.lmpc.r_w)?;
+        within(
+            "controller.lmpc.horizon_s",
+            self.lmpc.horizon_s,
+            limits::LMPC_HORIZON_S,
+        )?;
+        at_least_one_period("controller.lmpc.horizon_s", self.lmpc.horizon_s, period_s)?;
+        if self.lmpc.horizon_s / period_s > limits::LMPC_HORIZON_STEPS {
+            return Err(invalid(
+                "controller.lmpc.horizon_s",
+                self.lmpc.horizon_s,
+                &format!(
+                    "spans more than {} control periods",
+                    limits::LMPC_HORIZON_STEPS
+                ),
+            ));
+        }
+        self.cmpc.validate(period_s)
+    }
+}
+
 impl CmpcConfig {
     /// Horizon steps and steps per block at the control period `period_s` (validated configs).
     pub fn steps(&self, period_s: f64) -> (usize, usize) {
@@ -695,6 +750,16 @@ impl CmpcConfig {
 }
 
 impl ReferenceConfig {
+    /// Eq. 27 with the paper's parameters.
+    pub fn paper() -> Self {
+        Self::Paper {
+            x_d_m: default_x_d(),
+            y_amplitude_m: default_y_amp(),
+            psi_amplitude_rad: default_psi_amp(),
+            period_s: default_period(),
+        }
+    }
+
     /// The trajectory this configures.
     pub fn build(&self) -> Reference {
         match *self {
@@ -776,7 +841,12 @@ impl Config {
             .max(2.0 * self.control_period_s())
     }
 
-    /// Number of control steps in a run.
+    /// Whether the run has no fixed length (`duration_s = 0`: until stopped).
+    pub fn until_stopped(&self) -> bool {
+        self.duration_s == 0.0
+    }
+
+    /// Number of control steps in a run (0 when it runs until stopped).
     pub fn control_steps(&self) -> u64 {
         (self.duration_s * self.rates.control_hz).round() as u64
     }
@@ -802,7 +872,9 @@ impl Config {
         if self.name.trim().is_empty() {
             return Err(invalid("name", "\"\"", "must not be empty"));
         }
-        within("duration_s", self.duration_s, limits::DURATION_S)?;
+        if !self.until_stopped() {
+            within("duration_s", self.duration_s, limits::DURATION_S)?;
+        }
         within(
             "rates.physics_hz",
             self.rates.physics_hz,
@@ -814,7 +886,9 @@ impl Config {
             limits::CONTROL_HZ,
         )?;
         let period_s = self.control_period_s();
-        at_least_one_period("duration_s", self.duration_s, period_s)?;
+        if !self.until_stopped() {
+            at_least_one_period("duration_s", self.duration_s, period_s)?;
+        }
         let ratio = self.rates.physics_hz / self.rates.control_hz;
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
             return Err(invalid(
@@ -852,38 +926,7 @@ impl Config {
         if let Some(l) = &self.actuator.rate_limit {
             each("actuator.rate_limit", l, positive)?;
         }
-        let c = &self.controller;
-        c.nominal.build("controller.nominal")?;
-        each("controller.lambda", &c.lambda, positive)?;
-        within("controller.t_d_s", c.t_d_s, limits::T_D_S)?;
-        at_least_one_period("controller.t_d_s", c.t_d_s, period_s)?;
-        for (key, g) in [
-            ("controller.stsmc", &c.stsmc),
-            ("controller.mp_stsmc", &c.mp_stsmc),
-        ] {
-            each(&format!("{key}.k1"), &g.k1, positive)?;
-            each(&format!("{key}.k2"), &g.k2, positive)?;
-        }
-        positive("controller.lmpc.q", c.lmpc.q)?;
-        non_negative("controller.lmpc.qd", c.lmpc.qd)?;
-        positive("controller.lmpc.r_w", c.lmpc.r_w)?;
-        within(
-            "controller.lmpc.horizon_s",
-            c.lmpc.horizon_s,
-            limits::LMPC_HORIZON_S,
-        )?;
-        at_least_one_period("controller.lmpc.horizon_s", c.lmpc.horizon_s, period_s)?;
-        if c.lmpc.horizon_s / period_s > limits::LMPC_HORIZON_STEPS {
-            return Err(invalid(
-                "controller.lmpc.horizon_s",
-                c.lmpc.horizon_s,
-                &format!(
-                    "spans more than {} control periods",
-                    limits::LMPC_HORIZON_STEPS
-                ),
-            ));
-        }
-        c.cmpc.validate(period_s)?;
+        self.controller.validate(period_s)?;
         let r = &self.runtime;
         let valid_instance = !r.instance.is_empty()
             && r.instance.len() <= 64
@@ -949,7 +992,53 @@ impl Config {
             self.recorder.chunk_interval_s,
             limits::CHUNK_INTERVAL_S,
         )?;
+        self.operator_requests()?;
         Ok(())
+    }
+
+    /// The `[[operator]]` entries parsed, each checked against the settings the ones before it
+    /// leave (so a scripted gain change that would be refused is a configuration error), with
+    /// `at_s` not decreasing. Errors name `operator[i].at_s` or `operator[i].request`.
+    pub fn operator_requests(&self) -> Result<Vec<ScriptedRequest>, ConfigError> {
+        if self.operator.len() > limits::OPERATOR_ENTRIES {
+            return Err(invalid(
+                "operator",
+                self.operator.len(),
+                &format!("at most {} entries", limits::OPERATOR_ENTRIES),
+            ));
+        }
+        let period_s = self.control_period_s();
+        let mut settings = Settings::from_config(self);
+        let mut previous = 0.0;
+        let mut script = Vec::with_capacity(self.operator.len());
+        for (i, entry) in self.operator.iter().enumerate() {
+            let key = format!("operator[{i}].at_s");
+            within(&key, entry.at_s, limits::OPERATOR_AT_S)?;
+            if entry.at_s < previous {
+                return Err(invalid(
+                    key,
+                    entry.at_s,
+                    &format!("must not be earlier than the entry before it ({previous} s)"),
+                ));
+            }
+            previous = entry.at_s;
+            let refused = |r: Refusal| {
+                invalid(
+                    format!("operator[{i}].request"),
+                    format_args!("{:?}", entry.request),
+                    &r.to_string(),
+                )
+            };
+            let request = Request::parse(&entry.request).map_err(refused)?;
+            if let Some(next) = settings.apply(&request, period_s).map_err(refused)? {
+                settings = next;
+            }
+            script.push(ScriptedRequest {
+                at_s: entry.at_s,
+                request,
+            });
+        }
+        Ok(script)
     }
 
     /// The configuration as TOML (stored in logs so that a log is enough to re-run it).

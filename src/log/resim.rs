@@ -12,8 +12,9 @@ use std::fmt::Write as _;
 use asv_controller::{ControlInput, Controller};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{PlantMode, ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
+use asv_shared::operator::OperatorScript;
 use serde::Serialize;
 
 use asv_recorder::{Log, LogError};
@@ -164,6 +165,8 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
     }
 
     let mut controller = Controller::new(cfg);
+    let reproduce = purpose == ResimPurpose::Reproduce;
+    let mut script = OperatorScript::new(cfg).map_err(|e| LogError::Invalid(e.to_string()))?;
     let mut report = ResimReport {
         controller: cfg.controller.law.name().to_owned(),
         recorded_controller: log
@@ -171,7 +174,7 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             .first()
             .and_then(|c| LawKind::from_id(c.controller_id))
             .map(|l| l.name().to_owned()),
-        reproduce: purpose == ResimPurpose::Reproduce,
+        reproduce,
         steps: 0,
         differing: 0,
         first_difference: None,
@@ -195,11 +198,21 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             diverged = false;
         }
         last_seq = Some(s.seq);
-        let out = controller.step(&ControlInput {
-            t_s: s.t,
-            eta: Vec3::from(s.eta),
-            nu: Vec3::from(s.nu),
-        });
+        // The plant's reported thrust is the recorded law's: it says whether that law's command
+        // saturated, nothing about another law's.
+        let input = ControlInput {
+            tau_applied: reproduce.then_some(Vec3::from(s.tau_applied)),
+            ..ControlInput::from_state(s)
+        };
+        // The run's scripted operator requests, as the plant played them; its modes are in
+        // the recorded states.
+        controller.set_mode(s.mode);
+        while let Some(step) = script.next_due(s.t) {
+            if let Ok(Some(settings)) = &step.outcome {
+                controller.adopt(settings, &input);
+            }
+        }
+        let out = controller.step(&input);
         let seq = recorded.map_or(k as u64, |c| c.seq);
         let sim = controller.command_message(&out, seq, s.seq, s.t);
         report.steps += 1;
@@ -252,10 +265,18 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
     }
     let ts = cfg.control_period_s();
     if !sim_samples.is_empty() {
-        report.metrics_resim = Some(Metrics::compute(&sim_samples, ts, diverged));
+        report.metrics_resim = Some(Metrics::compute(
+            &sim_samples,
+            ts,
+            RunOutcome::from_diverged(diverged),
+        ));
     }
     if !rec_samples.is_empty() {
-        report.metrics_recorded = Some(Metrics::compute(&rec_samples, ts, diverged));
+        report.metrics_recorded = Some(Metrics::compute(
+            &rec_samples,
+            ts,
+            RunOutcome::from_diverged(diverged),
+        ));
     }
     if let (Some(a), Some(b)) = (&report.metrics_resim, &report.metrics_recorded) {
         let (a, b) = (serde_json::to_value(a).ok(), serde_json::to_value(b).ok());
@@ -305,8 +326,8 @@ impl ResimReport {
                 "\nmetrics (open loop)     recorded → re-simulated, per axis"
             );
             for (name, x, y) in [
-                ("effort", a.effort, b.effort),
-                ("peak_thrust", a.peak_thrust, b.peak_thrust),
+                ("effort", Some(a.effort), Some(b.effort)),
+                ("peak_thrust", Some(a.peak_thrust), Some(b.peak_thrust)),
                 ("tv_rate_steady", a.tv_rate_steady, b.tv_rate_steady),
                 (
                     "chatter_rms_steady",
@@ -314,7 +335,8 @@ impl ResimReport {
                     b.chatter_rms_steady,
                 ),
             ] {
-                let _ = writeln!(s, "{name:<22} {} → {}", ax(x), ax(y));
+                let (x, y) = (crate::report::axes(x), crate::report::axes(y));
+                let _ = writeln!(s, "{name:<22} {x} → {y}");
             }
             let _ = writeln!(s, "rms_error (recorded states) {}", ax(a.rms_error));
         }

@@ -8,8 +8,8 @@ use asv_recorder::Log;
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
-use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, TrackingSample};
+use asv_shared::messages::{PlantMode, Source, ThrustCommand, VesselState, mode_name};
+use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use serde::Serialize;
 
 use super::pairing::{LastRun, answers, command_runs, last_run, reference_runs, state_runs};
@@ -46,6 +46,11 @@ pub struct LogStats {
     pub lockstep: Option<bool>,
     /// The version of the software that wrote the log.
     pub version: Option<String>,
+    /// Every change of the plant's mode (running, safe, diverged, estop, hold), in log order.
+    pub mode_changes: Vec<ModeChange>,
+    /// Every change of the controller's operator settings (`settings_seq` of the commands):
+    /// where a law, gain or reference request took effect.
+    pub settings_changes: Vec<SettingsChange>,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
 }
@@ -88,6 +93,67 @@ impl QpSolveStats {
             fallbacks: solves.last().map_or(0, |c| c.qp_fallbacks),
         })
     }
+}
+
+/// The plant's mode changed at a state.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ModeChange {
+    /// Plant time and seq of the first state in the new mode.
+    pub t_s: f64,
+    pub seq: u64,
+    pub from: &'static str,
+    pub to: &'static str,
+}
+
+/// The controller ran with new operator settings from this command on.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SettingsChange {
+    /// Plant time of the state the first such command answered, and the command's seq.
+    pub t_s: f64,
+    pub command_seq: u64,
+    pub settings_seq: u64,
+    /// The law from then on.
+    pub law: String,
+}
+
+/// The mode changes along `states` (the first state's mode is not a change, unless it is not
+/// running).
+pub fn mode_changes(states: &[VesselState]) -> Vec<ModeChange> {
+    let mut prev = PlantMode::Running as u32;
+    let mut out = Vec::new();
+    for s in states {
+        if s.mode != prev {
+            out.push(ModeChange {
+                t_s: s.t,
+                seq: s.seq,
+                from: mode_name(prev),
+                to: mode_name(s.mode),
+            });
+            prev = s.mode;
+        }
+    }
+    out
+}
+
+/// The settings changes along `commands`.
+pub fn settings_changes(commands: &[ThrustCommand]) -> Vec<SettingsChange> {
+    let mut prev = 0;
+    let mut out = Vec::new();
+    for c in commands {
+        if c.settings_seq != prev {
+            out.push(SettingsChange {
+                t_s: c.t,
+                command_seq: c.seq,
+                settings_seq: c.settings_seq,
+                law: asv_shared::config::LawKind::from_id(c.controller_id).map_or_else(
+                    || format!("id {}", c.controller_id),
+                    |l| l.name().to_owned(),
+                ),
+            });
+            prev = c.settings_seq;
+        }
+    }
+    out
 }
 
 impl LogStats {
@@ -227,10 +293,10 @@ impl LogStats {
             .as_ref()
             .map(Config::control_period_s)
             .or_else(|| median_dt(&log.states));
-        let (samples, diverged) = tracking_samples(&last_run(log));
+        let (samples, outcome) = tracking_samples(&last_run(log));
         let (tracking, tracking_samples) = match ts_s {
             Some(ts) if !samples.is_empty() => (
-                Some(Metrics::compute(&samples, ts, diverged)),
+                Some(Metrics::compute(&samples, ts, outcome)),
                 samples.len() as u64,
             ),
             _ => (None, 0),
@@ -261,6 +327,8 @@ impl LogStats {
             controller,
             lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
             version: log.version.clone(),
+            mode_changes: mode_changes(&log.states),
+            settings_changes: settings_changes(&log.commands),
             notes,
         }
     }
@@ -323,8 +391,22 @@ impl LogStats {
         if let Some(c) = &self.controller {
             let _ = writeln!(s, "controller: {c}");
         }
+        for m in &self.mode_changes {
+            let _ = writeln!(
+                s,
+                "mode change at t = {:.3} s (state {}): {} -> {}",
+                m.t_s, m.seq, m.from, m.to
+            );
+        }
+        for c in &self.settings_changes {
+            let _ = writeln!(
+                s,
+                "operator settings {} in effect at t = {:.3} s (command {}), law {}",
+                c.settings_seq, c.t_s, c.command_seq, c.law
+            );
+        }
         if let Some(m) = &self.tracking {
-            let ax = |v: [f64; 3]| format!("{:>11.4e} {:>11.4e} {:>11.4e}", v[0], v[1], v[2]);
+            let ax = crate::report::axes;
             let _ = writeln!(
                 s,
                 "\ntracking (SPEC §5, {} samples, Ts = {} s)   x / surge   y / sway   psi / yaw",
@@ -332,12 +414,12 @@ impl LogStats {
                 self.ts_s.unwrap_or(0.0)
             );
             let _ = writeln!(s, "stable: {}", m.stable);
-            let _ = writeln!(s, "rms_error              {}", ax(m.rms_error));
+            let _ = writeln!(s, "rms_error              {}", ax(Some(m.rms_error)));
             let _ = writeln!(s, "rms_error_steady       {}", ax(m.rms_error_steady));
             let _ = writeln!(s, "max_error_steady       {}", ax(m.max_error_steady));
             let _ = writeln!(s, "settling_time (s)      {}", ax(m.settling_time));
-            let _ = writeln!(s, "effort                 {}", ax(m.effort));
-            let _ = writeln!(s, "peak_thrust            {}", ax(m.peak_thrust));
+            let _ = writeln!(s, "effort                 {}", ax(Some(m.effort)));
+            let _ = writeln!(s, "peak_thrust            {}", ax(Some(m.peak_thrust)));
             let _ = writeln!(s, "tv_rate_steady         {}", ax(m.tv_rate_steady));
             let _ = writeln!(s, "chatter_rms_steady     {}", ax(m.chatter_rms_steady));
             let _ = writeln!(s, "overshoot_x (m)        {:>11.4e}", m.overshoot_x);
@@ -410,9 +492,9 @@ fn median_dt(states: &[VesselState]) -> Option<f64> {
 }
 
 /// The tracking samples of the last plant run: each state (once, in seq order, until
-/// divergence) with the reference of the same seq and the command answering it; and whether
-/// the run diverged.
-fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, bool) {
+/// divergence) with the reference of the same seq and the command answering it; and how the
+/// run ended.
+fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, RunOutcome) {
     let diverged_mode = PlantMode::Diverged as u32;
     let diverged = run.states.iter().any(|a| a.state.mode == diverged_mode);
     let samples = run
@@ -429,5 +511,5 @@ fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, bool) {
             })
         })
         .collect();
-    (samples, diverged)
+    (samples, RunOutcome::from_diverged(diverged))
 }

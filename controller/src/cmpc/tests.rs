@@ -22,6 +22,7 @@ fn inputs() -> impl Iterator<Item = ControlInput> {
                 2.0 * (0.1 * s).cos(),
             ),
             nu: Vec3::new(0.05 * (0.2 * s).cos(), -0.02, 0.1 * (0.25 * s).sin()),
+            tau_applied: None,
         }
     })
 }
@@ -51,13 +52,19 @@ fn one_step_blocks_give_the_lmpc_gains() {
             c.controller.cmpc.qd = qd;
             c.controller.cmpc.r_w = r_w;
         });
-        let cmpc = Cmpc::new(&cfg);
+        let cmpc = Cmpc::new(&cfg, false);
         let n = (horizon_s / 0.01_f64).round() as usize;
         assert_eq!(cmpc.blocks(), n);
-        let (kp, kd) = cmpc.gains();
+        let got = cmpc.gains();
         let want = lmpc_gains(0.01, n, q, qd, r_w);
-        assert!((kp - want.kp).abs() < 1e-8 * want.kp, "{kp} vs {}", want.kp);
-        assert!((kd - want.kd).abs() < 1e-8 * want.kd, "{kd} vs {}", want.kd);
+        assert!(
+            (got.kp - want.kp).abs() < 1e-8 * want.kp,
+            "{got:?} vs {want:?}"
+        );
+        assert!(
+            (got.kd - want.kd).abs() < 1e-8 * want.kd,
+            "{got:?} vs {want:?}"
+        );
     }
 }
 

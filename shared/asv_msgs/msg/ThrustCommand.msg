@@ -21,6 +21,7 @@ uint64 recv_ns                  # when the state arrived at the controller (mono
 uint64 publish_ns               # when the command was published (monotonic)
 uint64 compute_ns               # time spent in the control law (ns)
 uint64 publish_wall_ns          # when the command was published (wall clock)
+uint64 settings_seq             # seq of the operator settings in force (0: as configured)
 uint32 qp_status                # QP solve: 0 none (not a QP law), 1 solved, 2 almost solved, 3 iteration cap, 4 time budget, 5 infeasible, 6 failed, 7 unconstrained (no limits)
 uint32 qp_iterations            # solver iterations of this step
 uint64 qp_solve_ns              # solver wall time of this step (ns)
