@@ -55,16 +55,78 @@ fn qp_laws_never_command_beyond_the_thrust_and_rate_limits() {
             });
             assert!(!diverged, "{file} {law} diverged");
             assert_eq!(commands, cfg.control_steps() as usize);
-            // The limits bind, and (on any machine that is not starved) nearly every solve is
-            // usable; fallbacks only ever come from the time budget.
+            // The limits bind, and (no time budget outside the daemon) every solve is usable.
             assert!(
                 active > 100,
                 "{file} {law}: limits active in {active} steps only"
             );
-            assert!(
-                solved * 10 > commands * 8,
-                "{file} {law}: {solved}/{commands} solved"
-            );
+            assert_eq!(solved, commands, "{file} {law}: {solved}/{commands} solved");
         }
     }
+}
+
+fn metrics(file: &str, law: LawKind) -> asv_shared::metrics::Metrics {
+    let run = sim::simulate(&scenario(file, law));
+    assert!(
+        !run.diverged && run.metrics.stable,
+        "{file} {law} not stable"
+    );
+    run.metrics
+}
+
+#[test]
+fn constrained_laws_beat_clipping_on_the_thrust_limits_scenario() {
+    let file = "thrust-limits.toml";
+    let lmpc = metrics(file, LawKind::Lmpc);
+    let cmpc = metrics(file, LawKind::Cmpc);
+    // Well below: at most half the clipped MPC's surge overshoot.
+    assert!(
+        cmpc.overshoot_x < 0.5 * lmpc.overshoot_x,
+        "cmpc {} vs lmpc {}",
+        cmpc.overshoot_x,
+        lmpc.overshoot_x
+    );
+    let clipped = metrics(file, LawKind::MpStsmc);
+    let qp = metrics(file, LawKind::MpStsmcQp);
+    assert!(
+        qp.overshoot_x <= clipped.overshoot_x,
+        "{qp:?} vs {clipped:?}"
+    );
+    // Position RMS no worse (the heading RMS is 2–3 % worse: see docs/constrained-mpc.md).
+    for i in 0..2 {
+        assert!(
+            qp.rms_error[i] <= clipped.rms_error[i],
+            "axis {i}: {qp:?} vs {clipped:?}"
+        );
+    }
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        metrics("tight-limits.toml", law);
+    }
+}
+
+/// `asv sim --json` on a QP law, twice: the same bytes (no time budget outside the daemon, so
+/// the machine's load cannot change a solve).
+#[test]
+fn qp_sims_are_deterministic() {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/thrust-limits.toml");
+    let run = || {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
+            .args(["sim", "--controller", "cmpc", "--json", "--config"])
+            .arg(&config)
+            .output()
+            .expect("asv runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    };
+    let first = run();
+    assert!(
+        first.starts_with(b"{"),
+        "{}",
+        String::from_utf8_lossy(&first)
+    );
+    assert_eq!(first, run());
 }

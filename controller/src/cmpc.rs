@@ -43,6 +43,19 @@ impl ThrustMap {
         }
     }
 
+    /// A map of ones, zero elsewhere: writing rows with it marks the constraint matrix's
+    /// structural nonzeros.
+    fn pattern() -> Self {
+        Self {
+            a: Mat3::repeat(1.0),
+            c: Vec3::zeros(),
+            mass: Mat3::zeros(),
+            r_t: Mat3::zeros(),
+            s_nu: Vec3::zeros(),
+            hydro: Vec3::zeros(),
+        }
+    }
+
     /// Body thrust for the earth-frame acceleration `a_earth`.
     pub fn thrust(&self, a_earth: &Vec3) -> Vec3 {
         self.mass * (self.r_t * a_earth - self.s_nu) + self.hydro
@@ -97,8 +110,9 @@ pub struct QpMove {
 
 /// Rows `|A_τ (Σ sₖ u_{bₖ}) + c| ≤ w` of one move, normalised by `w`: two per thrust component.
 struct MoveRows<'a> {
-    /// `(block, sign)` of each acceleration block in the difference.
-    terms: &'a [(usize, f64)],
+    /// `(block, matrix)` of each acceleration block in the row: the thrust is
+    /// `Σ matrix · u_block + c`.
+    terms: &'a [(usize, Mat3)],
     /// The thrust's constant part.
     c: Vec3,
     /// The half-width of the allowed interval.
@@ -127,7 +141,7 @@ impl Constrained {
         timed: bool,
         p: DMatrix<f64>,
         blocks: usize,
-        write: impl Fn(&mut Self, &Mat3),
+        write: impl Fn(&mut Self),
     ) -> Self {
         let limits = Limits::from_config(cfg);
         let rows = limits.rows_per_move() * blocks;
@@ -143,7 +157,7 @@ impl Constrained {
         if rows > 0 {
             // The pattern: every entry the law's row writer touches, found by writing once with
             // a map of ones.
-            write(&mut this, &Mat3::repeat(1.0));
+            write(&mut this);
             let a = std::mem::replace(&mut this.a, DMatrix::zeros(rows, 3 * blocks));
             let budget = cmpc_budget(cfg, timed);
             this.qp = Qp::new(&p, rows, |r, col| a[(r, col)] != 0.0, budget).ok();
@@ -152,7 +166,7 @@ impl Constrained {
     }
 
     /// Writes `rows` of one move at `row` (of `self.a` and the QP's `b`).
-    fn write(&mut self, row: usize, map_a: &Mat3, rows: &MoveRows<'_>) {
+    fn write(&mut self, row: usize, rows: &MoveRows<'_>) {
         let b = self.qp.as_mut().map(Qp::b_mut);
         let mut scratch = [0.0; 6];
         let b = match b {
@@ -160,9 +174,10 @@ impl Constrained {
             None => &mut scratch[..],
         };
         for i in 0..3 {
-            for &(block, sign) in rows.terms {
+            for (block, m) in rows.terms {
+                let block = *block;
                 for j in 0..3 {
-                    let v = sign * map_a[(i, j)] / rows.w[i];
+                    let v = m[(i, j)] / rows.w[i];
                     self.a[(row + 2 * i, j * self.blocks + block)] = v;
                     self.a[(row + 2 * i + 1, j * self.blocks + block)] = -v;
                 }
@@ -229,9 +244,25 @@ fn cmpc_budget(cfg: &Config, timed: bool) -> QpBudget {
     }
 }
 
-/// The condensed cost of the per-axis error double integrator with move blocking:
-/// `H` (blocks × blocks) and `F` (blocks × 2) with `J = ½ uᵀ H u + (F s₀)ᵀ u + const`, both
-/// scaled so that `H`'s largest diagonal entry is 1.
+/// `controller.cmpc.axis_weight` scaled to a largest weight of 1.
+fn axis_weights(cfg: &Config) -> Vec3 {
+    let w = Vec3::from(cfg.controller.cmpc.axis_weight);
+    w / w.max()
+}
+
+/// The condensed per-axis error double integrator with move blocking.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Condensed {
+    /// `H` (blocks × blocks) and `F` (blocks × 2) with `J = ½ uᵀ H u + (F s₀)ᵀ u + const`,
+    /// both scaled so that `H`'s largest diagonal entry is 1.
+    pub h: DMatrix<f64>,
+    pub f: DMatrix<f64>,
+    /// `G_b` (2 × blocks) of each block start: `s = Φ s₀ + G_b u` at the start of block b.
+    pub starts: Vec<DMatrix<f64>>,
+}
+
+/// The condensed cost of `steps` steps at `ts` in blocks of `block_steps`, with weights `q`
+/// (position), `qd` (velocity) and `r_w` (acceleration) per step.
 pub fn condensed_cost(
     ts: f64,
     steps: usize,
@@ -239,13 +270,14 @@ pub fn condensed_cost(
     q: f64,
     qd: f64,
     r_w: f64,
-) -> (DMatrix<f64>, DMatrix<f64>) {
+) -> Condensed {
     let blocks = steps.div_ceil(block_steps);
     let q_m = Matrix2::new(q, 0.0, 0.0, qd);
     let mut h = DMatrix::<f64>::zeros(blocks, blocks);
     let mut f = DMatrix::<f64>::zeros(blocks, 2);
     // Column b of G_k: the effect of block b on s_k = [e, ė] after k steps.
     let mut g = DMatrix::<f64>::zeros(2, blocks);
+    let mut starts = vec![g.clone()];
     for k in 1..=steps {
         // s_k = A s_{k-1} + B w_{k-1}: advance G by one step and add the input of step k-1.
         for b in 0..blocks {
@@ -260,9 +292,16 @@ pub fn condensed_cost(
         h += g.transpose() * &qg;
         f += qg.transpose() * phi;
         h[(b_in, b_in)] += r_w;
+        if k % block_steps == 0 && starts.len() < blocks {
+            starts.push(g.clone());
+        }
     }
     let scale = (0..blocks).map(|b| h[(b, b)]).fold(0.0, f64::max);
-    (h / scale, f / scale)
+    Condensed {
+        h: h / scale,
+        f: f / scale,
+        starts,
+    }
 }
 
 /// The constrained linear MPC (`cmpc`).
@@ -271,8 +310,15 @@ pub struct Cmpc {
     core: Constrained,
     block_steps: usize,
     f: DMatrix<f64>,
+    starts: Vec<DMatrix<f64>>,
+    /// `controller.cmpc.axis_weight`, largest 1.
+    axis_w: Vec3,
     /// The reference acceleration at the start of each block (this step's).
     acc_d: Vec<Vec3>,
+    /// The nominal-model map at the start of each block, along the predicted trajectory.
+    maps: Vec<ThrustMap>,
+    /// The last usable solution (zero after a fallback): the predicted trajectory.
+    u_prev: Vec<f64>,
     /// The unconstrained first move, `w₀ = -kp e - kd ė` (the fallback and `tau_unsaturated`).
     kp: f64,
     kd: f64,
@@ -284,29 +330,35 @@ impl Cmpc {
         let c = &cfg.controller.cmpc;
         let ts = cfg.control_period_s();
         let (steps, block_steps) = c.steps(ts);
-        let (h, f) = condensed_cost(ts, steps, block_steps, c.q, c.qd, c.r_w);
+        let Condensed { h, f, starts } = condensed_cost(ts, steps, block_steps, c.q, c.qd, c.r_w);
         let blocks = h.nrows();
         let k = h
             .clone()
             .cholesky()
             .map(|ch| ch.solve(&f))
             .unwrap_or_else(|| DMatrix::zeros(blocks, 2));
+        let axis_w = axis_weights(cfg);
         let p = DMatrix::from_fn(3 * blocks, 3 * blocks, |r, col| {
             if r / blocks == col / blocks {
-                h[(r % blocks, col % blocks)]
+                axis_w[r / blocks] * h[(r % blocks, col % blocks)]
             } else {
                 0.0
             }
         });
         let zero_acc = vec![Vec3::zeros(); blocks];
-        let core = Constrained::new(cfg, timed, p, blocks, |core, ones| {
-            Self::write_rows(core, block_steps, ones, &Vec3::zeros(), &zero_acc);
+        let ones = vec![ThrustMap::pattern(); blocks];
+        let core = Constrained::new(cfg, timed, p, blocks, |core| {
+            Self::write_rows(core, block_steps, &ones, &zero_acc);
         });
         Self {
             core,
             block_steps,
             f,
-            acc_d: vec![Vec3::zeros(); blocks],
+            starts,
+            acc_d: zero_acc,
+            maps: ones,
+            u_prev: vec![0.0; 3 * blocks],
+            axis_w,
             kp: k[(0, 0)],
             kd: k[(0, 1)],
         }
@@ -334,57 +386,85 @@ impl Cmpc {
         self.core.prev_tau = *tau;
     }
 
-    /// The thrust and rate rows of every block; `acc_d[b]` is the reference acceleration at
-    /// the start of block b.
-    fn write_rows(
-        core: &mut Constrained,
-        block_steps: usize,
-        map_a: &Mat3,
-        map_c: &Vec3,
-        acc_d: &[Vec3],
-    ) {
+    /// The thrust and rate rows of every block; `maps[b]` is the nominal-model map and
+    /// `acc_d[b]` the reference acceleration at the start of block b.
+    fn write_rows(core: &mut Constrained, block_steps: usize, maps: &[ThrustMap], acc_d: &[Vec3]) {
         let per_move = core.limits.rows_per_move();
         let ts = core.ts_s;
         let mut row = 0;
+        // The thrust of block b at zero error acceleration.
+        let c_of = |b: usize| maps[b].a * acc_d[b] + maps[b].c;
         for b in 0..core.blocks {
-            let c = map_a * acc_d[b] + map_c;
+            let (a, c) = (maps[b].a, c_of(b));
             if let Some(l) = core.limits.thrust {
                 let rows = MoveRows {
-                    terms: &[(b, 1.0)],
+                    terms: &[(b, a)],
                     c,
                     w: l,
                 };
-                core.write(row, map_a, &rows);
+                core.write(row, &rows);
                 row += 6;
             }
             if let Some(r) = core.limits.rate {
                 let rows = if b == 0 {
                     MoveRows {
-                        terms: &[(0, 1.0)],
+                        terms: &[(0, a)],
                         c: c - core.prev_tau,
                         w: r * ts,
                     }
                 } else {
                     MoveRows {
-                        terms: &[(b, 1.0), (b - 1, -1.0)],
-                        c: map_a * (acc_d[b] - acc_d[b - 1]),
+                        terms: &[(b, a), (b - 1, -maps[b - 1].a)],
+                        c: c - c_of(b - 1),
                         w: r * (ts * block_steps as f64),
                     }
                 };
-                core.write(row, map_a, &rows);
+                core.write(row, &rows);
                 row += 6;
             }
             debug_assert_eq!(row, (b + 1) * per_move);
         }
     }
 
+    /// The maps and reference accelerations of the block starts: block 0 at `input`, block b
+    /// on the reference at its start time plus the error the last solution predicted there
+    /// (heading ψ_d + e_ψ for `A(ψ)`, velocity η̇_d + ė for `c(ν)`).
+    fn predict(
+        &mut self,
+        nominal: &VesselModel,
+        preview: &impl Fn(f64) -> ReferenceSample,
+        input: &ControlInput,
+        e: &Vec3,
+        e_dot: &Vec3,
+    ) {
+        let blocks = self.core.blocks;
+        let dt_block = self.block_steps as f64 * self.core.ts_s;
+        let u = &self.u_prev;
+        for b in 0..blocks {
+            let t_b = b as f64 * dt_block;
+            let r = preview(input.t_s + t_b);
+            self.acc_d[b] = r.eta_d_ddot;
+            self.maps[b] = if b == 0 {
+                ThrustMap::at(nominal, input.eta[2], &input.nu)
+            } else {
+                let g = &self.starts[b];
+                let planned = |j: usize, row: usize| -> f64 {
+                    (0..blocks).map(|c| g[(row, c)] * u[j * blocks + c]).sum()
+                };
+                let e_b = Vec3::from_fn(|j, _| e[j] + t_b * e_dot[j] + planned(j, 0));
+                let e_dot_b = Vec3::from_fn(|j, _| e_dot[j] + planned(j, 1));
+                let psi_b = r.eta_d[2] + e_b[2];
+                let nu_b = rotation(psi_b).transpose() * (r.eta_d_dot + e_dot_b);
+                ThrustMap::at(nominal, psi_b, &nu_b)
+            };
+        }
+    }
+
     /// One step on `input` with the errors `e`, `ė` (earth frame); `preview(t)` is the
     /// reference tracked at plant time t, `tau_free` the unconstrained first move's thrust.
-    #[allow(clippy::too_many_arguments)]
     pub fn step(
         &mut self,
-        map: &ThrustMap,
-        _nominal: &VesselModel,
+        nominal: &VesselModel,
         preview: &impl Fn(f64) -> ReferenceSample,
         input: &ControlInput,
         e: &Vec3,
@@ -392,22 +472,26 @@ impl Cmpc {
         tau_free: &Vec3,
     ) -> QpMove {
         let blocks = self.core.blocks;
-        let dt_block = self.block_steps as f64 * self.core.ts_s;
-        for (b, a) in self.acc_d.iter_mut().enumerate() {
-            *a = preview(input.t_s + b as f64 * dt_block).eta_d_ddot;
+        if self.core.qp.is_some() {
+            self.predict(nominal, preview, input, e, e_dot);
         }
         let acc_d = &self.acc_d;
         if let Some(qp) = &mut self.core.qp {
             let q = qp.q_mut();
             for j in 0..3 {
                 for b in 0..blocks {
-                    q[j * blocks + b] = self.f[(b, 0)] * e[j] + self.f[(b, 1)] * e_dot[j];
+                    q[j * blocks + b] =
+                        self.axis_w[j] * (self.f[(b, 0)] * e[j] + self.f[(b, 1)] * e_dot[j]);
                 }
             }
         }
-        Self::write_rows(&mut self.core, self.block_steps, &map.a, &map.c, acc_d);
-        let acc_d0 = acc_d[0];
+        Self::write_rows(&mut self.core, self.block_steps, &self.maps, acc_d);
+        let (acc_d0, map) = (acc_d[0], self.maps[0]);
         let stats = self.core.solve();
+        match (&self.core.qp, stats.status.usable()) {
+            (Some(qp), true) => self.u_prev.copy_from_slice(qp.x()),
+            _ => self.u_prev.fill(0.0),
+        }
         let tau_unsaturated = *tau_free;
         let tau = match stats.status {
             QpStatus::Solved | QpStatus::AlmostSolved => {
@@ -431,15 +515,19 @@ impl Cmpc {
 #[derive(Debug, Clone)]
 pub struct MpStsmcQp {
     core: Constrained,
+    /// `controller.cmpc.axis_weight`, largest 1.
+    axis_w: Vec3,
 }
 
 impl MpStsmcQp {
     /// `timed`: solves bounded by the time budget too (see [`crate::Controller::real_time`]).
     pub fn new(cfg: &Config, timed: bool) -> Self {
-        let core = Constrained::new(cfg, timed, DMatrix::identity(3, 3), 1, |core, ones| {
-            Self::write_rows(core, ones, &Vec3::zeros());
+        let axis_w = axis_weights(cfg);
+        let p = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(axis_w.as_slice()));
+        let core = Constrained::new(cfg, timed, p, 1, |core| {
+            Self::write_rows(core, &Mat3::repeat(1.0), &Vec3::zeros());
         });
-        Self { core }
+        Self { core, axis_w }
     }
 
     pub fn fallbacks(&self) -> u64 {
@@ -456,20 +544,20 @@ impl MpStsmcQp {
         let mut row = 0;
         if let Some(l) = core.limits.thrust {
             let rows = MoveRows {
-                terms: &[(0, 1.0)],
+                terms: &[(0, *map_a)],
                 c: *c,
                 w: l,
             };
-            core.write(row, map_a, &rows);
+            core.write(row, &rows);
             row += 6;
         }
         if let Some(r) = core.limits.rate {
             let rows = MoveRows {
-                terms: &[(0, 1.0)],
+                terms: &[(0, *map_a)],
                 c: c - core.prev_tau,
                 w: r * core.ts_s,
             };
-            core.write(row, map_a, &rows);
+            core.write(row, &rows);
         }
     }
 
@@ -490,7 +578,7 @@ impl MpStsmcQp {
         if let Some(qp) = &mut self.core.qp {
             let q = qp.q_mut();
             for j in 0..3 {
-                q[j] = k_mp * sigma[j];
+                q[j] = self.axis_w[j] * k_mp * sigma[j];
             }
         }
         Self::write_rows(&mut self.core, &map.a, &map.thrust(base));

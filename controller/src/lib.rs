@@ -706,12 +706,10 @@ impl Controller {
         let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
         let constrained = match self.law {
             Law::Cmpc(_) => {
-                let map = ThrustMap::at(&self.nominal, psi, &input.nu);
                 let (hold, active, offset) =
                     (self.hold.as_ref(), &self.active, self.heading_offset);
                 let preview = |t_s: f64| sample_tracked(hold, active, offset, t_s);
                 Some(self.qp.cmpc.step(
-                    &map,
                     &self.nominal,
                     &preview,
                     input,

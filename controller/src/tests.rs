@@ -320,6 +320,10 @@ fn law_switch_is_bumpless() {
         (LawKind::Stsmc, LawKind::MpStsmc),
         (LawKind::SmMpc, LawKind::Stsmc),
         (LawKind::Lmpc, LawKind::MpStsmc),
+        // Without limits the QP laws are their unconstrained forms, and so is the switch.
+        (LawKind::MpStsmc, LawKind::MpStsmcQp),
+        (LawKind::MpStsmcQp, LawKind::Stsmc),
+        (LawKind::Cmpc, LawKind::MpStsmcQp),
     ] {
         let mut c = controller(from, |_| {});
         let switch = settings_of(&c, |s| s.controller.law = to);
@@ -493,4 +497,41 @@ fn estop_freezes_the_integrator() {
     c.set_mode(PlantMode::Running as u32);
     c.step(&near_paper(50));
     assert_ne!(c.integrator(), z);
+}
+
+#[test]
+fn switching_to_and_from_the_qp_laws_keeps_the_limits_and_the_rate() {
+    let (limit, rate) = ([8.0, 6.0, 2.0], [20.0, 15.0, 5.0]);
+    let at = 300;
+    for (from, to) in [
+        (LawKind::MpStsmc, LawKind::Cmpc),
+        (LawKind::Cmpc, LawKind::MpStsmc),
+        (LawKind::MpStsmc, LawKind::MpStsmcQp),
+        (LawKind::MpStsmcQp, LawKind::Cmpc),
+        (LawKind::MpStsmcQp, LawKind::MpStsmc),
+    ] {
+        let mut c = controller(from, |cfg| {
+            cfg.actuator.thrust_limit = Some(limit);
+            cfg.actuator.rate_limit = Some(rate);
+        });
+        let switch = settings_of(&c, |s| s.controller.law = to);
+        let taus = thrusts(&mut c, at + 50, at, &switch);
+        assert_eq!(c.law(), to);
+        for (k, t) in taus.iter().enumerate() {
+            assert!(
+                (0..3).all(|i| t[i].abs() <= limit[i] * (1.0 + 1e-12)),
+                "{from} -> {to}"
+            );
+            // The QP laws hold the rate limit from the last thrust sent, whichever law sent it.
+            if k > 0 && [from, to][usize::from(k >= at)] != LawKind::MpStsmc {
+                for i in 0..3 {
+                    let d = (t[i] - taus[k - 1][i]).abs();
+                    assert!(
+                        d <= rate[i] * 0.01 * (1.0 + 1e-9),
+                        "{from} -> {to} at {k}: {d}"
+                    );
+                }
+            }
+        }
+    }
 }

@@ -307,6 +307,10 @@ pub struct CmpcConfig {
     pub qd: f64,
     /// Acceleration weight.
     pub r_w: f64,
+    /// Relative weight of each axis's cost `[x, y, ψ]` (q, qd and r_w of the axis together):
+    /// leaves each axis's unconstrained optimum alone and sets what the QP gives up on which
+    /// axis when the limits couple them (metres against radians).
+    pub axis_weight: [f64; 3],
     /// Interior-point iterations per solve; past them the step falls back.
     pub max_iter: u32,
     /// Wall time per solve (s); past it the step falls back. At most half the control period
@@ -456,6 +460,7 @@ impl Default for CmpcConfig {
             q: 1.0,
             qd: 0.0,
             r_w: 0.25,
+            axis_weight: [1.0, 1.0, 0.001],
             max_iter: 50,
             time_budget_s: 0.004,
             tolerance: 1e-7,
@@ -728,6 +733,7 @@ impl CmpcConfig {
         positive(&key("q"), self.q)?;
         non_negative(&key("qd"), self.qd)?;
         positive(&key("r_w"), self.r_w)?;
+        each(&key("axis_weight"), &self.axis_weight, positive)?;
         within(
             &key("max_iter"),
             f64::from(self.max_iter),

@@ -170,3 +170,19 @@ fn mp_stsmc_qp_freezes_the_integrator_when_the_twisting_term_is_cut() {
     }
     assert_eq!(c.integrator(), Vec3::zeros());
 }
+
+#[test]
+fn only_the_real_time_controller_has_a_time_budget() {
+    // 10 µs: shorter than any 30-variable interior-point solve.
+    let cfg = config(LawKind::Cmpc, |c| {
+        c.actuator.thrust_limit = Some([2.0, 1.5, 0.5]);
+        c.controller.cmpc.time_budget_s = 1e-5;
+    });
+    let (mut sim, mut daemon) = (Controller::new(&cfg), Controller::real_time(&cfg));
+    let mut out_of_time = 0;
+    for input in inputs() {
+        assert!(sim.step(&input).qp.status.usable());
+        out_of_time += usize::from(daemon.step(&input).qp.status == QpStatus::MaxTime);
+    }
+    assert!(out_of_time > 0);
+}
