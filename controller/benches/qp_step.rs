@@ -43,12 +43,15 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
     sorted[i] as f64 / 1000.0
 }
 
+/// A per-axis limit, if any.
+type Limit = Option<[f64; 3]>;
+
 fn main() {
     let steps: usize = std::env::args()
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(4000);
-    let scenarios: [(&str, Option<[f64; 3]>, Option<[f64; 3]>); 3] = [
+    let scenarios: [(&str, Limit, Limit); 3] = [
         ("thrust-limits", Some([8.0, 6.0, 2.0]), None),
         (
             "tight-limits+rate",

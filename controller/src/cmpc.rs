@@ -218,7 +218,7 @@ impl Constrained {
         let clipped = Vec3::from_fn(|i, _| tau[i].clamp(lo[i], hi[i]));
         // Active: on a bound within a small fraction of the box (the solver's tolerance).
         let active = (0..3).any(|i| {
-            let tol = 1e-6 * (hi[i] - lo[i]).min(1e6).max(1e-9);
+            let tol = 1e-6 * (hi[i] - lo[i]).clamp(1e-9, 1e6);
             clipped[i] <= lo[i] + tol || clipped[i] >= hi[i] - tol
         });
         if !stats.status.usable() {
