@@ -52,7 +52,7 @@ enum Command {
 struct SimArgs {
     #[command(flatten)]
     config: ConfigArgs,
-    /// Run all four laws and print the comparison table
+    /// Run all six laws and print the comparison table
     #[arg(long)]
     compare: bool,
     /// Print one JSON object instead of a table

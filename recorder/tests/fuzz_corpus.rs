@@ -18,9 +18,9 @@ use common::*;
 fn seeds() -> Vec<(&'static str, String, Vec<u8>)> {
     let dir = Scratch::new("corpus");
     let path = dir.path("run.mcap");
-    // 20 ticks in chunks of 5, with an event and loop statistics; state 3 lost. (Most of
+    // 15 ticks in chunks of 5, with an event and loop statistics; state 3 lost. (Most of
     // the bytes are the stored configuration and the schemas.)
-    write_run(&path, 20, 5, &[3]);
+    write_run(&path, 15, 5, &[3]);
     let run = std::fs::read(&path).expect("read");
     let summary = mcap::read::Summary::read(&run)
         .expect("summary")

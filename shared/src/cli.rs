@@ -20,7 +20,7 @@ pub struct ConfigArgs {
     /// Scenario TOML (default: the embedded paper scenario, configs/paper.toml)
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Control law: mp-stsmc, sm-mpc, stsmc or lmpc (overrides controller.law)
+    /// Control law: mp-stsmc, sm-mpc, stsmc, lmpc, cmpc or mp-stsmc-qp (overrides controller.law)
     #[arg(long, value_name = "NAME")]
     pub controller: Option<LawKind>,
     /// Run length in seconds (overrides duration_s)
