@@ -1,8 +1,10 @@
-//! The control laws of SPEC §3 (`sm-mpc`, `stsmc`, `mp-stsmc`, `lmpc`) behind one interface,
-//! [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
+//! The control laws of SPEC §3 (`sm-mpc`, `stsmc`, `mp-stsmc`, `lmpc`) and the constrained
+//! laws of docs/constrained-mpc.md (`cmpc`, `mp-stsmc-qp`) behind one interface, [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
 //! that wires it to IPC is in [`daemon`].
 
+pub mod cmpc;
 pub mod daemon;
+pub mod qp;
 
 use asv_shared::config::{Config, ControllerConfig, LawKind, ReferenceConfig, SuperTwistingGains};
 use asv_shared::messages::{
@@ -14,6 +16,9 @@ use asv_shared::reference::{
     Reference, ReferenceSample, RouteFollower, RouteProgress, StationKeeping, Trajectory,
 };
 use nalgebra::{Matrix2, Vector2};
+
+use crate::cmpc::{Cmpc, MpStsmcQp, QpMove, ThrustMap};
+use crate::qp::QpStats;
 
 /// What the controller needs from one plant state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -152,6 +157,10 @@ pub struct ControlOutput {
     pub kind: ReferenceKind,
     /// The active route's progress (`None` unless a route is active; reported in hold too).
     pub route: Option<RouteProgress>,
+    /// The QP solve of this step (status `None` for the unconstrained laws).
+    pub qp: QpStats,
+    /// Steps so far whose QP was not usable and fell back to the clipped unconstrained law.
+    pub qp_fallbacks: u64,
 }
 
 /// `sign` with `sign(0) = 0` (eq. 22); `f64::signum` gives 1 for +0.
@@ -219,6 +228,12 @@ enum Law {
     MpStsmc { k_mp: f64, twisting: Twisting },
     /// The unconstrained linear MPC.
     Lmpc(LmpcGains),
+    /// The constrained linear MPC (`cmpc.rs`); the gains are its unconstrained first move,
+    /// the law itself when no limit binds and its fallback otherwise.
+    Cmpc(LmpcGains),
+    /// MP-STSMC with the eq. 19 part solved under the limits (`cmpc.rs`); unconstrained it is
+    /// MP-STSMC.
+    MpStsmcQp { k_mp: f64, twisting: Twisting },
 }
 
 impl Law {
@@ -228,20 +243,25 @@ impl Law {
             Self::Stsmc(_) => LawKind::Stsmc,
             Self::MpStsmc { .. } => LawKind::MpStsmc,
             Self::Lmpc(_) => LawKind::Lmpc,
+            Self::Cmpc(_) => LawKind::Cmpc,
+            Self::MpStsmcQp { .. } => LawKind::MpStsmcQp,
         }
     }
 
     fn twisting(&self) -> Option<&Twisting> {
         match self {
-            Self::Stsmc(t) | Self::MpStsmc { twisting: t, .. } => Some(t),
-            Self::SmMpc { .. } | Self::Lmpc(_) => None,
+            Self::Stsmc(t)
+            | Self::MpStsmc { twisting: t, .. }
+            | Self::MpStsmcQp { twisting: t, .. } => Some(t),
+            Self::SmMpc { .. } | Self::Lmpc(_) | Self::Cmpc(_) => None,
         }
     }
 }
 
 impl Law {
-    /// The law `c.law` with the gains of `c`, for a control period of `ts` (s).
-    fn from_config(c: &ControllerConfig, ts: f64) -> Self {
+    /// The law `c.law` with the gains of `c`, for a control period of `ts` (s); `cmpc` the
+    /// unconstrained first-move gains of the (fixed) `controller.cmpc` settings.
+    fn from_config(c: &ControllerConfig, ts: f64, cmpc: LmpcGains) -> Self {
         let k_mp = 3.0 / (2.0 * c.t_d_s);
         match c.law {
             LawKind::SmMpc => Self::SmMpc { k_mp },
@@ -254,6 +274,11 @@ impl Law {
                 let n = (c.lmpc.horizon_s / ts).round().max(1.0) as usize;
                 Self::Lmpc(lmpc_gains(ts, n, c.lmpc.q, c.lmpc.qd, c.lmpc.r_w))
             }
+            LawKind::Cmpc => Self::Cmpc(cmpc),
+            LawKind::MpStsmcQp => Self::MpStsmcQp {
+                k_mp,
+                twisting: (&c.mp_stsmc).into(),
+            },
         }
     }
 
@@ -262,17 +287,31 @@ impl Law {
     fn acceleration(&self, lambda: &Vec3, tr: &Tracking, z: &Vec3) -> (Vec3, Vec3) {
         let sigma = tr.e_dot + lambda.component_mul(&tr.error);
         let base = tr.eta_d_ddot - lambda.component_mul(&tr.e_dot);
-        let twisting = |k1: &Vec3| {
-            Vec3::from_fn(|i, _| -k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
-        };
         let a = match self {
             Self::SmMpc { k_mp } => base - *k_mp * sigma,
-            Self::Stsmc(t) => base + twisting(&t.k1),
-            Self::MpStsmc { k_mp, twisting: t } => base - *k_mp * sigma + twisting(&t.k1),
-            Self::Lmpc(g) => tr.eta_d_ddot - g.kp * tr.error - g.kd * tr.e_dot,
+            Self::Stsmc(t) => base + t.push(&sigma, z),
+            Self::MpStsmc { k_mp, twisting: t } | Self::MpStsmcQp { k_mp, twisting: t } => {
+                base - *k_mp * sigma + t.push(&sigma, z)
+            }
+            Self::Lmpc(g) | Self::Cmpc(g) => tr.eta_d_ddot - g.kp * tr.error - g.kd * tr.e_dot,
         };
         (a, sigma)
     }
+}
+
+impl Twisting {
+    /// The super-twisting acceleration `-k1 √|σ| sign σ + z`.
+    fn push(&self, sigma: &Vec3, z: &Vec3) -> Vec3 {
+        Vec3::from_fn(|i, _| -self.k1[i] * sigma[i].abs().sqrt() * sign(sigma[i]) + z[i])
+    }
+}
+
+/// The solver state of the two QP laws, set up once with the controller (the operator may
+/// switch to either at run time, and a switch must not allocate).
+#[derive(Debug, Clone)]
+struct QpLaws {
+    cmpc: Cmpc,
+    mp_stsmc: MpStsmcQp,
 }
 
 /// The tracking errors of one state against one reference sample.
@@ -324,7 +363,8 @@ struct Answered {
     sigma: Vec3,
     /// The thrust sent (after the controller's own clipping).
     tau: Vec3,
-    /// The controller clipped it.
+    /// The controller clipped it (or a QP law cut its super-twisting term): the integrator
+    /// does not advance over the next period.
     saturated: bool,
 }
 
@@ -343,6 +383,22 @@ fn applied_as_sent(applied: &Vec3, sent: &Vec3) -> bool {
 fn heading_branch(psi_minus_psi_d: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
     TAU * ((psi_minus_psi_d + PI) / TAU).floor()
+}
+
+/// The reference tracked at `t_s`: the hold station or the active reference, its heading
+/// shifted by the unwrap `heading_offset`.
+fn sample_tracked(
+    hold: Option<&Hold>,
+    active: &Active,
+    heading_offset: Option<f64>,
+    t_s: f64,
+) -> ReferenceSample {
+    let mut r = match hold {
+        Some(h) => h.station.sample(t_s),
+        None => active.sample(t_s),
+    };
+    r.eta_d[2] += heading_offset.unwrap_or(0.0);
+    r
 }
 
 /// A control law with its state (the super-twisting integrator, the heading unwrap, the
@@ -364,6 +420,7 @@ pub struct Controller {
     lambda: Vec3,
     ts_s: f64,
     limit: Option<Vec3>,
+    qp: Box<QpLaws>,
     wrap_heading: bool,
     heading_offset: Option<f64>,
     z: Vec3,
@@ -373,13 +430,30 @@ pub struct Controller {
 }
 
 impl Controller {
-    /// The law `cfg.controller.law` configured from a validated `cfg`.
+    /// The law `cfg.controller.law` configured from a validated `cfg`. The QP laws' solves are
+    /// bounded by the iteration cap only, so a run is the same on any machine (`asv sim`,
+    /// `asv log resim`, tests); the daemon uses [`Controller::real_time`].
     pub fn new(cfg: &Config) -> Self {
+        Self::with_budget(cfg, false)
+    }
+
+    /// As [`Controller::new`], with the QP solves also bounded by
+    /// `controller.cmpc.time_budget_s` (at most half the control period): a solve that runs out
+    /// falls back, whatever the machine's load. For the real-time daemon only.
+    pub fn real_time(cfg: &Config) -> Self {
+        Self::with_budget(cfg, true)
+    }
+
+    fn with_budget(cfg: &Config, timed: bool) -> Self {
         let c = &cfg.controller;
         let ts = cfg.control_period_s();
         let configured = cfg.reference.build();
+        let qp = Box::new(QpLaws {
+            cmpc: Cmpc::new(cfg, timed),
+            mp_stsmc: MpStsmcQp::new(cfg, timed),
+        });
         Self {
-            law: Law::from_config(c, ts),
+            law: Law::from_config(c, ts, qp.cmpc.gains()),
             gains: *c,
             nominal: cfg.nominal_model(),
             configured,
@@ -392,6 +466,7 @@ impl Controller {
             lambda: Vec3::from(c.lambda),
             ts_s: ts,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
+            qp,
             wrap_heading: c.wrap_heading,
             heading_offset: None,
             z: Vec3::zeros(),
@@ -423,11 +498,13 @@ impl Controller {
         }
     }
 
-    /// Forgets the integrator and the heading unwrap (after a plant restart).
+    /// Forgets the integrator, the heading unwrap and the last thrust (after a plant restart).
     pub fn reset(&mut self) {
         self.z = Vec3::zeros();
         self.heading_offset = None;
         self.last = None;
+        self.qp.cmpc.set_previous_thrust(&Vec3::zeros());
+        self.qp.mp_stsmc.set_previous_thrust(&Vec3::zeros());
     }
 
     /// Advances the super-twisting integrator over the time since the last answered state:
@@ -479,7 +556,11 @@ impl Controller {
     /// (the thrust steps by the difference of the two laws' feedback, including the dropped
     /// integrator, the old law's disturbance estimate); their z is zero. lmpc gains are rebuilt
     /// only when its weights or horizon change. Before the first step there is no output to be
-    /// continuous with, and the new law starts as configured (z = 0).
+    /// continuous with, and the new law starts as configured (z = 0). The QP laws are their
+    /// unconstrained forms here (`mp-stsmc-qp` is `mp-stsmc`, `cmpc` its first-move gains, like
+    /// `lmpc`): where no limit binds that is the law; where one does, the new law answers
+    /// `input` inside the limits and, with a rate limit, within one rate step of the last
+    /// thrust sent, whichever law sent it.
     ///
     /// A changed reference takes effect from `input`: a route starts at `input`'s pose and
     /// time; the heading unwrap is recomputed against it.
@@ -491,10 +572,15 @@ impl Controller {
         let law = if reuse_lmpc {
             self.law
         } else {
-            Law::from_config(c, self.ts_s)
+            Law::from_config(c, self.ts_s, self.qp.cmpc.gains())
         };
         if law != self.law || lambda != self.lambda {
-            if self.last.is_some() {
+            if let Some(last) = self.last {
+                if law.kind() != self.law.kind() {
+                    // The rate limit runs from the thrust the old law sent.
+                    self.qp.cmpc.set_previous_thrust(&last.tau);
+                    self.qp.mp_stsmc.set_previous_thrust(&last.tau);
+                }
                 // The old law's integrator as its step on `input` would use it; the new law's
                 // z then replaces it, and that step does not advance it again.
                 self.advance_integrator(input);
@@ -543,12 +629,7 @@ impl Controller {
     /// The reference at `t_s` as tracked (hold station or active reference, heading
     /// unwrapped), without advancing anything.
     fn peek(&self, t_s: f64) -> ReferenceSample {
-        let mut r = match &self.hold {
-            Some(h) => h.station.sample(t_s),
-            None => self.active.sample(t_s),
-        };
-        r.eta_d[2] += self.heading_offset.unwrap_or(0.0);
-        r
+        sample_tracked(self.hold.as_ref(), &self.active, self.heading_offset, t_s)
     }
 
     fn tracking(&self, input: &ControlInput, r: &ReferenceSample) -> Tracking {
@@ -623,18 +704,56 @@ impl Controller {
         let z = self.z;
         let (a, sigma) = self.law.acceleration(&self.lambda, &tr, &z);
         let tau_unsaturated = self.thrust_for_acceleration(psi, &input.nu, &a);
-        let (tau, saturated) = match &self.limit {
-            Some(l) => {
-                let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
-                (t, t != tau_unsaturated)
+        let constrained = match self.law {
+            Law::Cmpc(_) => {
+                let (hold, active, offset) =
+                    (self.hold.as_ref(), &self.active, self.heading_offset);
+                let preview = |t_s: f64| sample_tracked(hold, active, offset, t_s);
+                Some(self.qp.cmpc.step(
+                    &self.nominal,
+                    &preview,
+                    input,
+                    &tr.error,
+                    &tr.e_dot,
+                    &tau_unsaturated,
+                ))
             }
-            None => (tau_unsaturated, false),
+            Law::MpStsmcQp { k_mp, twisting } => {
+                let map = ThrustMap::at(&self.nominal, psi, &input.nu);
+                let base = tr.eta_d_ddot - self.lambda.component_mul(&tr.e_dot);
+                let push = twisting.push(&sigma, &z);
+                let qp = &mut self.qp.mp_stsmc;
+                Some(qp.step(&map, k_mp, &sigma, &base, &push, &tau_unsaturated))
+            }
+            _ => None,
         };
+        let QpMove {
+            tau,
+            saturated,
+            freeze_integrator,
+            stats: qp,
+            ..
+        } = constrained.unwrap_or_else(|| {
+            let (tau, saturated) = match &self.limit {
+                Some(l) => {
+                    let t = Vec3::from_fn(|i, _| tau_unsaturated[i].clamp(-l[i], l[i]));
+                    (t, t != tau_unsaturated)
+                }
+                None => (tau_unsaturated, false),
+            };
+            QpMove {
+                tau,
+                tau_unsaturated,
+                saturated,
+                freeze_integrator: saturated,
+                stats: QpStats::default(),
+            }
+        });
         self.last = Some(Answered {
             t_s: input.t_s,
             sigma,
             tau,
-            saturated,
+            saturated: freeze_integrator,
         });
         ControlOutput {
             tau,
@@ -646,6 +765,8 @@ impl Controller {
             reference,
             kind: self.reference_kind(),
             route: self.route_progress(input),
+            qp,
+            qp_fallbacks: self.qp.cmpc.fallbacks() + self.qp.mp_stsmc.fallbacks(),
         }
     }
 
@@ -669,6 +790,10 @@ impl Controller {
             sigma: out.sigma.into(),
             z: out.z.into(),
             settings_seq: self.settings_seq,
+            qp_status: out.qp.status as u32,
+            qp_iterations: out.qp.iterations,
+            qp_solve_ns: out.qp.solve_ns,
+            qp_fallbacks: out.qp_fallbacks,
             ..ThrustCommand::default()
         }
     }

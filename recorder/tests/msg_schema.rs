@@ -470,6 +470,10 @@ fn expect_command(m: ThrustCommand) -> Value {
             compute_ns: u64v,
             publish_wall_ns: u64v,
             settings_seq: u64v,
+            qp_status: u32v,
+            qp_iterations: u32v,
+            qp_solve_ns: u64v,
+            qp_fallbacks: u64v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -767,6 +771,10 @@ fn command(d: &mut Distinct) -> ThrustCommand {
         compute_ns: d.u64(),
         publish_wall_ns: d.wall(),
         settings_seq: d.u64(),
+        qp_status: d.u32(),
+        qp_iterations: d.u32(),
+        qp_solve_ns: d.u64(),
+        qp_fallbacks: d.u64(),
     }
 }
 
@@ -1177,6 +1185,7 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_OPERATOR_ACCEPTED", EventCode::OperatorAccepted as u32),
         ("CODE_OPERATOR_REFUSED", EventCode::OperatorRefused as u32),
         ("CODE_OPERATOR_MODE", EventCode::OperatorMode as u32),
+        ("CODE_QP_FALLBACK", EventCode::QpFallback as u32),
     ] {
         want.insert(name.to_owned(), v);
     }

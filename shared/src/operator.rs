@@ -446,8 +446,8 @@ impl Settings {
         let law = c.law;
         let twisting = match law {
             LawKind::Stsmc => Some(&mut c.stsmc),
-            LawKind::MpStsmc => Some(&mut c.mp_stsmc),
-            LawKind::SmMpc | LawKind::Lmpc => None,
+            LawKind::MpStsmc | LawKind::MpStsmcQp => Some(&mut c.mp_stsmc),
+            LawKind::SmMpc | LawKind::Lmpc | LawKind::Cmpc => None,
         };
         let per_axis: Option<&mut [f64; 3]> = match change.key {
             GainKey::Lambda => Some(&mut c.lambda),

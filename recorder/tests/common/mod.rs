@@ -84,6 +84,7 @@ pub fn command(k: u64) -> ThrustCommand {
         compute_ns: 50_000,
         publish_wall_ns: s.publish_wall_ns + 260_000,
         settings_seq: k / 100,
+        ..ThrustCommand::default()
     }
 }
 

@@ -310,8 +310,8 @@ impl Settings {
         status.lambda = c.lambda;
         let (k1, k2) = match c.law {
             LawKind::Stsmc => (c.stsmc.k1, c.stsmc.k2),
-            LawKind::MpStsmc => (c.mp_stsmc.k1, c.mp_stsmc.k2),
-            LawKind::SmMpc | LawKind::Lmpc => ([0.0; 3], [0.0; 3]),
+            LawKind::MpStsmc | LawKind::MpStsmcQp => (c.mp_stsmc.k1, c.mp_stsmc.k2),
+            LawKind::SmMpc | LawKind::Lmpc | LawKind::Cmpc => ([0.0; 3], [0.0; 3]),
         };
         status.k1 = k1;
         status.k2 = k2;

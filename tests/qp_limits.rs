@@ -1,0 +1,132 @@
+//! The QP laws on limited scenarios, simulated in process: every command they send is inside
+//! the thrust limits and the rate limit, whether a step's QP was solved or fell back, and the
+//! vessel stays stable.
+
+use std::path::Path;
+
+use asv::sim;
+use asv_controller::qp::QpStatus;
+use asv_shared::config::{Config, LawKind};
+
+fn scenario(file: &str, law: LawKind) -> Config {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("configs")
+        .join(file);
+    let mut cfg = Config::load(Some(&path)).expect("the shipped scenario is valid");
+    cfg.controller.law = law;
+    cfg
+}
+
+#[test]
+fn qp_laws_never_command_beyond_the_thrust_and_rate_limits() {
+    for file in ["thrust-limits.toml", "tight-limits.toml"] {
+        for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+            let cfg = scenario(file, law);
+            let limit = cfg.actuator.thrust_limit.expect("a limited scenario");
+            let step_limit = cfg
+                .actuator
+                .rate_limit
+                .map(|r| r.map(|x| x * cfg.control_period_s()));
+            let (mut prev, mut commands, mut solved, mut active) = ([0.0; 3], 0, 0, 0);
+            let diverged = sim::run_observed(&cfg, |r| {
+                let c = r.command;
+                assert_eq!(c.controller_id, law.id());
+                let status = QpStatus::from_u32(c.qp_status).expect("a known status");
+                solved += usize::from(status.usable());
+                active += usize::from(c.saturated == 1);
+                for i in 0..3 {
+                    assert!(
+                        c.tau[i].abs() <= limit[i] * (1.0 + 1e-12),
+                        "{file} {law}: tau {:?} at t = {}",
+                        c.tau,
+                        c.t
+                    );
+                    if let Some(s) = step_limit {
+                        let d = (c.tau[i] - prev[i]).abs();
+                        assert!(
+                            d <= s[i] * (1.0 + 1e-9),
+                            "{file} {law}: step {d} at {}",
+                            c.t
+                        );
+                    }
+                }
+                prev = c.tau;
+                commands += 1;
+            });
+            assert!(!diverged, "{file} {law} diverged");
+            assert_eq!(commands, cfg.control_steps() as usize);
+            // The limits bind, and (no time budget outside the daemon) every solve is usable.
+            assert!(
+                active > 100,
+                "{file} {law}: limits active in {active} steps only"
+            );
+            assert_eq!(solved, commands, "{file} {law}: {solved}/{commands} solved");
+        }
+    }
+}
+
+fn metrics(file: &str, law: LawKind) -> asv_shared::metrics::Metrics {
+    let run = sim::simulate(&scenario(file, law));
+    assert!(
+        !run.diverged && run.metrics.stable,
+        "{file} {law} not stable"
+    );
+    run.metrics
+}
+
+#[test]
+fn constrained_laws_beat_clipping_on_the_thrust_limits_scenario() {
+    let file = "thrust-limits.toml";
+    let lmpc = metrics(file, LawKind::Lmpc);
+    let cmpc = metrics(file, LawKind::Cmpc);
+    // Well below: at most half the clipped MPC's surge overshoot.
+    assert!(
+        cmpc.overshoot_x < 0.5 * lmpc.overshoot_x,
+        "cmpc {} vs lmpc {}",
+        cmpc.overshoot_x,
+        lmpc.overshoot_x
+    );
+    let clipped = metrics(file, LawKind::MpStsmc);
+    let qp = metrics(file, LawKind::MpStsmcQp);
+    assert!(
+        qp.overshoot_x <= clipped.overshoot_x,
+        "{qp:?} vs {clipped:?}"
+    );
+    // Position RMS no worse (the heading RMS is 2–3 % worse: see docs/constrained-mpc.md).
+    for i in 0..2 {
+        assert!(
+            qp.rms_error[i] <= clipped.rms_error[i],
+            "axis {i}: {qp:?} vs {clipped:?}"
+        );
+    }
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        metrics("tight-limits.toml", law);
+    }
+}
+
+/// `asv sim --json` on a QP law, twice: the same bytes (no time budget outside the daemon, so
+/// the machine's load cannot change a solve).
+#[test]
+fn qp_sims_are_deterministic() {
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/thrust-limits.toml");
+    let run = || {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
+            .args(["sim", "--controller", "cmpc", "--json", "--config"])
+            .arg(&config)
+            .output()
+            .expect("asv runs");
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    };
+    let first = run();
+    assert!(
+        first.starts_with(b"{"),
+        "{}",
+        String::from_utf8_lossy(&first)
+    );
+    assert_eq!(first, run());
+}
