@@ -228,3 +228,39 @@ fn loop_statistics_and_ipc_round_do_not_allocate() {
     });
     assert_eq!(receives, 0);
 }
+
+#[test]
+fn heartbeats_in_the_loop_do_not_allocate() {
+    use asv_shared::notify::{Heartbeat, NotifyEnv};
+    let path = std::env::temp_dir().join(format!("asv-alloc-notify-{}", std::process::id()));
+    let _ = std::fs::remove_file(&path);
+    let supervisor = std::os::unix::net::UnixDatagram::bind(&path).expect("bind");
+    let env = NotifyEnv {
+        socket: Some(path.clone().into_os_string()),
+        watchdog_usec: Some("4000".into()), // a ping at most every 1 ms
+        ..NotifyEnv::default()
+    };
+    let heartbeat = Heartbeat::new(&env, "plant running", "asv").expect("heartbeat");
+    supervisor.set_nonblocking(true).expect("nonblocking");
+    let mut buf = [0u8; 256];
+    // A tick every 0.5 ms of fake time: the first announces READY, every second one pings. The
+    // supervisor reads as it goes, so every datagram is delivered.
+    let (mut readies, mut pings) = (0, 0);
+    let n = allocations_in(|| {
+        for k in 0..2000u64 {
+            heartbeat.beat(1_000_000 + k * 500_000);
+            while let Ok(got) = supervisor.recv(&mut buf) {
+                readies += usize::from(buf[..got].starts_with(b"READY=1\n"));
+                pings += usize::from(&buf[..got] == b"WATCHDOG=1\n");
+            }
+        }
+    });
+    assert_eq!(n, 0, "{n} allocations in 2000 heartbeats");
+    assert_eq!(heartbeat.unsent(), 0);
+    assert_eq!(
+        (readies, pings),
+        (1, 1000),
+        "one READY, a ping every other tick"
+    );
+    let _ = std::fs::remove_file(&path);
+}

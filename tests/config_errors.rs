@@ -162,11 +162,15 @@ fn timeouts_never_trip_between_commands_at_a_slow_rate() {
     let mut cfg = Config::paper();
     assert_eq!(cfg.watchdog_ns(), 100_000_000);
     assert_eq!(cfg.silence_timeout_s(), 0.05);
+    assert_eq!(cfg.heartbeat_timeout_s(), 3.0);
     cfg.rates.control_hz = 5.0;
     cfg.validate().expect("5 Hz is valid");
     // Two 200 ms periods plus a physics step, however short the configured times.
     assert_eq!(cfg.watchdog_ns(), 401_000_000);
     assert!((cfg.silence_timeout_s() - 0.4).abs() < 1e-12);
+    // The plant beats once a tick: a supervisor waits at least four of them.
+    cfg.runtime.heartbeat_timeout_s = 0.5;
+    assert!((cfg.heartbeat_timeout_s() - 0.8).abs() < 1e-12);
 }
 
 /// Dotted key paths and the values set there.
@@ -243,6 +247,7 @@ fn every_configured_bound_is_enforced_at_both_ends() {
         ("controller.lmpc.horizon_s", LMPC_HORIZON_S, FAST, &[]),
         ("runtime.watchdog_s", WATCHDOG_S, &[], &[]),
         ("runtime.silence_timeout_s", SILENCE_TIMEOUT_S, &[], &[]),
+        ("runtime.heartbeat_timeout_s", HEARTBEAT_TIMEOUT_S, &[], &[]),
         ("runtime.stats_interval_s", STATS_INTERVAL_S, &[], &[]),
         ("recorder.chunk_interval_s", CHUNK_INTERVAL_S, &[], &[]),
     ];

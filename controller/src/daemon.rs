@@ -6,12 +6,12 @@ use std::time::Duration;
 
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
-use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, TopicSettings};
 use asv_shared::messages::{
     EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand, VesselState,
     topic,
 };
+use asv_shared::notify::Heartbeat;
 use asv_shared::operator::Settings;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
@@ -58,9 +58,17 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         EventCode::Started,
         &format!("controller started ({})", controller.law()),
     );
-    notify_ready(&cfg.runtime.instance);
+    let heartbeat = Heartbeat::from_env(
+        &format!("controller running ({})", controller.law()),
+        &cfg.runtime.instance,
+    )?;
 
     let silence = Duration::from_secs_f64(cfg.silence_timeout_s());
+    // Waits are cut to the watchdog's ping interval, so a silent plant does not look like a
+    // hung controller (the silence check compares clock readings, not wake-ups).
+    let wait = heartbeat
+        .ping_interval_ns()
+        .map_or(silence, |ns| silence.min(Duration::from_nanos(ns)));
     let stats_ns = (cfg.runtime.stats_interval_s * 1e9) as u64;
     let mut window = LoopWindow::with_capacity(
         (cfg.runtime.stats_interval_s * cfg.rates.control_hz * 4.0) as usize + 64,
@@ -97,7 +105,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 }
             }
         }
-        let woke = states.wait(silence)?;
+        let woke = states.wait(wait)?;
         // Answer the newest state only: older ones are stale (in lockstep there is only one).
         let mut newest = None;
         while let Some(s) = states.try_recv()? {
@@ -187,6 +195,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             window.report(&mut stats, now);
             stats_pub.send(stats)?;
         }
+        heartbeat.beat(now);
     }
     // The last, partial window of statistics.
     window.report(&mut stats, mono_ns());
@@ -196,5 +205,6 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     }
     info!("controller stopped by signal");
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
+    heartbeat.stopping();
     Ok(())
 }

@@ -10,11 +10,11 @@ use std::time::Duration;
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::config::Config;
-use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Events, Ipc, Pub, Sub, TopicSettings};
 use asv_shared::messages::{
     EventCode, LoopStats, Severity, Source, ThrustCommand, VesselState, topic,
 };
+use asv_shared::notify::Heartbeat;
 use asv_shared::timing::{
     LoopWindow, ReportLimiter, apply_realtime, install_stop_handler, mono_ns, stop_requested,
     wait_until_ns, wall_ns,
@@ -43,6 +43,8 @@ struct Ports {
     rejections: Cell<ReportLimiter>,
     /// The loop's side of the operator server.
     link: Arc<LoopLink>,
+    /// Readiness and watchdog pings to the supervisor, beaten once a loop iteration.
+    heartbeat: Heartbeat,
 }
 
 impl Ports {
@@ -73,6 +75,7 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
         stats: ipc.publisher(topic::LOOP_STATS)?,
         rejections: Cell::new(ReportLimiter::new(1_000_000_000)),
         link: Arc::new(LoopLink::new(!cfg.runtime.lockstep)),
+        heartbeat: Heartbeat::from_env("plant running", &cfg.runtime.instance)?,
     };
     let _operator = OperatorServer::start(&cfg, ports.link.clone(), mono_ns())?;
     for w in apply_realtime(&cfg.runtime) {
@@ -92,7 +95,6 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
         EventCode::Started,
         &format!("plant started ({mode})"),
     );
-    notify_ready(&cfg.runtime.instance);
     let outcome = if cfg.runtime.lockstep {
         run_lockstep(&cfg, &ports)
     } else {
@@ -105,6 +107,9 @@ pub fn run(args: &PlantArgs) -> Result<(), DaemonError> {
     };
     info!("{text}");
     ports.events.send(Severity::Info, EventCode::Stopped, text);
+    if outcome.is_ok() {
+        ports.heartbeat.stopping();
+    }
     outcome
 }
 
@@ -160,6 +165,7 @@ fn wait_for_answer(
         if stop_requested() {
             return Ok(None);
         }
+        ports.heartbeat.beat(mono_ns());
         let mut answer = None;
         while let Some(c) = ports.command.try_recv()? {
             if c.state_seq == state.seq {
@@ -300,6 +306,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         publish_state(ports, state)?;
 
         let end = mono_ns();
+        ports.heartbeat.beat(end);
         if end > target + period_ns {
             overruns += 1;
         }

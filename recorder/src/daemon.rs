@@ -12,12 +12,12 @@ use std::time::Duration;
 
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
-use asv_shared::daemon::notify_ready;
 use asv_shared::ipc::{Ipc, Sub, TopicSettings};
 use asv_shared::messages::{
     Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, Severity, Source, StatusMsg,
     ThrustCommand, VesselState, topic,
 };
+use asv_shared::notify::Heartbeat;
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
 use iceoryx2::prelude::ZeroCopySend;
 use tracing::{info, warn};
@@ -289,9 +289,12 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
         ),
     )?;
     info!(file = %path.display(), instance = %cfg.runtime.instance, lockstep = cfg.runtime.lockstep, "recording");
-    notify_ready(&path.display().to_string());
+    let heartbeat = Heartbeat::from_env(
+        &format!("recording to {}", path.display()),
+        &path.display().to_string(),
+    )?;
 
-    let looped = record_loop(&mut rec, &subs);
+    let looped = record_loop(&mut rec, &subs, &heartbeat);
     // Whatever ended the loop, finish the file so that it is valid and indexed.
     let drained = looped.and_then(|()| {
         // What the publishers sent before they stopped; bounded, in case one is still running.
@@ -319,10 +322,11 @@ pub fn run(args: &RecorderArgs) -> Result<(), DaemonError> {
     let lost: u64 = counts.iter().map(|(_, c)| c.missing).sum();
     let gaps: u64 = counts.iter().map(|(_, c)| c.gaps).sum();
     info!(file = %path.display(), messages, gaps, lost, "log finished");
+    heartbeat.stopping();
     Ok(())
 }
 
-fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
+fn record_loop(rec: &mut Recorder, subs: &Subs, heartbeat: &Heartbeat) -> Result<(), DaemonError> {
     while !stop_requested() {
         let n = rec.drain(subs)?;
         rec.housekeeping()?;
@@ -336,6 +340,7 @@ fn record_loop(rec: &mut Recorder, subs: &Subs) -> Result<(), DaemonError> {
             subs.events.drain_wakeups()?;
             subs.loop_stats.drain_wakeups()?;
         }
+        heartbeat.beat(mono_ns());
     }
     Ok(())
 }

@@ -57,6 +57,8 @@ pub mod limits {
     pub const WATCHDOG_S: Limit = Limit::new(1e-4, 10.0);
     /// `runtime.silence_timeout_s` (s); at least two control periods are used.
     pub const SILENCE_TIMEOUT_S: Limit = Limit::new(1e-4, 10.0);
+    /// `runtime.heartbeat_timeout_s` (s); at least four control periods are used.
+    pub const HEARTBEAT_TIMEOUT_S: Limit = Limit::new(0.5, 3600.0);
     /// `runtime.stats_interval_s` (s).
     pub const STATS_INTERVAL_S: Limit = Limit::new(0.01, 60.0);
     /// Ticks in one loop-statistics window (`stats_interval_s × control_hz`): the size of the
@@ -290,6 +292,9 @@ pub struct RuntimeConfig {
     pub watchdog_s: f64,
     /// The controller reports the plant silent after this long without a state (s).
     pub silence_timeout_s: f64,
+    /// A daemon whose loop sends no heartbeat for this long is killed and restarted by its
+    /// supervisor (`asv run`; systemd's `WatchdogSec=` in the units) (s).
+    pub heartbeat_timeout_s: f64,
     /// Loop statistics are published about this often (s).
     pub stats_interval_s: f64,
     /// The plant sleeps to this margin before each deadline and spins the rest (µs, 0 = off).
@@ -411,6 +416,7 @@ impl Default for RuntimeConfig {
             lockstep: false,
             watchdog_s: 0.1,
             silence_timeout_s: 0.05,
+            heartbeat_timeout_s: 3.0,
             stats_interval_s: 1.0,
             spin_margin_us: 0,
             mlockall: false,
@@ -696,6 +702,14 @@ impl Config {
         (self.runtime.watchdog_s.max(floor) * 1e9) as u64
     }
 
+    /// The heartbeat timeout in use (s): the configured one, but never less than four control
+    /// periods (the plant beats once a tick).
+    pub fn heartbeat_timeout_s(&self) -> f64 {
+        self.runtime
+            .heartbeat_timeout_s
+            .max(4.0 * self.control_period_s())
+    }
+
     /// The controller's plant-silence timeout in use (s): the configured one, but never less than
     /// two control periods.
     pub fn silence_timeout_s(&self) -> f64 {
@@ -805,6 +819,11 @@ impl Config {
             "runtime.silence_timeout_s",
             r.silence_timeout_s,
             limits::SILENCE_TIMEOUT_S,
+        )?;
+        within(
+            "runtime.heartbeat_timeout_s",
+            r.heartbeat_timeout_s,
+            limits::HEARTBEAT_TIMEOUT_S,
         )?;
         within(
             "runtime.stats_interval_s",

@@ -69,6 +69,9 @@ pub enum DaemonError {
     /// A child process was started without the stdout pipe its readiness is read from.
     #[error("{name} has no stdout pipe")]
     ChildNoStdout { name: String },
+    /// The readiness/watchdog settings in the environment are unusable.
+    #[error(transparent)]
+    Notify(#[from] crate::notify::NotifyError),
     /// A child process ended with a failure.
     #[error("{name} ended with {status}")]
     ChildFailed { name: String, status: ExitStatus },
@@ -125,13 +128,13 @@ pub fn set_process_name(name: &str) {
 /// Environment variable that asks a daemon to announce readiness on stdout (set by `asv run`).
 pub const READY_ENV: &str = "ASV_NOTIFY_READY";
 
-/// Tells a supervisor that started this daemon with [`READY_ENV`] set that its IPC is up: one
-/// line `READY <detail>` on stdout. Does nothing otherwise.
+/// Tells the supervisor that this process is ready: the `READY=1` datagram of the sd_notify
+/// protocol when `$NOTIFY_SOCKET` is set (see [`crate::notify`]), and the line `READY <detail>`
+/// on stdout when [`READY_ENV`] is. For helpers without a loop of their own; the daemons keep a
+/// [`crate::notify::Heartbeat`] and beat it from their loop.
 pub fn notify_ready(detail: &str) {
-    if std::env::var_os(READY_ENV).is_some() {
-        use std::io::Write;
-        let mut out = std::io::stdout().lock();
-        let _ = writeln!(out, "READY {detail}");
-        let _ = out.flush();
+    match crate::notify::Heartbeat::from_env(detail, detail) {
+        Ok(heartbeat) => heartbeat.beat(crate::timing::mono_ns()),
+        Err(e) => tracing::warn!("{e}"),
     }
 }

@@ -10,6 +10,7 @@ pub mod ipc;
 pub mod messages;
 pub mod metrics;
 pub mod model;
+pub mod notify;
 pub mod operator;
 pub mod reference;
 pub mod timing;
