@@ -1,16 +1,26 @@
 //! `asv run`: starts recorder, controller and plant as child processes with one config,
-//! supervises them (restarting a daemon that died, with back-off), and on completion or Ctrl-C
-//! stops them in order — plant and controller first, the recorder last so nothing is lost.
+//! supervises them, and on completion or Ctrl-C stops them in order — plant and controller
+//! first, the recorder last so nothing is lost.
+//!
+//! Supervision uses the readiness path systemd uses: each child gets a `NOTIFY_SOCKET` of its
+//! own (a datagram socket the launcher owns, in a private directory) and a `WATCHDOG_USEC` of
+//! `runtime.heartbeat_timeout_s`. A child counts as started when it sends `READY=1`; one whose
+//! `WATCHDOG=1` pings stop for longer than the timeout (hung, SIGSTOPped, deadlocked) is killed
+//! with SIGKILL and restarted, like one that died. Every failure — a death, a failed or timed-out
+//! start, a lost heartbeat — counts toward the restart budget. One poll loop watches all three
+//! daemons, so none goes unsupervised while another starts.
 
-use std::io::{BufRead, BufReader, IsTerminal};
-use std::path::PathBuf;
+use std::io::IsTerminal;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
-use std::sync::mpsc;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use asv_shared::DaemonError;
 use asv_shared::cli::{ConfigArgs, LogFormat};
 use asv_shared::daemon::{READY_ENV, process_name};
+use asv_shared::notify::{NOTIFY_SOCKET_ENV, Notice, WATCHDOG_PID_ENV, WATCHDOG_USEC_ENV};
 use asv_shared::timing::{install_stop_handler, stop_requested};
 use tracing::{error, info, warn};
 
@@ -47,6 +57,8 @@ impl Role {
         }
     }
 
+    const START_ORDER: [Self; 3] = [Self::Recorder, Self::Controller, Self::Plant];
+
     /// The daemon's process name, also the name of its binary beside `asv`.
     fn process_name(self) -> &'static str {
         match self {
@@ -57,9 +69,31 @@ impl Role {
     }
 }
 
+/// Where a supervised daemon is in its life.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Phase {
+    /// Not started yet: its first start waits until the daemons before it are ready.
+    Queued,
+    /// Started at `since`; no `READY=1` yet.
+    Starting { since: Instant },
+    /// Ready; its last sign of life (READY or WATCHDOG) came at `seen`.
+    Running { seen: Instant },
+    /// Dead or killed; started again at `at`.
+    Waiting { at: Instant },
+    /// Finished its run (the plant), or given up on.
+    Ended,
+}
+
 struct Daemon {
     role: Role,
-    child: Child,
+    socket: NotifySocket,
+    child: Option<Child>,
+    phase: Phase,
+    /// Said `STOPPING=1`: ending by itself, no more pings expected.
+    stopping: bool,
+    /// Why the launcher killed it, reported when it is reaped.
+    killed_for: Option<String>,
+    /// Failures so far (deaths, failed starts, lost heartbeats), each one restart.
     restarts: u32,
     /// Set when the daemon ended with a failure at any point of the run.
     failed: bool,
@@ -68,8 +102,11 @@ struct Daemon {
 /// Restarts of one daemon before `asv run` gives up and stops the run.
 const MAX_RESTARTS: u32 = 5;
 
-/// How long a daemon may take to set up its IPC.
+/// How long a daemon may take to set up its IPC and run its loop once.
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
+
+/// How often the supervision loop looks at its children.
+const POLL: Duration = Duration::from_millis(20);
 
 pub fn describe(status: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
@@ -80,11 +117,65 @@ pub fn describe(status: ExitStatus) -> String {
     }
 }
 
+/// A private directory (mode 0700) for the launcher's notification sockets, removed on drop:
+/// no other local user can send a child's READY or WATCHDOG in its place.
+struct SocketDir(PathBuf);
+
+impl SocketDir {
+    fn create() -> Result<Self, DaemonError> {
+        use std::os::unix::fs::DirBuilderExt;
+        static NEXT: AtomicU32 = AtomicU32::new(0);
+        let n = NEXT.fetch_add(1, Ordering::Relaxed);
+        let path = std::env::temp_dir().join(format!("asv-run-{}-{n}", std::process::id()));
+        // A leftover of an earlier process with this pid.
+        let _ = std::fs::remove_dir_all(&path);
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&path)
+            .map_err(|e| DaemonError::io(format!("creating {}", path.display()), e))?;
+        Ok(Self(path))
+    }
+}
+
+impl Drop for SocketDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// The launcher's end of one child's `NOTIFY_SOCKET`: bound, non-blocking.
+struct NotifySocket {
+    socket: UnixDatagram,
+    path: PathBuf,
+}
+
+impl NotifySocket {
+    fn bind(path: PathBuf) -> Result<Self, DaemonError> {
+        let what = || format!("binding the notification socket {}", path.display());
+        let socket = UnixDatagram::bind(&path).map_err(|e| DaemonError::io(what(), e))?;
+        socket
+            .set_nonblocking(true)
+            .map_err(|e| DaemonError::io(what(), e))?;
+        Ok(Self { socket, path })
+    }
+
+    /// Every notification queued now.
+    fn drain(&self) -> Vec<Notice> {
+        let mut buf = [0u8; 4096];
+        std::iter::from_fn(|| {
+            let n = self.socket.recv(&mut buf).ok()?;
+            Some(Notice::parse(&buf[..n]))
+        })
+        .collect()
+    }
+}
+
 struct Launcher {
     exe: PathBuf,
     common: Vec<String>,
     out: Option<PathBuf>,
     log_format: LogFormat,
+    heartbeat_timeout: Duration,
 }
 
 impl Launcher {
@@ -104,29 +195,50 @@ impl Launcher {
         if self.log_format == LogFormat::Json {
             cmd.args(["--log-format", "json"]);
         }
-        cmd
-    }
-
-    /// Starts one daemon and waits for its `READY` line; returns it with the line's detail.
-    fn spawn(&self, role: Role) -> Result<(Child, String), DaemonError> {
-        let mut cmd = self.command(role);
         cmd.args(&self.common);
         if let (Role::Recorder, Some(out)) = (role, &self.out) {
             cmd.arg("--out").arg(out);
         }
-        spawn_ready(cmd, role.name())
+        cmd
+    }
+
+    /// Starts `d` (without waiting for it): `Starting` on success.
+    fn start(&self, d: &mut Daemon) -> Result<(), DaemonError> {
+        // What an earlier process sent, or a late datagram of the one just reaped.
+        d.socket.drain();
+        let child = start_notifying(
+            self.command(d.role),
+            d.role.name(),
+            &d.socket.path,
+            Some(self.heartbeat_timeout),
+        )?;
+        d.child = Some(child);
+        d.phase = Phase::Starting {
+            since: Instant::now(),
+        };
+        d.stopping = false;
+        Ok(())
     }
 }
 
 /// Starts `cmd` in its own process group (so a Ctrl-C on the terminal reaches only its
-/// supervisor) with [`READY_ENV`] set, and waits for its `READY` line. Returns the child and the
-/// line's detail. Later stdout lines are passed through.
-pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), DaemonError> {
+/// supervisor) with `NOTIFY_SOCKET` set to `socket` and, with `watchdog`, `WATCHDOG_USEC`.
+pub fn start_notifying(
+    mut cmd: Command,
+    name: &str,
+    socket: &Path,
+    watchdog: Option<Duration>,
+) -> Result<Child, DaemonError> {
     use std::os::unix::process::CommandExt;
     cmd.process_group(0)
-        .env(READY_ENV, "1")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped());
+        .env(NOTIFY_SOCKET_ENV, socket)
+        .env_remove(READY_ENV)
+        .env_remove(WATCHDOG_PID_ENV)
+        .stdin(Stdio::null());
+    match watchdog {
+        Some(t) => cmd.env(WATCHDOG_USEC_ENV, t.as_micros().to_string()),
+        None => cmd.env_remove(WATCHDOG_USEC_ENV),
+    };
     // If the supervisor itself dies (kill -9), its children get SIGTERM and stop cleanly
     // instead of running on unsupervised.
     // SAFETY: prctl is async-signal-safe; nothing else runs between fork and exec.
@@ -136,51 +248,36 @@ pub fn spawn_ready(mut cmd: Command, name: &str) -> Result<(Child, String), Daem
             Ok(())
         });
     }
-    let mut child = cmd
-        .spawn()
-        .map_err(|e| DaemonError::io(format!("starting {name}"), e))?;
-    let stdout = child
-        .stdout
-        .take()
-        .ok_or_else(|| DaemonError::ChildNoStdout { name: name.into() })?;
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut lines = BufReader::new(stdout).lines();
-        for line in lines.by_ref().map_while(Result::ok) {
-            if let Some(detail) = line.strip_prefix("READY") {
-                let _ = tx.send(detail.trim().to_owned());
-                break;
-            }
-            println!("{line}");
-        }
-        for line in lines.map_while(Result::ok) {
-            println!("{line}");
-        }
-    });
+    cmd.spawn()
+        .map_err(|e| DaemonError::io(format!("starting {name}"), e))
+}
+
+/// Starts `cmd` (see [`start_notifying`], no watchdog) and waits for its `READY=1`. Returns the
+/// child and the detail it sent with it.
+pub fn spawn_ready(cmd: Command, name: &str) -> Result<(Child, String), DaemonError> {
+    let dir = SocketDir::create()?;
+    let socket = NotifySocket::bind(dir.0.join("notify"))?;
+    let mut child = start_notifying(cmd, name, &socket.path, None)?;
     let started = Instant::now();
-    let deadline = started + READY_TIMEOUT;
     loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(detail) => return Ok((child, detail)),
-            Err(mpsc::RecvTimeoutError::Timeout)
-                if Instant::now() < deadline && !stop_requested() =>
-            {
-                if let Ok(Some(status)) = child.try_wait() {
-                    return Err(DaemonError::ChildExitedEarly {
-                        name: name.into(),
-                        status,
-                    });
-                }
-            }
-            Err(_) => {
-                let _ = child.kill();
-                return Err(DaemonError::ChildNotReady {
-                    name: name.into(),
-                    waited: started.elapsed(),
-                    status: child.wait().ok(),
-                });
-            }
+        if let Some(n) = socket.drain().into_iter().find(|n| n.ready) {
+            return Ok((child, n.detail.unwrap_or_default()));
         }
+        if let Ok(Some(status)) = child.try_wait() {
+            return Err(DaemonError::ChildExitedEarly {
+                name: name.into(),
+                status,
+            });
+        }
+        if started.elapsed() > READY_TIMEOUT || stop_requested() {
+            let _ = child.kill();
+            return Err(DaemonError::ChildNotReady {
+                name: name.into(),
+                waited: started.elapsed(),
+                status: child.wait().ok(),
+            });
+        }
+        std::thread::sleep(POLL);
     }
 }
 
@@ -203,6 +300,161 @@ pub fn terminate(child: &mut Child, name: &str, grace: Duration) -> Option<ExitS
     child.wait().ok()
 }
 
+/// What the supervision loop decided about the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    Going,
+    /// The plant finished its run.
+    Finished,
+    /// A daemon failed beyond its budget (or with `--no-respawn`).
+    GaveUp,
+}
+
+/// The supervision state of `asv run`.
+struct Supervision<'a> {
+    launcher: &'a Launcher,
+    no_respawn: bool,
+    daemons: Vec<Daemon>,
+    /// Every log of the run: a restarted recorder starts a new file.
+    logs: Vec<String>,
+}
+
+impl Supervision<'_> {
+    /// One look at every daemon: notifications, exits, heartbeats, due starts.
+    fn poll(&mut self, now: Instant) -> Verdict {
+        let mut verdict = Verdict::Going;
+        for i in 0..self.daemons.len() {
+            let v = self.poll_one(i, now);
+            if v != Verdict::Going {
+                verdict = v;
+            }
+        }
+        verdict
+    }
+
+    fn poll_one(&mut self, i: usize, now: Instant) -> Verdict {
+        let timeout = self.launcher.heartbeat_timeout;
+        let ready_before = Role::START_ORDER
+            .iter()
+            .take_while(|r| **r != self.daemons[i].role)
+            .all(|r| {
+                self.daemons
+                    .iter()
+                    .any(|d| d.role == *r && matches!(d.phase, Phase::Running { .. }))
+            });
+        let d = &mut self.daemons[i];
+        for n in d.socket.drain() {
+            d.stopping |= n.stopping;
+            match d.phase {
+                Phase::Starting { since } if n.ready => {
+                    info!(
+                        daemon = d.role.name(),
+                        pid = d.child.as_ref().map(Child::id),
+                        "ready after {:.2} s",
+                        since.elapsed().as_secs_f64()
+                    );
+                    if d.role == Role::Recorder {
+                        self.logs.push(n.detail.unwrap_or_default());
+                    }
+                    d.phase = Phase::Running { seen: now };
+                }
+                Phase::Running { .. } if n.ready || n.watchdog => {
+                    d.phase = Phase::Running { seen: now };
+                }
+                _ => {}
+            }
+        }
+        if let Some(child) = &mut d.child {
+            if let Ok(Some(status)) = child.try_wait() {
+                d.child = None;
+                if d.role == Role::Plant && status.success() && d.killed_for.is_none() {
+                    d.phase = Phase::Ended;
+                    return Verdict::Finished;
+                }
+                let why = d
+                    .killed_for
+                    .take()
+                    .unwrap_or_else(|| format!("died ({})", describe(status)));
+                // Exit code 2 is a bad configuration or usage: a restart cannot help.
+                let hopeless = status.code() == Some(2);
+                return self.failed(i, &why, hopeless, now);
+            }
+            if d.killed_for.is_some() {
+                return Verdict::Going;
+            }
+            let silent_for = match d.phase {
+                Phase::Starting { since } if now - since > READY_TIMEOUT => {
+                    Some(("not ready within", now - since))
+                }
+                Phase::Running { seen } if !d.stopping && now - seen > timeout => {
+                    Some(("no heartbeat for", now - seen))
+                }
+                _ => None,
+            };
+            if let Some((what, silent)) = silent_for {
+                // SIGKILL (it may be stopped or deadlocked); reaped, and reported, by a later poll.
+                let _ = child.kill();
+                d.killed_for = Some(format!(
+                    "{what} {:.1} s; killed pid {}",
+                    silent.as_secs_f64(),
+                    child.id()
+                ));
+            }
+            return Verdict::Going;
+        }
+        let due = match d.phase {
+            Phase::Queued => ready_before,
+            Phase::Waiting { at } => now >= at,
+            _ => false,
+        };
+        if due {
+            let restarting = d.phase != Phase::Queued;
+            match self.launcher.start(d) {
+                Ok(()) if restarting => {
+                    let pid = d.child.as_ref().map(Child::id);
+                    info!(
+                        daemon = d.role.name(),
+                        pid,
+                        restarts = d.restarts,
+                        "restarted"
+                    );
+                }
+                Ok(()) => {}
+                Err(e) => return self.failed(i, &format!("start failed: {e}"), false, now),
+            }
+        }
+        Verdict::Going
+    }
+
+    /// Daemon `i` failed for `why`: schedules its restart with back-off, or gives up.
+    fn failed(&mut self, i: usize, why: &str, hopeless: bool, now: Instant) -> Verdict {
+        let d = &mut self.daemons[i];
+        let name = d.role.name();
+        error!(daemon = name, "{why}");
+        d.failed = true;
+        if self.no_respawn || hopeless {
+            d.phase = Phase::Ended;
+            return Verdict::GaveUp;
+        }
+        if d.restarts >= MAX_RESTARTS {
+            error!(daemon = name, "failed {} times; giving up", d.restarts + 1);
+            d.phase = Phase::Ended;
+            return Verdict::GaveUp;
+        }
+        let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
+        d.restarts += 1;
+        warn!(daemon = name, "restarting in {:?}", backoff);
+        d.phase = Phase::Waiting { at: now + backoff };
+        Verdict::Going
+    }
+
+    fn all_running(&self) -> bool {
+        self.daemons
+            .iter()
+            .all(|d| matches!(d.phase, Phase::Running { .. }))
+    }
+}
+
 /// Runs `asv run`. `log_format` is forwarded to the daemons.
 pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonError> {
     let cfg = args.config.load()?;
@@ -217,100 +469,43 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         common,
         out: args.out.clone(),
         log_format,
+        heartbeat_timeout: Duration::from_secs_f64(cfg.heartbeat_timeout_s()),
     };
-    let started = Instant::now();
-    let mut daemons: Vec<Daemon> = Vec::new();
-    // Every log of the run: a restarted recorder starts a new file.
-    let mut logs: Vec<String> = Vec::new();
-    for role in [Role::Recorder, Role::Controller, Role::Plant] {
-        match launcher.spawn(role) {
-            Ok((child, detail)) => {
-                if role == Role::Recorder {
-                    logs.push(detail);
-                }
-                daemons.push(Daemon {
-                    role,
-                    child,
-                    restarts: 0,
-                    failed: false,
-                });
-            }
-            Err(e) => {
-                for d in daemons.iter_mut().rev() {
-                    terminate(&mut d.child, d.role.name(), Duration::from_secs(5));
-                }
-                return Err(e);
-            }
-        }
+    let dir = SocketDir::create()?;
+    let mut daemons = Vec::new();
+    for role in Role::START_ORDER {
+        daemons.push(Daemon {
+            role,
+            socket: NotifySocket::bind(dir.0.join(role.name()))?,
+            child: None,
+            phase: Phase::Queued,
+            stopping: false,
+            killed_for: None,
+            restarts: 0,
+            failed: false,
+        });
     }
+    let mut sup = Supervision {
+        launcher: &launcher,
+        no_respawn: args.no_respawn,
+        daemons,
+        logs: Vec::new(),
+    };
     let length = if cfg.until_stopped() {
         "until stopped".to_owned()
     } else {
         format!("{} s", cfg.duration_s)
     };
-    info!(instance = %cfg.runtime.instance, log = %logs.join(", "), lockstep, "running scenario '{}' ({length})", cfg.name);
-
+    let started = Instant::now();
     let progress = std::io::stderr().is_terminal();
     let mut last_progress = Instant::now();
-    let mut finished = false;
-    let mut respawn_at: Vec<(Role, Instant)> = Vec::new();
-    let mut failure = false;
-    while !finished && !stop_requested() {
-        for d in daemons.iter_mut() {
-            let Ok(Some(status)) = d.child.try_wait() else {
-                continue;
-            };
-            if d.role == Role::Plant && status.success() {
-                finished = true;
-                continue;
-            }
-            if respawn_at.iter().any(|(r, _)| *r == d.role) {
-                continue;
-            }
-            error!(daemon = d.role.name(), "died ({})", describe(status));
-            d.failed = true;
-            if args.no_respawn {
-                failure = true;
-            } else if d.restarts >= MAX_RESTARTS {
-                error!(
-                    daemon = d.role.name(),
-                    "died {} times; giving up",
-                    d.restarts + 1
-                );
-                failure = true;
-            } else {
-                let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
-                warn!(daemon = d.role.name(), "restarting in {:?}", backoff);
-                respawn_at.push((d.role, Instant::now() + backoff));
-            }
-        }
-        if failure {
-            break;
-        }
-        let now = Instant::now();
-        let due: Vec<Role> = respawn_at
-            .iter()
-            .filter(|(_, t)| *t <= now)
-            .map(|(r, _)| *r)
-            .collect();
-        respawn_at.retain(|(_, t)| *t > now);
-        for role in due {
-            match launcher.spawn(role) {
-                Ok((child, detail)) => {
-                    if role == Role::Recorder {
-                        logs.push(detail);
-                    }
-                    if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
-                        d.child = child;
-                        d.restarts += 1;
-                        info!(daemon = role.name(), restarts = d.restarts, "restarted");
-                    }
-                }
-                Err(e) => {
-                    error!(daemon = role.name(), "restart failed: {e}");
-                    respawn_at.push((role, Instant::now() + Duration::from_secs(5)));
-                }
-            }
+    let mut announced = false;
+    let mut verdict = Verdict::Going;
+    while verdict == Verdict::Going && !stop_requested() {
+        verdict = sup.poll(Instant::now());
+        if !announced && sup.all_running() {
+            announced = true;
+            info!(instance = %cfg.runtime.instance, log = %sup.logs.join(", "), lockstep, "running scenario '{}' ({length})", cfg.name);
         }
         if progress && last_progress.elapsed() >= Duration::from_secs(1) {
             last_progress = Instant::now();
@@ -320,8 +515,12 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
                 if lockstep { ", lockstep" } else { "" }
             );
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(POLL);
     }
+    let failure = verdict == Verdict::GaveUp;
+    let Supervision {
+        mut daemons, logs, ..
+    } = sup;
     if progress {
         eprintln!();
     }
@@ -330,9 +529,11 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     }
     // Plant and controller first, then the recorder, so that it sees every message.
     for role in [Role::Plant, Role::Controller, Role::Recorder] {
-        if let Some(d) = daemons.iter_mut().find(|d| d.role == role) {
+        if let Some(d) = daemons.iter_mut().find(|d| d.role == role)
+            && let Some(child) = &mut d.child
+        {
             let grace = Duration::from_secs(if role == Role::Recorder { 30 } else { 5 });
-            match terminate(&mut d.child, role.name(), grace) {
+            match terminate(child, role.name(), grace) {
                 Some(s) if s.success() => {}
                 Some(s) => {
                     error!(daemon = role.name(), "ended with {}", describe(s));

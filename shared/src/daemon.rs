@@ -66,9 +66,6 @@ pub enum DaemonError {
         waited: Duration,
         status: Option<ExitStatus>,
     },
-    /// A child process was started without the stdout pipe its readiness is read from.
-    #[error("{name} has no stdout pipe")]
-    ChildNoStdout { name: String },
     /// The readiness/watchdog settings in the environment are unusable.
     #[error(transparent)]
     Notify(#[from] crate::notify::NotifyError),

@@ -84,7 +84,13 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
     let stats = LogStats::compute(&log);
     // Simulate what ran: a run stopped early is compared over the plant time it covered.
     let mut sim_cfg = cfg.clone();
-    sim_cfg.duration_s = (stats.duration_s + cfg.control_period_s()).min(cfg.duration_s);
+    // (A run until stopped has no configured length: duration_s = 0 would simulate forever.)
+    let covered_s = stats.duration_s + cfg.control_period_s();
+    sim_cfg.duration_s = if cfg.until_stopped() {
+        covered_s
+    } else {
+        covered_s.min(cfg.duration_s)
+    };
     Ok(RunSummary {
         log: path.display().to_string(),
         stats,

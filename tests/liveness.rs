@@ -1,0 +1,279 @@
+//! `asv run` supervises liveness, not just life: a daemon whose heartbeat stops (SIGSTOP here,
+//! a deadlock on a vessel) is killed and restarted after `runtime.heartbeat_timeout_s`, while the
+//! plant's own watchdog keeps thrust at zero in the meantime.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use asv_shared::messages::{PlantMode, VesselState};
+use common::{Probe, TempDir, asv, instance, run_asv};
+
+const HEARTBEAT_S: f64 = 1.0;
+const WATCHDOG_NS: u64 = 100_000_000; // runtime.watchdog_s of the paper config
+const PERIOD_NS: u64 = 10_000_000; // 100 Hz
+
+/// One `asv run` at a time: three of them on two cores would test the machine, not the launcher.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// `asv run --duration 0` (until stopped) in `dir` with a short heartbeat timeout; stopped with
+/// SIGTERM on drop.
+struct Run {
+    child: Child,
+    dir: PathBuf,
+}
+
+impl Run {
+    fn start(dir: &Path, inst: &str) -> Self {
+        let cfg = dir.join("liveness.toml");
+        std::fs::write(
+            &cfg,
+            format!("[runtime]\nheartbeat_timeout_s = {HEARTBEAT_S:?}\n"),
+        )
+        .expect("config");
+        let stderr = std::fs::File::create(dir.join("launcher.log")).expect("launcher log");
+        let child = Command::new(asv())
+            .arg("run")
+            .arg("--config")
+            .arg(&cfg)
+            .args(["--duration", "0", "--instance", inst, "--out"])
+            .arg(dir)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .expect("asv run");
+        Self {
+            child,
+            dir: dir.to_owned(),
+        }
+    }
+
+    fn pid(&self) -> i32 {
+        self.child.id() as i32
+    }
+
+    /// What the launcher wrote on stderr so far.
+    fn output(&self) -> String {
+        std::fs::read_to_string(self.dir.join("launcher.log")).unwrap_or_default()
+    }
+
+    /// The pid of the launcher's child named `name`, waiting up to `timeout` for one other than
+    /// `not` to exist.
+    fn daemon(&self, name: &str, not: Option<i32>, timeout: Duration) -> i32 {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(pid) = children(self.pid())
+                .into_iter()
+                .find(|(pid, comm)| comm == name && Some(*pid) != not)
+                .map(|(pid, _)| pid)
+            {
+                return pid;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no new {name} within {timeout:?}; launcher said:\n{}",
+                self.output()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// SIGTERM, and the launcher's exit within 60 s.
+    fn stop(mut self) {
+        signal(self.pid(), libc::SIGTERM);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while self.child.try_wait().expect("try_wait").is_none() {
+            assert!(Instant::now() < deadline, "asv run did not stop");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            signal(self.pid(), libc::SIGTERM);
+            let deadline = Instant::now() + Duration::from_secs(30);
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    // SAFETY: kill(2) on a process this test started (or its supervisor started).
+    unsafe { libc::kill(pid, sig) };
+}
+
+fn alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks for existence.
+    unsafe { libc::kill(pid, 0) == 0 }
+}
+
+/// (pid, comm) of every child of `parent`, from /proc/<pid>/stat.
+fn children(parent: i32) -> Vec<(i32, String)> {
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(entry.path().join("stat")) else {
+            continue;
+        };
+        // "pid (comm) state ppid ...": comm may hold spaces, so split at the last ')'.
+        let (Some(open), Some(close)) = (stat.find('('), stat.rfind(')')) else {
+            continue;
+        };
+        let comm = &stat[open + 1..close];
+        let ppid = stat[close + 1..].split_whitespace().nth(1);
+        if ppid.and_then(|p| p.parse::<i32>().ok()) == Some(parent) {
+            out.push((pid, comm.to_owned()));
+        }
+    }
+    out
+}
+
+/// The loop is closed: the plant applies commands.
+fn running(s: &VesselState) -> bool {
+    s.mode == PlantMode::Running as u32 && s.cmd_seq != u64::MAX && s.tau_applied != [0.0; 3]
+}
+
+/// SIGSTOPs the launcher's `name`: its pid and when.
+fn stop(run: &Run, name: &str) -> (i32, Instant) {
+    let pid = run.daemon(name, None, Duration::from_secs(10));
+    signal(pid, libc::SIGSTOP);
+    (pid, Instant::now())
+}
+
+/// Waits until the launcher has killed the stopped `old` and started another `name`: its pid,
+/// and the time from the stop.
+fn replaced(run: &Run, name: &str, (old, stopped): (i32, Instant)) -> (i32, Duration) {
+    let new = run.daemon(name, Some(old), Duration::from_secs(15));
+    let took = stopped.elapsed();
+    // Killed (SIGKILL works on a stopped process) and reaped by the launcher.
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while alive(old) {
+        assert!(Instant::now() < deadline, "{name} {old} still exists");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Not before its heartbeat could have gone stale: pings come every timeout / 4.
+    assert!(
+        took.as_secs_f64() >= 0.75 * HEARTBEAT_S,
+        "{name} replaced {took:?} after the stop"
+    );
+    (new, took)
+}
+
+#[test]
+fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new("live-ctl");
+    let inst = instance("livectl");
+    let probe = Probe::new(&inst);
+    let run = Run::start(dir.path(), &inst);
+    let s = Duration::from_secs(20);
+    probe.state_where(s, |st| st.seq >= 50 && running(st));
+
+    let stopped = stop(&run, "asv-controller");
+    // The plant goes safe within its watchdog of the last command ...
+    let safe = probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
+    let last_cmd = *probe
+        .drain_commands()
+        .last()
+        .expect("commands before the stop");
+    let delay = safe.tick_target_ns - last_cmd.publish_ns;
+    assert!(
+        (WATCHDOG_NS..=WATCHDOG_NS + 2 * PERIOD_NS).contains(&delay),
+        "safe state {} ms after the last command",
+        delay as f64 / 1e6
+    );
+    // ... the launcher replaces the controller ...
+    let (new, took) = replaced(&run, "asv-controller", stopped);
+    // ... and thrust stays zero until the new one answers.
+    let mut safe_ticks = 0u64;
+    let back = probe.state_where(s, |st| {
+        if st.mode == PlantMode::Safe as u32 {
+            assert_eq!(st.tau_applied, [0.0; 3], "thrust in the safe state");
+            safe_ticks += 1;
+        }
+        running(st)
+    });
+    // The plant ran on through the outage: about a timeout's worth of safe ticks.
+    let outage_ticks = (took.as_secs_f64() * 1e9 / PERIOD_NS as f64) as u64;
+    assert!(
+        safe_ticks + 1 >= outage_ticks / 2,
+        "{safe_ticks} safe ticks in a {took:?} outage"
+    );
+    // The loop resumes, answered by the new controller.
+    let later = probe.state_where(s, |st| st.seq >= back.seq + 100);
+    assert!(running(&later), "{later:?}");
+    assert!(alive(new));
+    let out = run.output();
+    assert!(
+        out.contains("no heartbeat for") && out.contains("restarted"),
+        "{out}"
+    );
+    run.stop();
+}
+
+#[test]
+fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs_on() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new("live-rec");
+    let inst = instance("liverec");
+    let probe = Probe::new(&inst);
+    let run = Run::start(dir.path(), &inst);
+    let s = Duration::from_secs(20);
+    let before = probe.state_where(s, |st| st.seq >= 50 && running(st));
+
+    let stopped = stop(&run, "asv-recorder");
+    replaced(&run, "asv-recorder", stopped);
+    // The recorder is off the control path: every tick of its outage applied commands.
+    let after = probe.state_where(s, |st| {
+        assert!(running(st), "tick {} not closed-loop: {st:?}", st.seq);
+        st.seq >= before.seq + 300
+    });
+    assert!(after.seq > before.seq);
+    run.stop();
+    // The new recorder wrote a second log, finished on the stop and readable.
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir.path())
+        .expect("out dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    logs.sort();
+    assert_eq!(logs.len(), 2, "{logs:?}");
+    let newest = logs[1].to_str().expect("utf-8 path");
+    let (status, stdout, stderr) = run_asv(&["log", "stats", "--json", newest]);
+    assert!(status.success(), "{stderr}");
+    let stats: serde_json::Value = serde_json::from_str(&stdout).expect("stats JSON");
+    let states = stats["topics"]["/asv/state"]["count"]
+        .as_u64()
+        .expect("count");
+    assert!(states >= 100, "{states} states in the second log");
+}
+
+#[test]
+fn a_stopped_plant_is_killed_and_restarted_and_the_loop_closes_again() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new("live-plant");
+    let inst = instance("liveplant");
+    let probe = Probe::new(&inst);
+    let run = Run::start(dir.path(), &inst);
+    let s = Duration::from_secs(20);
+    let before = probe.state_where(s, |st| st.seq >= 200 && running(st));
+
+    let stopped = stop(&run, "asv-plant");
+    replaced(&run, "asv-plant", stopped);
+    // A new plant: its sequence starts again, and the controller answers it.
+    let again = probe.state_where(s, |st| st.seq < before.seq && st.seq >= 50 && running(st));
+    assert!(running(&again));
+    run.stop();
+}
