@@ -91,8 +91,58 @@ fn init_logging(format: LogFormat) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr);
     match format {
+        LogFormat::Human if stderr_is_journal() => builder
+            .event_format(JournalLine(
+                tracing_subscriber::fmt::format()
+                    .without_time()
+                    .with_ansi(false),
+            ))
+            .init(),
         LogFormat::Human => builder.init(),
         LogFormat::Json => builder.json().init(),
+    }
+}
+
+/// Whether stderr is a journal stream: systemd sets `JOURNAL_STREAM` to its `device:inode`.
+fn stderr_is_journal() -> bool {
+    let Some((dev, ino)) = std::env::var("JOURNAL_STREAM").ok().and_then(|v| {
+        v.split_once(':')
+            .map(|(d, i)| (d.parse::<u64>(), i.parse::<u64>()))
+    }) else {
+        return false;
+    };
+    // SAFETY: fstat writes into a zeroed, properly sized stat buffer.
+    let mut st: libc::stat = unsafe { std::mem::zeroed() };
+    let ok = unsafe { libc::fstat(libc::STDERR_FILENO, &mut st) } == 0;
+    ok && dev == Ok(st.st_dev) && ino == Ok(st.st_ino)
+}
+
+/// A human-readable line prefixed with its syslog priority (`<3>` error, `<4>` warning, `<6>`
+/// info, `<7>` debug), which the journal strips and keeps as the priority (the units'
+/// `SyslogLevelPrefix=yes`): `journalctl -p err` then finds the errors. The journal stamps
+/// lines itself, so no time.
+struct JournalLine<F>(F);
+
+impl<S, N, F> tracing_subscriber::fmt::FormatEvent<S, N> for JournalLine<F>
+where
+    S: tracing::Subscriber + for<'a> tracing_subscriber::registry::LookupSpan<'a>,
+    N: for<'a> tracing_subscriber::fmt::FormatFields<'a> + 'static,
+    F: tracing_subscriber::fmt::FormatEvent<S, N>,
+{
+    fn format_event(
+        &self,
+        ctx: &tracing_subscriber::fmt::FmtContext<'_, S, N>,
+        mut writer: tracing_subscriber::fmt::format::Writer<'_>,
+        event: &tracing::Event<'_>,
+    ) -> std::fmt::Result {
+        let priority = match *event.metadata().level() {
+            tracing::Level::ERROR => "<3>",
+            tracing::Level::WARN => "<4>",
+            tracing::Level::INFO => "<6>",
+            _ => "<7>",
+        };
+        writer.write_str(priority)?;
+        self.0.format_event(ctx, writer, event)
     }
 }
 
