@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::Mutex;
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 use asv_shared::messages::{PlantMode, VesselState};
@@ -15,6 +15,8 @@ use common::{Probe, TempDir, asv, instance, run_asv};
 const HEARTBEAT_S: f64 = 1.0;
 const WATCHDOG_NS: u64 = 100_000_000; // runtime.watchdog_s of the paper config
 const PERIOD_NS: u64 = 10_000_000; // 100 Hz
+/// The longest any awaited state may take.
+const S: Duration = Duration::from_secs(20);
 
 /// One `asv run` at a time: three of them on two cores would test the machine, not the launcher.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -140,6 +142,16 @@ fn children(parent: i32) -> Vec<(i32, String)> {
     out
 }
 
+/// One test's stack: the serial lock, its directory, a probe on its instance, its `asv run`.
+fn stack(name: &str) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
+    let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = TempDir::new(&format!("live-{name}"));
+    let inst = instance(&format!("live{name}"));
+    let probe = Probe::new(&inst);
+    let run = Run::start(dir.path(), &inst);
+    (serial, dir, probe, run)
+}
+
 /// The loop is closed: the plant applies commands.
 fn running(s: &VesselState) -> bool {
     s.mode == PlantMode::Running as u32 && s.cmd_seq != u64::MAX && s.tau_applied != [0.0; 3]
@@ -173,17 +185,12 @@ fn replaced(run: &Run, name: &str, (old, stopped): (i32, Instant)) -> (i32, Dura
 
 #[test]
 fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = TempDir::new("live-ctl");
-    let inst = instance("livectl");
-    let probe = Probe::new(&inst);
-    let run = Run::start(dir.path(), &inst);
-    let s = Duration::from_secs(20);
-    probe.state_where(s, |st| st.seq >= 50 && running(st));
+    let (_serial, _dir, probe, run) = stack("ctl");
+    probe.state_where(S, |st| st.seq >= 50 && running(st));
 
     let stopped = stop(&run, "asv-controller");
     // The plant goes safe within its watchdog of the last command ...
-    let safe = probe.state_where(s, |st| st.mode == PlantMode::Safe as u32);
+    let safe = probe.state_where(S, |st| st.mode == PlantMode::Safe as u32);
     let last_cmd = *probe
         .drain_commands()
         .last()
@@ -198,7 +205,7 @@ fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
     let (new, took) = replaced(&run, "asv-controller", stopped);
     // ... and thrust stays zero until the new one answers.
     let mut safe_ticks = 0u64;
-    let back = probe.state_where(s, |st| {
+    let back = probe.state_where(S, |st| {
         if st.mode == PlantMode::Safe as u32 {
             assert_eq!(st.tau_applied, [0.0; 3], "thrust in the safe state");
             safe_ticks += 1;
@@ -212,7 +219,7 @@ fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
         "{safe_ticks} safe ticks in a {took:?} outage"
     );
     // The loop resumes, answered by the new controller.
-    let later = probe.state_where(s, |st| st.seq >= back.seq + 100);
+    let later = probe.state_where(S, |st| st.seq >= back.seq + 100);
     assert!(running(&later), "{later:?}");
     assert!(alive(new));
     let out = run.output();
@@ -225,18 +232,13 @@ fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
 
 #[test]
 fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs_on() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = TempDir::new("live-rec");
-    let inst = instance("liverec");
-    let probe = Probe::new(&inst);
-    let run = Run::start(dir.path(), &inst);
-    let s = Duration::from_secs(20);
-    let before = probe.state_where(s, |st| st.seq >= 50 && running(st));
+    let (_serial, dir, probe, run) = stack("rec");
+    let before = probe.state_where(S, |st| st.seq >= 50 && running(st));
 
     let stopped = stop(&run, "asv-recorder");
     replaced(&run, "asv-recorder", stopped);
     // The recorder is off the control path: every tick of its outage applied commands.
-    let after = probe.state_where(s, |st| {
+    let after = probe.state_where(S, |st| {
         assert!(running(st), "tick {} not closed-loop: {st:?}", st.seq);
         st.seq >= before.seq + 300
     });
@@ -262,18 +264,13 @@ fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs
 
 #[test]
 fn a_stopped_plant_is_killed_and_restarted_and_the_loop_closes_again() {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = TempDir::new("live-plant");
-    let inst = instance("liveplant");
-    let probe = Probe::new(&inst);
-    let run = Run::start(dir.path(), &inst);
-    let s = Duration::from_secs(20);
-    let before = probe.state_where(s, |st| st.seq >= 200 && running(st));
+    let (_serial, _dir, probe, run) = stack("plant");
+    let before = probe.state_where(S, |st| st.seq >= 200 && running(st));
 
     let stopped = stop(&run, "asv-plant");
     replaced(&run, "asv-plant", stopped);
     // A new plant: its sequence starts again, and the controller answers it.
-    let again = probe.state_where(s, |st| st.seq < before.seq && st.seq >= 50 && running(st));
+    let again = probe.state_where(S, |st| st.seq < before.seq && st.seq >= 50 && running(st));
     assert!(running(&again));
     run.stop();
 }
