@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use asv_recorder::topics::RecordedSubs;
 use asv_shared::ipc::{Ipc, IpcError, Message, Sub, TopicSettings, live_nodes};
+use asv_shared::notify::Heartbeat;
 use asv_shared::timing::mono_ns;
 
 use crate::hub::{DAEMONS, Hub};
@@ -37,6 +38,7 @@ pub fn run(
     hub: &Mutex<Hub>,
     mut live: LiveView,
     stop: &Arc<AtomicBool>,
+    heartbeat: &Heartbeat,
 ) -> Result<(), IpcError> {
     let settings = TopicSettings::real_time();
     let ipc = Ipc::open_exclusive(instance, "gateway", settings)?;
@@ -53,9 +55,11 @@ pub fn run(
             liveness_at = Some(now);
         }
         drain(&subs, hub, &mut live)?;
+        heartbeat.beat(mono_ns());
         subs.state.wait(WAIT)?;
         subs.drain_wakeups()?;
     }
+    heartbeat.stopping();
     Ok(())
 }
 

@@ -33,6 +33,9 @@ pub enum GatewayError {
     /// The IPC side failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// The sd_notify environment is unusable.
+    #[error(transparent)]
+    Notify(#[from] asv_shared::notify::NotifyError),
 }
 
 impl GatewayError {

@@ -4,7 +4,7 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-use asv_shared::daemon::notify_ready;
+use asv_shared::notify::Heartbeat;
 use tokio::signal::unix::{SignalKind, signal};
 use tracing::{error, info};
 
@@ -68,13 +68,17 @@ async fn serve(
         .local_addr()
         .map_err(io("reading the HTTP address"))?;
 
+    // Readiness and watchdog pings (sd_notify) come from the bus thread's loop: a hung bus is a
+    // hung gateway.
+    let detail = format!("http://{http_addr} ws://{ws_addr}");
+    let heartbeat = Heartbeat::from_env(&format!("serving {detail}"), &detail)?;
     let hub = Arc::new(Mutex::new(Hub::default()));
     let stop = Arc::new(AtomicBool::new(false));
     let bus_thread = {
         let (hub, stop, instance) = (hub.clone(), stop.clone(), instance.clone());
         std::thread::Builder::new()
             .name("gateway-bus".into())
-            .spawn(move || bus::run(&instance, &hub, live, &stop))
+            .spawn(move || bus::run(&instance, &hub, live, &stop, &heartbeat))
             .map_err(io("starting the bus thread"))?
     };
     let (rpc_tx, rpc_rx) = tokio::sync::mpsc::channel(rpc::QUEUE);
@@ -108,7 +112,6 @@ async fn serve(
         println!("foxglove ws://{ws_addr}");
     }
     info!(http = %http_addr, foxglove = %ws_addr, instance = %instance, commands = state.token.is_some(), "gateway listening");
-    notify_ready(&format!("http://{http_addr} ws://{ws_addr}"));
 
     let stop_signal = async move {
         tokio::select! {

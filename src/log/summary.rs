@@ -85,11 +85,12 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
     // Simulate what ran: a run stopped early, or run until stopped (duration 0), is compared
     // over the plant time it covered.
     let mut sim_cfg = cfg.clone();
+    // (A run until stopped has no configured length: duration_s = 0 would simulate forever.)
     let covered_s = stats.duration_s + cfg.control_period_s();
-    sim_cfg.duration_s = if cfg.duration_s > 0.0 {
-        covered_s.min(cfg.duration_s)
-    } else {
+    sim_cfg.duration_s = if cfg.until_stopped() {
         covered_s
+    } else {
+        covered_s.min(cfg.duration_s)
     };
     Ok(RunSummary {
         log: path.display().to_string(),
