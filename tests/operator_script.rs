@@ -149,7 +149,12 @@ fn a_realtime_plant_plays_the_script_through_the_operator_server() {
     let out = dir.path().join("logs");
     std::fs::create_dir_all(&out).expect("out dir");
     let run = Command::new(common::asv())
-        .args(["run", "--no-gateway", "--config", cfg_path.to_str().expect("utf-8")])
+        .args([
+            "run",
+            "--no-gateway",
+            "--config",
+            cfg_path.to_str().expect("utf-8"),
+        ])
         .args(["--instance", &inst, "--out", out.to_str().expect("utf-8")])
         .stdin(Stdio::null())
         .stdout(Stdio::null())

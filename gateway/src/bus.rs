@@ -20,7 +20,6 @@ const BATCH: usize = 256;
 /// How often daemon liveness is refreshed.
 const LIVENESS_EVERY: Duration = Duration::from_secs(1);
 
-
 fn take<T: Message>(sub: &Sub<T>, mut f: impl FnMut(&T)) -> Result<(), IpcError> {
     for _ in 0..BATCH {
         match sub.try_recv()? {

@@ -13,11 +13,8 @@ use std::time::Duration;
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use asv_shared::daemon::notify_ready;
-use asv_shared::ipc::{Ipc, TopicSettings};
-use asv_shared::messages::{
-    Event, EventCode, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, Severity, Source,
-    StatusMsg, ThrustCommand, VesselState, topic,
-};
+use asv_shared::ipc::{Ipc, Sub, TopicSettings};
+use asv_shared::messages::{Event, EventCode, ReferenceMsg, Severity, Source, topic};
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
 use iceoryx2::prelude::ZeroCopySend;
 use tracing::{info, warn};
@@ -79,7 +76,6 @@ pub fn utc_stamp(unix_s: u64) -> String {
         secs % 60
     )
 }
-
 
 /// Everything the loop keeps between iterations.
 struct Recorder {
