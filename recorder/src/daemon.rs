@@ -77,7 +77,6 @@ pub fn utc_stamp(unix_s: u64) -> String {
     )
 }
 
-
 /// Everything the loop keeps between iterations.
 struct Recorder {
     writer: LogWriter<std::io::BufWriter<std::fs::File>>,
