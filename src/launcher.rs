@@ -503,9 +503,9 @@ pub fn gateway_addresses(detail: &str) -> Option<(SocketAddr, SocketAddr)> {
 /// Logs the gateway's two URLs from its READY detail.
 fn announce_gateway(detail: &str) {
     match gateway_addresses(detail) {
-        Some((http, ws)) => info!(
-            "gateway: HTTP API and metrics at http://{http}, Foxglove live view at ws://{ws}"
-        ),
+        Some((http, ws)) => {
+            info!("gateway: HTTP API and metrics at http://{http}, Foxglove live view at ws://{ws}")
+        }
         None => warn!("the gateway's READY detail names no addresses: {detail:?}"),
     }
 }

@@ -41,7 +41,14 @@ impl Run {
             .arg("run")
             .arg("--config")
             .arg(&cfg)
-            .args(["--duration", "0", "--instance", inst, "--out"])
+            .args(["--duration", "0", "--instance", inst])
+            .args([
+                "--gateway-listen",
+                "127.0.0.1:0",
+                "--foxglove-listen",
+                "127.0.0.1:0",
+            ])
+            .arg("--out")
             .arg(dir)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -272,5 +279,27 @@ fn a_stopped_plant_is_killed_and_restarted_and_the_loop_closes_again() {
     // A new plant: its sequence starts again, and the controller answers it.
     let again = probe.state_where(S, |st| st.seq < before.seq && st.seq >= 50 && running(st));
     assert!(running(&again));
+    run.stop();
+}
+
+#[test]
+fn a_stopped_gateway_is_killed_and_restarted_while_the_loop_runs_on() {
+    let (_serial, _dir, probe, run) = stack("gw");
+    let before = probe.state_where(S, |st| st.seq >= 50 && running(st));
+
+    let stopped = stop(&run, "asv-gateway");
+    replaced(&run, "asv-gateway", stopped);
+    // The gateway is never in the loop: every tick of its outage applied commands.
+    let after = probe.state_where(S, |st| {
+        assert!(running(st), "tick {} not closed-loop: {st:?}", st.seq);
+        st.seq >= before.seq + 300
+    });
+    assert!(after.seq > before.seq);
+    // The new gateway announced its addresses again.
+    let out = run.output();
+    assert!(
+        out.matches("Foxglove live view at ws://").count() >= 2,
+        "{out}"
+    );
     run.stop();
 }

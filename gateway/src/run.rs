@@ -105,9 +105,12 @@ async fn serve(
     });
     let app = router(state.clone()).into_make_service_with_connect_info::<SocketAddr>();
 
-    // On a terminal the two addresses go to stdout; under a supervisor the READY line carries
-    // them (and stdout is the supervisor's, e.g. `asv run --json`).
-    if std::env::var_os(asv_shared::daemon::READY_ENV).is_none() {
+    // On a terminal the two addresses go to stdout; under a supervisor (asv run, systemd) the
+    // READY notification carries them (and stdout is the supervisor's, e.g. `asv run --json`).
+    let supervised = [asv_shared::daemon::READY_ENV, asv_shared::notify::NOTIFY_SOCKET_ENV]
+        .iter()
+        .any(|v| std::env::var_os(v).is_some());
+    if !supervised {
         println!("gateway http://{http_addr}");
         println!("foxglove ws://{ws_addr}");
     }

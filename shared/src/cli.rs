@@ -80,7 +80,6 @@ where
     }
 }
 
-
 /// `--config FILE` and the overrides `--controller`, `--duration`, `--rate`, `--instance`,
 /// `--lockstep`.
 #[derive(Debug, Clone, Default, clap::Args)]
