@@ -91,6 +91,13 @@ fn assert_daemon_names(asv: &Path, name: &str, gateway: bool) {
     ];
     if gateway {
         roles.push(("gateway", "asv-gateway"));
+        // The gateway starts after the plant is ready: wait for its node, bounded.
+        let deadline = std::time::Instant::now() + Duration::from_secs(30);
+        while live_node_pid(&format!("{inst}-gateway")).is_none()
+            && std::time::Instant::now() < deadline
+        {
+            std::thread::sleep(Duration::from_millis(20)); // polling a condition, bounded above
+        }
     }
     // Read everything while the run is up, assert after stopping it (a failed assertion must not
     // leave daemons running).

@@ -107,9 +107,12 @@ async fn serve(
 
     // On a terminal the two addresses go to stdout; under a supervisor (asv run, systemd) the
     // READY notification carries them (and stdout is the supervisor's, e.g. `asv run --json`).
-    let supervised = [asv_shared::daemon::READY_ENV, asv_shared::notify::NOTIFY_SOCKET_ENV]
-        .iter()
-        .any(|v| std::env::var_os(v).is_some());
+    let supervised = [
+        asv_shared::daemon::READY_ENV,
+        asv_shared::notify::NOTIFY_SOCKET_ENV,
+    ]
+    .iter()
+    .any(|v| std::env::var_os(v).is_some());
     if !supervised {
         println!("gateway http://{http_addr}");
         println!("foxglove ws://{ws_addr}");
