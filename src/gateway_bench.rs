@@ -336,7 +336,7 @@ fn start_gateway(
     let cfg = dir.join("gateway-bench.toml");
     std::fs::write(
         &cfg,
-        "[gateway]\nrate_limit_per_s = 100000.0\nrate_limit_burst = 100000.0\n",
+        "[gateway]\nrate_limit_per_s = 100000.0\nrate_limit_burst = 100000\n",
     )
     .map_err(|e| DaemonError::io(format!("writing {}", cfg.display()), e))?;
     let mut cmd = Command::new(exe.with_file_name("asv-gateway"));
