@@ -102,6 +102,16 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     if let Some(name) = cli.command.process_name() {
         set_process_name(name);
     }
+    if matches!(
+        cli.command,
+        Command::Sim(_) | Command::Log(_) | Command::Ctl(_)
+    ) {
+        // A tool whose reader went away (`asv log stats FILE | head`) ends quietly by SIGPIPE,
+        // as Unix tools do, instead of panicking in println!. (Rust ignores SIGPIPE by default;
+        // the daemons keep that: their output is their stderr log.)
+        // SAFETY: setting a signal disposition to the default before any thread is started.
+        unsafe { libc::signal(libc::SIGPIPE, libc::SIG_DFL) };
+    }
     let result = match &cli.command {
         Command::Sim(a) => cmd_sim(a),
         Command::Run(a) => crate::launcher::run(a, cli.log_format),
