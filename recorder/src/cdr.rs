@@ -97,6 +97,8 @@ impl<'a> CdrWriter<'a> {
 pub struct CdrReader<'a> {
     data: &'a [u8],
     pos: usize,
+    /// Schema fields still in the payload ([`CdrReader::with_fields`]); `usize::MAX`: all.
+    fields_left: usize,
 }
 
 impl<'a> CdrReader<'a> {
@@ -114,7 +116,31 @@ impl<'a> CdrReader<'a> {
         Ok(Self {
             data: &data[4..],
             pos: 0,
+            fields_left: usize::MAX,
         })
+    }
+
+    /// Reads only the first `n` schema fields as a [`CdrCodec`]: the payload was written with
+    /// an older schema that ends there (fields are only ever appended); the fields after it keep
+    /// the values they had (the message's defaults).
+    pub fn with_fields(mut self, n: usize) -> Self {
+        self.fields_left = n;
+        self
+    }
+
+    /// Whether the next `k` schema fields are in the payload, counting them off.
+    fn present(&mut self, k: usize) -> Result<bool, CdrError> {
+        match self.fields_left {
+            0 => Ok(false),
+            n if n < k => Err(CdrError::BadValue {
+                field: "schema",
+                reason: "the log's schema ends between a string's length and its text".into(),
+            }),
+            n => {
+                self.fields_left = n - k;
+                Ok(true)
+            }
+        }
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], CdrError> {
@@ -278,24 +304,39 @@ impl CdrCodec for CdrWriter<'_> {
 impl CdrCodec for CdrReader<'_> {
     type Error = CdrError;
     fn uint32(&mut self, v: &mut u32) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         *v = self.u32()?;
         Ok(())
     }
     fn uint64(&mut self, v: &mut u64) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         *v = self.u64()?;
         Ok(())
     }
     fn float64(&mut self, v: &mut f64) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         *v = self.f64()?;
         Ok(())
     }
     fn float64_array(&mut self, v: &mut [f64]) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         for x in v {
             *x = self.f64()?;
         }
         Ok(())
     }
     fn builtin_time(&mut self, ns: &mut u64) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         *ns = self.time()?;
         Ok(())
     }
@@ -305,6 +346,9 @@ impl CdrCodec for CdrReader<'_> {
         len: &mut u32,
         text: &mut [u8],
     ) -> Result<(), CdrError> {
+        if !self.present(2)? {
+            return Ok(());
+        }
         *len = self.u32()?;
         let s = self.string(text.len())?;
         if *len as usize != s.len() {
@@ -317,6 +361,9 @@ impl CdrCodec for CdrReader<'_> {
         Ok(())
     }
     fn constant_string(&mut self, _value: &'static str, max: usize) -> Result<(), CdrError> {
+        if !self.present(1)? {
+            return Ok(());
+        }
         self.string(max).map(|_| ())
     }
 }

@@ -58,8 +58,19 @@ pub trait LogMessage: Copy + Default {
 
     /// Decodes a CDR payload.
     fn decode(data: &[u8]) -> Result<Self, CdrError> {
+        Self::decode_fields(data, None)
+    }
+
+    /// Decodes a CDR payload written with a schema that has only the first `fields` of this
+    /// message's fields, if given (an older log, [`crate::schema::layout`]); the rest keep
+    /// their defaults.
+    fn decode_fields(data: &[u8], fields: Option<usize>) -> Result<Self, CdrError> {
         let mut m = Self::default();
-        m.fields(&mut CdrReader::new(data)?)?;
+        let reader = CdrReader::new(data)?;
+        m.fields(&mut match fields {
+            Some(n) => reader.with_fields(n),
+            None => reader,
+        })?;
         Ok(m)
     }
 }

@@ -13,6 +13,7 @@ mod error;
 pub mod format;
 pub mod reader;
 pub mod recover;
+pub mod schema;
 pub mod seq;
 pub mod topics;
 pub mod writer;

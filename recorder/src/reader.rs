@@ -174,16 +174,69 @@ enum Kind {
 }
 
 impl Kind {
+    /// The decoded topics: kind, topic, schema name and this version's schema text.
+    const KNOWN: [(Self, &'static str, &'static str, &'static str); 7] = [
+        (
+            Self::State,
+            VesselState::TOPIC,
+            VesselState::SCHEMA_NAME,
+            VesselState::SCHEMA,
+        ),
+        (
+            Self::Pose,
+            PoseStamped::TOPIC,
+            PoseStamped::SCHEMA_NAME,
+            PoseStamped::SCHEMA,
+        ),
+        (
+            Self::Command,
+            ThrustCommand::TOPIC,
+            ThrustCommand::SCHEMA_NAME,
+            ThrustCommand::SCHEMA,
+        ),
+        (
+            Self::Reference,
+            ReferenceMsg::TOPIC,
+            ReferenceMsg::SCHEMA_NAME,
+            ReferenceMsg::SCHEMA,
+        ),
+        (
+            Self::Events,
+            Event::TOPIC,
+            Event::SCHEMA_NAME,
+            Event::SCHEMA,
+        ),
+        (
+            Self::LoopStats,
+            LoopStats::TOPIC,
+            LoopStats::SCHEMA_NAME,
+            LoopStats::SCHEMA,
+        ),
+        (
+            Self::Operator,
+            OperatorAuditMsg::TOPIC,
+            OperatorAuditMsg::SCHEMA_NAME,
+            OperatorAuditMsg::SCHEMA,
+        ),
+    ];
+
+    /// The kind of a channel's topic and the schema name it must have.
     fn of(topic: &str) -> (Self, Option<&'static str>) {
-        match topic {
-            VesselState::TOPIC => (Self::State, Some(VesselState::SCHEMA_NAME)),
-            PoseStamped::TOPIC => (Self::Pose, Some(PoseStamped::SCHEMA_NAME)),
-            ThrustCommand::TOPIC => (Self::Command, Some(ThrustCommand::SCHEMA_NAME)),
-            ReferenceMsg::TOPIC => (Self::Reference, Some(ReferenceMsg::SCHEMA_NAME)),
-            Event::TOPIC => (Self::Events, Some(Event::SCHEMA_NAME)),
-            LoopStats::TOPIC => (Self::LoopStats, Some(LoopStats::SCHEMA_NAME)),
-            OperatorAuditMsg::TOPIC => (Self::Operator, Some(OperatorAuditMsg::SCHEMA_NAME)),
-            _ => (Self::Other, None),
+        Self::KNOWN
+            .iter()
+            .find(|k| k.1 == topic)
+            .map_or((Self::Other, None), |k| (k.0, Some(k.2)))
+    }
+
+    /// How to decode payloads of the schema `name` written with the schema text `text`
+    /// ([`crate::schema::layout`]); all fields for a schema this reader does not decode.
+    fn layout(name: &str, text: &[u8]) -> Result<Option<usize>, String> {
+        match Self::KNOWN.iter().find(|k| k.2 == name) {
+            Some(k) => match std::str::from_utf8(text) {
+                Ok(text) => crate::schema::layout(text, k.3),
+                Err(_) => Err("its schema text is not UTF-8".into()),
+            },
+            None => Ok(None),
         }
     }
 }
@@ -192,6 +245,15 @@ struct ChannelInfo {
     kind: Kind,
     topic: String,
     count: u64,
+    /// The fields of this version's schema its payloads have, if not all (an older log).
+    fields: Option<usize>,
+}
+
+/// A schema record: name, encoding, and how its payloads decode ([`Kind::layout`]).
+struct SchemaInfo {
+    name: String,
+    encoding: String,
+    layout: Result<Option<usize>, String>,
 }
 
 /// What a scan found besides the messages.
@@ -205,7 +267,7 @@ pub struct ScanSummary {
 
 struct Scanner<'p> {
     path: &'p Path,
-    schemas: HashMap<u16, (String, String)>,
+    schemas: HashMap<u16, SchemaInfo>,
     channels: HashMap<u16, ChannelInfo>,
     summary: ScanSummary,
     past_data_end: bool,
@@ -267,32 +329,50 @@ impl Scanner<'_> {
                 if header.id == 0 {
                     return Err(corrupt(self.path, "schema with id 0"));
                 }
-                let _ = data;
-                let entry = (header.name.clone(), header.encoding.clone());
-                if let Some(old) = self.schemas.insert(header.id, entry.clone())
-                    && old != entry
-                {
-                    return Err(corrupt(
-                        self.path,
-                        format!("schema {} redefined differently", header.id),
-                    ));
+                if let Some(old) = self.schemas.get(&header.id) {
+                    if (&old.name, &old.encoding) != (&header.name, &header.encoding) {
+                        return Err(corrupt(
+                            self.path,
+                            format!("schema {} redefined differently", header.id),
+                        ));
+                    }
+                    return Ok(());
                 }
+                let layout = Kind::layout(&header.name, &data);
+                self.schemas.insert(
+                    header.id,
+                    SchemaInfo {
+                        name: header.name.clone(),
+                        encoding: header.encoding.clone(),
+                        layout,
+                    },
+                );
             }
             Record::Channel(ch) => {
                 let (kind, expected) = Kind::of(&ch.topic);
+                let mut fields = None;
                 if let Some(expected) = expected {
-                    let schema = self.schemas.get(&ch.schema_id).map(|(n, _)| n.as_str());
-                    if schema != Some(expected) || ch.message_encoding != MESSAGE_ENCODING {
-                        return Err(LogError::Decode {
-                            path: self.path.to_owned(),
-                            topic: ch.topic.clone(),
-                            index: 0,
-                            reason: format!(
-                                "channel has schema {:?} with encoding {:?}; expected {expected} in {MESSAGE_ENCODING}",
-                                schema.unwrap_or("(none)"),
-                                ch.message_encoding
-                            ),
-                        });
+                    let decode_error = |reason: String| LogError::Decode {
+                        path: self.path.to_owned(),
+                        topic: ch.topic.clone(),
+                        index: 0,
+                        reason,
+                    };
+                    let schema = self.schemas.get(&ch.schema_id);
+                    let name = schema.map(|s| s.name.as_str());
+                    if name != Some(expected) || ch.message_encoding != MESSAGE_ENCODING {
+                        return Err(decode_error(format!(
+                            "channel has schema {:?} with encoding {:?}; expected {expected} in {MESSAGE_ENCODING}",
+                            name.unwrap_or("(none)"),
+                            ch.message_encoding
+                        )));
+                    }
+                    if let Some(schema) = schema {
+                        fields = schema.layout.clone().map_err(|why| {
+                            decode_error(format!(
+                                "the log's schema {expected} cannot be read by this version: {why}"
+                            ))
+                        })?;
                     }
                 } else if ch.schema_id != 0 && !self.schemas.contains_key(&ch.schema_id) {
                     return Err(corrupt(
@@ -318,6 +398,7 @@ impl Scanner<'_> {
                                 kind,
                                 topic: ch.topic,
                                 count: 0,
+                                fields,
                             },
                         );
                     }
@@ -357,17 +438,20 @@ impl Scanner<'_> {
         };
         let index = ch.count;
         ch.count += 1;
+        let fields = ch.fields;
         let decoded = match ch.kind {
-            Kind::State => VesselState::decode(payload).map(Payload::State),
-            Kind::Pose => PoseStamped::decode(payload).map(|mut p| {
+            Kind::State => VesselState::decode_fields(payload, fields).map(Payload::State),
+            Kind::Pose => PoseStamped::decode_fields(payload, fields).map(|mut p| {
                 p.seq = u64::from(sequence);
                 Payload::Pose(p)
             }),
-            Kind::Command => ThrustCommand::decode(payload).map(Payload::Command),
-            Kind::Reference => ReferenceMsg::decode(payload).map(Payload::Reference),
-            Kind::Events => Event::decode(payload).map(Payload::Event),
-            Kind::LoopStats => LoopStats::decode(payload).map(Payload::LoopStats),
-            Kind::Operator => OperatorAuditMsg::decode(payload).map(Payload::Operator),
+            Kind::Command => ThrustCommand::decode_fields(payload, fields).map(Payload::Command),
+            Kind::Reference => ReferenceMsg::decode_fields(payload, fields).map(Payload::Reference),
+            Kind::Events => Event::decode_fields(payload, fields).map(Payload::Event),
+            Kind::LoopStats => LoopStats::decode_fields(payload, fields).map(Payload::LoopStats),
+            Kind::Operator => {
+                OperatorAuditMsg::decode_fields(payload, fields).map(Payload::Operator)
+            }
             Kind::Other => return Ok(()),
         };
         let payload = decoded.map_err(|e| LogError::Decode {
