@@ -32,7 +32,8 @@ pub struct LawSeries {
 pub struct PlotData {
     pub subject: String,
     pub series: Vec<LawSeries>,
-    /// Instants marked on every time axis: the plant's mode changes (`(t, new mode)`).
+    /// Instants marked on every time axis, in time order: the plant's mode changes
+    /// (`(t, new mode)`) and the controller's operator settings changes (`(t, "law NAME")`).
     pub marks: Vec<(f64, String)>,
 }
 
@@ -131,10 +132,16 @@ impl PlotData {
             })
             .collect();
         let states: Vec<_> = run.states.iter().map(|a| *a.state).collect();
-        let marks = crate::log::stats::mode_changes(&states)
+        let mut marks: Vec<(f64, String)> = crate::log::stats::mode_changes(&states)
             .into_iter()
             .map(|m| (m.t_s, m.to.to_owned()))
+            .chain(
+                crate::log::stats::settings_changes(run.commands)
+                    .into_iter()
+                    .map(|c| (c.t_s, format!("law {}", c.law))),
+            )
             .collect();
+        marks.sort_by(|a, b| a.0.total_cmp(&b.0));
         Ok(Self {
             subject: subject.to_owned(),
             series: vec![LawSeries {
@@ -144,5 +151,45 @@ impl PlotData {
             }],
             marks,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use asv_shared::messages::{ThrustCommand, VesselState};
+
+    use super::*;
+
+    #[test]
+    fn mode_and_law_changes_are_marked_in_time_order() {
+        let mut log = Log::default();
+        for k in 0..100u64 {
+            let t = k as f64 / 100.0;
+            log.states.push(VesselState {
+                seq: k,
+                t,
+                mode: if (40..60).contains(&k) { 3 } else { 0 },
+                ..VesselState::default()
+            });
+            log.commands.push(ThrustCommand {
+                seq: k,
+                state_seq: k,
+                t,
+                controller_id: if k < 70 {
+                    LawKind::MpStsmc
+                } else {
+                    LawKind::Stsmc
+                }
+                .id(),
+                settings_seq: u64::from(k >= 70),
+                ..ThrustCommand::default()
+            });
+        }
+        let data = PlotData::from_log("test", &log).expect("plot data");
+        let marks: Vec<(f64, &str)> = data.marks.iter().map(|(t, l)| (*t, l.as_str())).collect();
+        assert_eq!(
+            marks,
+            [(0.4, "estop"), (0.6, "running"), (0.7, "law stsmc")]
+        );
     }
 }

@@ -93,7 +93,7 @@ fn draw_panel<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &Panel) -> D
         .light_line_style(RGBColor(238, 238, 238))
         .axis_style(RGBColor(60, 60, 60))
         .draw()?;
-    // Mode changes: a thin grey line across the panel, the new mode's name at its top.
+    // Mode and law changes: a thin grey line across the panel, its label at the top.
     let mark_color = RGBColor(120, 120, 120);
     for (t, label) in &p.marks {
         let line = [(*t, y0), (*t, y1)];
