@@ -38,6 +38,11 @@ pub struct GatewayBenchArgs {
     /// Foxglove WebSocket clients in a loaded phase
     #[arg(long, default_value_t = 8, value_name = "N")]
     pub ws_clients: usize,
+    /// Nice value of the load generator's threads (0–19). They stand in for clients on other
+    /// computers of the vessel's network; the default 19 keeps them from competing with the
+    /// loop on this machine's cores, 0 makes them compete as local processes would
+    #[arg(long, default_value_t = 19, value_parser = clap::value_parser!(i32).range(0..=19), value_name = "N")]
+    pub client_nice: i32,
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
@@ -77,6 +82,8 @@ pub struct GatewayReport {
     pub phase_s: f64,
     pub connections: usize,
     pub ws_clients: usize,
+    /// Nice value of the load generator's threads.
+    pub client_nice: i32,
     pub rounds: Vec<Round>,
     /// Medians over the rounds of loaded / quiet.
     pub median_wake_p99_ratio: f64,
@@ -376,11 +383,22 @@ fn loaded_phase(
     let t0 = Instant::now();
     let (analysis, http_results, ws_counts) = std::thread::scope(|s| {
         let stop = &stop;
+        let nice = args.client_nice;
         let https: Vec<_> = (0..args.connections)
-            .map(|_| s.spawn(move || http_client(http, &["/api/status", "/metrics"], stop, hard)))
+            .map(|_| {
+                s.spawn(move || {
+                    let _ = asv_shared::timing::set_nice(nice);
+                    http_client(http, &["/api/status", "/metrics"], stop, hard)
+                })
+            })
             .collect();
         let wss: Vec<_> = (0..args.ws_clients)
-            .map(|_| s.spawn(move || ws_client(ws, stop, hard)))
+            .map(|_| {
+                s.spawn(move || {
+                    let _ = asv_shared::timing::set_nice(nice);
+                    ws_client(ws, stop, hard)
+                })
+            })
             .collect();
         let analysis = loop_phase(exe, &args.config, instance, args.phase);
         stop.store(true, Ordering::Relaxed);
@@ -464,6 +482,7 @@ pub fn run(args: &GatewayBenchArgs) -> Result<(), DaemonError> {
         phase_s: args.phase,
         connections: args.connections,
         ws_clients: args.ws_clients,
+        client_nice: args.client_nice,
         median_wake_p99_ratio: of(&|r| r.loaded.wake_jitter_p99_us / r.quiet.wake_jitter_p99_us),
         median_deadline_miss_difference: of(&|r| {
             r.loaded.deadline_misses as f64 - r.quiet.deadline_misses as f64
@@ -485,8 +504,8 @@ pub fn run(args: &GatewayBenchArgs) -> Result<(), DaemonError> {
 
 fn print_report(r: &GatewayReport) {
     println!(
-        "gateway under load: {} HTTP keep-alive connections + {} WebSocket clients, {} s phases at {} Hz\n",
-        r.connections, r.ws_clients, r.phase_s, r.rate_hz
+        "gateway under load: {} HTTP keep-alive connections + {} WebSocket clients (nice {}), {} s phases at {} Hz\n",
+        r.connections, r.ws_clients, r.client_nice, r.phase_s, r.rate_hz
     );
     println!(
         "| round | misses quiet | misses loaded | wake p99 quiet (µs) | wake p99 loaded (µs) | HTTP req/s | HTTP p99 (µs) | errors | WS msg/s | gateway CPU quiet / loaded |"

@@ -199,6 +199,34 @@ fn error_codes_without_a_plant() {
     assert!(g.stop().success(), "clean stop on SIGTERM");
 }
 
+/// The nice value of every thread of process `pid` (field 19 of /proc/PID/task/TID/stat).
+fn thread_nice_values(pid: i32) -> Vec<i64> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).expect("tasks");
+    tasks
+        .map(|t| {
+            let stat = std::fs::read_to_string(t.expect("task").path().join("stat")).expect("stat");
+            // Fields after the command name in parentheses start at field 3.
+            let rest = &stat[stat.rfind(')').expect("comm") + 2..];
+            rest.split(' ')
+                .nth(19 - 3)
+                .expect("nice")
+                .parse()
+                .expect("number")
+        })
+        .collect()
+}
+
+#[test]
+fn every_gateway_thread_runs_at_the_configured_nice_value() {
+    let g = start("gw-nice", &[], None);
+    let nice = thread_nice_values(g.pid());
+    assert!(nice.len() >= 2, "threads: {nice:?}");
+    assert!(
+        nice.iter().all(|&n| n == 10),
+        "default gateway.nice 10: {nice:?}"
+    );
+}
+
 #[test]
 fn no_token_means_no_commands() {
     let g = start("gw-notoken", &[], None);

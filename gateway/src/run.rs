@@ -23,6 +23,10 @@ fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> GatewayError {
 /// Runs the gateway until SIGINT or SIGTERM.
 pub fn run(args: &GatewayArgs) -> Result<(), GatewayError> {
     let cfg = args.config.load()?;
+    // Before any thread starts, so that every thread of the gateway has it.
+    if let Err(e) = asv_shared::timing::set_nice(cfg.gateway.nice) {
+        tracing::warn!("gateway.nice = {} not applied: {e}", cfg.gateway.nice);
+    }
     let addrs = args.addresses(&cfg)?;
     let token = Token::load(cfg.gateway.token_file.as_deref())?;
     if token.is_none() {

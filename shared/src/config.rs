@@ -89,6 +89,8 @@ pub mod limits {
     pub const GATEWAY_RATE_LIMIT_PER_S: Limit = Limit::new(0.1, 100_000.0);
     /// `gateway.rate_limit_burst`: requests a client may send at once before the rate applies.
     pub const GATEWAY_RATE_LIMIT_BURST: Limit = Limit::new(1.0, 100_000.0);
+    /// `gateway.nice`: the gateway never runs above normal priority (0), at most 19.
+    pub const GATEWAY_NICE: Limit = Limit::new(0.0, 19.0);
 }
 
 /// The four control laws of SPEC §3 and the two constrained (QP) laws of
@@ -401,6 +403,9 @@ pub struct GatewayConfig {
     pub rate_limit_per_s: f64,
     /// Requests a client may send at once before the rate applies.
     pub rate_limit_burst: u32,
+    /// Nice value of the gateway's threads (0–19): under a network load it yields the CPUs
+    /// to the loop's daemons.
+    pub nice: i32,
 }
 
 impl Default for GatewayConfig {
@@ -412,6 +417,7 @@ impl Default for GatewayConfig {
             token_file: None,
             rate_limit_per_s: 50.0,
             rate_limit_burst: 100,
+            nice: 10,
         }
     }
 }
@@ -446,6 +452,7 @@ impl GatewayConfig {
             f64::from(self.rate_limit_burst),
             limits::GATEWAY_RATE_LIMIT_BURST,
         )?;
+        within("gateway.nice", f64::from(self.nice), limits::GATEWAY_NICE)?;
         if self.token_file.as_deref() == Some("") {
             return Err(invalid("gateway.token_file", "\"\"", "must not be empty"));
         }

@@ -99,6 +99,17 @@ pub fn minimise_timer_slack() {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
 }
 
+/// Sets the nice value of the calling thread, and so of the threads it starts afterwards (on
+/// Linux a nice value is per thread and inherited): a daemon outside the loop calls it first
+/// thing, so that under load it yields the CPUs to the loop's daemons.
+pub fn set_nice(nice: i32) -> std::io::Result<()> {
+    // SAFETY: plain syscall; `who` 0 is the calling thread.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Applies the configured real-time settings to the calling thread/process (and always a
 /// minimal timer slack). Returns a warning for each setting the machine did not permit; none of
 /// them is fatal.
