@@ -27,6 +27,17 @@ const CASES: &[(&str, &str)] = &[
     ),
     ("[plant.model]\nm23 = 10.0", "plant.model.m23"),
     ("[plant.model]\nm11 = -25.8", "plant.model.m11"),
+    ("[plant.model]\nd33 = [0.1, -1.0, 0.0]", "plant.model.d33"),
+    (
+        "[plant.model]\nd11 = [0.72, nan, 1.0]",
+        "plant.model.d11[1]",
+    ),
+    ("[plant.model]\nd11 = [1.0, -4.0, 1.0]", "plant.model.d11"),
+    (
+        "[controller.nominal]\nd22 = [-1.0, 0.0, 0.0]",
+        "controller.nominal.d22",
+    ),
+    ("[plant]\nmax_speed = 30.0", "plant.model.d33"),
     ("[controller.nominal]\nm33 = 0.0", "controller.nominal.m33"),
     ("[plant.model]\npreset = \"titanic\"", "titanic"),
     (
@@ -296,4 +307,18 @@ fn combinations_that_size_buffers_or_steps_are_bounded() {
         "runtime.stats_interval_s",
     );
     assert_accepted(&[fast[0], fast[1], ("runtime.stats_interval_s", 10.0)]);
+}
+
+#[test]
+fn an_own_vessel_sets_every_coefficient_of_m_and_d() {
+    use asv_shared::model::{ModelPreset, VesselModel};
+    // configs/vessel-example.toml writes out CyberShip II coefficient by coefficient on top of
+    // the paper preset: every value must land where the cybership2 preset has it.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/vessel-example.toml");
+    let cfg = Config::load(Some(&path)).expect("vessel example");
+    assert_eq!(cfg.plant.model.preset, ModelPreset::Paper);
+    let cybership2 = VesselModel::preset(ModelPreset::Cybership2);
+    assert_eq!(cfg.plant_model(), cybership2);
+    assert_eq!(cfg.nominal_model(), cybership2);
+    assert_ne!(cybership2, VesselModel::preset(ModelPreset::Paper));
 }

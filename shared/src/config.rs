@@ -256,6 +256,13 @@ pub struct ModelConfig {
     pub m22: Option<f64>,
     pub m23: Option<f64>,
     pub m33: Option<f64>,
+    /// Explicit damping coefficients `[a0, a1, a2]` (eq. 26: `d11 = a0 + a1|u| + a2 u²`, the
+    /// others `a0 + a1|v| + a2|r|`), replacing the preset's before scaling.
+    pub d11: Option<[f64; 3]>,
+    pub d22: Option<[f64; 3]>,
+    pub d23: Option<[f64; 3]>,
+    pub d32: Option<[f64; 3]>,
+    pub d33: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -503,6 +510,11 @@ impl Default for ModelConfig {
             m22: None,
             m23: None,
             m33: None,
+            d11: None,
+            d22: None,
+            d23: None,
+            d32: None,
+            d33: None,
         }
     }
 }
@@ -702,7 +714,55 @@ impl ModelConfig {
         p.m22 = self.m22.unwrap_or(p.m22);
         p.m23 = self.m23.unwrap_or(p.m23);
         p.m33 = self.m33.unwrap_or(p.m33);
+        let d = &mut p.damping;
+        d.d11 = self.d11.unwrap_or(d.d11);
+        d.d22 = self.d22.unwrap_or(d.d22);
+        d.d23 = self.d23.unwrap_or(d.d23);
+        d.d32 = self.d32.unwrap_or(d.d32);
+        d.d33 = self.d33.unwrap_or(d.d33);
         p.scaled(self.inertia_scale, self.damping_scale)
+    }
+
+    /// Checks that the diagonal damping stays positive for every body velocity with
+    /// `|u|, |v|, |r| <= max_speed` (beyond it a run counts as diverged): a negative `d11`,
+    /// `d22` or `d33` would feed energy into the vessel. `key` names the table in errors.
+    pub fn check_damping(&self, key: &str, max_speed: f64) -> Result<(), ConfigError> {
+        let d = self.params().damping;
+        let s = max_speed;
+        // d11 is a0 + a1|u| + a2 u² on [0, s]: its least value is at an end or at the vertex.
+        let [a0, a1, a2] = d.d11;
+        let mut u_at = vec![0.0, s];
+        if a2 > 0.0 && (0.0..s).contains(&(-a1 / (2.0 * a2))) {
+            u_at.push(-a1 / (2.0 * a2));
+        }
+        for u in u_at {
+            let v = a0 + a1 * u + a2 * u * u;
+            if v.is_nan() || v <= 0.0 {
+                return Err(invalid(
+                    format!("{key}.d11"),
+                    format_args!("{:?}", d.d11),
+                    &format!(
+                        "the surge damping a0 + a1|u| + a2 u² is {v} at |u| = {u}, within plant.max_speed = {s}; it must stay positive"
+                    ),
+                ));
+            }
+        }
+        // d22 and d33 are affine in (|v|, |r|) on [0, s]²: least at a corner.
+        for (name, c, what) in [("d22", d.d22, "sway"), ("d33", d.d33, "yaw")] {
+            for (v, r) in [(0.0, 0.0), (s, 0.0), (0.0, s), (s, s)] {
+                let x = c[0] + c[1] * v + c[2] * r;
+                if x.is_nan() || x <= 0.0 {
+                    return Err(invalid(
+                        format!("{key}.{name}"),
+                        format_args!("{c:?}"),
+                        &format!(
+                            "the {what} damping a0 + a1|v| + a2|r| is {x} at |v| = {v}, |r| = {r}, within plant.max_speed = {s}; it must stay positive"
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The model, checked (M symmetric positive definite). `key` names the table in errors.
@@ -717,6 +777,17 @@ impl ModelConfig {
         ] {
             if let Some(v) = v {
                 finite(&format!("{key}.{name}"), v)?;
+            }
+        }
+        for (name, c) in [
+            ("d11", self.d11),
+            ("d22", self.d22),
+            ("d23", self.d23),
+            ("d32", self.d32),
+            ("d33", self.d33),
+        ] {
+            if let Some(c) = c {
+                each(&format!("{key}.{name}"), &c, finite)?;
             }
         }
         let p = self.params();
@@ -1024,6 +1095,10 @@ impl Config {
         each("plant.initial_eta", &p.initial_eta, finite)?;
         each("plant.initial_nu", &p.initial_nu, finite)?;
         positive("plant.max_speed", p.max_speed)?;
+        p.model.check_damping("plant.model", p.max_speed)?;
+        self.controller
+            .nominal
+            .check_damping("controller.nominal", p.max_speed)?;
         if let Some(l) = &self.actuator.thrust_limit {
             each("actuator.thrust_limit", l, positive)?;
         }
