@@ -193,3 +193,56 @@ fn official_python_readers_decode_every_message_as_we_do() {
         assert!(wrapped.abs() < 1e-9, "pose yaw {yaw} vs state psi {psi}");
     }
 }
+
+/// The disturbance estimate `asv log stats` reports equals the one computed from the log by the
+/// official readers and the paper's M alone, and it tracks the plant's ground truth.
+#[test]
+fn the_disturbance_estimate_in_log_stats_matches_an_independent_computation() {
+    let dir = TempDir::new("python-disturbance");
+    let log = common::lockstep_log(dir.path(), &instance("pydist"), "25", &[]);
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/python/disturbance_estimate.py"
+    );
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(&log)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let theirs: Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let log_arg = log.to_str().expect("utf-8");
+    let (status, stdout, stderr) = common::run_asv(&["log", "stats", "--json", log_arg]);
+    assert!(status.success(), "{stderr}");
+    let stats: Value = serde_json::from_str(&stdout).expect("stats JSON");
+    let ours = &stats["disturbance"];
+    assert_eq!(ours["samples"], theirs["samples"], "{ours}");
+    let samples = theirs["samples"].as_u64().unwrap_or(0);
+    assert!(
+        samples >= 450,
+        "t >= 20 s of a 25 s run at 100 Hz: {samples}"
+    );
+    for key in ["rms_error", "rms_truth"] {
+        for i in 0..3 {
+            let (a, b) = (
+                ours[key][i].as_f64().expect("ours"),
+                theirs[key][i].as_f64().expect("theirs"),
+            );
+            assert!((a - b).abs() <= 1e-9 * b.abs(), "{key}[{i}]: {a} vs {b}");
+        }
+    }
+    for i in 0..3 {
+        let (e, t) = (
+            theirs["rms_error"][i].as_f64().unwrap_or(f64::NAN),
+            theirs["rms_truth"][i].as_f64().unwrap_or(f64::NAN),
+        );
+        assert!(
+            e < 0.2 * t,
+            "axis {i}: the estimate misses by {e} against a disturbance of {t}"
+        );
+    }
+}

@@ -14,6 +14,7 @@
 //! - [`LogCommand`] and [`run`]: the `asv log` command line.
 
 mod command;
+pub mod disturbance;
 pub mod loops;
 pub mod pairing;
 pub mod percentiles;

@@ -45,6 +45,9 @@ pub struct LogStats {
     pub duration_s: f64,
     /// The controller that ran (from the commands, else the config).
     pub controller: Option<String>,
+    /// The super-twisting integrator as a disturbance estimate against the plant's ground
+    /// truth (integrating laws, with the config stored in the log for the nominal model).
+    pub disturbance: Option<super::disturbance::DisturbanceEstimate>,
     /// Whether the run was in lockstep (from the stored config).
     pub lockstep: Option<bool>,
     /// The version of the software that wrote the log.
@@ -335,7 +338,12 @@ impl LogStats {
             .as_ref()
             .map(Config::control_period_s)
             .or_else(|| median_dt(&log.states));
-        let (samples, outcome) = tracking_samples(&last_run(log));
+        let run = last_run(log);
+        let (samples, outcome) = tracking_samples(&run);
+        let disturbance = match (&cfg, ts_s) {
+            (Some(cfg), Some(ts)) => super::disturbance::of_run(&run, &cfg.nominal_model(), ts),
+            _ => None,
+        };
         let (tracking, tracking_samples) = match ts_s {
             Some(ts) if !samples.is_empty() => (
                 Some(Metrics::compute(&samples, ts, outcome)),
@@ -367,6 +375,7 @@ impl LogStats {
             ts_s,
             duration_s,
             controller,
+            disturbance,
             lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
             version: log.version.clone(),
             mode_changes: mode_changes(&log.states),
@@ -480,6 +489,22 @@ impl LogStats {
             let _ = writeln!(s, "overshoot_x (m)        {:>11.4e}", m.overshoot_x);
         } else {
             let _ = writeln!(s, "\ntracking: no matched state/reference/command samples");
+        }
+        if let Some(d) = &self.disturbance {
+            let ax = crate::report::axes;
+            let _ = writeln!(
+                s,
+                "\ndisturbance estimate −M̂Rᵀz vs truth (t ≥ 20 s, {} samples)   surge      sway       yaw",
+                d.samples
+            );
+            let _ = writeln!(s, "rms truth              {}", ax(Some(d.rms_truth)));
+            let _ = writeln!(s, "rms error              {}", ax(Some(d.rms_error)));
+            let _ = writeln!(
+                s,
+                "rms error at lag {:.2} s {}",
+                d.lag_s,
+                ax(Some(d.rms_error_at_lag))
+            );
         }
         for n in &self.notes {
             let _ = writeln!(s, "note: {n}");
