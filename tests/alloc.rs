@@ -62,9 +62,11 @@ fn control_and_physics_steps_do_not_allocate() {
     for law in LawKind::ALL {
         let mut c = cfg.clone();
         c.controller.law = law;
-        c.actuator.thrust_limit = Some([30.0, 30.0, 10.0]);
+        // configs/thrust-limits.toml: every QP law solves in some steps.
+        c.actuator.thrust_limit = Some([8.0, 6.0, 2.0]);
         let mut controller = Controller::new(&c);
         let mut plant = Plant::new(&c);
+        let mut solves = 0;
         let n = allocations_in(|| {
             for k in 0..1000u64 {
                 let input = ControlInput {
@@ -74,6 +76,7 @@ fn control_and_physics_steps_do_not_allocate() {
                     tau_applied: Some(plant.thrust()),
                 };
                 let out = controller.step(&input);
+                solves += usize::from(out.qp.iterations > 0);
                 let _ = controller.command_message(&out, k, k, input.t_s);
                 let _ = plant.set_thrust(out.tau);
                 for _ in 0..10 {
@@ -82,14 +85,21 @@ fn control_and_physics_steps_do_not_allocate() {
                 let _ = plant.state_message(k, plant.thrust());
             }
         });
-        // Clarabel 0.11 allocates once per solve inside `solve`, and once more on the first
-        // (the QP data is updated in place and nothing of ours allocates); the other laws
-        // allocate nothing.
-        let bound = match law {
-            LawKind::Cmpc | LawKind::MpStsmcQp => 1001,
-            _ => 0,
-        };
-        assert!(n <= bound, "{law}: {n} allocations in 1000 control steps");
+        // The QP laws: one allocation per solve, inside Clarabel 0.11's `solve` (it clears its
+        // solve timer's table of sub-timers and rebuilds it; no setting turns the timers off),
+        // and one more in the first solve (its root timer table grows); none of ours (the QP
+        // data is updated in place) and none in a step that solves nothing (mp-stsmc-qp where
+        // its closed form is inside the limits). The other laws allocate nothing.
+        match law {
+            LawKind::Cmpc | LawKind::MpStsmcQp => {
+                assert!(solves > 0, "{law}: the limits never bound");
+                assert!(
+                    solves <= n && n <= solves + 1,
+                    "{law}: {n} allocations in {solves} solves"
+                );
+            }
+            _ => assert_eq!(n, 0, "{law}: {n} allocations in 1000 control steps"),
+        }
     }
 }
 

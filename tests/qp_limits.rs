@@ -6,6 +6,7 @@ use std::path::Path;
 
 use asv::sim;
 use asv_controller::qp::QpStatus;
+use asv_controller::{ControlInput, Controller};
 use asv_shared::config::{Config, LawKind};
 
 fn scenario(file: &str, law: LawKind) -> Config {
@@ -92,7 +93,7 @@ fn constrained_laws_beat_clipping_on_the_thrust_limits_scenario() {
         qp.overshoot_x <= clipped.overshoot_x,
         "{qp:?} vs {clipped:?}"
     );
-    // Position RMS no worse (the heading RMS is 2–3 % worse: see docs/constrained-mpc.md).
+    // Position RMS no worse (the heading RMS is 2 % worse: see docs/constrained-mpc.md).
     for i in 0..2 {
         assert!(
             qp.rms_error[i] <= clipped.rms_error[i],
@@ -102,6 +103,63 @@ fn constrained_laws_beat_clipping_on_the_thrust_limits_scenario() {
     for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
         metrics("tight-limits.toml", law);
     }
+}
+
+/// Fed the states of clipped MP-STSMC's own run on `configs/thrust-limits.toml`, `mp-stsmc-qp`
+/// sends exactly MP-STSMC's thrust in every step MP-STSMC does not clip, and its integrator
+/// follows MP-STSMC's throughout (both freeze it in the clipped steps): the two laws differ only
+/// in how a thrust outside the limits is brought inside them.
+#[test]
+fn mp_stsmc_qp_is_mp_stsmc_wherever_clipping_would_not_act() {
+    let clipped = scenario("thrust-limits.toml", LawKind::MpStsmc);
+    let mut inputs = Vec::new();
+    let diverged = sim::run_observed(&clipped, |r| {
+        // The applied thrust is left out: each law's anti-windup sees its own commands only.
+        let input = ControlInput {
+            tau_applied: None,
+            ..ControlInput::from_state(r.state)
+        };
+        inputs.push((input, r.command.saturated == 1));
+    });
+    assert!(!diverged);
+    let mut plain = Controller::new(&clipped);
+    let mut qp = Controller::new(&scenario("thrust-limits.toml", LawKind::MpStsmcQp));
+    let (mut same, mut constrained) = (0, 0);
+    for (input, was_clipped) in &inputs {
+        let (a, b) = (plain.step(input), qp.step(input));
+        assert_eq!(a.saturated, *was_clipped, "t = {}", input.t_s);
+        assert_eq!((a.z, a.sigma), (b.z, b.sigma), "t = {}", input.t_s);
+        assert_eq!(a.saturated, b.saturated, "t = {}", input.t_s);
+        if a.saturated {
+            constrained += 1;
+            assert!(b.qp.status.usable(), "t = {}: {:?}", input.t_s, b.qp);
+        } else {
+            same += 1;
+            assert_eq!(a.tau, b.tau, "t = {}", input.t_s);
+            assert_eq!(b.qp.status, QpStatus::Unconstrained);
+        }
+    }
+    assert!(
+        constrained > 100 && same > 1000,
+        "{constrained} clipped, {same} not"
+    );
+}
+
+/// With limits that never bind, a closed-loop run of `mp-stsmc-qp` is MP-STSMC's: the same
+/// commands, to the bit.
+#[test]
+fn wide_limits_make_mp_stsmc_qp_exactly_mp_stsmc() {
+    let run = |law| {
+        let mut cfg = scenario("thrust-limits.toml", law);
+        cfg.actuator.thrust_limit = Some([1e3, 1e3, 1e3]);
+        cfg.actuator.rate_limit = Some([1e5, 1e5, 1e5]);
+        let mut taus = Vec::new();
+        assert!(!sim::run_observed(&cfg, |r| taus.push(r.command.tau)));
+        taus
+    };
+    let (plain, qp) = (run(LawKind::MpStsmc), run(LawKind::MpStsmcQp));
+    assert_eq!(plain.len(), qp.len());
+    assert!(plain == qp, "the commands differ");
 }
 
 /// `asv sim --json` on a QP law, twice: the same bytes (no time budget outside the daemon, so

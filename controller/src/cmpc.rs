@@ -4,13 +4,13 @@
 //! [`Qp`] of fixed shape each step and fall back to the clipped unconstrained law when the
 //! solve is not usable.
 
-use asv_shared::config::Config;
+use asv_shared::config::{CmpcConfig, Config};
 use asv_shared::model::{Mat3, Vec3, VesselModel, rotation, skew_yaw};
 use asv_shared::reference::ReferenceSample;
 use nalgebra::{DMatrix, Matrix2};
 
 use crate::qp::{Qp, QpBudget, QpStats, QpStatus};
-use crate::{ControlInput, LmpcGains};
+use crate::{ControlInput, LmpcGains, infinite_horizon_cost};
 
 /// The nominal-model map of SPEC §3 at one state, written out as the affine map it is in the
 /// earth-frame acceleration: `τ = A a + c`, `A = M̂ Rᵀ(ψ)`, `c = Ĉ(ν)ν + D̂(ν)ν - M̂ S(r) ν`.
@@ -261,18 +261,36 @@ pub struct Condensed {
     pub starts: Vec<DMatrix<f64>>,
 }
 
-/// The condensed cost of `steps` steps at `ts` in blocks of `block_steps`, with weights `q`
-/// (position), `qd` (velocity) and `r_w` (acceleration) per step.
-pub fn condensed_cost(
-    ts: f64,
-    steps: usize,
-    block_steps: usize,
-    q: f64,
-    qd: f64,
-    r_w: f64,
-) -> Condensed {
+/// The weights of the condensed cost: per step `q e² + qd ė² + r_w w²`, and optionally the
+/// terminal cost-to-go `s_Nᵀ P s_N` (`P` including the last step's state weight).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CostWeights {
+    pub q: f64,
+    pub qd: f64,
+    pub r_w: f64,
+    pub terminal: Option<Matrix2<f64>>,
+}
+
+impl CostWeights {
+    /// The weights of `controller.cmpc` at the control period `ts`: the terminal cost, when
+    /// `terminal_cost` is on, is the infinite-horizon Riccati solution of the unblocked double
+    /// integrator with the same stage weights.
+    pub fn from_config(c: &CmpcConfig, ts: f64) -> Self {
+        Self {
+            q: c.q,
+            qd: c.qd,
+            r_w: c.r_w,
+            terminal: c
+                .terminal_cost
+                .then(|| infinite_horizon_cost(ts, c.q, c.qd, c.r_w)),
+        }
+    }
+}
+
+/// The condensed cost of `steps` steps at `ts` in blocks of `block_steps` with the weights `w`.
+pub fn condensed_cost(ts: f64, steps: usize, block_steps: usize, w: &CostWeights) -> Condensed {
     let blocks = steps.div_ceil(block_steps);
-    let q_m = Matrix2::new(q, 0.0, 0.0, qd);
+    let q_m = Matrix2::new(w.q, 0.0, 0.0, w.qd);
     let mut h = DMatrix::<f64>::zeros(blocks, blocks);
     let mut f = DMatrix::<f64>::zeros(blocks, 2);
     // Column b of G_k: the effect of block b on s_k = [e, ė] after k steps.
@@ -287,11 +305,16 @@ pub fn condensed_cost(
         let b_in = (k - 1) / block_steps;
         g[(0, b_in)] += ts * ts / 2.0;
         g[(1, b_in)] += ts;
+        // The last step's state weight is P's when there is a terminal cost.
+        let weight = match w.terminal {
+            Some(p) if k == steps => p,
+            _ => q_m,
+        };
         let phi = Matrix2::new(1.0, k as f64 * ts, 0.0, 1.0);
-        let qg = q_m * &g;
+        let qg = weight * &g;
         h += g.transpose() * &qg;
         f += qg.transpose() * phi;
-        h[(b_in, b_in)] += r_w;
+        h[(b_in, b_in)] += w.r_w;
         if k % block_steps == 0 && starts.len() < blocks {
             starts.push(g.clone());
         }
@@ -330,7 +353,8 @@ impl Cmpc {
         let c = &cfg.controller.cmpc;
         let ts = cfg.control_period_s();
         let (steps, block_steps) = c.steps(ts);
-        let Condensed { h, f, starts } = condensed_cost(ts, steps, block_steps, c.q, c.qd, c.r_w);
+        let weights = CostWeights::from_config(c, ts);
+        let Condensed { h, f, starts } = condensed_cost(ts, steps, block_steps, &weights);
         let blocks = h.nrows();
         let k = h
             .clone()
@@ -562,10 +586,12 @@ impl MpStsmcQp {
     }
 
     /// One step. `base = η̈_d - λ ė`; `twisting` the super-twisting acceleration
-    /// `-k1 √|σ| sign σ + z`. The eq. 19 part `v = σ̇` minimises
-    /// `(t_d³/6) |v|² + (t_d²/2) σᵀ v` (scaled: `½ |v|² + k_mp σᵀ v`) under the limits; the
-    /// twisting force is then cut into the margin the MPC part left.
-    /// `tau_free` is MP-STSMC's own thrust (`base - k_mp σ + twisting`).
+    /// `-k1 √|σ| sign σ + z`; `tau_free` MP-STSMC's own thrust, `A (base - k_mp σ + twisting)
+    /// + c`. When `tau_free` is inside this step's box it is the answer (the QP below is a
+    /// projection of it, and a feasible point is its own projection): no solve, status
+    /// `unconstrained`. Otherwise the eq. 19 part `v` minimises `(t_d³/6) |v|² + (t_d²/2) σᵀ v`
+    /// (scaled: `½ vᵀ W v + k_mp σᵀ W v`) with the limits on the whole thrust
+    /// `A (base + twisting + v) + c`, and the integrator is frozen.
     pub fn step(
         &mut self,
         map: &ThrustMap,
@@ -575,37 +601,46 @@ impl MpStsmcQp {
         twisting: &Vec3,
         tau_free: &Vec3,
     ) -> QpMove {
+        let free = *tau_free;
+        let (lo, hi) = self.core.limits.bounds(&self.core.prev_tau, self.core.ts_s);
+        let feasible = (0..3).all(|i| lo[i] <= free[i] && free[i] <= hi[i]);
+        if feasible {
+            let stats = QpStats {
+                status: QpStatus::Unconstrained,
+                ..QpStats::default()
+            };
+            let (tau, _) = self.core.finish(free, &stats);
+            return QpMove {
+                tau,
+                tau_unsaturated: free,
+                saturated: false,
+                freeze_integrator: false,
+                stats,
+            };
+        }
         if let Some(qp) = &mut self.core.qp {
             let q = qp.q_mut();
             for j in 0..3 {
                 q[j] = self.axis_w[j] * k_mp * sigma[j];
             }
         }
-        Self::write_rows(&mut self.core, &map.a, &map.thrust(base));
+        let offset = base + twisting;
+        Self::write_rows(&mut self.core, &map.a, &map.thrust(&offset));
         let stats = self.core.solve();
-        let free = *tau_free;
-        let (lo, hi) = self.core.limits.bounds(&self.core.prev_tau, self.core.ts_s);
-        let (tau, cut) = match stats.status {
+        let tau = match stats.status {
             QpStatus::Solved | QpStatus::AlmostSolved => {
                 let v = Vec3::from_fn(|j, _| self.core.first_move(j));
-                let mp = map.thrust(&(base + v));
-                let mp = Vec3::from_fn(|i, _| mp[i].clamp(lo[i], hi[i]));
-                let push = map.a * twisting;
-                let fitted = Vec3::from_fn(|i, _| push[i].clamp(lo[i] - mp[i], hi[i] - mp[i]));
-                (mp + fitted, fitted != push)
+                map.thrust(&(offset + v))
             }
-            // Without limits this is MP-STSMC itself; on a failed solve its clipped form.
-            _ => {
-                let clipped = Vec3::from_fn(|i, _| free[i].clamp(lo[i], hi[i]));
-                (free, clipped != free)
-            }
+            // The clipped MP-STSMC (`finish` clips).
+            _ => free,
         };
-        let (tau, active) = self.core.finish(tau, &stats);
+        let (tau, _) = self.core.finish(tau, &stats);
         QpMove {
             tau,
             tau_unsaturated: free,
-            saturated: active || cut,
-            freeze_integrator: cut,
+            saturated: true,
+            freeze_integrator: true,
             stats,
         }
     }

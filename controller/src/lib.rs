@@ -183,22 +183,72 @@ pub struct LmpcGains {
     pub kd: f64,
 }
 
+/// The per-axis error double integrator discretised at `ts` with the stage cost
+/// `q e² + qd ė² + r_w w²`, and its Riccati step.
+struct DoubleIntegratorLq {
+    a: Matrix2<f64>,
+    b: Vector2<f64>,
+    q_m: Matrix2<f64>,
+    r_w: f64,
+}
+
+impl DoubleIntegratorLq {
+    fn new(ts: f64, q: f64, qd: f64, r_w: f64) -> Self {
+        Self {
+            a: Matrix2::new(1.0, ts, 0.0, 1.0),
+            b: Vector2::new(ts * ts / 2.0, ts),
+            q_m: Matrix2::new(q, 0.0, 0.0, qd),
+            r_w,
+        }
+    }
+
+    /// `K = (r + Bᵀ P B)⁻¹ Bᵀ P A` for the cost-to-go `P`.
+    fn gain(&self, p: &Matrix2<f64>) -> LmpcGains {
+        let k =
+            (self.b.transpose() * p * self.a) / (self.r_w + (self.b.transpose() * p * self.b)[0]);
+        LmpcGains { kp: k[0], kd: k[1] }
+    }
+
+    /// One step back: `P ← Q + Aᵀ P A - Aᵀ P B K`.
+    fn back(&self, p: &Matrix2<f64>) -> Matrix2<f64> {
+        let g = self.gain(p);
+        let k = nalgebra::RowVector2::new(g.kp, g.kd);
+        self.q_m + self.a.transpose() * p * self.a - self.a.transpose() * p * self.b * k
+    }
+}
+
 /// The gains of the unconstrained linear MPC (SPEC §3): a backward Riccati recursion over `n`
 /// steps of the double integrator discretised at `ts`, started from the state weight, first
 /// move applied.
 pub fn lmpc_gains(ts: f64, n: usize, q: f64, qd: f64, r_w: f64) -> LmpcGains {
-    let a = Matrix2::new(1.0, ts, 0.0, 1.0);
-    let b = Vector2::new(ts * ts / 2.0, ts);
-    let q_m = Matrix2::new(q, 0.0, 0.0, qd);
-    // K = (r + Bᵀ P B)⁻¹ Bᵀ P A
-    let gain = |p: &Matrix2<f64>| (b.transpose() * p * a) / (r_w + (b.transpose() * p * b)[0]);
-    let mut p = q_m;
+    let lq = DoubleIntegratorLq::new(ts, q, qd, r_w);
+    let mut p = lq.q_m;
     for _ in 1..n {
-        let k = gain(&p);
-        p = q_m + a.transpose() * p * a - a.transpose() * p * b * k;
+        p = lq.back(&p);
     }
-    let k = gain(&p);
-    LmpcGains { kp: k[0], kd: k[1] }
+    lq.gain(&p)
+}
+
+/// Iterations [`infinite_horizon_cost`] runs at most.
+pub const RICCATI_MAX_ITERATIONS: usize = 1_000_000;
+
+/// The infinite-horizon cost-to-go `P` of the double integrator at `ts` with the stage cost
+/// `q e² + qd ė² + r_w w²` (the stage at the state itself included): the fixed point of the
+/// Riccati recursion of [`lmpc_gains`], iterated from `Q` until no entry changes by more than
+/// 1e-13 relative (at most [`RICCATI_MAX_ITERATIONS`]). `q` and `r_w` positive: the pair is
+/// controllable and `e` observable, so the recursion converges.
+pub fn infinite_horizon_cost(ts: f64, q: f64, qd: f64, r_w: f64) -> Matrix2<f64> {
+    let lq = DoubleIntegratorLq::new(ts, q, qd, r_w);
+    let mut p = lq.q_m;
+    for _ in 0..RICCATI_MAX_ITERATIONS {
+        let next = lq.back(&p);
+        let change = (next - p).abs().max();
+        p = next;
+        if change <= 1e-13 * p.abs().max() {
+            break;
+        }
+    }
+    p
 }
 
 /// The super-twisting gains of one law (earth-frame acceleration units, per axis).

@@ -32,7 +32,8 @@ pub enum QpStatus {
     Infeasible = 5,
     /// Numerical trouble or no progress: the step fell back.
     Failed = 6,
-    /// No thrust or rate limit is configured: the unconstrained optimum, in closed form.
+    /// No limit binds the closed form: no thrust or rate limit is configured, or
+    /// (`mp-stsmc-qp`) the unconstrained law's thrust is inside them, so it is the optimum.
     Unconstrained = 7,
 }
 
@@ -265,6 +266,15 @@ impl Qp {
                 status: QpStatus::Failed,
                 ..QpStats::default()
             };
+        }
+        // Clarabel 0.11 reports a solve's time, and checks it against `time_limit`, as the sum
+        // of its root timers; it resets only "solve" before a solve, so the setup and every
+        // earlier solve's "post-process" would count too (the real-time daemon's solves ran
+        // out of time at iteration 0 after a few thousand steps). Forget them first (no
+        // allocation: both entries exist, their sub-timer tables are empty).
+        if let Some(timers) = self.solver.timers.as_mut() {
+            timers.reset_timer("setup");
+            timers.reset_timer("post-process");
         }
         self.solver.solve();
         let s = &self.solver.solution;

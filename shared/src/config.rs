@@ -316,6 +316,9 @@ pub struct CmpcConfig {
     pub qd: f64,
     /// Acceleration weight.
     pub r_w: f64,
+    /// End the horizon in the infinite-horizon cost-to-go of the unblocked double integrator
+    /// with these weights (the discrete Riccati solution) instead of one more stage cost.
+    pub terminal_cost: bool,
     /// Relative weight of each axis's cost `[x, y, ψ]` (q, qd and r_w of the axis together):
     /// leaves each axis's unconstrained optimum alone and sets what the QP gives up on which
     /// axis when the limits couple them (metres against radians).
@@ -542,6 +545,7 @@ impl Default for CmpcConfig {
             q: 1.0,
             qd: 0.0,
             r_w: 0.25,
+            terminal_cost: true,
             axis_weight: [1.0, 1.0, 0.001],
             max_iter: 50,
             time_budget_s: 0.004,

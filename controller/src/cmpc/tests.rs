@@ -1,4 +1,5 @@
 use super::*;
+use crate::qp::QpBudget;
 use crate::{ControlInput, Controller, lmpc_gains};
 use asv_shared::config::LawKind;
 
@@ -51,6 +52,7 @@ fn one_step_blocks_give_the_lmpc_gains() {
             c.controller.cmpc.q = q;
             c.controller.cmpc.qd = qd;
             c.controller.cmpc.r_w = r_w;
+            c.controller.cmpc.terminal_cost = false;
         });
         let cmpc = Cmpc::new(&cfg, false);
         let n = (horizon_s / 0.01_f64).round() as usize;
@@ -64,6 +66,36 @@ fn one_step_blocks_give_the_lmpc_gains() {
         assert!(
             (got.kd - want.kd).abs() < 1e-8 * want.kd,
             "{got:?} vs {want:?}"
+        );
+    }
+}
+
+#[test]
+fn the_riccati_terminal_cost_gives_the_infinite_horizon_gains_at_any_horizon() {
+    // Blocks of one period: with the infinite-horizon cost-to-go at the end of the horizon,
+    // the first move is the infinite-horizon LQ gain whatever the horizon; lmpc's finite
+    // recursion reaches it only over a long horizon (here 60 s = 6000 steps).
+    let (q, qd, r_w) = (1.0, 0.0, 0.25);
+    let far = lmpc_gains(0.01, 6000, q, qd, r_w);
+    let short = lmpc_gains(0.01, 100, q, qd, r_w);
+    assert!(
+        (short.kd - far.kd).abs() > 1e-3 * far.kd,
+        "{short:?} {far:?}"
+    );
+    for horizon_s in [0.05, 0.2, 0.5] {
+        let cfg = config(LawKind::Cmpc, |c| {
+            c.controller.cmpc.horizon_s = horizon_s;
+            c.controller.cmpc.block_s = 0.01;
+            c.controller.cmpc.terminal_cost = true;
+        });
+        let got = Cmpc::new(&cfg, false).gains();
+        assert!(
+            (got.kp - far.kp).abs() < 1e-7 * far.kp,
+            "{got:?} vs {far:?}"
+        );
+        assert!(
+            (got.kd - far.kd).abs() < 1e-7 * far.kd,
+            "{got:?} vs {far:?}"
         );
     }
 }
@@ -147,18 +179,70 @@ fn exhausted_budget_falls_back_to_the_clipped_unconstrained_law() {
             c.controller.cmpc.max_iter = 1;
         });
         let mut c = Controller::new(&cfg);
-        for (k, input) in inputs().enumerate() {
+        let mut fell_back = 0;
+        for input in inputs() {
             let out = c.step(&input);
-            assert_eq!(out.qp.status, QpStatus::MaxIterations, "{law}");
-            assert_eq!(out.qp_fallbacks, k as u64 + 1);
             let clipped = Vec3::from_fn(|i, _| out.tau_unsaturated[i].clamp(-limits[i], limits[i]));
             assert_eq!(out.tau, clipped, "{law}");
+            // mp-stsmc-qp solves only when its closed form is outside the limits.
+            if out.qp.status == QpStatus::Unconstrained {
+                assert_eq!(law, LawKind::MpStsmcQp);
+                assert_eq!(out.tau, out.tau_unsaturated);
+            } else {
+                assert_eq!(out.qp.status, QpStatus::MaxIterations, "{law}");
+                fell_back += 1;
+            }
+            assert_eq!(out.qp_fallbacks, fell_back);
         }
+        assert!(fell_back > 10, "{law}: {fell_back} fallbacks");
     }
 }
 
 #[test]
-fn mp_stsmc_qp_freezes_the_integrator_when_the_twisting_term_is_cut() {
+fn mp_stsmc_qp_solves_only_where_its_closed_form_is_outside_the_limits() {
+    // Limits at the 80th percentile of MP-STSMC's unlimited thrust on these states: some
+    // steps inside them, some outside.
+    let mut plain = Controller::new(&config(LawKind::MpStsmc, |_| {}));
+    let taus: Vec<Vec3> = inputs().map(|input| plain.step(&input).tau).collect();
+    let limits: [f64; 3] = std::array::from_fn(|i| {
+        let mut xs: Vec<f64> = taus.iter().map(|t| t[i].abs()).collect();
+        xs.sort_by(f64::total_cmp);
+        xs[xs.len() * 4 / 5]
+    });
+    // Equal axis weights: with a small one that axis's bound is met only loosely (its dual
+    // is small, and the solver's tolerance is on the duality gap).
+    let cfg = config(LawKind::MpStsmcQp, |c| {
+        c.actuator.thrust_limit = Some(limits);
+        c.controller.cmpc.axis_weight = [1.0, 1.0, 1.0];
+    });
+    let mut c = Controller::new(&cfg);
+    let (mut solved, mut free) = (0, 0);
+    for input in inputs() {
+        let out = c.step(&input);
+        let outside = (0..3).any(|i| out.tau_unsaturated[i].abs() > limits[i]);
+        if outside {
+            // The constrained optimum sits on the boundary of the box (to the interior-point
+            // solver's distance from it).
+            assert!(matches!(
+                out.qp.status,
+                QpStatus::Solved | QpStatus::AlmostSolved
+            ));
+            assert!(out.saturated);
+            let on_bound = (0..3).any(|i| (out.tau[i].abs() - limits[i]).abs() < 1e-3 * limits[i]);
+            assert!(on_bound, "{:?} in {limits:?}", out.tau);
+            solved += 1;
+        } else {
+            assert_eq!(out.qp.status, QpStatus::Unconstrained);
+            assert_eq!(out.tau, out.tau_unsaturated);
+            assert!(!out.saturated);
+            free += 1;
+        }
+    }
+    assert!(solved > 5 && free > 5, "{solved} solved, {free} free");
+}
+
+#[test]
+fn mp_stsmc_qp_freezes_the_integrator_when_a_limit_binds() {
     let cfg = config(LawKind::MpStsmcQp, |c| {
         c.actuator.thrust_limit = Some([0.01, 0.01, 0.01]);
     });
@@ -185,4 +269,41 @@ fn only_the_real_time_controller_has_a_time_budget() {
         out_of_time += usize::from(daemon.step(&input).qp.status == QpStatus::MaxTime);
     }
     assert!(out_of_time > 0);
+}
+
+#[test]
+fn a_solve_reports_and_is_budgeted_its_own_time_only() {
+    // |x_i| <= 1, min ½|x|² + qᵀx: x = clamp(-q). Clarabel 0.11's solve time includes its
+    // setup and every earlier solve's post-processing unless `Qp::solve` forgets them: the
+    // reported time then exceeds the wall time around the call within a few solves.
+    let budget = QpBudget {
+        max_iter: 50,
+        time_budget_s: 1.0,
+        tolerance: 1e-9,
+    };
+    let p = DMatrix::<f64>::identity(3, 3);
+    let mut qp = Qp::new(&p, 6, |r, c| r / 2 == c, budget).expect("a valid shape");
+    let a = DMatrix::from_fn(6, 3, |r, c| match (r / 2 == c, r % 2) {
+        (true, 0) => 1.0,
+        (true, _) => -1.0,
+        _ => 0.0,
+    });
+    qp.set_a(&a);
+    qp.b_mut().fill(1.0);
+    for k in 0..500 {
+        let q = [-3.0, 0.5 + 1e-3 * f64::from(k), 2.0];
+        qp.q_mut().copy_from_slice(&q);
+        let t0 = std::time::Instant::now();
+        let stats = qp.solve();
+        let wall_ns = t0.elapsed().as_nanos();
+        assert_eq!(stats.status, QpStatus::Solved, "solve {k}");
+        assert!(
+            u128::from(stats.solve_ns) <= wall_ns,
+            "solve {k}: {stats:?} in {wall_ns} ns"
+        );
+        let want = [1.0, -q[1], -1.0];
+        for (x, w) in qp.x().iter().zip(want) {
+            assert!((x - w).abs() < 1e-6, "solve {k}: {:?}", qp.x());
+        }
+    }
 }
