@@ -162,6 +162,37 @@ fn wide_limits_make_mp_stsmc_qp_exactly_mp_stsmc() {
     assert!(plain == qp, "the commands differ");
 }
 
+/// The paper's claims 1 and 2 (tests/scenario.rs checks them with lmpc) with `cmpc` as the
+/// conventional MPC, on the paper scenario, where no limit is set and `cmpc` is its
+/// unconstrained first move (the infinite-horizon terminal cost included): it overshoots in
+/// surge, by less than lmpc but over ten times the 1 mm within which STSMC and MP-STSMC stay,
+/// and keeps a steady-state error over ten times theirs on every axis.
+#[test]
+fn the_papers_mpc_claims_hold_with_cmpc_as_the_conventional_mpc() {
+    let runs = sim::compare(&Config::paper());
+    let of = |law| {
+        runs.iter()
+            .find(|r| r.law == law)
+            .map(|r| r.metrics)
+            .expect("law ran")
+    };
+    let (cmpc, lmpc, st, mpst) = (
+        of(LawKind::Cmpc),
+        of(LawKind::Lmpc),
+        of(LawKind::Stsmc),
+        of(LawKind::MpStsmc),
+    );
+    assert!(cmpc.overshoot_x > 1e-2 && cmpc.overshoot_x < lmpc.overshoot_x);
+    assert!(st.overshoot_x < 1e-3 && mpst.overshoot_x < 1e-3);
+    let steady = |m: &asv_shared::metrics::Metrics| m.rms_error_steady.expect("stable run");
+    for i in 0..3 {
+        assert!(
+            steady(&cmpc)[i] > 10.0 * steady(&st)[i].max(steady(&mpst)[i]),
+            "axis {i}"
+        );
+    }
+}
+
 /// `asv sim --json` on a QP law, twice: the same bytes (no time budget outside the daemon, so
 /// the machine's load cannot change a solve).
 #[test]

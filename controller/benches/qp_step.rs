@@ -1,6 +1,8 @@
 //! One control step of every law on a closed loop (the nominal model, Euler at 1 ms, the
-//! paper's reference), timed per step and with its heap allocations counted after setup. Prints
-//! one JSON line per law and scenario:
+//! paper's reference), timed per step and with its heap allocations counted after setup. Each
+//! step is timed twice: wall time, and the thread's CPU time, which leaves out the time the
+//! thread was preempted (on a loaded host the wall-time p99 of a step of a few hundred µs is a
+//! scheduler time slice, not the step). Prints one JSON line per law and scenario:
 //! `cargo bench -p asv-controller --bench qp_step [-- STEPS]`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -38,6 +40,18 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// This thread's CPU time (ns).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec to write; the clock id is a constant.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "CLOCK_THREAD_CPUTIME_ID is available on Linux");
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 fn percentile(sorted: &[u64], p: f64) -> f64 {
     let i = ((sorted.len() - 1) as f64 * p).round() as usize;
     sorted[i] as f64 / 1000.0
@@ -70,6 +84,7 @@ fn main() {
             let mut controller = Controller::new(&cfg);
             let (mut eta, mut nu) = (Vec3::zeros(), Vec3::zeros());
             let mut times = Vec::with_capacity(steps);
+            let mut cpu_times = Vec::with_capacity(steps);
             let (mut iterations, mut fallbacks) = (0u64, 0u64);
             ALLOCATIONS.store(0, Ordering::Relaxed);
             for k in 0..steps {
@@ -80,11 +95,12 @@ fn main() {
                     tau_applied: None,
                 };
                 COUNTING.store(true, Ordering::Relaxed);
-                let t0 = Instant::now();
+                let (t0, c0) = (Instant::now(), thread_cpu_ns());
                 let out = controller.step(&input);
-                let dt = t0.elapsed();
+                let (dt, dc) = (t0.elapsed(), thread_cpu_ns() - c0);
                 COUNTING.store(false, Ordering::Relaxed);
                 times.push(dt.as_nanos() as u64);
+                cpu_times.push(dc);
                 iterations += u64::from(out.qp.iterations);
                 fallbacks = out.qp_fallbacks;
                 for _ in 0..10 {
@@ -95,14 +111,19 @@ fn main() {
             }
             let allocations = ALLOCATIONS.load(Ordering::Relaxed);
             times.sort_unstable();
+            cpu_times.sort_unstable();
             println!(
                 "{{\"bench\":\"law_step\",\"law\":\"{law}\",\"scenario\":\"{scenario}\",\
                  \"steps\":{steps},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
+                 \"cpu_p50_us\":{:.2},\"cpu_p99_us\":{:.2},\"cpu_max_us\":{:.2},\
                  \"mean_iterations\":{:.2},\"fallbacks\":{fallbacks},\
                  \"allocations_per_step\":{:.3}}}",
                 percentile(&times, 0.5),
                 percentile(&times, 0.99),
                 percentile(&times, 1.0),
+                percentile(&cpu_times, 0.5),
+                percentile(&cpu_times, 0.99),
+                percentile(&cpu_times, 1.0),
                 iterations as f64 / steps as f64,
                 allocations as f64 / steps as f64,
             );

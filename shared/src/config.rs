@@ -541,7 +541,7 @@ impl Default for CmpcConfig {
     fn default() -> Self {
         Self {
             horizon_s: 1.0,
-            block_s: 0.1,
+            block_s: 0.2,
             q: 1.0,
             qd: 0.0,
             r_w: 0.25,
