@@ -41,6 +41,15 @@ fn thrust_map_is_the_nominal_map_written_out() {
     }
 }
 
+/// Both gains within `rel` of `want`'s, relative.
+fn assert_gains_near(got: &LmpcGains, want: &LmpcGains, rel: f64) {
+    let near = |a: f64, b: f64| (a - b).abs() < rel * b.abs();
+    assert!(
+        near(got.kp, want.kp) && near(got.kd, want.kd),
+        "{got:?} vs {want:?}"
+    );
+}
+
 #[test]
 fn one_step_blocks_give_the_lmpc_gains() {
     // Move blocking off (blocks of one period): the condensed finite-horizon optimum's first
@@ -59,14 +68,7 @@ fn one_step_blocks_give_the_lmpc_gains() {
         assert_eq!(cmpc.blocks(), n);
         let got = cmpc.gains();
         let want = lmpc_gains(0.01, n, q, qd, r_w);
-        assert!(
-            (got.kp - want.kp).abs() < 1e-8 * want.kp,
-            "{got:?} vs {want:?}"
-        );
-        assert!(
-            (got.kd - want.kd).abs() < 1e-8 * want.kd,
-            "{got:?} vs {want:?}"
-        );
+        assert_gains_near(&got, &want, 1e-8);
     }
 }
 
@@ -89,14 +91,7 @@ fn the_riccati_terminal_cost_gives_the_infinite_horizon_gains_at_any_horizon() {
             c.controller.cmpc.terminal_cost = true;
         });
         let got = Cmpc::new(&cfg, false).gains();
-        assert!(
-            (got.kp - far.kp).abs() < 1e-7 * far.kp,
-            "{got:?} vs {far:?}"
-        );
-        assert!(
-            (got.kd - far.kd).abs() < 1e-7 * far.kd,
-            "{got:?} vs {far:?}"
-        );
+        assert_gains_near(&got, &far, 1e-7);
     }
 }
 
