@@ -5,11 +5,8 @@
 
 mod common;
 
-use std::path::Path;
-use std::process::Command;
-
 use asv_recorder::reader::{Payload, Timed, scan};
-use common::{TempDir, instance};
+use common::{TempDir, instance, python_dump};
 use serde_json::Value;
 
 /// The topics our reader decodes (the others it counts).
@@ -22,27 +19,6 @@ const KNOWN_TOPICS: [&str; 7] = [
     "/asv/loop_stats",
     "/asv/operator",
 ];
-
-/// Every message the Python readers decoded, one JSON object each.
-fn python_dump(log: &Path) -> Vec<Value> {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/dump_mcap.py");
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(log)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        out.status.success(),
-        "the Python mcap readers failed (are `mcap` and `mcap-ros2-support` installed? \
-         .ci/run installs them): {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .expect("utf-8")
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
-        .collect()
-}
 
 /// A float the Python side sent as its bit pattern.
 fn float_of(v: &Value) -> f64 {

@@ -60,6 +60,15 @@ pub enum LogError {
         path: PathBuf,
         source: mcap::McapError,
     },
+    /// The log directory's filesystem has less free space than `recorder.min_free_mb`.
+    #[error(
+        "{dir}: only {free_mb:.1} MiB free, below recorder.min_free_mb = {min_free_mb} MiB; free some space or lower the floor"
+    )]
+    LowDisk {
+        dir: PathBuf,
+        free_mb: f64,
+        min_free_mb: f64,
+    },
     /// IPC failed (replay).
     #[error(transparent)]
     Ipc(#[from] asv_shared::ipc::IpcError),

@@ -14,6 +14,7 @@ pub mod format;
 pub mod reader;
 pub mod recover;
 pub mod seq;
+pub mod storage;
 pub mod topics;
 pub mod writer;
 

@@ -3,8 +3,10 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Seek, Write};
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use asv_shared::messages::{
     Event, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, StatusMsg, ThrustCommand,
@@ -28,8 +30,11 @@ pub struct RunInfo {
     pub version: String,
     /// The IPC instance recorded.
     pub instance: String,
-    /// When recording started (wall clock ns since the Unix epoch).
+    /// When recording started (wall clock ns since the Unix epoch): the same in every file of
+    /// one recorder's run.
     pub start_wall_ns: u64,
+    /// Which file of the run this is, from 0 (the recorder splits its log into several).
+    pub part: u32,
 }
 
 impl RunInfo {
@@ -40,6 +45,7 @@ impl RunInfo {
             version: env!("CARGO_PKG_VERSION").to_owned(),
             instance: cfg.runtime.instance.clone(),
             start_wall_ns,
+            part: 0,
         }
     }
 
@@ -49,6 +55,7 @@ impl RunInfo {
         m.insert("version".to_owned(), self.version.clone());
         m.insert("instance".to_owned(), self.instance.clone());
         m.insert("start_wall_ns".to_owned(), self.start_wall_ns.to_string());
+        m.insert("part".to_owned(), self.part.to_string());
         m.insert(
             "writer".to_owned(),
             format!("asv-recorder {}", self.version),
@@ -69,6 +76,7 @@ impl RunInfo {
                 .get("start_wall_ns")
                 .and_then(|s| s.parse().ok())
                 .unwrap_or(0),
+            part: m.get("part").and_then(|s| s.parse().ok()).unwrap_or(0),
         }
     }
 }
@@ -87,10 +95,57 @@ pub struct ChannelIds {
     pub settings: u16,
 }
 
+/// The sink under the MCAP writer: counts the bytes the underlying writer accepted, so that
+/// the log knows where its last complete record ends.
+struct Counted<W> {
+    inner: W,
+    written: Arc<AtomicU64>,
+}
+
+impl<W: Write> Write for Counted<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.written.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl<W: Seek> Seek for Counted<W> {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(pos)
+    }
+}
+
+/// What became of a log abandoned after a failed write ([`LogWriter::abandon`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Abandoned {
+    /// Cut back to its last complete record: a valid MCAP without summary, holding every
+    /// message of its complete chunks (`asv log recover` indexes it).
+    Kept { bytes: u64 },
+    /// It held no complete chunk of messages and was removed.
+    Removed,
+    /// Neither cutting nor removing it worked (the reason); its tail may be a partial record,
+    /// which `asv log recover` skips.
+    LeftAsIs(String),
+}
+
 /// An MCAP log being written. Dropping it without [`LogWriter::finish`] still tries to finish
 /// the file, but reports nothing.
 pub struct LogWriter<W: Write + Seek> {
-    mcap: mcap::Writer<W>,
+    mcap: mcap::Writer<Counted<W>>,
+    /// Bytes the sink accepted so far.
+    written: Arc<AtomicU64>,
+    /// Where the last complete record ends: after every successful call all records handed to
+    /// the sink are complete (the chunks are built in memory and written whole).
+    complete_len: u64,
+    /// The end of the header, definitions and run info: a file not longer holds no message.
+    header_len: u64,
+    /// A second handle on the file (for syncing, cutting back and removing), if it is one.
+    file: Option<Arc<File>>,
     path: PathBuf,
     ids: ChannelIds,
     buf: Vec<u8>,
@@ -123,34 +178,88 @@ fn add_channel<M: LogMessage, W: Write + Seek>(
     mcap.add_channel(schema_id, M::TOPIC, MESSAGE_ENCODING, &BTreeMap::new())
 }
 
-impl LogWriter<BufWriter<File>> {
+impl LogWriter<File> {
     /// Creates `path` (which must not exist) and writes the header, schemas, channels and run
-    /// info.
+    /// info. The file is written unbuffered: the MCAP writer hands it whole chunks. If the start
+    /// cannot be written (a full disk), the file is removed again.
     pub fn create(path: &Path, info: &RunInfo, chunk_interval_s: f64) -> Result<Self, LogError> {
         let file = std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)
             .open(path)
             .map_err(|e| LogError::io(path, "creating the log", e))?;
-        Self::new(
-            BufWriter::with_capacity(256 * 1024, file),
-            path,
-            info,
-            chunk_interval_s,
-        )
+        let started = file
+            .try_clone()
+            .map_err(|e| LogError::io(path, "opening a second handle on the log", e))
+            .and_then(|handle| {
+                let mut w = Self::new(file, path, info, chunk_interval_s)?;
+                w.file = Some(Arc::new(handle));
+                Ok(w)
+            });
+        if started.is_err() {
+            let _ = std::fs::remove_file(path);
+        }
+        started
     }
 
     /// Finishes the file (summary, index, footer) and syncs it to disk.
     pub fn finish(self) -> Result<u64, LogError> {
         let path = self.path.clone();
         let messages = self.messages;
-        let inner = self.finish_inner()?;
-        let file = inner
-            .into_inner()
-            .map_err(|e| LogError::io(&path, "flushing the log", e.into_error()))?;
+        let file = self.finish_inner()?;
         file.sync_all()
             .map_err(|e| LogError::io(&path, "syncing the log", e))?;
         Ok(messages)
+    }
+
+    /// Finishes the file like [`LogWriter::finish`]; if the summary cannot be written, cuts
+    /// the file back to its last complete record instead ([`LogWriter::abandon`]).
+    pub fn close(mut self) -> Result<u64, (LogError, Abandoned)> {
+        if let Err(e) = self.mcap.finish() {
+            let err = LogError::write(&self.path, e);
+            return Err((err, self.abandon()));
+        }
+        let (path, messages) = (self.path.clone(), self.messages);
+        let file = self.mcap.into_inner().inner;
+        let len = file.metadata().map(|m| m.len()).unwrap_or(0);
+        file.sync_all().map_err(|e| {
+            (
+                LogError::io(&path, "syncing the log", e),
+                Abandoned::Kept { bytes: len },
+            )
+        })?;
+        Ok(messages)
+    }
+
+    /// The file's handle for `fdatasync` off the writing thread (shared, never written
+    /// through).
+    pub fn sync_handle(&self) -> Option<Arc<File>> {
+        self.file.clone()
+    }
+
+    /// Gives up on the file after a failed write, without writing anything more: cuts it back
+    /// to the end of its last complete record (a valid MCAP without summary), or removes it if
+    /// no chunk of messages was complete.
+    pub fn abandon(self) -> Abandoned {
+        let (path, keep, header_len, file) = (
+            self.path.clone(),
+            self.complete_len,
+            self.header_len,
+            self.file.clone(),
+        );
+        // Takes the sink out without finishing (a failed writer is not finished on drop).
+        drop(self.mcap.into_inner());
+        if keep <= header_len {
+            return match std::fs::remove_file(&path) {
+                Ok(()) => Abandoned::Removed,
+                Err(e) => Abandoned::LeftAsIs(format!("removing it: {e}")),
+            };
+        }
+        match file.map(|f| f.set_len(keep)) {
+            Some(Ok(())) => Abandoned::Kept { bytes: keep },
+            Some(Err(e)) => Abandoned::LeftAsIs(format!("cutting it to {keep} bytes: {e}")),
+            None => Abandoned::LeftAsIs("no file handle".to_owned()),
+        }
     }
 }
 
@@ -158,7 +267,12 @@ impl<W: Write + Seek> LogWriter<W> {
     /// Starts a log on `w`; `path` only names it in errors.
     pub fn new(w: W, path: &Path, info: &RunInfo, chunk_interval_s: f64) -> Result<Self, LogError> {
         let err = |e: mcap::McapError| LogError::write(path, e);
-        let mut mcap = write_options().create(w).map_err(err)?;
+        let written = Arc::new(AtomicU64::new(0));
+        let sink = Counted {
+            inner: w,
+            written: Arc::clone(&written),
+        };
+        let mut mcap = write_options().create(sink).map_err(err)?;
         let ids = ChannelIds {
             state: add_channel::<VesselState, _>(&mut mcap).map_err(err)?,
             pose: add_channel::<PoseStamped, _>(&mut mcap).map_err(err)?,
@@ -183,8 +297,13 @@ impl<W: Write + Seek> LogWriter<W> {
         .map_err(err)?;
         mcap.flush().map_err(err)?;
         let chunk_interval_ns = (chunk_interval_s.max(1e-3) * 1e9) as u64;
+        let header_len = written.load(Ordering::Relaxed);
         Ok(Self {
             mcap,
+            written,
+            complete_len: header_len,
+            header_len,
+            file: None,
             path: path.to_owned(),
             ids,
             buf: Vec::with_capacity(512),
@@ -202,6 +321,17 @@ impl<W: Write + Seek> LogWriter<W> {
     /// Messages written so far (poses included).
     pub fn messages(&self) -> u64 {
         self.messages
+    }
+
+    /// Bytes of the file up to the end of its last complete record (its size but for the
+    /// chunk being built in memory).
+    pub fn complete_len(&self) -> u64 {
+        self.complete_len
+    }
+
+    /// The record boundary after a successful call.
+    fn completed(&mut self) {
+        self.complete_len = self.written.load(Ordering::Relaxed);
     }
 
     fn put<M: LogMessage>(
@@ -222,6 +352,7 @@ impl<W: Write + Seek> LogWriter<W> {
         self.mcap
             .write_to_known_channel(&header, &self.buf)
             .map_err(|e| LogError::write(&self.path, e))?;
+        self.completed();
         self.chunk_opened_ns.get_or_insert(now_mono_ns);
         self.messages += 1;
         Ok(())
@@ -324,6 +455,7 @@ impl<W: Write + Seek> LogWriter<W> {
         self.mcap
             .flush()
             .map_err(|e| LogError::write(&self.path, e))?;
+        self.completed();
         self.chunk_opened_ns = None;
         Ok(())
     }
@@ -333,6 +465,6 @@ impl<W: Write + Seek> LogWriter<W> {
         self.mcap
             .finish()
             .map_err(|e| LogError::write(&self.path, e))?;
-        Ok(self.mcap.into_inner())
+        Ok(self.mcap.into_inner().inner)
     }
 }

@@ -1186,6 +1186,9 @@ fn msg_constants_are_the_rust_values() {
         ("CODE_OPERATOR_REFUSED", EventCode::OperatorRefused as u32),
         ("CODE_OPERATOR_MODE", EventCode::OperatorMode as u32),
         ("CODE_QP_FALLBACK", EventCode::QpFallback as u32),
+        ("CODE_LOW_DISK", EventCode::LowDisk as u32),
+        ("CODE_WRITE_FAILED", EventCode::WriteFailed as u32),
+        ("CODE_WRITE_RESUMED", EventCode::WriteResumed as u32),
     ] {
         want.insert(name.to_owned(), v);
     }

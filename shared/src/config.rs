@@ -66,6 +66,14 @@ pub mod limits {
     pub const STATS_WINDOW_TICKS: f64 = 100_000.0;
     /// `recorder.chunk_interval_s` (s): a killed recorder loses at most about this much.
     pub const CHUNK_INTERVAL_S: Limit = Limit::new(0.01, 1.0);
+    /// `recorder.min_free_mb` (MiB, 0 = no floor): free space the recorder keeps on its disk.
+    pub const MIN_FREE_MB: Limit = Limit::new(0.0, 1e6);
+    /// `recorder.max_file_mb` (MiB) when not 0 (off): the size at which a log is split.
+    pub const MAX_FILE_MB: Limit = Limit::new(1.0, 1e6);
+    /// `recorder.max_file_s` (s) when not 0 (off): the age at which a log is split.
+    pub const MAX_FILE_S: Limit = Limit::new(1.0, 604_800.0);
+    /// `recorder.keep_total_mb` (MiB) when not 0 (off): the budget of a recorder's logs.
+    pub const KEEP_TOTAL_MB: Limit = Limit::new(1.0, 1e9);
     /// `controller.cmpc.horizon_s` (s); also at least one control period.
     pub const CMPC_HORIZON_S: Limit = Limit::new(1e-4, 60.0);
     /// Blocks of the cmpc horizon (`horizon_s / block_s`, rounded up): the QP has three
@@ -382,6 +390,19 @@ pub struct RecorderConfig {
     pub out_dir: String,
     /// A chunk is closed at least this often, bounding loss on a crash (s).
     pub chunk_interval_s: f64,
+    /// Free space (MiB) the recorder leaves on its disk: below it, it refuses to start, and
+    /// while recording it finishes the file and waits for space (0 = no floor).
+    pub min_free_mb: f64,
+    /// Split the log when the file reaches this size (MiB; 0 = never).
+    pub max_file_mb: f64,
+    /// Split the log when the file is this old (s; 0 = never).
+    pub max_file_s: f64,
+    /// Delete this recorder's oldest finished logs while all of them together exceed this
+    /// (MiB; 0 = keep everything).
+    pub keep_total_mb: f64,
+    /// fdatasync the file after each chunk (off a helper thread), bounding what a power loss
+    /// costs to about one chunk interval.
+    pub sync_chunks: bool,
 }
 
 /// The network gateway (`asv-gateway`): its addresses, live-view rate, token and rate limit.
@@ -579,11 +600,61 @@ impl Default for RuntimeConfig {
     }
 }
 
+impl RecorderConfig {
+    /// Checks the storage keys (free-space floor, split sizes, retention); errors name the key.
+    fn validate_storage(&self) -> Result<(), ConfigError> {
+        within(
+            "recorder.min_free_mb",
+            self.min_free_mb,
+            limits::MIN_FREE_MB,
+        )?;
+        for (key, x, limit) in [
+            (
+                "recorder.max_file_mb",
+                self.max_file_mb,
+                limits::MAX_FILE_MB,
+            ),
+            ("recorder.max_file_s", self.max_file_s, limits::MAX_FILE_S),
+            (
+                "recorder.keep_total_mb",
+                self.keep_total_mb,
+                limits::KEEP_TOTAL_MB,
+            ),
+        ] {
+            if x != 0.0 {
+                within(key, x, limit).map_err(|_| {
+                    invalid(
+                        key,
+                        x,
+                        &format!("must be 0 (off) or between {} and {}", limit.min, limit.max),
+                    )
+                })?;
+            }
+        }
+        if self.keep_total_mb != 0.0 && self.keep_total_mb < self.max_file_mb {
+            return Err(invalid(
+                "recorder.keep_total_mb",
+                self.keep_total_mb,
+                &format!(
+                    "must be at least recorder.max_file_mb ({} MiB): the file being written counts",
+                    self.max_file_mb
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for RecorderConfig {
     fn default() -> Self {
         Self {
             out_dir: "logs".into(),
             chunk_interval_s: 1.0,
+            min_free_mb: 16.0,
+            max_file_mb: 0.0,
+            max_file_s: 0.0,
+            keep_total_mb: 0.0,
+            sync_chunks: true,
         }
     }
 }
@@ -1094,6 +1165,7 @@ impl Config {
             self.recorder.chunk_interval_s,
             limits::CHUNK_INTERVAL_S,
         )?;
+        self.recorder.validate_storage()?;
         self.operator_requests()?;
         self.gateway.validate()
     }

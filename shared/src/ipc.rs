@@ -396,7 +396,7 @@ impl Ipc {
             self.node
                 .service_builder(&name)
                 .publish_subscribe::<T>()
-                .max_publishers(4)
+                .max_publishers(8)
                 .max_subscribers(8)
                 .max_nodes(32)
                 .history_size(history_size(topic))

@@ -271,6 +271,15 @@ pub enum EventCode {
     OperatorMode = 52,
     /// A QP law's solve failed or ran out of budget; the clipped unconstrained law answered.
     QpFallback = 60,
+    /// The recorder's disk has less free space than `recorder.min_free_mb` (or none): it
+    /// finished its file and records nothing until space returns.
+    LowDisk = 70,
+    /// Writing the log failed (full disk, file-size limit, I/O error): what was written up to
+    /// the last complete chunk is kept; the recorder retries at a bounded back-off.
+    WriteFailed = 71,
+    /// The recorder writes again (a new file) after a low disk or a failed write; the text
+    /// says how many messages it could not record meanwhile.
+    WriteResumed = 72,
 }
 
 /// Maximum text length of an event (bytes, UTF-8, truncated at a character boundary).

@@ -207,6 +207,52 @@ pub fn run_asv(args: &[&str]) -> (ExitStatus, String, String) {
     )
 }
 
+/// Every message the official Python `mcap` + `mcap-ros2-support` readers decoded from `log`
+/// (`tests/python/dump_mcap.py`; it needs the summary), one JSON object each.
+pub fn python_dump(log: &Path) -> Vec<serde_json::Value> {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/dump_mcap.py");
+    let out = Command::new("python3")
+        .arg(script)
+        .arg(log)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "the Python mcap readers failed (are `mcap` and `mcap-ros2-support` installed? \
+         .ci/run installs them): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .expect("utf-8")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("one JSON object per line"))
+        .collect()
+}
+
+/// `asv run --no-gateway --config CFG --duration S --instance NAME --out DIR` in real time, to
+/// completion: (status, stdout, stderr).
+pub fn run_configured(
+    cfg: &Path,
+    duration_s: &str,
+    instance: &str,
+    out: &Path,
+) -> (ExitStatus, String, String) {
+    let path = |p: &Path| p.to_str().expect("utf-8 path").to_owned();
+    let (cfg, out) = (path(cfg), path(out));
+    run_asv(&[
+        "run",
+        "--no-gateway",
+        "--config",
+        &cfg,
+        "--duration",
+        duration_s,
+        "--instance",
+        instance,
+        "--out",
+        &out,
+    ])
+}
+
 /// The one MCAP log in `dir` (panics unless there is exactly one).
 pub fn the_log_in(dir: &Path) -> PathBuf {
     let logs: Vec<PathBuf> = std::fs::read_dir(dir)

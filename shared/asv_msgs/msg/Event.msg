@@ -25,6 +25,9 @@ uint32 CODE_OPERATOR_ACCEPTED=50
 uint32 CODE_OPERATOR_REFUSED=51
 uint32 CODE_OPERATOR_MODE=52
 uint32 CODE_QP_FALLBACK=60
+uint32 CODE_LOW_DISK=70
+uint32 CODE_WRITE_FAILED=71
+uint32 CODE_WRITE_RESUMED=72
 builtin_interfaces/Time stamp   # stamp_wall_ns
 uint64 seq                      # event number of this source
 uint64 stamp_ns                 # when it happened (monotonic)

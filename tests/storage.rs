@@ -1,0 +1,349 @@
+//! The recorder on a disk that fails it: a full tmpfs, and a file-size limit (RLIMIT_FSIZE).
+//! The plant misses no deadline, the recorder raises its events on `/asv/events`, is not
+//! restarted, keeps what it wrote readable (at least through `asv log recover`) and leaves no
+//! file without messages. The tmpfs test needs root (mount); it is skipped, saying so, where
+//! the mount fails.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use asv_recorder::{LogError, read_log};
+use asv_shared::messages::{Event, EventCode, Source};
+use common::{Daemon, Probe, TempDir, asv, instance, run_asv};
+
+/// A tmpfs of `size` mounted on `dir`, unmounted on drop.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(dir: &Path, size: &str) -> Option<Self> {
+        std::fs::create_dir_all(dir).expect("mount point");
+        let out = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(dir)
+            .output();
+        match out {
+            Ok(o) if o.status.success() => Some(Self(dir.to_owned())),
+            Ok(o) => {
+                eprintln!(
+                    "SKIPPED: cannot mount a tmpfs (needs root): {}",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("SKIPPED: cannot run mount: {e}");
+                None
+            }
+        }
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+/// A 2 MiB tmpfs on `dir/disk`, filled but for about `leave_kib` KiB (`None`: no mount).
+fn small_disk(dir: &Path, leave_kib: usize) -> Option<(Tmpfs, PathBuf)> {
+    let disk = dir.join("disk");
+    let mount = Tmpfs::mount(&disk, "2m")?;
+    let free = (asv_recorder::storage::free_mb(&disk).expect("free") * 1048576.0) as usize;
+    let filler = vec![1u8; free.saturating_sub(leave_kib * 1024)];
+    std::fs::write(disk.join("filler"), filler).expect("fill");
+    Some((mount, disk))
+}
+
+/// Writes the configuration `toml` as `dir/name`; returns its path.
+fn config(dir: &Path, name: &str, toml: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, toml).expect("config");
+    path.to_str().expect("utf-8").to_owned()
+}
+
+/// Recorder, controller and plant (for `duration_s`) started one by one; `limit` runs on the
+/// recorder's pid once it is up, before the others start.
+struct Trio {
+    recorder: Daemon,
+    controller: Daemon,
+    plant: Daemon,
+}
+
+impl Trio {
+    fn start(cfg: &str, inst: &str, out: &Path, duration_s: &str, limit: impl FnOnce(i32)) -> Self {
+        let out = out.to_str().expect("utf-8");
+        let recorder = Daemon::start(
+            "recorder",
+            &["--config", cfg, "--instance", inst, "--out", out],
+        );
+        limit(recorder.pid());
+        let controller = Daemon::start("controller", &["--config", cfg, "--instance", inst]);
+        let plant = Daemon::start(
+            "plant",
+            &[
+                "--config",
+                cfg,
+                "--instance",
+                inst,
+                "--duration",
+                duration_s,
+            ],
+        );
+        Self {
+            recorder,
+            controller,
+            plant,
+        }
+    }
+
+    /// Waits for the plant's run to end, then stops the others; each must end cleanly.
+    fn finish(mut self) {
+        assert!(self.plant.wait(Duration::from_secs(30)).success());
+        assert!(self.controller.stop().success());
+        assert!(self.recorder.stop().success(), "the recorder ends cleanly");
+    }
+}
+
+fn is_recorder(e: &Event, code: EventCode) -> bool {
+    e.source == Source::Recorder as u32 && e.code == code as u32
+}
+
+/// Every log in `dir`: each holds messages, read as it is or (cut back after a failed write)
+/// through `asv log recover` into `scratch`. Returns the states of each, in name order.
+fn check_logs(dir: &Path, scratch: &Path) -> Vec<Vec<u64>> {
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("list")
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    logs.sort();
+    assert!(!logs.is_empty(), "no log in {}", dir.display());
+    let mut states = Vec::new();
+    for (k, f) in logs.iter().enumerate() {
+        let log = match read_log(f) {
+            Ok(log) => log,
+            Err(LogError::Truncated { .. }) => {
+                let out = scratch.join(format!("recovered-{k}.mcap"));
+                let (status, text, stderr) = run_asv(&[
+                    "log",
+                    "recover",
+                    f.to_str().expect("utf-8"),
+                    out.to_str().expect("utf-8"),
+                    "--json",
+                ]);
+                assert!(status.success(), "{}: {stderr}", f.display());
+                let report: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+                // Cut back to its last complete chunk: nothing damaged, nothing half-written.
+                assert_eq!(report["damaged_chunks"], 0, "{text}");
+                assert_eq!(report["unreadable_tail_bytes"], 0, "{text}");
+                let (status, _, stderr) = run_asv(&["log", "stats", out.to_str().expect("utf-8")]);
+                assert!(status.success(), "{stderr}");
+                read_log(&out).expect("recovered")
+            }
+            Err(e) => panic!("{}: {e}", f.display()),
+        };
+        assert!(
+            !log.states.is_empty(),
+            "{} holds no state (an empty file left behind)",
+            f.display()
+        );
+        states.push(log.states.iter().map(|s| s.seq).collect());
+    }
+    states
+}
+
+/// Each file's states are consecutive (a pause falls between files, never inside one).
+fn assert_consecutive(files: &[Vec<u64>]) {
+    for (k, seqs) in files.iter().enumerate() {
+        assert!(
+            seqs.windows(2).all(|w| w[1] == w[0] + 1),
+            "file {k}: a gap inside a file"
+        );
+    }
+}
+
+#[test]
+fn a_full_disk_pauses_the_recorder_not_the_plant() {
+    let dir = TempDir::new("storage-full");
+    // Leave about 320 KiB: a few seconds of a 100 Hz run.
+    let Some((_mount, disk)) = small_disk(dir.path(), 320) else {
+        return;
+    };
+    let cfg = config(
+        dir.path(),
+        "full.toml",
+        "[recorder]\nmin_free_mb = 0.0\nchunk_interval_s = 0.25\n",
+    );
+    let inst = instance("diskfull");
+    let probe = Probe::new(&inst);
+    let launcher_log = dir.path().join("launcher.log");
+    let mut run = Command::new(asv())
+        .arg("run")
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--no-gateway", "--duration", "12", "--instance", &inst])
+        .arg("--out")
+        .arg(&disk)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&launcher_log).expect("log"))
+        .spawn()
+        .expect("asv run");
+
+    let failed = probe.event_where(Duration::from_secs(30), |e| {
+        is_recorder(e, EventCode::WriteFailed)
+    });
+    assert!(failed.text().contains("No space left"), "{}", failed.text());
+    // Seconds past full, to the end of the run: the plant never missed a deadline.
+    let late = probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
+    assert_eq!(late.deadline_misses, 0, "deadline misses at t = {}", late.t);
+
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while run.try_wait().expect("wait").is_none() {
+        assert!(Instant::now() < deadline, "asv run did not end");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let text = std::fs::read_to_string(&launcher_log).expect("launcher log");
+    assert!(
+        !text.contains("restarting") && !text.contains("ended with"),
+        "the recorder was restarted or failed:\n{text}"
+    );
+    // It kept draining while it could not write, and said so when it stopped.
+    assert!(
+        text.lines()
+            .any(|l| l.contains("log finished") && !l.contains("not_recorded=0")),
+        "{text}"
+    );
+    let files = check_logs(&disk, dir.path());
+    assert_consecutive(&files);
+    assert_eq!(
+        files[0].first(),
+        Some(&0),
+        "the first file starts at the first state"
+    );
+    let names: Vec<String> = std::fs::read_dir(&disk)
+        .expect("list")
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.iter().all(|n| n == "filler" || n.ends_with(".mcap")),
+        "{names:?}"
+    );
+}
+
+#[test]
+fn a_file_size_limit_cuts_the_file_and_recording_continues_in_the_next() {
+    let dir = TempDir::new("storage-fsize");
+    let logs = dir.path().join("logs");
+    let cfg = config(
+        dir.path(),
+        "fsize.toml",
+        "[recorder]\nchunk_interval_s = 0.25\n",
+    );
+    let inst = instance("fsize");
+    let probe = Probe::new(&inst);
+    // Files of at most 100 kB from when the recorder is up (its IPC set up: only its log
+    // grows).
+    const LIMIT: u64 = 100_000;
+    let trio = Trio::start(&cfg, &inst, &logs, "12", |pid| {
+        let limit = libc::rlimit {
+            rlim_cur: LIMIT,
+            rlim_max: LIMIT,
+        };
+        // SAFETY: prlimit(2) on our own child with a valid struct.
+        let rc = unsafe {
+            libc::prlimit(
+                pid,
+                libc::RLIMIT_FSIZE,
+                &raw const limit,
+                std::ptr::null_mut(),
+            )
+        };
+        assert_eq!(rc, 0, "prlimit: {}", std::io::Error::last_os_error());
+    });
+    let failed = probe.event_where(Duration::from_secs(30), |e| {
+        is_recorder(e, EventCode::WriteFailed)
+    });
+    assert!(
+        failed.text().contains("File too large"),
+        "{}",
+        failed.text()
+    );
+    let resumed = probe.event_where(Duration::from_secs(10), |e| {
+        is_recorder(e, EventCode::WriteResumed)
+    });
+    assert!(
+        resumed.text().contains("recording again"),
+        "{}",
+        resumed.text()
+    );
+    trio.finish();
+
+    let files = check_logs(&logs, dir.path());
+    assert!(files.len() >= 2, "{} file(s)", files.len());
+    assert_consecutive(&files);
+    for f in std::fs::read_dir(&logs)
+        .expect("list")
+        .filter_map(Result::ok)
+    {
+        let len = f.metadata().expect("metadata").len();
+        assert!(len <= LIMIT, "{:?}: {len} bytes", f.path());
+    }
+}
+
+#[test]
+fn below_the_floor_the_file_is_finished_and_a_start_is_refused() {
+    let dir = TempDir::new("storage-floor");
+    let Some((_mount, disk)) = small_disk(dir.path(), 400) else {
+        return;
+    };
+    let cfg = config(
+        dir.path(),
+        "floor.toml",
+        "[recorder]\nmin_free_mb = 0.25\nchunk_interval_s = 0.25\n",
+    );
+    let inst = instance("diskfloor");
+    let probe = Probe::new(&inst);
+    let trio = Trio::start(&cfg, &inst, &disk, "8", |_| {});
+    let low = probe.event_where(Duration::from_secs(30), |e| {
+        is_recorder(e, EventCode::LowDisk)
+    });
+    assert!(
+        low.text().contains("MiB free < min_free_mb 0.25") && low.text().contains("finished"),
+        "{}",
+        low.text()
+    );
+    trio.finish();
+    // One file, complete (summary and index): it was finished while there was room.
+    let logs: Vec<PathBuf> = std::fs::read_dir(&disk)
+        .expect("list")
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(logs.len(), 1, "{logs:?}");
+    let log = read_log(&logs[0]).expect("a complete log");
+    assert!(!log.states.is_empty());
+
+    // A recorder does not start on a disk below its floor, and says why.
+    let out = disk.to_str().expect("utf-8");
+    let (status, _, stderr) = run_asv(&[
+        "recorder",
+        "--config",
+        &cfg,
+        "--instance",
+        &instance("floor2"),
+        "--out",
+        out,
+    ]);
+    assert_eq!(status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(out) && stderr.contains("MiB free, below recorder.min_free_mb = 0.25 MiB"),
+        "{stderr}"
+    );
+}
