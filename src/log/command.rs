@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use asv_recorder::{read_log, recover};
 use asv_shared::DaemonError;
 
+use super::inputs::read_run;
 use super::replay::{ReplayOptions, replay};
 use super::resim::{ResimPurpose, resim};
 use super::stats::LogStats;
@@ -13,9 +14,12 @@ use super::stats::LogStats;
 /// `asv log` subcommands.
 #[derive(Debug, Clone, clap::Subcommand)]
 pub enum LogCommand {
-    /// Per-topic counts, gaps, timing percentiles and tracking metrics of a log
+    /// Per-topic counts, gaps, timing percentiles and tracking metrics of a log, or of the
+    /// files of one run taken together (several files, or a directory of them)
     Stats {
-        file: PathBuf,
+        /// The log(s): files of one recorder run, or a directory standing for its .mcap files
+        #[arg(required = true, num_args = 1.., value_name = "FILE")]
+        files: Vec<PathBuf>,
         /// Print one JSON object instead of tables
         #[arg(long)]
         json: bool,
@@ -74,9 +78,10 @@ pub enum LogCommand {
     },
     /// The paper's figures (path, tracking errors, control inputs, zoomed inputs) as PNG and SVG
     Plot {
-        /// The MCAP log
-        file: PathBuf,
-        /// Directory for the figures (default: `<log stem>-plots/` beside the log)
+        /// The MCAP log, or the files of one run (several files, or a directory of them)
+        #[arg(required = true, num_args = 1.., value_name = "FILE")]
+        files: Vec<PathBuf>,
+        /// Directory for the figures (default: `<first log's stem>-plots/` beside it)
         #[arg(short = 'o', long = "out", value_name = "DIR")]
         out: Option<PathBuf>,
     },
@@ -90,15 +95,20 @@ fn json<T: serde::Serialize>(v: &T) -> Result<String, DaemonError> {
 pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
     match cmd {
         LogCommand::Stats {
-            file,
+            files,
             json: as_json,
         } => {
-            let log = read_log(file)?;
+            let (log, order) = read_run(files)?;
             let stats = LogStats::compute(&log);
             if *as_json {
                 println!("{}", json(&stats)?);
             } else {
-                println!("{}", file.display());
+                for f in &order {
+                    println!("{}", f.display());
+                }
+                if order.len() > 1 {
+                    println!("({} files of one run, taken together)", order.len());
+                }
                 print!("{}", stats.to_text());
             }
             Ok(())
@@ -234,6 +244,6 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             );
             Ok(())
         }
-        LogCommand::Plot { file, out } => super::plot::log_plot(file, out.as_deref()),
+        LogCommand::Plot { files, out } => super::plot::log_plot(files, out.as_deref()),
     }
 }

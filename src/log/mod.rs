@@ -11,9 +11,11 @@
 //! - [`loops`]: loop timing from the states and commands of a live run.
 //! - [`pairing`]: the one pairing of commands with the states they answer;
 //!   [`Percentiles`]: the one order-statistics type.
+//! - [`inputs`]: the files of one run read as one log (`stats` and `plot` take several).
 //! - [`LogCommand`] and [`run`]: the `asv log` command line.
 
 mod command;
+pub mod inputs;
 pub mod loops;
 pub mod pairing;
 pub mod percentiles;

@@ -106,15 +106,15 @@ fn print_written(files: &[PathBuf], to_stderr: bool) {
     }
 }
 
-/// `asv log plot FILE [-o DIR]`.
-pub fn log_plot(file: &Path, out: Option<&Path>) -> Result<(), DaemonError> {
-    let log = asv_recorder::read_log(file)?;
-    let subject = file.file_name().map_or_else(
-        || file.display().to_string(),
-        |n| n.to_string_lossy().into_owned(),
-    );
+/// `asv log plot FILE... [-o DIR]`: the figures of one log, or of the files of one run.
+pub fn log_plot(files: &[PathBuf], out: Option<&Path>) -> Result<(), DaemonError> {
+    let (log, order) = crate::log::inputs::read_run(files)?;
+    let subject = crate::log::inputs::subject(&order);
     let data = PlotData::from_log(&subject, &log)?;
-    let dir = out.map_or_else(|| default_out_dir(file), Path::to_path_buf);
+    let first = order
+        .first()
+        .map_or_else(|| Path::new("log"), PathBuf::as_path);
+    let dir = out.map_or_else(|| default_out_dir(first), Path::to_path_buf);
     let files = write_figures(&data, &dir)?;
     print_written(&files, false);
     Ok(())

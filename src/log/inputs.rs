@@ -1,0 +1,124 @@
+//! The logs named on an `asv log stats` / `plot` command line: one file, several files of one
+//! run (a recorder that split its log), or a directory standing for the `.mcap` files in it.
+//! The files are read into one [`Log`] in the order the recorder wrote them, so that every
+//! statistic is over their union and a sequence gap between two files counts like any other.
+
+use std::path::{Path, PathBuf};
+
+use asv_recorder::{Log, read_log};
+use asv_shared::DaemonError;
+
+/// The files `paths` stand for: a file as it is, a directory as its `*.mcap` files (not
+/// hidden, sorted by name: the recorder's names sort by start).
+pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
+    let mut files = Vec::new();
+    for p in paths {
+        if !p.is_dir() {
+            files.push(p.clone());
+            continue;
+        }
+        let entries = std::fs::read_dir(p)
+            .map_err(|e| DaemonError::io(format!("listing {}", p.display()), e))?;
+        let mut found: Vec<PathBuf> = entries
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|f| {
+                let name = f
+                    .file_name()
+                    .map(|n| n.to_string_lossy())
+                    .unwrap_or_default();
+                f.is_file() && name.ends_with(".mcap") && !name.starts_with('.')
+            })
+            .collect();
+        if found.is_empty() {
+            return Err(DaemonError::Usage(format!(
+                "{}: a directory with no .mcap file",
+                p.display()
+            )));
+        }
+        found.sort();
+        files.append(&mut found);
+    }
+    Ok(files)
+}
+
+/// Reads the logs `paths` stand for as one run: they must come from one recorder run (the
+/// same instance and start in their run info), and are put in the order of their part number
+/// (the order given where it is equal). Returns the log and the files in that order.
+pub fn read_run(paths: &[PathBuf]) -> Result<(Log, Vec<PathBuf>), DaemonError> {
+    let files = expand(paths)?;
+    let mut logs = Vec::with_capacity(files.len());
+    for f in files {
+        let log = read_log(&f)?;
+        logs.push((f, log));
+    }
+    let run_of = |log: &Log| {
+        log.info
+            .as_ref()
+            .map(|i| (i.instance.clone(), i.start_wall_ns))
+    };
+    if let Some((first_path, first)) = logs.first() {
+        let run = run_of(first);
+        if let Some((other_path, _)) = logs.iter().find(|(_, l)| run_of(l) != run) {
+            return Err(DaemonError::Usage(format!(
+                "{} and {} are not logs of one recorder run (instance or start differ); pass the files of one run",
+                first_path.display(),
+                other_path.display()
+            )));
+        }
+    }
+    logs.sort_by_key(|(_, l)| l.info.as_ref().map_or(0, |i| i.part));
+    let order: Vec<PathBuf> = logs.iter().map(|(p, _)| p.clone()).collect();
+    let mut parts = logs.into_iter().map(|(_, l)| l);
+    let Some(mut run) = parts.next() else {
+        return Err(DaemonError::Usage("no log given".to_owned()));
+    };
+    for next in parts {
+        append(&mut run, next);
+    }
+    Ok((run, order))
+}
+
+/// Appends the messages of `next` to `run`; the run info of the first file stays.
+fn append(run: &mut Log, next: Log) {
+    // Every field named, so that a field added to `Log` must be decided here.
+    let Log {
+        states,
+        commands,
+        references,
+        events,
+        loop_stats,
+        operator,
+        config_toml,
+        version,
+        info,
+        topic_counts,
+    } = next;
+    run.states.extend(states);
+    run.commands.extend(commands);
+    run.references.extend(references);
+    run.events.extend(events);
+    run.loop_stats.extend(loop_stats);
+    run.operator.extend(operator);
+    run.config_toml = run.config_toml.take().or(config_toml);
+    run.version = run.version.take().or(version);
+    run.info = run.info.take().or(info);
+    for (topic, n) in topic_counts {
+        *run.topic_counts.entry(topic).or_default() += n;
+    }
+}
+
+/// How a set of files is named in output: the one file, or the first and how many follow.
+pub fn subject(files: &[PathBuf]) -> String {
+    let name = |p: &Path| {
+        p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    };
+    match files {
+        [] => String::new(),
+        [one] => name(one),
+        [first, rest @ ..] => format!("{} (+{} files)", name(first), rest.len()),
+    }
+}
