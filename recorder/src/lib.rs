@@ -15,6 +15,7 @@ pub mod reader;
 pub mod recover;
 pub mod schema;
 pub mod seq;
+pub mod storage;
 pub mod topics;
 pub mod writer;
 
