@@ -374,18 +374,7 @@ fn live_view_and_estop_against_a_running_plant() {
 
 /// Runs one of the Python clients in tests/python and parses its JSON output.
 fn python(script: &str, args: &[&str]) -> Value {
-    let path = format!("{}/tests/python/{script}", env!("CARGO_MANIFEST_DIR"));
-    let out = Command::new("python3")
-        .arg(&path)
-        .args(args)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        out.status.success(),
-        "{script} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("the script prints JSON")
+    common::python_json(script, args)
 }
 
 #[test]

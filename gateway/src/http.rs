@@ -1,13 +1,16 @@
 //! The HTTP API: status, events and metrics for anyone who can reach it; operator requests only
 //! with the bearer token. Every answer, errors included, is JSON (metrics: Prometheus text).
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use asv_shared::operator::json::{ack_json, outcome_json, status_json};
-use asv_shared::operator::{ReferenceRequest, Refusal, Request, Route, Waypoint};
+use asv_shared::operator::Request;
+use asv_shared::operator::json::{
+    BodyError, ack_json, gains_request, law_request, mode_request, outcome_json, parse_body,
+    reference_request, status_json,
+};
 use axum::Router;
 use axum::body::Body;
 use axum::extract::{ConnectInfo, RawQuery, State};
@@ -15,7 +18,6 @@ use axum::http::{HeaderMap, StatusCode, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
-use serde::Deserialize;
 use serde_json::{Value, json};
 use tokio::sync::{mpsc, oneshot};
 
@@ -190,103 +192,6 @@ async fn get_metrics(State(st): State<Arc<AppState>>) -> Response {
     }
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ModeBody {
-    mode: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct LawBody {
-    law: String,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ReferenceBody {
-    reference: String,
-    x: Option<f64>,
-    y: Option<f64>,
-    psi: Option<f64>,
-    points: Option<Vec<Waypoint>>,
-    arrival_radius_m: Option<f64>,
-}
-
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct GainsBody {
-    gains: BTreeMap<String, f64>,
-}
-
-/// Why a body does not make a request.
-enum BodyError {
-    /// Malformed: 400, naming the field where known.
-    Malformed(String, Option<String>),
-    /// Well-formed but refused: 422.
-    Refused(Refusal),
-}
-
-impl From<Refusal> for BodyError {
-    fn from(r: Refusal) -> Self {
-        Self::Refused(r)
-    }
-}
-
-fn missing(field: &str) -> BodyError {
-    BodyError::Malformed(format!("missing field `{field}`"), Some(field.to_owned()))
-}
-
-fn mode_request(b: ModeBody) -> Result<Request, BodyError> {
-    Ok(Request::parse_words(&["mode", &b.mode])?)
-}
-
-fn law_request(b: LawBody) -> Result<Request, BodyError> {
-    Ok(Request::parse_words(&["law", &b.law])?)
-}
-
-fn reference_request(b: ReferenceBody) -> Result<Request, BodyError> {
-    let r = match b.reference.as_str() {
-        "paper" => ReferenceRequest::Paper,
-        "station" => ReferenceRequest::Station {
-            eta_d: [
-                b.x.ok_or_else(|| missing("x"))?,
-                b.y.ok_or_else(|| missing("y"))?,
-                b.psi.ok_or_else(|| missing("psi"))?,
-            ],
-        },
-        "waypoints" => {
-            let points = b.points.ok_or_else(|| missing("points"))?;
-            let radius = b
-                .arrival_radius_m
-                .ok_or_else(|| missing("arrival_radius_m"))?;
-            ReferenceRequest::Route(Route::new(&points, radius)?)
-        }
-        _ => return Err(Refusal::Syntax.into()),
-    };
-    let request = Request::Reference(r);
-    request.check()?;
-    Ok(request)
-}
-
-fn gains_request(b: GainsBody) -> Result<Request, BodyError> {
-    let pairs: Vec<String> = b.gains.iter().map(|(k, v)| format!("{k}={v}")).collect();
-    let mut words = vec!["gains"];
-    words.extend(pairs.iter().map(String::as_str));
-    if pairs.is_empty() {
-        return Err(Refusal::GainCount { count: 0 }.into());
-    }
-    Ok(Request::parse_words(&words)?)
-}
-
-/// The field a serde_json error names (`unknown field `x``, `missing field `x``).
-fn field_of(e: &serde_json::Error) -> Option<String> {
-    let text = e.to_string();
-    let start = text.find('`')? + 1;
-    let len = text[start..].find('`')?;
-    Some(text[start..start + len].to_owned())
-}
-
 async fn post_mode(st: State<Arc<AppState>>, h: HeaderMap, body: Body) -> Response {
     command(st, h, body, mode_request).await
 }
@@ -332,14 +237,7 @@ async fn command<B: serde::de::DeserializeOwned>(
             format!("body larger than {MAX_BODY_BYTES} bytes"),
         );
     };
-    let parsed: B = match serde_json::from_slice(&bytes) {
-        Ok(b) => b,
-        Err(e) => {
-            let field = field_of(&e);
-            return error_field(StatusCode::BAD_REQUEST, format!("invalid JSON: {e}"), field);
-        }
-    };
-    let request = match build(parsed) {
+    let request = match parse_body(&bytes, build) {
         Ok(r) => r,
         Err(BodyError::Malformed(m, field)) => {
             return error_field(StatusCode::BAD_REQUEST, m, field);
@@ -393,38 +291,5 @@ mod tests {
         // 0.1 s at 10/s refills one.
         assert!(l.allow(ip, t0 + Duration::from_millis(100)));
         assert!(!l.allow(ip, t0 + Duration::from_millis(100)));
-    }
-
-    #[test]
-    fn bodies_to_requests() {
-        let parse = |s: &str| serde_json::from_str::<ReferenceBody>(s).map_err(|e| field_of(&e));
-        let b = parse(r#"{"reference":"station","x":1,"y":2,"psi":0.5}"#).ok();
-        assert!(matches!(
-            b.map(reference_request),
-            Some(Ok(Request::Reference(ReferenceRequest::Station { eta_d }))) if eta_d == [1.0, 2.0, 0.5]
-        ));
-        assert_eq!(
-            parse(r#"{"reference":"station","z":1}"#).err(),
-            Some(Some("z".into()))
-        );
-        let b = parse(r#"{"reference":"station","x":1,"y":2}"#).ok();
-        assert!(matches!(
-            b.map(reference_request),
-            Some(Err(BodyError::Malformed(_, Some(f)))) if f == "psi"
-        ));
-        let g: GainsBody = serde_json::from_str(r#"{"gains":{"k1.surge":2}}"#).expect("json");
-        assert!(matches!(gains_request(g), Ok(Request::Gains(_))));
-        let g: GainsBody = serde_json::from_str(r#"{"gains":{"bogus":2}}"#).expect("json");
-        assert!(matches!(
-            gains_request(g),
-            Err(BodyError::Refused(Refusal::UnknownGain))
-        ));
-        let m = ModeBody {
-            mode: "sideways".into(),
-        };
-        assert!(matches!(
-            mode_request(m),
-            Err(BodyError::Refused(Refusal::UnknownMode))
-        ));
     }
 }

@@ -89,6 +89,12 @@ pub mod limits {
     pub const GATEWAY_RATE_LIMIT_PER_S: Limit = Limit::new(0.1, 100_000.0);
     /// `gateway.rate_limit_burst`: requests a client may send at once before the rate applies.
     pub const GATEWAY_RATE_LIMIT_BURST: Limit = Limit::new(1.0, 100_000.0);
+    /// `shore.state_hz`, `shore.status_hz`, `shore.stats_hz` (Hz): telemetry to the shore.
+    pub const SHORE_RATE_HZ: Limit = Limit::new(0.01, 100.0);
+    /// `shore.event_queue`: events kept for a shore that is not listening (oldest dropped).
+    pub const SHORE_EVENT_QUEUE: Limit = Limit::new(1.0, 1_000_000.0);
+    /// Most endpoints in `shore.listen` plus `shore.connect`.
+    pub const SHORE_ENDPOINTS: usize = 64;
 }
 
 /// The four control laws of SPEC §3 and the two constrained (QP) laws of
@@ -182,6 +188,7 @@ pub struct Config {
     pub runtime: RuntimeConfig,
     pub recorder: RecorderConfig,
     pub gateway: GatewayConfig,
+    pub shore: ShoreConfig,
     /// Scripted operator requests, in order of `at_s` (`[[operator]]` tables).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub operator: Vec<OperatorEntry>,
@@ -453,6 +460,105 @@ impl GatewayConfig {
     }
 }
 
+/// The shore link over Zenoh (`asv-bridge`): its endpoints, name and telemetry rates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShoreConfig {
+    /// Zenoh endpoints to listen on, e.g. `tcp/0.0.0.0:7447` (empty: listen nowhere).
+    pub listen: Vec<String>,
+    /// Zenoh endpoints to dial, e.g. a shore router `tcp/10.0.0.1:7447`.
+    pub connect: Vec<String>,
+    /// The vessel's name in the key space `asv/<instance>/...`; `runtime.instance` when absent.
+    pub instance: Option<String>,
+    /// Vessel states per second to the shore (decimated from the control rate).
+    pub state_hz: f64,
+    /// Statuses per second to the shore.
+    pub status_hz: f64,
+    /// Loop statistics per second to the shore.
+    pub stats_hz: f64,
+    /// Events kept while no shore listens (oldest dropped and counted beyond).
+    pub event_queue: u32,
+}
+
+impl Default for ShoreConfig {
+    fn default() -> Self {
+        Self {
+            listen: Vec::new(),
+            connect: Vec::new(),
+            instance: None,
+            state_hz: 10.0,
+            status_hz: 2.0,
+            stats_hz: 1.0,
+            event_queue: 1024,
+        }
+    }
+}
+
+/// Whether `name` can be one chunk of a Zenoh key: not empty, no `/`, no wildcard or selector
+/// characters (`*`, `$`, `?`, `#`), no whitespace.
+pub fn is_key_chunk(name: &str) -> bool {
+    !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+}
+
+impl ShoreConfig {
+    /// Checks the section; the error names the key.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.listen.len() + self.connect.len() > limits::SHORE_ENDPOINTS {
+            return Err(invalid(
+                "shore.listen",
+                self.listen.len() + self.connect.len(),
+                &format!(
+                    "at most {} endpoints in listen and connect together",
+                    limits::SHORE_ENDPOINTS
+                ),
+            ));
+        }
+        for (key, list) in [
+            ("shore.listen", &self.listen),
+            ("shore.connect", &self.connect),
+        ] {
+            for e in list {
+                let ok = e.split_once('/').is_some_and(|(proto, addr)| {
+                    matches!(proto, "tcp" | "udp") && !addr.is_empty()
+                });
+                if !ok {
+                    return Err(invalid(
+                        key,
+                        format!("{e:?}"),
+                        "must be a Zenoh endpoint tcp/HOST:PORT or udp/HOST:PORT",
+                    ));
+                }
+            }
+        }
+        if let Some(name) = &self.instance
+            && !is_key_chunk(name)
+        {
+            return Err(invalid(
+                "shore.instance",
+                format!("{name:?}"),
+                "must be 1-64 characters of A-Z a-z 0-9 - _ .",
+            ));
+        }
+        for (key, hz) in [
+            ("shore.state_hz", self.state_hz),
+            ("shore.status_hz", self.status_hz),
+            ("shore.stats_hz", self.stats_hz),
+        ] {
+            within(key, hz, limits::SHORE_RATE_HZ)?;
+        }
+        within(
+            "shore.event_queue",
+            f64::from(self.event_queue),
+            limits::SHORE_EVENT_QUEUE,
+        )?;
+        Ok(())
+    }
+}
+
 impl Default for Config {
     fn default() -> Self {
         Self {
@@ -467,6 +573,7 @@ impl Default for Config {
             recorder: RecorderConfig::default(),
             operator: Vec::new(),
             gateway: GatewayConfig::default(),
+            shore: ShoreConfig::default(),
         }
     }
 }
@@ -1095,7 +1202,8 @@ impl Config {
             limits::CHUNK_INTERVAL_S,
         )?;
         self.operator_requests()?;
-        self.gateway.validate()
+        self.gateway.validate()?;
+        self.shore.validate()
     }
 
     /// The `[[operator]]` entries parsed, each checked against the settings the ones before it

@@ -3,6 +3,7 @@
 //!
 //! Depends on nothing of ours; every other crate depends on it.
 
+pub mod auth;
 pub mod cli;
 pub mod config;
 pub mod daemon;

@@ -193,6 +193,23 @@ pub fn wait_for<T: Message>(
     None
 }
 
+/// Runs one of the Python clients in tests/python with `args` and parses its JSON output
+/// (panics with its stderr if it fails).
+pub fn python_json(script: &str, args: &[&str]) -> serde_json::Value {
+    let path = format!("{}/tests/python/{script}", env!("CARGO_MANIFEST_DIR"));
+    let out = Command::new("python3")
+        .arg(&path)
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("the script prints JSON")
+}
+
 /// Runs `asv <args>` to completion: (status, stdout, stderr).
 pub fn run_asv(args: &[&str]) -> (ExitStatus, String, String) {
     let out = Command::new(asv())

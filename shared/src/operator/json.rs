@@ -1,10 +1,14 @@
 //! The JSON form of statuses and acknowledgements, shared by `asv ctl --json` and the gateway's
 //! HTTP API: `{accepted, reason, status}`, the status with `mode`, `law`, `reference`, `gains`,
-//! `daemons`, `deadline_misses` and `uptime_s`.
+//! `daemons`, `deadline_misses` and `uptime_s`; and the JSON bodies of requests (the gateway's
+//! POST routes, the shore bridge's operator queries) turned into [`Request`]s.
 
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
 use serde_json::{Value, json};
 
-use super::ReferenceKind;
+use super::{ReferenceKind, ReferenceRequest, Refusal, Request, Route, Waypoint};
 use crate::config::LawKind;
 use crate::messages::{OperatorAckMsg, PlantMode, StatusMsg};
 
@@ -92,6 +96,154 @@ pub fn ack_json(ack: &OperatorAckMsg) -> Value {
     outcome_json(ack.accepted == 1, ack.reason(), Some(&ack.status))
 }
 
+/// `{"mode": "auto" | "hold" | "estop"}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModeBody {
+    mode: String,
+}
+
+/// `{"law": NAME}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LawBody {
+    law: String,
+}
+
+/// `{"reference": "paper" | "station" | "waypoints", ...}`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceBody {
+    reference: String,
+    x: Option<f64>,
+    y: Option<f64>,
+    psi: Option<f64>,
+    points: Option<Vec<Waypoint>>,
+    arrival_radius_m: Option<f64>,
+}
+
+/// `{"gains": {KEY: VALUE, ...}}` (keys as `asv ctl gains`).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsBody {
+    gains: BTreeMap<String, f64>,
+}
+
+/// Why a body does not make a request.
+#[derive(Debug)]
+pub enum BodyError {
+    /// Malformed (HTTP 400): the message, and the field where known.
+    Malformed(String, Option<String>),
+    /// Well-formed but refused (HTTP 422).
+    Refused(Refusal),
+}
+
+impl From<Refusal> for BodyError {
+    fn from(r: Refusal) -> Self {
+        Self::Refused(r)
+    }
+}
+
+fn missing(field: &str) -> BodyError {
+    BodyError::Malformed(format!("missing field `{field}`"), Some(field.to_owned()))
+}
+
+/// The request of a mode body.
+pub fn mode_request(b: ModeBody) -> Result<Request, BodyError> {
+    Ok(Request::parse_words(&["mode", &b.mode])?)
+}
+
+/// The request of a law body.
+pub fn law_request(b: LawBody) -> Result<Request, BodyError> {
+    Ok(Request::parse_words(&["law", &b.law])?)
+}
+
+/// The request of a reference body, checked.
+pub fn reference_request(b: ReferenceBody) -> Result<Request, BodyError> {
+    let r = match b.reference.as_str() {
+        "paper" => ReferenceRequest::Paper,
+        "station" => ReferenceRequest::Station {
+            eta_d: [
+                b.x.ok_or_else(|| missing("x"))?,
+                b.y.ok_or_else(|| missing("y"))?,
+                b.psi.ok_or_else(|| missing("psi"))?,
+            ],
+        },
+        "waypoints" => {
+            let points = b.points.ok_or_else(|| missing("points"))?;
+            let radius = b
+                .arrival_radius_m
+                .ok_or_else(|| missing("arrival_radius_m"))?;
+            ReferenceRequest::Route(Route::new(&points, radius)?)
+        }
+        _ => return Err(Refusal::Syntax.into()),
+    };
+    let request = Request::Reference(r);
+    request.check()?;
+    Ok(request)
+}
+
+/// The request of a gains body.
+pub fn gains_request(b: GainsBody) -> Result<Request, BodyError> {
+    let pairs: Vec<String> = b.gains.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let mut words = vec!["gains"];
+    words.extend(pairs.iter().map(String::as_str));
+    if pairs.is_empty() {
+        return Err(Refusal::GainCount { count: 0 }.into());
+    }
+    Ok(Request::parse_words(&words)?)
+}
+
+/// The field a serde_json error names (`unknown field `x``, `missing field `x``).
+pub fn field_of(e: &serde_json::Error) -> Option<String> {
+    let text = e.to_string();
+    let start = text.find('`')? + 1;
+    let len = text[start..].find('`')?;
+    Some(text[start..start + len].to_owned())
+}
+
+/// Parses `bytes` as the body `B` and builds its request; invalid JSON is
+/// [`BodyError::Malformed`] naming the field serde names.
+pub fn parse_body<B: serde::de::DeserializeOwned>(
+    bytes: &[u8],
+    build: fn(B) -> Result<Request, BodyError>,
+) -> Result<Request, BodyError> {
+    match serde_json::from_slice(bytes) {
+        Ok(b) => build(b),
+        Err(e) => {
+            let field = field_of(&e);
+            Err(BodyError::Malformed(format!("invalid JSON: {e}"), field))
+        }
+    }
+}
+
+/// Any of the four bodies, told apart by the one key each requires (`mode`, `law`,
+/// `reference`, `gains`): the single entry point of a transport without routes.
+pub fn any_request(bytes: &[u8]) -> Result<Request, BodyError> {
+    let v: Value = serde_json::from_slice(bytes)
+        .map_err(|e| BodyError::Malformed(format!("invalid JSON: {e}"), None))?;
+    let Some(obj) = v.as_object() else {
+        return Err(BodyError::Malformed(
+            "the body must be a JSON object".into(),
+            None,
+        ));
+    };
+    let kinds: Vec<&str> = ["mode", "law", "reference", "gains"]
+        .into_iter()
+        .filter(|k| obj.contains_key(*k))
+        .collect();
+    match kinds.as_slice() {
+        ["mode"] => parse_body(bytes, mode_request),
+        ["law"] => parse_body(bytes, law_request),
+        ["reference"] => parse_body(bytes, reference_request),
+        ["gains"] => parse_body(bytes, gains_request),
+        _ => Err(BodyError::Malformed(
+            "the body needs exactly one of the keys mode, law, reference, gains".into(),
+            None,
+        )),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,5 +321,63 @@ mod tests {
         assert_eq!(j["reason"], "unknown law");
         assert!(j["status"].is_object());
         assert_eq!(outcome_json(true, "", None)["status"], Value::Null);
+    }
+    #[test]
+    fn bodies_to_requests() {
+        let body = |s: &str| parse_body(s.as_bytes(), reference_request);
+        assert!(matches!(
+            body(r#"{"reference":"station","x":1,"y":2,"psi":0.5}"#),
+            Ok(Request::Reference(ReferenceRequest::Station { eta_d })) if eta_d == [1.0, 2.0, 0.5]
+        ));
+        assert!(matches!(
+            body(r#"{"reference":"station","z":1}"#),
+            Err(BodyError::Malformed(_, Some(f))) if f == "z"
+        ));
+        assert!(matches!(
+            body(r#"{"reference":"station","x":1,"y":2}"#),
+            Err(BodyError::Malformed(_, Some(f))) if f == "psi"
+        ));
+        assert!(matches!(
+            parse_body(br#"{"gains":{"k1.surge":2}}"#, gains_request),
+            Ok(Request::Gains(_))
+        ));
+        assert!(matches!(
+            parse_body(br#"{"gains":{"bogus":2}}"#, gains_request),
+            Err(BodyError::Refused(Refusal::UnknownGain))
+        ));
+        assert!(matches!(
+            parse_body(br#"{"mode":"sideways"}"#, mode_request),
+            Err(BodyError::Refused(Refusal::UnknownMode))
+        ));
+    }
+
+    #[test]
+    fn any_body_by_its_key() {
+        use crate::operator::OperatorMode;
+        assert!(matches!(
+            any_request(br#"{"mode":"estop"}"#),
+            Ok(Request::Mode(OperatorMode::Estop))
+        ));
+        assert!(matches!(
+            any_request(br#"{"law":"stsmc"}"#),
+            Ok(Request::Law(LawKind::Stsmc))
+        ));
+        assert!(matches!(
+            any_request(br#"{"reference":"paper"}"#),
+            Ok(Request::Reference(ReferenceRequest::Paper))
+        ));
+        for bad in [
+            &br#"{"mode":"estop","law":"stsmc"}"#[..],
+            br#"{}"#,
+            br#"[1]"#,
+            b"not json",
+            br#"{"mode":"estop","extra":1}"#,
+        ] {
+            assert!(
+                matches!(any_request(bad), Err(BodyError::Malformed(..))),
+                "{}",
+                String::from_utf8_lossy(bad)
+            );
+        }
     }
 }
