@@ -26,6 +26,19 @@ struct Cli {
     command: Command,
 }
 
+/// The arguments of a subcommand that runs a sibling binary (see its own `--help`).
+#[derive(clap::Args)]
+#[command(disable_help_flag = true)]
+struct ExecArgs {
+    /// Options of the binary
+    #[arg(
+        trailing_var_arg = true,
+        allow_hyphen_values = true,
+        value_name = "ARGS"
+    )]
+    args: Vec<OsString>,
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Simulate a scenario in-process (lockstep, faster than real time) and print its metrics
@@ -39,16 +52,11 @@ enum Command {
     /// The MCAP recorder daemon (also installed as asv-recorder)
     Recorder(asv_recorder::daemon::RecorderArgs),
     /// The network gateway: HTTP API, metrics and Foxglove live view (runs asv-gateway)
-    #[command(disable_help_flag = true)]
-    Gateway {
-        /// Options of asv-gateway (see `asv gateway --help`)
-        #[arg(
-            trailing_var_arg = true,
-            allow_hyphen_values = true,
-            value_name = "ARGS"
-        )]
-        args: Vec<OsString>,
-    },
+    Gateway(ExecArgs),
+    /// The shore link on the vessel: telemetry and operator requests over Zenoh (runs asv-bridge)
+    Bridge(ExecArgs),
+    /// The shore station: fleet table and requests over Zenoh (runs asv-shore)
+    Shore(ExecArgs),
     /// Benchmarks
     #[command(subcommand)]
     Bench(crate::bench::BenchCommand),
@@ -128,7 +136,25 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }
         Command::Log(c) => crate::log::run(c).map(|()| ExitCode::SUCCESS),
-        Command::Gateway { args } => exec_gateway(cli.log_format, args),
+        Command::Gateway(ExecArgs { args }) => exec_sibling(
+            "asv-gateway",
+            "the gateway is its own binary, installed beside asv; `asv run --no-gateway` runs \
+             without it",
+            cli.log_format,
+            args,
+        ),
+        Command::Bridge(ExecArgs { args }) => exec_sibling(
+            "asv-bridge",
+            "the shore bridge is its own binary, installed beside asv",
+            cli.log_format,
+            args,
+        ),
+        Command::Shore(ExecArgs { args }) => exec_sibling(
+            "asv-shore",
+            "the shore tool is its own binary, installed beside asv",
+            cli.log_format,
+            args,
+        ),
         Command::Ctl(a) => crate::ctl::run(a),
     };
     match result {
@@ -140,25 +166,27 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     }
 }
 
-/// Replaces this process with the `asv-gateway` binary installed beside `asv` (the gateway
-/// keeps tokio and the network stacks out of this binary).
-fn exec_gateway(log_format: LogFormat, args: &[OsString]) -> Result<ExitCode, DaemonError> {
+/// Replaces this process with the binary `name` installed beside `asv` (the gateway and the
+/// shore link's binaries keep tokio, Zenoh and the network stacks out of this one); `hint` ends
+/// the error when it cannot start.
+fn exec_sibling(
+    name: &str,
+    hint: &str,
+    log_format: LogFormat,
+    args: &[OsString],
+) -> Result<ExitCode, DaemonError> {
     use std::os::unix::process::CommandExt;
     let exe =
         std::env::current_exe().map_err(|e| DaemonError::io("locating the asv executable", e))?;
-    let gateway = exe.with_file_name("asv-gateway");
-    let mut cmd = std::process::Command::new(&gateway);
-    // `--log-format` is a global option of asv: it was taken before the gateway's own.
+    let path = exe.with_file_name(name);
+    let mut cmd = std::process::Command::new(&path);
+    // `--log-format` is a global option of asv: it was taken before the binary's own.
     if log_format == LogFormat::Json {
         cmd.args(["--log-format", "json"]);
     }
     let e = cmd.args(args).exec();
     Err(DaemonError::io(
-        format!(
-            "starting {} (the gateway is its own binary, installed beside asv; \
-             `asv run --no-gateway` runs without it)",
-            gateway.display()
-        ),
+        format!("starting {} ({hint})", path.display()),
         e,
     ))
 }

@@ -10,7 +10,13 @@ use std::process::Command;
 use common::TempDir;
 
 const SYSTEMD_ANALYZE: &str = "/usr/bin/systemd-analyze";
-const SERVICES: [&str; 4] = ["asv-recorder", "asv-controller", "asv-plant", "asv-gateway"];
+const SERVICES: [&str; 5] = [
+    "asv-recorder",
+    "asv-controller",
+    "asv-plant",
+    "asv-gateway",
+    "asv-bridge",
+];
 /// The highest exposure `systemd-analyze security` may give a unit (0 = locked down, 10 = none).
 const MAX_EXPOSURE: f64 = 2.0;
 
@@ -34,12 +40,12 @@ fn install(dir: &Path) {
         }
         let mut text = std::fs::read_to_string(&path).expect("unit");
         for name in SERVICES {
-            // The gateway's binary is another package's, built beside asv.
-            let gateway = Path::new(env!("CARGO_BIN_EXE_asv")).with_file_name("asv-gateway");
+            // The gateway's and the bridge's binaries are other packages', built beside asv.
+            let sibling = Path::new(env!("CARGO_BIN_EXE_asv")).with_file_name(name);
             let built = match name {
                 "asv-recorder" => env!("CARGO_BIN_EXE_asv-recorder"),
                 "asv-controller" => env!("CARGO_BIN_EXE_asv-controller"),
-                "asv-gateway" => gateway.to_str().expect("utf-8 path"),
+                "asv-gateway" | "asv-bridge" => sibling.to_str().expect("utf-8 path"),
                 _ => env!("CARGO_BIN_EXE_asv-plant"),
             };
             text = text.replace(&format!("/usr/local/bin/{name} "), &format!("{built} "));
