@@ -176,22 +176,8 @@ fn official_python_readers_decode_every_message_as_we_do() {
 fn the_disturbance_estimate_in_log_stats_matches_an_independent_computation() {
     let dir = TempDir::new("python-disturbance");
     let log = common::lockstep_log(dir.path(), &instance("pydist"), "25", &[]);
-    let script = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/python/disturbance_estimate.py"
-    );
-    let out = Command::new("python3")
-        .arg(script)
-        .arg(&log)
-        .output()
-        .expect("python3 runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let theirs: Value = serde_json::from_slice(&out.stdout).expect("JSON");
     let log_arg = log.to_str().expect("utf-8");
+    let theirs = common::python_json("disturbance_estimate.py", &[log_arg]);
     let (status, stdout, stderr) = common::run_asv(&["log", "stats", "--json", log_arg]);
     assert!(status.success(), "{stderr}");
     let stats: Value = serde_json::from_str(&stdout).expect("stats JSON");

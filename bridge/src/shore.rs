@@ -5,7 +5,6 @@
 use std::collections::BTreeMap;
 use std::collections::VecDeque;
 use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -46,7 +45,7 @@ struct Vessel {
     events: Vec<(u64, Event)>,
     stats: u64,
     /// The MCAP of what arrived (`--record`).
-    log: Option<LogWriter<BufWriter<File>>>,
+    log: Option<LogWriter<File>>,
 }
 
 impl std::fmt::Debug for Vessel {
@@ -79,7 +78,7 @@ fn record_error(path: &Path, e: impl std::fmt::Display) -> BridgeError {
 }
 
 /// A new MCAP for vessel `name` in `dir`: `<name>-<wall ns>.mcap`.
-fn create_log(dir: &Path, name: &str) -> Result<LogWriter<BufWriter<File>>, BridgeError> {
+fn create_log(dir: &Path, name: &str) -> Result<LogWriter<File>, BridgeError> {
     let start = wall_ns();
     let path = dir.join(format!("{name}-{start}.mcap"));
     let info = RunInfo {
@@ -87,6 +86,7 @@ fn create_log(dir: &Path, name: &str) -> Result<LogWriter<BufWriter<File>>, Brid
         version: env!("CARGO_PKG_VERSION").to_owned(),
         instance: name.to_owned(),
         start_wall_ns: start,
+        part: 0,
     };
     LogWriter::create(&path, &info, RECORD_CHUNK_S).map_err(|e| record_error(&path, e))
 }
