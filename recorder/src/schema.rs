@@ -23,7 +23,8 @@ pub fn fields(text: &str) -> impl Iterator<Item = (&str, &str)> {
 /// How to read payloads written with the schema `log` as this version's schema `ours`:
 /// `Ok(None)` all of our fields are there, `Ok(Some(n))` only our first `n` are.
 pub fn layout(log: &str, ours: &str) -> Result<Option<usize>, String> {
-    if log == ours {
+    // A log without its schema text (allowed by MCAP) is read as this version's.
+    if log == ours || log.is_empty() {
         return Ok(None);
     }
     let mut theirs = fields(log);
@@ -86,5 +87,6 @@ mod tests {
             "{err}"
         );
         assert!(layout("# nothing\n", OURS).is_err());
+        assert_eq!(layout("", OURS), Ok(None), "no schema text: this version's");
     }
 }
