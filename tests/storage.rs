@@ -198,9 +198,16 @@ fn a_full_disk_pauses_the_recorder_not_the_plant() {
         is_recorder(e, EventCode::WriteFailed)
     });
     assert!(failed.text().contains("No space left"), "{}", failed.text());
-    // Seconds past full, to the end of the run: the plant never missed a deadline.
+    // Seconds past full, to the end of the run: the full disk cost the plant no deadline. A
+    // plant held up by the recorder would miss most of its 1,100 ticks; the bound leaves room
+    // for the host's own rare misses (1 seen on a loaded CI run), which are not the disk's.
     let late = probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
-    assert_eq!(late.deadline_misses, 0, "deadline misses at t = {}", late.t);
+    assert!(
+        late.deadline_misses <= 11,
+        "{} deadline misses by t = {}",
+        late.deadline_misses,
+        late.t
+    );
 
     let deadline = Instant::now() + Duration::from_secs(60);
     while run.try_wait().expect("wait").is_none() {
