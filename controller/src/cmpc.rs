@@ -210,6 +210,15 @@ impl Constrained {
         self.qp.as_ref().map_or(0.0, |qp| qp.x()[j * self.blocks])
     }
 
+    /// The thrust of the solved first move added to `offset` (earth-frame acceleration), if the
+    /// solve succeeded.
+    fn solved_thrust(&self, stats: &QpStats, map: &ThrustMap, offset: &Vec3) -> Option<Vec3> {
+        matches!(stats.status, QpStatus::Solved | QpStatus::AlmostSolved).then(|| {
+            let first = Vec3::from_fn(|j, _| self.first_move(j));
+            map.thrust(&(offset + first))
+        })
+    }
+
     /// Ends a step: `tau` (the constrained thrust when `solved`, else the unconstrained one) is
     /// clipped into this step's box, remembered for the rate limit and returned with whether a
     /// bound is active.
@@ -517,13 +526,10 @@ impl Cmpc {
             _ => self.u_prev.fill(0.0),
         }
         let tau_unsaturated = *tau_free;
-        let tau = match stats.status {
-            QpStatus::Solved | QpStatus::AlmostSolved => {
-                let w = Vec3::from_fn(|j, _| self.core.first_move(j));
-                map.thrust(&(acc_d0 + w))
-            }
-            _ => tau_unsaturated,
-        };
+        let tau = self
+            .core
+            .solved_thrust(&stats, &map, &acc_d0)
+            .unwrap_or(tau_unsaturated);
         let (tau, active) = self.core.finish(tau, &stats);
         QpMove {
             tau,
@@ -627,14 +633,11 @@ impl MpStsmcQp {
         let offset = base + twisting;
         Self::write_rows(&mut self.core, &map.a, &map.thrust(&offset));
         let stats = self.core.solve();
-        let tau = match stats.status {
-            QpStatus::Solved | QpStatus::AlmostSolved => {
-                let v = Vec3::from_fn(|j, _| self.core.first_move(j));
-                map.thrust(&(offset + v))
-            }
-            // The clipped MP-STSMC (`finish` clips).
-            _ => free,
-        };
+        // Unsolved: the clipped MP-STSMC (`finish` clips).
+        let tau = self
+            .core
+            .solved_thrust(&stats, map, &offset)
+            .unwrap_or(free);
         let (tau, _) = self.core.finish(tau, &stats);
         QpMove {
             tau,
