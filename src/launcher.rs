@@ -631,7 +631,7 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     let mut unreadable = false;
     for log in &logs {
         if let Err(e) = crate::log::summary::print(log, &cfg, args.json) {
-            error!("{e}; if the recorder was killed, `asv log recover` repairs the file");
+            error!("the run's log cannot be summarised: {e}");
             unreadable = true;
         }
     }

@@ -68,7 +68,7 @@ fn split_run_is_complete_and_continuous_and_old_logs_go_over_budget() {
         "[recorder]\nmax_file_s = 1.0\nchunk_interval_s = 0.2\nkeep_total_mb = 1.0\n",
     )
     .expect("config");
-    let (status, _, stderr) = run_configured(&cfg, "6", &inst, &out);
+    let (status, summary, stderr) = run_configured(&cfg, "6", &inst, &out);
     assert!(status.success(), "asv run: {stderr}");
 
     assert!(!oldest.exists(), "the oldest log is over the budget");
@@ -90,6 +90,11 @@ fn split_run_is_complete_and_continuous_and_old_logs_go_over_budget() {
         "{} files: {files:?}",
         files.len()
     );
+
+    // The run's summary is over all its files (not the older logs of the instance).
+    let first = files[0].file_name().expect("name").to_string_lossy();
+    let subject = format!("log: {first} (+{} files)", files.len() - 1);
+    assert!(summary.contains(&subject), "{subject:?} in:\n{summary}");
 
     // Every file complete (the Python reader needs the summary), in name order = part order,
     // each spanning about a second, and the sequence numbers continue across them.

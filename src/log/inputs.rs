@@ -5,7 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
-use asv_recorder::{Log, read_log};
+use asv_recorder::storage::is_log_of;
+use asv_recorder::{Log, LogError, read_log};
 use asv_shared::DaemonError;
 
 /// The files `paths` stand for: a file as it is, a directory as its `*.mcap` files (not
@@ -52,11 +53,18 @@ pub fn read_run(paths: &[PathBuf]) -> Result<(Log, Vec<PathBuf>), DaemonError> {
         let log = read_log(&f)?;
         logs.push((f, log));
     }
-    let run_of = |log: &Log| {
-        log.info
-            .as_ref()
-            .map(|i| (i.instance.clone(), i.start_wall_ns))
-    };
+    join_run(logs)
+}
+
+/// Which recorder run wrote `log`: its instance and start.
+fn run_of(log: &Log) -> Option<(String, u64)> {
+    log.info
+        .as_ref()
+        .map(|i| (i.instance.clone(), i.start_wall_ns))
+}
+
+/// The logs `logs` of one recorder run (checked) as one log, in the order of their parts.
+fn join_run(mut logs: Vec<(PathBuf, Log)>) -> Result<(Log, Vec<PathBuf>), DaemonError> {
     if let Some((first_path, first)) = logs.first() {
         let run = run_of(first);
         if let Some((other_path, _)) = logs.iter().find(|(_, l)| run_of(l) != run) {
@@ -106,6 +114,52 @@ fn append(run: &mut Log, next: Log) {
     for (topic, n) in topic_counts {
         *run.topic_counts.entry(topic).or_default() += n;
     }
+}
+
+/// The logs one recorder run wrote into the directory of `first`, its first file: `first` and
+/// the later files of `instance` there, up to the first of another run, read as one run
+/// ([`read_run`]). A file that ends without its summary — cut back to its last complete chunk
+/// after a write failure — is not read here; it is returned in the second list (`asv log
+/// recover` makes it readable). `None`: no file of the run could be read that way.
+pub fn read_recorder_run(
+    first: &Path,
+    instance: &str,
+) -> Result<(Option<(Log, Vec<PathBuf>)>, Vec<PathBuf>), DaemonError> {
+    let first_name = first.file_name().unwrap_or_default().to_owned();
+    let dir = first.parent().unwrap_or(Path::new("."));
+    let entries = std::fs::read_dir(dir)
+        .map_err(|e| DaemonError::io(format!("listing {}", dir.display()), e))?;
+    let mut candidates: Vec<PathBuf> = entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name();
+            name >= first_name && is_log_of(&name.to_string_lossy(), instance)
+        })
+        .map(|e| e.path())
+        .collect();
+    candidates.sort();
+    let (mut readable, mut cut_back) = (Vec::new(), Vec::new());
+    for f in candidates {
+        match read_log(&f) {
+            Ok(log) => {
+                if readable
+                    .first()
+                    .is_some_and(|(_, l)| run_of(l) != run_of(&log))
+                {
+                    break;
+                }
+                readable.push((f, log));
+            }
+            Err(LogError::Truncated { .. }) => cut_back.push(f),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let run = if readable.is_empty() {
+        None
+    } else {
+        Some(join_run(readable)?)
+    };
+    Ok((run, cut_back))
 }
 
 /// How a set of files is named in output: the one file, or the first and how many follow.

@@ -4,13 +4,14 @@
 
 use std::path::Path;
 
-use asv_recorder::{Log, read_log};
+use asv_recorder::Log;
 use asv_shared::DaemonError;
 use asv_shared::config::Config;
 use asv_shared::messages::{Severity, Source};
 use asv_shared::metrics::Metrics;
 use serde::Serialize;
 
+use super::inputs::{read_recorder_run, subject};
 use super::stats::LogStats;
 
 /// One daemon's `/asv/loop_stats` reports over the run.
@@ -31,7 +32,13 @@ pub struct DaemonLoop {
 /// What `asv run --json` prints.
 #[derive(Debug, Serialize)]
 pub struct RunSummary {
+    /// The run's log: its first file, and how many follow.
     pub log: String,
+    /// Every file summarised, in order.
+    pub files: Vec<String>,
+    /// Files of the run that end without a summary (cut back after a write failure): not
+    /// summarised; `asv log recover` reads them.
+    pub cut_back: Vec<String>,
     pub stats: LogStats,
     /// `asv sim` on the same config, for comparison.
     pub sim: Metrics,
@@ -66,9 +73,18 @@ fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
         .collect()
 }
 
-/// Reads the log at `path` and summarises it.
-pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
-    let log = read_log(path)?;
+/// Summarises the recorder run whose first file is `first`: all its files, as one run (a
+/// recorder that split its log wrote several). Files cut back after a write failure are
+/// named, not read; an error if no file of the run is readable as it is.
+pub fn summarise(first: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
+    let (run, cut_back) = read_recorder_run(first, &cfg.runtime.instance)?;
+    let cut_back: Vec<String> = cut_back.iter().map(|p| p.display().to_string()).collect();
+    let Some((log, files)) = run else {
+        return Err(DaemonError::Usage(format!(
+            "no log of the run is complete: {} end(s) without a summary (cut back after a write failure, or the recorder was killed); `asv log recover FILE OUT` makes a file readable",
+            cut_back.join(", ")
+        )));
+    };
     let warnings = log
         .events
         .iter()
@@ -93,7 +109,9 @@ pub fn summarise(path: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
         covered_s.min(cfg.duration_s)
     };
     Ok(RunSummary {
-        log: path.display().to_string(),
+        log: subject(&files),
+        files: files.iter().map(|p| p.display().to_string()).collect(),
+        cut_back,
         stats,
         sim: crate::sim::simulate(&sim_cfg).metrics,
         loops: loops(&log),
@@ -109,6 +127,11 @@ pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
         return Ok(());
     }
     println!("log: {}", s.log);
+    for f in &s.cut_back {
+        println!(
+            "not summarised (cut back after a write failure; `asv log recover` reads it): {f}"
+        );
+    }
     print!("{}", s.stats.to_text());
     println!(
         "\nlive loop statistics        reports  iterations  period max µs  exec max µs  exec p99 max µs  misses  overruns"

@@ -105,17 +105,7 @@ impl Daemon {
 
     /// Waits for the process to end by itself (panics after `timeout`).
     pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(s) = self.child.try_wait().expect("try_wait") {
-                return s;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "daemon did not exit within {timeout:?}"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        }
+        wait_exit(&mut self.child, timeout)
     }
 
     /// kill -9, and reap.
@@ -172,6 +162,21 @@ impl Probe {
     /// Every command received so far.
     pub fn drain_commands(&self) -> Vec<ThrustCommand> {
         std::iter::from_fn(|| self.commands.try_recv().expect("recv")).collect()
+    }
+}
+
+/// Waits for `child` to end by itself (panics after `timeout`).
+pub fn wait_exit(child: &mut std::process::Child, timeout: Duration) -> ExitStatus {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            return s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "process did not exit within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
     }
 }
 
