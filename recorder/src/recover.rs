@@ -348,6 +348,37 @@ fn partial_path(output: &Path) -> Result<PathBuf, LogError> {
     )))
 }
 
+/// Removes what an earlier `recover` into `output` left when it was killed: its hidden partial
+/// file, whose name carries the pid of a process that no longer runs. Another recover still
+/// writing (its pid alive) is left alone.
+fn remove_stale_partials(output: &Path) {
+    let (Some(dir), Some(name)) = (output.parent(), output.file_name()) else {
+        return;
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.", name.to_string_lossy());
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.filter_map(Result::ok) {
+        let file = e.file_name();
+        let pid = file
+            .to_str()
+            .and_then(|f| f.strip_prefix(&prefix))
+            .and_then(|f| f.strip_suffix(".partial"))
+            .and_then(|pid| pid.parse::<u32>().ok());
+        if let Some(pid) = pid
+            && !Path::new(&format!("/proc/{pid}")).exists()
+        {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// Gives the complete `partial` file its name `output`, never replacing an existing file (a
 /// hard link fails if the name is taken; a file system without hard links gets a rename).
 fn publish(partial: &Path, output: &Path) -> Result<(), LogError> {
@@ -372,7 +403,8 @@ fn already_exists(output: &Path) -> LogError {
 /// Rewrites `input` as a valid MCAP at `output` (which must not exist) with everything that can
 /// be recovered. The input is read once, front to back, in bounded memory (one record, at most
 /// one compressed chunk, at a time). The output is written to a hidden file beside it and
-/// renamed when complete: on failure nothing is left behind.
+/// renamed when complete: on failure nothing is left behind (and what a killed recover into
+/// the same output left is removed first).
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
     let file = std::fs::File::open(input).map_err(|e| LogError::io(input, "opening", e))?;
     let len = file
@@ -382,6 +414,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
     if output.symlink_metadata().is_ok() {
         return Err(already_exists(output));
     }
+    remove_stale_partials(output);
     let partial = partial_path(output)?;
     let out = std::fs::OpenOptions::new()
         .write(true)

@@ -198,3 +198,31 @@ fn check_kept(out: &std::path::Path, kept: u64) {
         .expect("indexed");
     assert_eq!(summary.stats.map(|s| s.message_count), Some(kept));
 }
+
+#[test]
+fn what_a_killed_recover_left_is_removed_by_the_next_and_a_running_ones_is_not() {
+    let dir = Scratch::new("recover-stale");
+    let input = dir.path("run.mcap");
+    write_run(&input, 100, 50, &[]);
+    // A process that has ended: its pid names no running process (reaped, so not reused while
+    // this test runs unless the pid space wraps in between).
+    let mut child = std::process::Command::new("true").spawn().expect("true");
+    let dead = child.id();
+    child.wait().expect("wait");
+    let stale = dir.path(&format!(".out.mcap.{dead}.partial"));
+    std::fs::write(&stale, b"half a log").expect("write");
+    // pid 1 always runs.
+    let live = dir.path(".out.mcap.1.partial");
+    std::fs::write(&live, b"another recover, still writing").expect("write");
+    let other = dir.path(&format!(".other.mcap.{dead}.partial"));
+    std::fs::write(&other, b"another output's").expect("write");
+
+    let r = recover(&input, &dir.path("out.mcap")).expect("recover");
+    check_kept(&dir.path("out.mcap"), r.kept);
+    assert!(!stale.exists(), "the killed recover's partial file stays");
+    assert!(
+        live.exists(),
+        "a running recover's partial file was removed"
+    );
+    assert!(other.exists(), "another output's partial file was removed");
+}
