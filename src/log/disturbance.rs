@@ -16,6 +16,8 @@ use super::pairing::LastRun;
 
 /// The longest lag searched, s.
 const MAX_LAG_S: f64 = 2.0;
+/// Lags tried on the coarse pass of the lag search.
+const COARSE_LAGS: usize = 64;
 
 /// The estimate against the ground truth over the steady window of the last plant run, per
 /// axis (N, N, N·m).
@@ -28,7 +30,8 @@ pub struct DisturbanceEstimate {
     /// RMS of the truth (the scale of the error).
     pub rms_truth: [f64; 3],
     /// The delay of the estimate behind the truth that fits best (least summed squared error
-    /// over the three axes, searched in whole control periods up to 2 s), s.
+    /// over the three axes, in whole control periods up to 2 s: 64 lags spread over that
+    /// range, then every period within one spread of the best), s.
     pub lag_s: f64,
     /// RMS error with the estimate shifted back by that lag.
     pub rms_error_at_lag: [f64; 3],
@@ -92,10 +95,17 @@ pub fn of_run(run: &LastRun, nominal: &VesselModel, ts_s: f64) -> Option<Disturb
         )
         .0
     };
-    let (lag, rms_error_at_lag) = (0..=max_lag)
-        .map(|lag| (lag, shifted(lag)))
-        .min_by(|a, b| a.1.iter().sum::<f64>().total_cmp(&b.1.iter().sum::<f64>()))
-        .unwrap_or((0, rms_error));
+    let best = |lags: &mut dyn Iterator<Item = usize>| {
+        lags.map(|lag| (lag, shifted(lag)))
+            .min_by(|a, b| a.1.iter().sum::<f64>().total_cmp(&b.1.iter().sum::<f64>()))
+            .unwrap_or((0, rms_error))
+    };
+    // Every `step`-th lag, then every lag within a step of the best: the work is bounded by
+    // about 2·COARSE_LAGS passes over the window whatever the control rate.
+    let step = max_lag.div_ceil(COARSE_LAGS).max(1);
+    let (coarse, _) = best(&mut (0..=max_lag).step_by(step));
+    let (lag, rms_error_at_lag) =
+        best(&mut (coarse.saturating_sub(step)..=(coarse + step).min(max_lag)));
     Some(DisturbanceEstimate {
         samples: n as u64,
         rms_error,
@@ -166,7 +176,8 @@ mod tests {
         assert!(f.rms_truth.iter().all(|&t| t > 0.1), "{f:?}");
         assert_eq!(f.lag_s, 0.0);
 
-        // Heading held, so that the truth shifted by the lag is the estimate exactly.
+        // Heading held, so that the truth shifted by the lag is the estimate exactly. (100
+        // lags searched in steps of 2, then one by one: an odd lag is found exactly.)
         let (states, commands) = run_with_lag(7, 0.0);
         let f = figures(&states, &commands).expect("figures");
         assert!((f.lag_s - 0.07).abs() < 1e-12, "{f:?}");
