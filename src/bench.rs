@@ -27,6 +27,8 @@ pub enum BenchCommand {
     Loop(LoopBenchArgs),
     /// What the network gateway costs the loop under a bounded loopback load
     Gateway(crate::gateway_bench::GatewayBenchArgs),
+    /// What a bounded flood of invalid commands and states costs the loop
+    Hostile(crate::hostile_bench::HostileBenchArgs),
     /// The echo side of the IPC ping-pong (started by `asv bench loop`)
     #[command(hide = true)]
     Pong {
@@ -46,6 +48,10 @@ pub struct LoopBenchArgs {
     /// Spin margin of the hybrid timer phase (µs; default a quarter period, at most 500)
     #[arg(long, value_name = "US")]
     pub spin_us: Option<u64>,
+    /// Interleaved rounds of the full loop and cyclictest; the loop/cyclictest wake ratio is
+    /// their median (one round on a shared host says little)
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=20), value_name = "N")]
+    pub rounds: u32,
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
@@ -130,8 +136,14 @@ fn try_reap(child: &Child) -> Option<(ExitStatus, f64)> {
     ))
 }
 
+/// The wake stamp of a state no plant published (`asv bench hostile`'s and the tests' own).
+pub const FOREIGN_WAKE_NS: u64 = u64::MAX;
+/// The controller id of a command no law published.
+pub const FOREIGN_CONTROLLER_ID: u32 = u32::MAX;
+
 /// Runs controller and plant (`exe` is the asv binary) in real time for `duration_s` on
-/// instance `instance`, watching every state and command, and analyses the loop.
+/// instance `instance`, watching every state and command (not those marked foreign), and
+/// analyses the loop.
 pub fn loop_phase(
     exe: &Path,
     config: &ConfigArgs,
@@ -170,10 +182,14 @@ pub fn loop_phase(
     let outcome = loop {
         // Collect while the plant runs: a publisher's queued samples go with it when it exits.
         while let Some(s) = state_sub.try_recv()? {
-            states.push(s);
+            if s.tick_wake_ns != FOREIGN_WAKE_NS {
+                states.push(s);
+            }
         }
         while let Some(c) = command_sub.try_recv()? {
-            commands.push(c);
+            if c.controller_id != FOREIGN_CONTROLLER_ID {
+                commands.push(c);
+            }
         }
         if let Some(done) = try_reap(&plant) {
             break Ok(done);
@@ -190,7 +206,9 @@ pub fn loop_phase(
         std::thread::sleep(Duration::from_millis(10));
     };
     while let Some(c) = command_sub.try_recv()? {
-        commands.push(c);
+        if c.controller_id != FOREIGN_CONTROLLER_ID {
+            commands.push(c);
+        }
     }
     terminate(&mut controller, "controller", Duration::from_secs(5));
     let (status, cpu_s) = outcome?;
@@ -334,7 +352,17 @@ struct Report {
     loop_: LoopResult,
     ipc_floor: IpcFloor,
     cyclictest: Option<Cyclictest>,
+    /// Every round's plant wake p99 (slept ticks) and cyclictest p99, µs; the first is the
+    /// `loop` and `cyclictest` above.
+    rounds: Vec<WakeRound>,
     ratios: Ratios,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+struct WakeRound {
+    loop_wake_p99_us: f64,
+    cyclictest_p99_us: Option<f64>,
+    deadline_misses: u64,
 }
 
 #[derive(Debug, Serialize)]
@@ -350,8 +378,10 @@ struct Cyclictest {
 /// Wake-jitter ratios use the slept ticks on our side, which is how cyclictest counts.
 #[derive(Debug, Serialize)]
 struct Ratios {
-    /// Plant wake jitter p99 in the full loop over cyclictest p99 (goal ≤ 1.2).
+    /// Plant wake jitter p99 in the full loop over cyclictest p99, first round (goal ≤ 1.2).
     loop_wake_p99_over_cyclictest_p99: Option<f64>,
+    /// The same ratio, median over the rounds.
+    median_loop_wake_p99_over_cyclictest_p99: Option<f64>,
     /// The timer alone, same ratio.
     timer_p99_over_cyclictest_p99: Option<f64>,
     /// Hybrid sleep-then-spin timer p99 over cyclictest p99 (goal < 1).
@@ -360,6 +390,16 @@ struct Ratios {
     state_to_command_p50_over_ipc_one_way_p50: f64,
     /// Spin timer p99 over plain timer p99.
     spin_p99_over_timer_p99: f64,
+}
+
+/// The median of `xs` (NaN if empty).
+pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
+    xs.sort_by(f64::total_cmp);
+    match xs.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => xs[n / 2],
+        n => 0.5 * (xs[n / 2 - 1] + xs[n / 2]),
+    }
 }
 
 fn ratio(a: f64, b: f64) -> f64 {
@@ -405,6 +445,25 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     tracing::info!("OS floor: cyclictest (if installed)");
     let cyclic = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
     let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
+    let mut rounds = vec![WakeRound {
+        loop_wake_p99_us: a.wake_jitter_slept_us.p99,
+        cyclictest_p99_us: cyclic.map(|c| c.p99),
+        deadline_misses: a.deadline_misses,
+    }];
+    for round in 2..=args.rounds {
+        tracing::info!("round {round}: full loop, then cyclictest");
+        let (a, _) = loop_phase(&exe, &args.config, &instance, args.phase)?;
+        let c = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
+        rounds.push(WakeRound {
+            loop_wake_p99_us: a.wake_jitter_slept_us.p99,
+            cyclictest_p99_us: c.map(|c| c.p99),
+            deadline_misses: a.deadline_misses,
+        });
+    }
+    let round_ratios: Option<Vec<f64>> = rounds
+        .iter()
+        .map(|r| r.cyclictest_p99_us.map(|c| ratio(r.loop_wake_p99_us, c)))
+        .collect();
     let loop_ = LoopResult {
         wake_jitter_us: a.wake_jitter_us,
         wake_jitter_slept_us: a.wake_jitter_slept_us,
@@ -419,6 +478,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         sched_fifo_priority: cfg.runtime.sched_fifo_priority,
         ratios: Ratios {
             loop_wake_p99_over_cyclictest_p99: over_cyclic(&loop_.wake_jitter_slept_us),
+            median_loop_wake_p99_over_cyclictest_p99: round_ratios.map(median),
             timer_p99_over_cyclictest_p99: over_cyclic(&timer.wake_jitter_slept_us),
             spin_p99_over_cyclictest_p99: over_cyclic(&timer_spin.wake_jitter_slept_us),
             state_to_command_p50_over_ipc_one_way_p50: ratio(
@@ -436,6 +496,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         loop_,
         ipc_floor: IpcFloor { one_way_us: ipc },
         cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
+        rounds,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -484,9 +545,27 @@ fn print_report(r: &Report) {
         100.0 * r.loop_.plant_cpu_fraction
     );
     let opt = |x: Option<f64>| x.map_or("n/a".into(), |v| format!("{v:.2}"));
+    if r.rounds.len() > 1 {
+        println!(
+            "\n| round | loop wake p99 (µs) | cyclictest p99 (µs) | ratio | misses |\n|---|---:|---:|---:|---:|"
+        );
+        for (k, w) in r.rounds.iter().enumerate() {
+            let c = w.cyclictest_p99_us;
+            println!(
+                "| {} | {:.1} | {} | {} | {} |",
+                k + 1,
+                w.loop_wake_p99_us,
+                c.map_or("n/a".into(), |c| format!("{c:.1}")),
+                opt(c.map(|c| ratio(w.loop_wake_p99_us, c))),
+                w.deadline_misses
+            );
+        }
+    }
     println!(
-        "ratios: loop wake p99 / cyclictest p99 = {} (goal ≤ 1.2)",
-        opt(r.ratios.loop_wake_p99_over_cyclictest_p99)
+        "ratios: loop wake p99 / cyclictest p99 = {} (median of {} rounds {}; goal ≤ 1.1)",
+        opt(r.ratios.loop_wake_p99_over_cyclictest_p99),
+        r.rounds.len(),
+        opt(r.ratios.median_loop_wake_p99_over_cyclictest_p99)
     );
     println!(
         "        timer p99 / cyclictest p99 = {}",

@@ -17,7 +17,7 @@ use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use serde::Serialize;
 
-use crate::bench::loop_phase;
+use crate::bench::{loop_phase, median};
 use crate::launcher::{gateway_addresses, spawn_ready, terminate};
 use crate::log::Percentiles;
 
@@ -93,15 +93,6 @@ pub struct GatewayReport {
     pub median_ws_messages_per_s: f64,
     pub median_gateway_cpu_fraction_quiet: f64,
     pub median_gateway_cpu_fraction_loaded: f64,
-}
-
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    match xs.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => xs[n / 2],
-        n => 0.5 * (xs[n / 2 - 1] + xs[n / 2]),
-    }
 }
 
 /// CPU seconds (user + system) a process used so far, from /proc.
@@ -324,7 +315,7 @@ impl FoxgloveClient {
     }
 }
 
-fn loop_figures(a: &crate::log::LoopAnalysis) -> LoopFigures {
+pub(crate) fn loop_figures(a: &crate::log::LoopAnalysis) -> LoopFigures {
     LoopFigures {
         deadline_misses: a.deadline_misses,
         ticks: a.ticks,

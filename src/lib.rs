@@ -5,6 +5,7 @@ pub mod bench;
 pub mod cli;
 pub mod ctl;
 pub mod gateway_bench;
+pub mod hostile_bench;
 pub mod launcher;
 pub mod log;
 pub mod report;

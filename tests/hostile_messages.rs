@@ -6,14 +6,15 @@ mod common;
 
 use std::time::{Duration, Instant};
 
+use asv::bench::{FOREIGN_CONTROLLER_ID, FOREIGN_WAKE_NS};
+use asv::hostile_bench::{hostile_command, hostile_state};
 use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{Event, EventCode, Source, ThrustCommand, VesselState, topic};
-use common::{Daemon, Probe, instance};
+use common::{Daemon, Probe, instance, run_asv};
 
-/// A controller id no law has: the test's own commands are told apart by it.
-const HOSTILE_ID: u32 = 999;
-/// A wake stamp no plant writes: the test's own states are told apart by it.
-const HOSTILE_WAKE: u64 = u64::MAX;
+/// The test's own commands and states are told apart by these.
+const HOSTILE_ID: u32 = FOREIGN_CONTROLLER_ID;
+const HOSTILE_WAKE: u64 = FOREIGN_WAKE_NS;
 
 /// Asserts that a state the plant published applied finite thrust; true for the test's own.
 fn applied_finite_thrust(s: &VesselState) -> bool {
@@ -41,42 +42,12 @@ fn hostile_commands_and_states_are_refused_and_reported_at_most_once_a_second() 
     let states = ipc
         .publisher::<VesselState>(topic::STATE)
         .expect("state publisher");
-    let bad_command = |i: u64| {
-        let mut tau = [0.0; 3];
-        tau[(i % 3) as usize] = if i.is_multiple_of(2) {
-            f64::NAN
-        } else {
-            f64::INFINITY
-        };
-        ThrustCommand {
-            seq: if i.is_multiple_of(5) { 0 } else { i },
-            state_seq: i,
-            controller_id: HOSTILE_ID,
-            tau,
-            publish_ns: if i.is_multiple_of(7) { u64::MAX } else { i },
-            ..ThrustCommand::default()
-        }
-    };
-    let bad_state = |i: u64| {
-        let mut s = VesselState {
-            seq: if i.is_multiple_of(5) { 0 } else { 1 << 40 | i },
-            tick_target_ns: i,
-            tick_wake_ns: HOSTILE_WAKE,
-            ..VesselState::default()
-        };
-        match i % 3 {
-            0 => s.eta[2] = f64::NAN,
-            1 => s.nu[0] = f64::NEG_INFINITY,
-            _ => s.nu = [1e3, 0.0, 0.0],
-        }
-        s
-    };
     // A bounded flood: at most 3,000 of each, for at most 2.5 s.
     let start = Instant::now();
     let mut sent = 0u64;
     while sent < 3_000 && start.elapsed() < Duration::from_millis(2_500) {
-        commands.send(bad_command(sent)).expect("send command");
-        states.send(bad_state(sent)).expect("send state");
+        commands.send(hostile_command(sent)).expect("send command");
+        states.send(hostile_state(sent)).expect("send state");
         sent += 1;
         if sent.is_multiple_of(100) {
             std::thread::sleep(Duration::from_millis(50)); // pacing the flood over seconds
@@ -120,4 +91,42 @@ fn hostile_commands_and_states_are_refused_and_reported_at_most_once_a_second() 
     );
     assert!(plant.stop().success());
     assert!(controller.stop().success());
+}
+
+#[test]
+fn the_hostile_bench_floods_side_by_side_and_counts_the_refusals() {
+    let (status, out, stderr) = run_asv(&[
+        "bench",
+        "hostile",
+        "--phase",
+        "3",
+        "--rounds",
+        "1",
+        "--flood-hz",
+        "500",
+        "--json",
+    ]);
+    assert!(status.success(), "{stderr}");
+    let r: serde_json::Value = serde_json::from_str(&out).expect("JSON");
+    let round = &r["rounds"][0];
+    let flood = &round["flood"];
+    let (sent, flood_s) = (
+        flood["sent"].as_u64().expect("sent"),
+        flood["flood_s"].as_f64().expect("s"),
+    );
+    assert!(sent >= 500, "{flood}");
+    // Rate-limited: at most one report a second of flood (plus the first), at least one.
+    let most = flood_s.ceil() as u64 + 1;
+    for key in ["command_rejected_events", "state_rejected_events"] {
+        let n = flood[key].as_u64().expect(key);
+        assert!(
+            (1..=most).contains(&n),
+            "{key} {n} for {sent} in {flood_s} s"
+        );
+    }
+    // The loop's own figures exclude the hostile messages: about 3 s of 100 Hz ticks each.
+    for phase in ["quiet", "flooded"] {
+        let ticks = round[phase]["ticks"].as_u64().expect("ticks");
+        assert!((250..=350).contains(&ticks), "{phase}: {ticks} ticks");
+    }
 }
