@@ -1,16 +1,17 @@
-//! `asv run`: starts recorder, controller, plant and (unless `--no-gateway`) the network
-//! gateway as child processes with one config, supervises them, and on completion or Ctrl-C
-//! stops them in order — the gateway, plant and controller first, the recorder last so nothing
-//! is lost. The gateway is never in the loop: when it cannot start or is given up, the run goes
-//! on without it (and exits 1 at the end).
+//! `asv run`: starts recorder, controller, plant, (unless `--no-gateway`) the network gateway
+//! and (with `--shore` or `[shore]` endpoints) the shore bridge as child processes with one
+//! config, supervises them, and on completion or Ctrl-C stops them in order — the gateway, plant,
+//! controller and bridge first, the recorder last so nothing is lost. The gateway and the bridge
+//! are never in the loop: when one cannot start or is given up, the run goes on without it (and
+//! exits 1 at the end).
 //!
 //! Supervision uses the readiness path systemd uses: each child gets a `NOTIFY_SOCKET` of its
 //! own (a datagram socket the launcher owns, in a private directory) and a `WATCHDOG_USEC` of
 //! `runtime.heartbeat_timeout_s`. A child counts as started when it sends `READY=1`; one whose
 //! `WATCHDOG=1` pings stop for longer than the timeout (hung, SIGSTOPped, deadlocked) is killed
 //! with SIGKILL and restarted, like one that died. Every failure — a death, a failed or timed-out
-//! start, a lost heartbeat — counts toward the restart budget. One poll loop watches all three
-//! daemons, so none goes unsupervised while another starts.
+//! start, a lost heartbeat — counts toward the restart budget. One poll loop watches every
+//! daemon, so none goes unsupervised while another starts.
 
 use std::io::IsTerminal;
 use std::net::SocketAddr;
@@ -22,6 +23,7 @@ use std::time::{Duration, Instant};
 
 use asv_shared::DaemonError;
 use asv_shared::cli::{ConfigArgs, LogFormat};
+use asv_shared::config::ShoreConfig;
 use asv_shared::daemon::{READY_ENV, process_name};
 use asv_shared::notify::{NOTIFY_SOCKET_ENV, Notice, WATCHDOG_PID_ENV, WATCHDOG_USEC_ENV};
 use asv_shared::timing::{install_stop_handler, stop_requested};
@@ -50,6 +52,10 @@ pub struct RunArgs {
     /// The gateway's Foxglove WebSocket address (overrides gateway.foxglove_listen)
     #[arg(long, value_name = "ADDR")]
     pub foxglove_listen: Option<String>,
+    /// Start the shore bridge (asv-bridge) listening on this Zenoh endpoint, e.g.
+    /// tcp/0.0.0.0:7447 (repeatable; replaces shore.listen)
+    #[arg(long, value_name = "ENDPOINT")]
+    pub shore: Vec<String>,
 }
 
 /// The daemons, in start order.
@@ -59,6 +65,7 @@ enum Role {
     Controller,
     Plant,
     Gateway,
+    Bridge,
 }
 
 impl Role {
@@ -68,10 +75,23 @@ impl Role {
             Self::Controller => "controller",
             Self::Plant => "plant",
             Self::Gateway => "gateway",
+            Self::Bridge => "bridge",
         }
     }
 
-    const START_ORDER: [Self; 4] = [Self::Recorder, Self::Controller, Self::Plant, Self::Gateway];
+    const START_ORDER: [Self; 5] = [
+        Self::Recorder,
+        Self::Controller,
+        Self::Plant,
+        Self::Gateway,
+        Self::Bridge,
+    ];
+
+    /// Whether the run needs it: the gateway and the bridge are never in the loop, and a run
+    /// goes on without them when they fail.
+    fn essential(self) -> bool {
+        !matches!(self, Self::Gateway | Self::Bridge)
+    }
 
     /// The daemon's process name, also the name of its binary beside `asv`.
     fn process_name(self) -> &'static str {
@@ -80,6 +100,7 @@ impl Role {
             Self::Controller => process_name::CONTROLLER,
             Self::Plant => process_name::PLANT,
             Self::Gateway => "asv-gateway",
+            Self::Bridge => "asv-bridge",
         }
     }
 }
@@ -193,6 +214,8 @@ struct Launcher {
     heartbeat_timeout: Duration,
     /// The gateway's own options (listen addresses).
     gateway: Vec<String>,
+    /// The bridge's own options (listen endpoints).
+    bridge: Vec<String>,
 }
 
 impl Launcher {
@@ -216,9 +239,11 @@ impl Launcher {
         if let (Role::Recorder, Some(out)) = (role, &self.out) {
             cmd.arg("--out").arg(out);
         }
-        if role == Role::Gateway {
-            cmd.args(&self.gateway);
-        }
+        match role {
+            Role::Gateway => cmd.args(&self.gateway),
+            Role::Bridge => cmd.args(&self.bridge),
+            _ => &mut cmd,
+        };
         cmd
     }
 
@@ -354,9 +379,12 @@ impl Supervision<'_> {
 
     fn poll_one(&mut self, i: usize, now: Instant) -> Verdict {
         let timeout = self.launcher.heartbeat_timeout;
+        // A daemon starts once the essential daemons before it run (the gateway and the bridge
+        // do not wait for each other).
         let ready_before = Role::START_ORDER
             .iter()
             .take_while(|r| **r != self.daemons[i].role)
+            .filter(|r| r.essential())
             .all(|r| {
                 self.daemons
                     .iter()
@@ -376,6 +404,9 @@ impl Supervision<'_> {
                     match d.role {
                         Role::Recorder => self.logs.push(n.detail.unwrap_or_default()),
                         Role::Gateway => announce_gateway(n.detail.as_deref().unwrap_or_default()),
+                        Role::Bridge => {
+                            info!("shore bridge: {}", n.detail.as_deref().unwrap_or_default())
+                        }
                         _ => {}
                     }
                     d.phase = Phase::Running { seen: now };
@@ -454,15 +485,16 @@ impl Supervision<'_> {
         let name = d.role.name();
         error!(daemon = name, "{why}");
         d.failed = true;
-        // The loop does not need the gateway: giving up on it leaves the run going.
-        let give_up = if d.role == Role::Gateway {
-            Verdict::Going
-        } else {
+        // The loop needs neither the gateway nor the bridge: giving up on one leaves the run
+        // going.
+        let give_up = if d.role.essential() {
             Verdict::GaveUp
+        } else {
+            Verdict::Going
         };
         if self.no_respawn || hopeless {
-            if d.role == Role::Gateway {
-                error!("running without the gateway");
+            if !d.role.essential() {
+                error!("running without the {name}");
             }
             d.phase = Phase::Ended;
             return give_up;
@@ -479,11 +511,11 @@ impl Supervision<'_> {
         Verdict::Going
     }
 
-    /// Every daemon runs (a gateway given up on aside).
+    /// Every daemon runs (a gateway or bridge given up on aside).
     fn all_running(&self) -> bool {
         self.daemons.iter().all(|d| match d.phase {
             Phase::Running { .. } => true,
-            Phase::Ended => d.role == Role::Gateway,
+            Phase::Ended => !d.role.essential(),
             _ => false,
         })
     }
@@ -510,6 +542,22 @@ fn announce_gateway(detail: &str) {
     }
 }
 
+/// Whether `asv run` starts the shore bridge: `--shore` endpoints (checked here, so a typo
+/// stops the run before it starts rather than the bridge after), or `[shore]` listen or connect
+/// endpoints in the config.
+fn shore_wanted(cfg: &ShoreConfig, shore: &[String]) -> Result<bool, DaemonError> {
+    if !shore.is_empty() {
+        let given = ShoreConfig {
+            listen: shore.to_vec(),
+            ..cfg.clone()
+        };
+        given
+            .validate()
+            .map_err(|e| DaemonError::Usage(format!("--shore: {e}")))?;
+    }
+    Ok(!shore.is_empty() || !cfg.listen.is_empty() || !cfg.connect.is_empty())
+}
+
 /// Runs `asv run`. `log_format` is forwarded to the daemons.
 pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonError> {
     let cfg = args.config.load()?;
@@ -526,6 +574,12 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     if let Some(a) = &args.foxglove_listen {
         gateway.extend(["--foxglove-listen".to_owned(), a.clone()]);
     }
+    let with_bridge = shore_wanted(&cfg.shore, &args.shore)?;
+    let bridge = args
+        .shore
+        .iter()
+        .flat_map(|e| ["--listen".to_owned(), e.clone()])
+        .collect();
     let launcher = Launcher {
         exe,
         common,
@@ -533,7 +587,20 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         log_format,
         heartbeat_timeout: Duration::from_secs_f64(cfg.heartbeat_timeout_s()),
         gateway,
+        bridge,
     };
+    if with_bridge {
+        // Asked for explicitly (unlike the gateway, on by default): a missing binary is an
+        // installation error, said before anything starts.
+        let binary = launcher.exe.with_file_name(Role::Bridge.process_name());
+        if !binary.is_file() {
+            return Err(DaemonError::Usage(format!(
+                "{} is not installed beside asv, so the shore link (--shore, shore.listen, \
+                 shore.connect) cannot start; `cargo build --release --workspace` builds it",
+                binary.display()
+            )));
+        }
+    }
     let with_gateway = !args.no_gateway && {
         // The gateway is its own binary (the network stack stays out of asv); `cargo run`
         // builds only asv.
@@ -551,7 +618,7 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     let dir = SocketDir::create()?;
     let mut daemons = Vec::new();
     for role in Role::START_ORDER {
-        if role == Role::Gateway && !with_gateway {
+        if (role == Role::Gateway && !with_gateway) || (role == Role::Bridge && !with_bridge) {
             continue;
         }
         daemons.push(Daemon {
@@ -607,8 +674,15 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     if stop_requested() {
         info!("stop requested; stopping the daemons in order");
     }
-    // The gateway, plant and controller first, then the recorder, so that it sees every message.
-    for role in [Role::Gateway, Role::Plant, Role::Controller, Role::Recorder] {
+    // The gateway, plant and controller first, then the bridge (so that a shore sees the last
+    // events it can), then the recorder, so that it sees every message.
+    for role in [
+        Role::Gateway,
+        Role::Plant,
+        Role::Controller,
+        Role::Bridge,
+        Role::Recorder,
+    ] {
         if let Some(d) = daemons.iter_mut().find(|d| d.role == role)
             && let Some(child) = &mut d.child
         {
@@ -640,4 +714,34 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
     } else {
         ExitCode::SUCCESS
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_bridge_starts_only_when_a_shore_endpoint_is_given() {
+        let none = ShoreConfig::default();
+        assert!(
+            !shore_wanted(&none, &[]).expect("valid"),
+            "the default: no bridge"
+        );
+        let listen = ShoreConfig {
+            listen: vec!["tcp/0.0.0.0:7447".into()],
+            ..ShoreConfig::default()
+        };
+        assert!(shore_wanted(&listen, &[]).expect("valid"));
+        let connect = ShoreConfig {
+            connect: vec!["udp/10.0.0.1:7447".into()],
+            ..ShoreConfig::default()
+        };
+        assert!(shore_wanted(&connect, &[]).expect("valid"));
+        assert!(shore_wanted(&none, &["tcp/127.0.0.1:7447".into()]).expect("valid"));
+        let bad = shore_wanted(&none, &["127.0.0.1:7447".into()]);
+        assert!(
+            matches!(&bad, Err(DaemonError::Usage(m)) if m.contains("--shore") && m.contains("127.0.0.1:7447")),
+            "{bad:?}"
+        );
+    }
 }

@@ -1,15 +1,20 @@
 //! The shore link over Zenoh with real processes on loopback: plant and controller daemons,
-//! `asv bridge` on a free port, and two independent shores — Zenoh's own Python client
-//! (`eclipse-zenoh`, decoding the state with `mcap-ros2-support` and the schema text the vessel
-//! serves) and `asv shore`. Every wait is bounded.
+//! `asv bridge` on a free port (or all of them under `asv run --shore`), and two independent
+//! shores — Zenoh's own Python client (`eclipse-zenoh`, decoding the state with
+//! `mcap-ros2-support` and the schema text the vessel serves) and `asv shore`, whose recording
+//! the official Python MCAP readers read. Every wait is bounded. Across network namespaces:
+//! tests/netns_shore.rs.
 
 mod common;
 
 use std::collections::HashMap;
 use std::net::TcpListener;
+use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
-use common::{Daemon, TempDir, instance, run_asv};
+use common::netns::Proc;
+use common::{Daemon, TempDir, instance, python_dump, run_asv, the_log_in};
 use serde_json::Value;
 
 const TOKEN: &str = "shore-token-0123456789";
@@ -248,6 +253,11 @@ fn bad_endpoints_names_and_shore_config_are_refused_with_exit_code_2() {
             vec!["shore", "ctl", "--connect", "tcp/127.0.0.1:1", "v", "fly"],
             "fly",
         ),
+        // Checked before anything starts.
+        (
+            vec!["run", "--instance", &inst, "--shore", "127.0.0.1:7447"],
+            "--shore",
+        ),
     ] {
         let (st, _, err) = run_asv(&args);
         assert_eq!(st.code(), Some(2), "{args:?}: {err}");
@@ -267,4 +277,135 @@ fn bad_endpoints_names_and_shore_config_are_refused_with_exit_code_2() {
         assert_eq!(st.code(), Some(2), "{toml}: {err}");
         assert!(err.contains(key), "{toml}: {err}");
     }
+}
+
+/// `asv run --duration 0 --no-gateway --json --instance INST --out OUT` plus `extra`.
+fn asv_run(inst: &str, out: &Path, extra: &[&str]) -> Proc {
+    let mut cmd = Command::new(common::asv());
+    cmd.args([
+        "run",
+        "--duration",
+        "0",
+        "--no-gateway",
+        "--json",
+        "--instance",
+        inst,
+    ])
+    .arg("--out")
+    .arg(out)
+    .args(extra);
+    Proc::spawn("asv run", cmd)
+}
+
+/// SIGTERM to a run: it ends with success, and its recorder's MCAP is finished (the official
+/// Python readers need its summary section) and holds the run's states.
+fn stop_cleanly(run: Proc, out: &Path) {
+    let (status, stdout) = run.stop(Duration::from_secs(60));
+    assert!(status.success(), "asv run: {status:?}\n{stdout}");
+    let summary = serde_json::Deserializer::from_str(&stdout)
+        .into_iter::<Value>()
+        .next()
+        .and_then(Result::ok)
+        .unwrap_or_else(|| panic!("no JSON summary: {stdout}"));
+    let log = the_log_in(out);
+    assert_eq!(summary["log"], log.to_str().expect("utf-8"), "{summary}");
+    let dump = python_dump(&log);
+    let states = dump.iter().filter(|m| m["topic"] == "/asv/state").count();
+    assert!(states > 100, "{states} states in the run's log");
+}
+
+/// The states the Python Zenoh client decoded in `seconds` from `vessel`.
+fn states_seen(endpoint: &str, vessel: &str, seconds: f64) -> Vec<Value> {
+    let out = python(&["watch", endpoint, vessel, &seconds.to_string()]);
+    out["states"].as_array().expect("states").clone()
+}
+
+#[test]
+fn asv_run_shore_starts_the_bridge_and_a_sigterm_ends_the_whole_run_cleanly() {
+    let inst = instance("shore-run");
+    let out = TempDir::new("shore-run");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let run = asv_run(&inst, out.path(), &["--shore", &endpoint]);
+    // The bridge names the vessel by runtime.instance; 10 Hz for 3 s.
+    let states = states_seen(&endpoint, &inst, 3.0);
+    assert!((27..=31).contains(&states.len()), "{} states", states.len());
+    assert!(states.iter().all(|s| s["mode"] == 0), "running");
+    stop_cleanly(run, out.path());
+}
+
+#[test]
+fn shore_endpoints_in_the_config_start_the_bridge_under_asv_run() {
+    let inst = instance("shore-cfg");
+    let out = TempDir::new("shore-cfg");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let cfg = out.path().join("shore.toml");
+    let toml =
+        format!("[shore]\nlisten = [\"{endpoint}\"]\ninstance = \"cfgvessel\"\nstate_hz = 5.0\n");
+    std::fs::write(&cfg, toml).expect("write config");
+    let logs = out.path().join("logs");
+    let run = asv_run(&inst, &logs, &["--config", cfg.to_str().expect("utf-8")]);
+    // shore.state_hz 5 for 2 s, under the name shore.instance.
+    let states = states_seen(&endpoint, "cfgvessel", 2.0);
+    assert!((9..=11).contains(&states.len()), "{} states", states.len());
+    stop_cleanly(run, &logs);
+}
+
+#[test]
+fn shore_watch_records_an_mcap_the_python_readers_decode() {
+    let inst = instance("shore-rec");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let v = vessel(&inst, "recorded", &endpoint, None);
+    let dir = TempDir::new("shore-rec");
+    let rec = dir.path().to_str().expect("utf-8");
+    let (st, _, err) = run_asv(&[
+        "shore",
+        "watch",
+        "--connect",
+        &endpoint,
+        "--once",
+        "--window",
+        "3",
+        "--record",
+        rec,
+    ]);
+    assert!(st.success(), "{err}");
+    let log = the_log_in(dir.path());
+    let name = log.file_name().and_then(|n| n.to_str()).expect("name");
+    assert!(name.starts_with("recorded-"), "{name}");
+    let dump = python_dump(&log);
+    let states: Vec<&Value> = dump.iter().filter(|m| m["topic"] == "/asv/state").collect();
+    // 10 Hz over a 3 s window that the first state may enter a little late.
+    assert!((20..=31).contains(&states.len()), "{} states", states.len());
+    let mut last_seq = None;
+    for s in &states {
+        assert_eq!(s["schema"], "asv_msgs/msg/VesselState", "{s}");
+        let seq = s["msg"]["seq"].as_u64().expect("seq");
+        assert!(last_seq < Some(seq), "seq {seq} after {last_seq:?}");
+        last_seq = Some(seq);
+        // Logged at its arrival on shore, after the plant published it (one host clock).
+        let arrived = s["log_time"].as_u64().expect("log_time");
+        let published = s["msg"]["publish_wall_ns"]
+            .as_u64()
+            .expect("publish_wall_ns");
+        assert!(arrived >= published, "{s}");
+        assert!(arrived - published < 1_000_000_000, "{s}");
+    }
+    // Every state is one the plant published: the probe saw the same seq with the same pose.
+    let mut seen: HashMap<u64, [f64; 3]> = HashMap::new();
+    while let Some(s) = v.probe.states.try_recv().expect("recv") {
+        seen.insert(s.seq, s.eta);
+    }
+    let same = states
+        .iter()
+        .filter(|s| {
+            let eta = s["msg"]["eta"].as_array().expect("eta");
+            seen.get(&s["msg"]["seq"].as_u64().expect("seq"))
+                .is_some_and(|e| {
+                    e.iter()
+                        .zip(eta)
+                        .all(|(a, b)| b.as_u64() == Some(a.to_bits()))
+                })
+        })
+        .count();
+    assert!(same >= 10, "only {same} states matched the probe's");
 }

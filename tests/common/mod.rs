@@ -2,6 +2,8 @@
 //! from their `READY` line, and an IPC probe that watches the topics.
 #![allow(dead_code)]
 
+pub mod netns;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
