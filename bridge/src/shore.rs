@@ -16,6 +16,7 @@ use asv_shared::messages::{Event, LoopStats, PlantMode, StatusMsg, VesselState};
 use asv_shared::timing::{install_stop_handler, mono_ns, stop_requested, wall_ns};
 use serde_json::{Value, json};
 use tracing::debug;
+use zenoh::query::ConsolidationMode;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
@@ -215,7 +216,14 @@ impl Fleet {
             return;
         };
         let selector = format!("{ROOT}/{name}/events/history?since={}", v.events_last);
-        let replies = match session.get(&selector).timeout(HISTORY_TIMEOUT).wait() {
+        // Every reply has the same key: Zenoh's default (latest-value) consolidation would keep
+        // only the newest event of the answer.
+        let replies = match session
+            .get(&selector)
+            .consolidation(ConsolidationMode::None)
+            .timeout(HISTORY_TIMEOUT)
+            .wait()
+        {
             Ok(r) => r,
             Err(e) => {
                 debug!("history of {name}: {e}");
