@@ -61,13 +61,7 @@ fn vessel(net: &Netns, test: &str, proto: &str) -> Vessel {
 impl Vessel {
     /// SIGTERM; the run must end cleanly. Its summary (`asv run --json`) and recorder log.
     fn stop(self) -> (Value, asv_recorder::reader::Log) {
-        let (status, stdout) = self.run.stop(Duration::from_secs(60));
-        assert!(status.success(), "the vessel's run: {status:?}\n{stdout}");
-        let summary = serde_json::Deserializer::from_str(&stdout)
-            .into_iter::<Value>()
-            .next()
-            .and_then(Result::ok)
-            .unwrap_or_else(|| panic!("no JSON summary: {stdout}"));
+        let summary = self.run.stop_run();
         let log = read_log(&the_log_in(self.out.path())).expect("the vessel's log reads");
         (summary, log)
     }

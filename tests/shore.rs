@@ -300,13 +300,7 @@ fn asv_run(inst: &str, out: &Path, extra: &[&str]) -> Proc {
 /// SIGTERM to a run: it ends with success, and its recorder's MCAP is finished (the official
 /// Python readers need its summary section) and holds the run's states.
 fn stop_cleanly(run: Proc, out: &Path) {
-    let (status, stdout) = run.stop(Duration::from_secs(60));
-    assert!(status.success(), "asv run: {status:?}\n{stdout}");
-    let summary = serde_json::Deserializer::from_str(&stdout)
-        .into_iter::<Value>()
-        .next()
-        .and_then(Result::ok)
-        .unwrap_or_else(|| panic!("no JSON summary: {stdout}"));
+    let summary = run.stop_run();
     let log = the_log_in(out);
     assert_eq!(summary["log"], log.to_str().expect("utf-8"), "{summary}");
     let dump = python_dump(&log);

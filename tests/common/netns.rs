@@ -92,9 +92,9 @@ impl Netns {
             "link", "add", va, "netns", a, "type", "veth", "peer", "name", vb,
         ];
         run("ip", &[&veth[..], &["netns", b]].concat())?;
-        for i in 0..2 {
-            let (ns, dev) = (self.names[i].as_str(), self.veths[i].as_str());
-            let cidr = format!("{}/24", ADDR[i]);
+        for ((ns, dev), addr) in self.names.iter().zip(&self.veths).zip(ADDR) {
+            let (ns, dev) = (ns.as_str(), dev.as_str());
+            let cidr = format!("{addr}/24");
             run("ip", &["-n", ns, "addr", "add", &cidr, "dev", dev])?;
             run("ip", &["-n", ns, "link", "set", dev, "up"])?;
             run("ip", &["-n", ns, "link", "set", "lo", "up"])?;
@@ -285,6 +285,18 @@ impl Proc {
             .max(Duration::from_secs(2));
         let _ = self.line_where(rest, |_| false);
         (status, self.stdout.join("\n"))
+    }
+
+    /// SIGTERM to an `asv run --json`: it must end with success; the first JSON summary it
+    /// printed (one per log).
+    pub fn stop_run(self) -> serde_json::Value {
+        let (status, stdout) = self.stop(Duration::from_secs(60));
+        assert!(status.success(), "asv run: {status:?}\n{stdout}");
+        serde_json::Deserializer::from_str(&stdout)
+            .into_iter::<serde_json::Value>()
+            .next()
+            .and_then(Result::ok)
+            .unwrap_or_else(|| panic!("no JSON summary: {stdout}"))
     }
 
     /// SIGTERM, then [`Proc::finish`].
