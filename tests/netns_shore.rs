@@ -410,7 +410,15 @@ fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
         resumed <= 2.0,
         "telemetry resumed {resumed:.2} s after the link"
     );
-    assert!(misses <= 10, "{misses} deadline misses");
+    // The loop is not held up by the partition: a plant waiting on the bridge would miss most
+    // ticks; a loaded 2-core host alone has cost 46 of about 2,000 (the figure above is the
+    // measurement; the bound only catches a stall).
+    let ticks =
+        summary["stats"]["duration_s"].as_f64().expect("duration_s") * 1e9 / PERIOD_NS as f64;
+    assert!(
+        (misses as f64) <= 0.1 * ticks,
+        "{misses} deadline misses in {ticks:.0} ticks"
+    );
 }
 
 /// A UDP relay from local clients to `upstream` and back, like a NAT: each client address gets
