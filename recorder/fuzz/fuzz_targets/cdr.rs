@@ -3,7 +3,10 @@
 #![no_main]
 
 use asv_recorder::format::{LogMessage, PoseStamped};
-use asv_shared::messages::{Event, LoopStats, ReferenceMsg, ThrustCommand, VesselState};
+use asv_shared::messages::{
+    Event, LoopStats, OperatorAuditMsg, ReferenceMsg, SettingsMsg, StatusMsg, ThrustCommand,
+    VesselState,
+};
 use libfuzzer_sys::fuzz_target;
 
 fn check<M: LogMessage + std::fmt::Debug>(data: &[u8]) {
@@ -22,4 +25,7 @@ fuzz_target!(|data: &[u8]| {
     check::<Event>(data);
     check::<LoopStats>(data);
     check::<PoseStamped>(data);
+    check::<StatusMsg>(data);
+    check::<OperatorAuditMsg>(data);
+    check::<SettingsMsg>(data);
 });
