@@ -1,13 +1,16 @@
-//! Criterion benchmarks of the pure core: one step of each law, one physics step, and the 40 s
-//! paper scenario simulated in-process (1 kHz physics, 100 Hz control).
+//! Criterion benchmarks of the pure core: one step of each law, one physics step, one step of
+//! the state estimator, and the 40 s paper scenario simulated in-process (1 kHz physics,
+//! 100 Hz control).
 
 use std::hint::black_box;
 use std::time::Duration;
 
 use asv::sim;
+use asv_controller::estimator::{Estimator, Observation};
 use asv_controller::{ControlInput, Controller};
 use asv_plant::Plant;
 use asv_shared::config::{Config, LawKind};
+use asv_shared::messages::MEAS_ALL;
 use asv_shared::model::Vec3;
 use criterion::{Criterion, criterion_group, criterion_main};
 
@@ -37,6 +40,31 @@ fn physics_step(c: &mut Criterion) {
     c.bench_function("physics_step_rk4", |b| b.iter(|| black_box(plant.step())));
 }
 
+fn estimator_step(c: &mut Criterion) {
+    // configs/sensor-noise.toml's filter, every channel fresh (the costliest step: a
+    // prediction and six scalar updates).
+    let mut cfg = Config::paper();
+    cfg.sensors.enabled = true;
+    cfg.estimator.enabled = true;
+    cfg.sensors.position.std = [0.02, 0.02];
+    cfg.sensors.heading.std = [0.0087];
+    cfg.sensors.velocity.std = [0.05, 0.05, 0.0087];
+    let mut filter = Estimator::from_config(&cfg);
+    let mut obs = Observation {
+        t_s: 0.0,
+        eta: Vec3::new(0.45, 0.02, 1.2),
+        nu: Vec3::new(0.01, -0.03, 0.2),
+        fresh: MEAS_ALL,
+        tau_applied: Vec3::new(1.0, 2.0, 0.5),
+    };
+    c.bench_function("estimator_step", |b| {
+        b.iter(|| {
+            obs.t_s += 0.01;
+            black_box(filter.step(black_box(&obs)))
+        })
+    });
+}
+
 fn paper_scenario(c: &mut Criterion) {
     let cfg = Config::paper();
     let mut group = c.benchmark_group("sim");
@@ -49,5 +77,11 @@ fn paper_scenario(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, law_steps, physics_step, paper_scenario);
+criterion_group!(
+    benches,
+    law_steps,
+    physics_step,
+    estimator_step,
+    paper_scenario
+);
 criterion_main!(benches);

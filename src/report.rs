@@ -77,8 +77,9 @@ pub fn metrics_table(scenario: &str, runs: &[(&str, Metrics)]) -> String {
     s
 }
 
-/// The `asv sim --json` object: the scenario, each law's metrics, and for a run that flew a
-/// waypoint route its `route` object (waypoints reached, cross-track RMS).
+/// The `asv sim --json` object: the scenario, each law's metrics, for a run that flew a
+/// waypoint route its `route` object (waypoints reached, cross-track RMS), and with sensors or
+/// the estimator on its `estimator` object (`asv_shared::estimation`).
 pub fn sim_json(scenario: &str, runs: &[crate::sim::SimRun]) -> serde_json::Value {
     let controllers: serde_json::Map<String, serde_json::Value> = runs
         .iter()
@@ -88,6 +89,12 @@ pub fn sim_json(scenario: &str, runs: &[crate::sim::SimRun]) -> serde_json::Valu
                 obj.insert(
                     "route".into(),
                     serde_json::to_value(route).unwrap_or_default(),
+                );
+            }
+            if let (Some(e), Some(obj)) = (&r.estimation, m.as_object_mut()) {
+                obj.insert(
+                    "estimator".into(),
+                    serde_json::to_value(e).unwrap_or_default(),
                 );
             }
             (r.law.name().to_owned(), m)

@@ -1,11 +1,12 @@
 //! In-process lockstep simulation: the same plant and controller code as the daemons, with no
 //! IPC and no clock, as fast as the machine allows.
 
-use asv_controller::{ControlInput, ControlOutput, Controller};
+use asv_controller::{ControlOutput, Controller};
 use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
 use asv_shared::DaemonError;
 use asv_shared::config::{Config, LawKind};
+use asv_shared::estimation::{EstimationReport, EstimationTally};
 use asv_shared::messages::{ThrustCommand, VesselState};
 use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
@@ -27,6 +28,9 @@ pub struct SimRun {
     pub metrics: Metrics,
     /// How the last waypoint route flown went (`None`: no route was active).
     pub route: Option<RouteReport>,
+    /// How well the law knew the state, against the truth (`None` unless `[sensors]` or
+    /// `[estimator]` is on).
+    pub estimation: Option<EstimationReport>,
 }
 
 /// One waypoint of a route report.
@@ -138,7 +142,7 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
     while !plant.finished() {
         let script = plant.play_script(|_| {});
         let state = plant.state();
-        let input = ControlInput::from_state(&state);
+        let input = controller.observe(&state);
         controller.set_mode(state.mode);
         if let Some(settings) = &script.settings {
             controller.adopt(settings, &input);
@@ -163,7 +167,9 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 pub fn simulate(cfg: &Config) -> SimRun {
     let mut samples = Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize);
     let mut route = RouteTally::default();
+    let mut estimation = EstimationTally::default();
     let diverged = run_observed(cfg, |r| {
+        estimation.record(r.state, &r.command.eta_est, &r.command.nu_est);
         samples.push(TrackingSample {
             t_s: r.state.t,
             eta: r.state.eta,
@@ -183,6 +189,9 @@ pub fn simulate(cfg: &Config) -> SimRun {
         diverged,
         metrics,
         route: route.report,
+        estimation: (cfg.sensors.enabled || cfg.estimator.enabled)
+            .then(|| estimation.report())
+            .flatten(),
     }
 }
 

@@ -103,6 +103,37 @@ fn control_and_physics_steps_do_not_allocate() {
     }
 }
 
+#[test]
+fn sensor_samples_and_estimator_steps_do_not_allocate() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/sensor-noise.toml");
+    let cfg = Config::load(Some(std::path::Path::new(path))).expect("sensor-noise.toml");
+    assert!(cfg.sensors.enabled && cfg.estimator.enabled);
+    let mut controller = Controller::new(&cfg);
+    let mut plant = Plant::new(&cfg);
+    let mut filtered = 0;
+    let n = allocations_in(|| {
+        for k in 0..1000u64 {
+            plant.sample_sensors(k);
+            let state = plant.state_message(k, plant.thrust());
+            let input = controller.observe(&state);
+            filtered += usize::from(input.eta != plant.eta());
+            let out = controller.step(&input);
+            let _ = controller.command_message(&out, k, k, input.t_s);
+            let _ = plant.set_thrust(out.tau);
+            plant.run_steps(10);
+        }
+    });
+    assert!(
+        filtered > 900,
+        "the law acted on the truth in {} steps",
+        1000 - filtered
+    );
+    assert_eq!(
+        n, 0,
+        "{n} allocations in 1000 sensed, filtered control steps"
+    );
+}
+
 /// The paper plant and its supervisor, started at 1 s: (period ns, start ns, plant, supervisor).
 fn paper_supervisor() -> (u64, u64, Plant, Supervisor) {
     let cfg = Config::paper();

@@ -19,7 +19,7 @@ use asv_shared::timing::{
 };
 use tracing::{info, warn};
 
-use crate::{ControlInput, Controller, Envelope, Refusal};
+use crate::{Controller, Envelope, Refusal};
 
 /// Refused states are reported at most this often, with a count.
 const REFUSAL_REPORT_INTERVAL_NS: u64 = 1_000_000_000;
@@ -120,7 +120,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
         let now = mono_ns();
         if let Some(state) = newest.filter(|s| last != Some((s.seq, s.tick_target_ns))) {
             let recv_ns = now;
-            let input = ControlInput::from_state(&state);
+            let input = controller.observe(&state);
             // Nothing the law cannot act on reaches it: no command for such a state, so a
             // plant sending them meets its own watchdog.
             let refusal = 'answer: {

@@ -4,6 +4,7 @@
 
 pub mod cmpc;
 pub mod daemon;
+pub mod estimator;
 pub mod qp;
 
 use asv_shared::config::{Config, ControllerConfig, LawKind, ReferenceConfig, SuperTwistingGains};
@@ -18,6 +19,7 @@ use asv_shared::reference::{
 use nalgebra::{Matrix2, Vector2};
 
 use crate::cmpc::{Cmpc, MpStsmcQp, QpMove, ThrustMap};
+use crate::estimator::{Estimator, Observation};
 use crate::qp::QpStats;
 
 /// What the controller needs from one plant state.
@@ -44,6 +46,61 @@ impl ControlInput {
             eta: Vec3::from(state.eta),
             nu: Vec3::from(state.nu),
             tau_applied: Some(Vec3::from(state.tau_applied)),
+        }
+    }
+}
+
+/// What the controller acts on (docs/estimation.md): the truth while `[sensors]` and
+/// `[estimator]` are off, the raw measurements with sensors on and no estimator, the
+/// estimator's estimate with it on.
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)] // fixed size on purpose: no heap in a step
+pub enum StateSource {
+    /// `VesselState::eta`, `nu`.
+    Truth,
+    /// `VesselState::eta_meas`, `nu_meas` (each channel's last sample).
+    Measured,
+    /// The Kalman filter's estimate from the measurements.
+    Estimated(Estimator),
+}
+
+impl StateSource {
+    /// The source a validated `cfg` configures.
+    pub fn from_config(cfg: &Config) -> Self {
+        if cfg.estimator.enabled {
+            Self::Estimated(Estimator::from_config(cfg))
+        } else if cfg.sensors.enabled {
+            Self::Measured
+        } else {
+            Self::Truth
+        }
+    }
+
+    /// The controller's input for `state` (the estimator, if any, steps on it).
+    pub fn observe(&mut self, state: &VesselState) -> ControlInput {
+        let truth = ControlInput::from_state(state);
+        match self {
+            Self::Truth => truth,
+            Self::Measured => ControlInput {
+                eta: Vec3::from(state.eta_meas),
+                nu: Vec3::from(state.nu_meas),
+                ..truth
+            },
+            Self::Estimated(f) => {
+                let e = f.step(&Observation::from_state(state));
+                ControlInput {
+                    eta: e.eta,
+                    nu: e.nu,
+                    ..truth
+                }
+            }
+        }
+    }
+
+    /// Forgets the estimator's state (after a plant restart).
+    pub fn reset(&mut self) {
+        if let Self::Estimated(f) = self {
+            f.reset();
         }
     }
 }
@@ -149,6 +206,10 @@ pub struct ControlOutput {
     pub sigma: Vec3,
     /// Super-twisting integrator used in this step (zero for laws without one).
     pub z: Vec3,
+    /// The pose the law acted on (the input's: truth, measurement or estimate).
+    pub eta: Vec3,
+    /// The body velocity the law acted on.
+    pub nu: Vec3,
     /// A thrust component was clipped (the integrator was frozen).
     pub saturated: bool,
     /// The reference tracked (its heading shifted by whole turns when wrapping is on).
@@ -477,6 +538,8 @@ pub struct Controller {
     /// The last answered state (`None` at the start, after a reset, and right after a law
     /// change has set the integrator).
     last: Option<Answered>,
+    /// Where the law's state comes from.
+    source: StateSource,
 }
 
 impl Controller {
@@ -521,7 +584,19 @@ impl Controller {
             heading_offset: None,
             z: Vec3::zeros(),
             last: None,
+            source: StateSource::from_config(cfg),
         }
+    }
+
+    /// The input for the plant state `state`: its truth, its measurements or the estimate
+    /// from them, as configured (the estimator steps here: call once per answered state).
+    pub fn observe(&mut self, state: &VesselState) -> ControlInput {
+        self.source.observe(state)
+    }
+
+    /// Where the law's state comes from.
+    pub fn source(&self) -> &StateSource {
+        &self.source
     }
 
     /// The law this controller runs.
@@ -548,8 +623,10 @@ impl Controller {
         }
     }
 
-    /// Forgets the integrator, the heading unwrap and the last thrust (after a plant restart).
+    /// Forgets the integrator, the heading unwrap, the last thrust and the estimator's state
+    /// (after a plant restart).
     pub fn reset(&mut self) {
+        self.source.reset();
         self.z = Vec3::zeros();
         self.heading_offset = None;
         self.last = None;
@@ -811,6 +888,8 @@ impl Controller {
             error: tr.error,
             sigma,
             z,
+            eta: input.eta,
+            nu: input.nu,
             saturated,
             reference,
             kind: self.reference_kind(),
@@ -844,6 +923,8 @@ impl Controller {
             qp_iterations: out.qp.iterations,
             qp_solve_ns: out.qp.solve_ns,
             qp_fallbacks: out.qp_fallbacks,
+            eta_est: out.eta.into(),
+            nu_est: out.nu.into(),
             ..ThrustCommand::default()
         }
     }

@@ -336,6 +336,7 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         {
             ports.link.took(number);
         }
+        plant.sample_sensors(k);
         let mut state = plant.state_message(k, plant.thrust());
         supervisor.annotate(&mut state);
         state.tick_target_ns = target;

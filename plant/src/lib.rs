@@ -5,10 +5,11 @@
 pub mod daemon;
 pub mod lockstep;
 pub mod operator;
+pub mod sensors;
 pub mod supervisor;
 
 use asv_shared::config::Config;
-use asv_shared::messages::{PlantMode, VesselState};
+use asv_shared::messages::{MEAS_ALL, PlantMode, VesselState};
 use asv_shared::model::{
     Vec3, VesselModel, disturbance, disturbance_force_body, disturbance_with_sin,
 };
@@ -39,6 +40,7 @@ pub struct Plant {
     nu: Vec3,
     thrust: Vec3,
     diverged: bool,
+    sensors: sensors::Sensors,
 }
 
 impl Plant {
@@ -55,6 +57,7 @@ impl Plant {
             nu: Vec3::from(cfg.plant.initial_nu),
             thrust: Vec3::zeros(),
             diverged: false,
+            sensors: sensors::Sensors::new(&cfg.sensors, cfg.rates.control_hz),
         }
     }
 
@@ -156,8 +159,23 @@ impl Plant {
         disturbance_force_body(&self.model, self.eta[2], &gamma)
     }
 
+    /// Samples the sensors at tick `k` from the current state (once per tick, before
+    /// [`Plant::state_message`]; the channels not due hold their last sample).
+    pub fn sample_sensors(&mut self, k: u64) -> sensors::Measurement {
+        self.sensors.sample(k, &self.eta, &self.nu)
+    }
+
     /// The state message for tick `seq` (stamps, `cmd_seq` and counters left to the caller).
     pub fn state_message(&self, seq: u64, tau_applied: Vec3) -> VesselState {
+        // Off, the measurement is the truth whether or not the sensors were sampled.
+        let meas = match self.sensors.enabled() {
+            true => self.sensors.last(),
+            false => sensors::Measurement {
+                eta: self.eta,
+                nu: self.nu,
+                fresh: MEAS_ALL,
+            },
+        };
         VesselState {
             seq,
             t: self.t_s(),
@@ -171,6 +189,10 @@ impl Plant {
             } else {
                 PlantMode::Running
             } as u32,
+            eta_meas: meas.eta.into(),
+            nu_meas: meas.nu.into(),
+            meas_fresh: meas.fresh,
+            sensors_enabled: u32::from(self.sensors.enabled()),
             ..VesselState::default()
         }
     }

@@ -56,8 +56,10 @@ pub struct ScriptOutcome {
 impl LockstepPlant {
     /// The plant of a validated `cfg` at tick 0.
     pub fn new(cfg: &Config) -> Self {
+        let mut plant = Plant::new(cfg);
+        plant.sample_sensors(0);
         Self {
-            plant: Plant::new(cfg),
+            plant,
             substeps: cfg.substeps(),
             ticks: cfg.control_steps(),
             seq: 0,
@@ -143,6 +145,7 @@ impl LockstepPlant {
         let newly_diverged = health == Health::Diverged && !self.diverged;
         self.diverged |= newly_diverged;
         self.seq += 1;
+        self.plant.sample_sensors(self.seq);
         Answered {
             rejected,
             health,

@@ -109,7 +109,11 @@ impl LogMessage for VesselState {
         c.uint64(&mut self.tick_target_ns)?;
         c.uint64(&mut self.tick_wake_ns)?;
         c.uint64(&mut self.publish_ns)?;
-        c.uint64(&mut self.publish_wall_ns)
+        c.uint64(&mut self.publish_wall_ns)?;
+        c.float64_array(&mut self.eta_meas)?;
+        c.float64_array(&mut self.nu_meas)?;
+        c.uint32(&mut self.meas_fresh)?;
+        c.uint32(&mut self.sensors_enabled)
     }
 
     fn seq(&self) -> u64 {
@@ -144,7 +148,9 @@ impl LogMessage for ThrustCommand {
         c.uint32(&mut self.qp_status)?;
         c.uint32(&mut self.qp_iterations)?;
         c.uint64(&mut self.qp_solve_ns)?;
-        c.uint64(&mut self.qp_fallbacks)
+        c.uint64(&mut self.qp_fallbacks)?;
+        c.float64_array(&mut self.eta_est)?;
+        c.float64_array(&mut self.nu_est)
     }
 
     fn seq(&self) -> u64 {
@@ -470,8 +476,12 @@ mod tests {
             tick_wake_ns: 1001,
             publish_ns: 1002,
             publish_wall_ns: 1_700_000_000_250_000_000,
+            eta_meas: [13.0, 14.0, 15.0],
+            nu_meas: [16.0, 17.0, 18.0],
+            meas_fresh: 5,
+            sensors_enabled: 1,
         };
-        let mut expect = vec![0u8; 4 + 168];
+        let mut expect = vec![0u8; 4 + 224];
         expect[..4].copy_from_slice(&[0, 1, 0, 0]);
         put(&mut expect, 0, &1_700_000_000i32.to_le_bytes()); // stamp.sec
         put(&mut expect, 4, &250_000_000u32.to_le_bytes()); // stamp.nanosec
@@ -487,6 +497,11 @@ mod tests {
         put(&mut expect, 144, &1001u64.to_le_bytes());
         put(&mut expect, 152, &1002u64.to_le_bytes());
         put(&mut expect, 160, &s.publish_wall_ns.to_le_bytes());
+        for (i, v) in (13..=18).enumerate() {
+            put(&mut expect, 168 + 8 * i, &f64::from(v).to_le_bytes());
+        }
+        put(&mut expect, 216, &5u32.to_le_bytes());
+        put(&mut expect, 220, &1u32.to_le_bytes());
         let mut buf = Vec::new();
         s.encode(&mut buf);
         assert_eq!(buf, expect);

@@ -446,6 +446,10 @@ fn expect_state(m: VesselState) -> Value {
             tick_wake_ns: u64v,
             publish_ns: u64v,
             publish_wall_ns: u64v,
+            eta_meas: f64s,
+            nu_meas: f64s,
+            meas_fresh: u32v,
+            sensors_enabled: u32v,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -474,6 +478,8 @@ fn expect_command(m: ThrustCommand) -> Value {
             qp_iterations: u32v,
             qp_solve_ns: u64v,
             qp_fallbacks: u64v,
+            eta_est: f64s,
+            nu_est: f64s,
         }
     );
     with_stamp(m.publish_wall_ns, f)
@@ -751,6 +757,10 @@ fn state(d: &mut Distinct) -> VesselState {
         tick_wake_ns: d.u64(),
         publish_ns: d.u64(),
         publish_wall_ns: d.wall(),
+        eta_meas: d.f64s(),
+        nu_meas: d.f64s(),
+        meas_fresh: d.u32(),
+        sensors_enabled: d.u32(),
     }
 }
 
@@ -775,6 +785,8 @@ fn command(d: &mut Distinct) -> ThrustCommand {
         qp_iterations: d.u32(),
         qp_solve_ns: d.u64(),
         qp_fallbacks: d.u64(),
+        eta_est: d.f64s(),
+        nu_est: d.f64s(),
     }
 }
 
@@ -1114,7 +1126,16 @@ fn msg_constants_are_the_rust_values() {
     let want: BTreeMap<_, _> = PlantMode::ALL
         .map(|m| (upper("MODE", m.name()), m as u32))
         .into();
-    assert_eq!(state, want);
+    let mut want_state = want.clone();
+    use asv_shared::messages::{MEAS_HEADING, MEAS_POSITION, MEAS_VELOCITY};
+    for (k, v) in [
+        ("MEAS_POSITION", MEAS_POSITION),
+        ("MEAS_HEADING", MEAS_HEADING),
+        ("MEAS_VELOCITY", MEAS_VELOCITY),
+    ] {
+        want_state.insert(k.to_owned(), v);
+    }
+    assert_eq!(state, want_state);
     let status = constants(StatusMsg::SCHEMA_NAME, StatusMsg::SCHEMA);
     let modes: BTreeMap<_, _> = status
         .iter()

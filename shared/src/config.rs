@@ -182,6 +182,146 @@ impl std::str::FromStr for LawKind {
     }
 }
 
+/// One sensor channel of `[sensors]` (docs/estimation.md): each component measured as
+/// `truth + bias + N(0, std²)`, sampled on the plant ticks at `rate_hz` and held in between.
+/// `std` and `bias` have one entry per component of the channel: `[x m, y m]` for `position`,
+/// `[psi rad]` for `heading`, `[u m/s, v m/s, r rad/s]` for `velocity`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorChannel<A> {
+    /// Standard deviation of the white noise per component (≥ 0).
+    pub std: A,
+    /// Constant bias per component.
+    pub bias: A,
+    /// Sample rate (Hz): above 0, at most the plant's tick rate (`rates.control_hz`); absent:
+    /// every tick.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+}
+
+impl<A: AsRef<[f64]>> SensorChannel<A> {
+    /// The sample rate in use (Hz): the configured one, or every tick of `tick_hz`.
+    pub fn rate_hz(&self, tick_hz: f64) -> f64 {
+        self.rate_hz.unwrap_or(tick_hz)
+    }
+
+    fn validate(&self, key: &str, tick_hz: f64) -> Result<(), ConfigError> {
+        for (i, &x) in self.std.as_ref().iter().enumerate() {
+            non_negative(&format!("{key}.std[{i}]"), x)?;
+        }
+        for (i, &x) in self.bias.as_ref().iter().enumerate() {
+            finite(&format!("{key}.bias[{i}]"), x)?;
+        }
+        if let Some(rate) = self.rate_hz {
+            let rate_key = format!("{key}.rate_hz");
+            positive(&rate_key, rate)?;
+            if rate > tick_hz * (1.0 + 1e-9) {
+                return Err(invalid(
+                    rate_key,
+                    rate,
+                    &format!(
+                        "must not exceed the plant's tick rate rates.control_hz = {tick_hz} Hz"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[sensors]`: what the plant measures (docs/estimation.md). Off by default: the measurements
+/// in `VesselState` are then the truth, all fresh every tick.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorsConfig {
+    pub enabled: bool,
+    /// Seed of the noise generator: one seed, one run (reproducible).
+    pub seed: u64,
+    /// Earth-fixed position `[x, y]` (a GNSS receiver).
+    pub position: SensorChannel<[f64; 2]>,
+    /// Heading `psi` (a compass; continuous, like the plant's ψ).
+    pub heading: SensorChannel<[f64; 1]>,
+    /// Body velocity `[u, v, r]` (a DVL or GNSS velocity, and a rate gyro).
+    pub velocity: SensorChannel<[f64; 3]>,
+}
+
+impl Default for SensorsConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            seed: 1,
+            position: SensorChannel::default(),
+            heading: SensorChannel::default(),
+            velocity: SensorChannel::default(),
+        }
+    }
+}
+
+impl SensorsConfig {
+    /// Checks every channel against the plant's tick rate `tick_hz`.
+    pub fn validate(&self, tick_hz: f64) -> Result<(), ConfigError> {
+        self.position.validate("sensors.position", tick_hz)?;
+        self.heading.validate("sensors.heading", tick_hz)?;
+        self.velocity.validate("sensors.velocity", tick_hz)
+    }
+
+    /// The noise standard deviation of the six measured components `[x, y, psi, u, v, r]`.
+    pub fn std6(&self) -> [f64; 6] {
+        let (p, h, v) = (&self.position.std, &self.heading.std, &self.velocity.std);
+        [p[0], p[1], h[0], v[0], v[1], v[2]]
+    }
+}
+
+/// `[estimator]`: the controller's Kalman filter on `[η, ν]` (docs/estimation.md). Off by
+/// default: the controller acts on the measurements (the truth when `[sensors]` is off).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EstimatorConfig {
+    pub enabled: bool,
+    /// Process noise: standard deviation of the unmodelled body acceleration (disturbance and
+    /// model error) `[u̇ m/s², v̇ m/s², ṙ rad/s²]`, white over each prediction step.
+    pub accel_std: [f64; 3],
+    /// Measurement noise assumed per component `[x m, y m, psi rad, u m/s, v m/s, r rad/s]`;
+    /// absent: the `[sensors]` standard deviations. Each is used at least
+    /// [`EstimatorConfig::MIN_MEASUREMENT_STD`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measurement_std: Option<[f64; 6]>,
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            accel_std: [0.05, 0.05, 0.05],
+            measurement_std: None,
+        }
+    }
+}
+
+impl EstimatorConfig {
+    /// The smallest measurement standard deviation used (a noise-free sensor is trusted this
+    /// much, which keeps the innovation covariance invertible).
+    pub const MIN_MEASUREMENT_STD: f64 = 1e-6;
+
+    /// Checks the section.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        each("estimator.accel_std", &self.accel_std, non_negative)?;
+        if let Some(m) = &self.measurement_std {
+            for (i, &x) in m.iter().enumerate() {
+                non_negative(&format!("estimator.measurement_std[{i}]"), x)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The measurement standard deviations in use for `sensors`, each at least
+    /// [`Self::MIN_MEASUREMENT_STD`].
+    pub fn measurement_std(&self, sensors: &SensorsConfig) -> [f64; 6] {
+        let std = self.measurement_std.unwrap_or_else(|| sensors.std6());
+        std.map(|x| x.max(Self::MIN_MEASUREMENT_STD))
+    }
+}
+
 /// A complete run configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,6 +339,10 @@ pub struct Config {
     pub recorder: RecorderConfig,
     pub gateway: GatewayConfig,
     pub shore: ShoreConfig,
+    /// The plant's simulated sensors (off: the measurements are the truth).
+    pub sensors: SensorsConfig,
+    /// The controller's state estimator (off: it controls on the measurements).
+    pub estimator: EstimatorConfig,
     /// Scripted operator requests, in order of `at_s` (`[[operator]]` tables).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub operator: Vec<OperatorEntry>,
@@ -612,6 +756,8 @@ impl Default for Config {
             operator: Vec::new(),
             gateway: GatewayConfig::default(),
             shore: ShoreConfig::default(),
+            sensors: SensorsConfig::default(),
+            estimator: EstimatorConfig::default(),
         }
     }
 }
@@ -1361,7 +1507,9 @@ impl Config {
         self.recorder.validate_storage()?;
         self.operator_requests()?;
         self.gateway.validate()?;
-        self.shore.validate()
+        self.shore.validate()?;
+        self.sensors.validate(self.rates.control_hz)?;
+        self.estimator.validate()
     }
 
     /// The `[[operator]]` entries parsed, each checked against the settings the ones before it

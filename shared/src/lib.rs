@@ -7,6 +7,7 @@ pub mod auth;
 pub mod cli;
 pub mod config;
 pub mod daemon;
+pub mod estimation;
 pub mod ipc;
 pub mod messages;
 pub mod metrics;

@@ -88,7 +88,26 @@ pub struct VesselState {
     pub publish_ns: u64,
     /// When the state was published (wall clock ns).
     pub publish_wall_ns: u64,
+    /// Measured pose `[x m, y m, psi rad]` (`[sensors]`: truth + bias + noise, each channel
+    /// held between its samples; sensors off: `eta`).
+    pub eta_meas: [f64; 3],
+    /// Measured body velocity `[u m/s, v m/s, r rad/s]` (sensors off: `nu`).
+    pub nu_meas: [f64; 3],
+    /// The channels sampled at this tick: [`MEAS_POSITION`] | [`MEAS_HEADING`] |
+    /// [`MEAS_VELOCITY`] (sensors off: all, [`MEAS_ALL`]).
+    pub meas_fresh: u32,
+    /// 1 when `[sensors]` is on (the measurements carry noise), 0 when they are the truth.
+    pub sensors_enabled: u32,
 }
+
+/// `VesselState::meas_fresh`: `eta_meas[0..2]` (x, y) was sampled at this tick.
+pub const MEAS_POSITION: u32 = 1;
+/// `VesselState::meas_fresh`: `eta_meas[2]` (psi) was sampled at this tick.
+pub const MEAS_HEADING: u32 = 2;
+/// `VesselState::meas_fresh`: `nu_meas` (u, v, r) was sampled at this tick.
+pub const MEAS_VELOCITY: u32 = 4;
+/// `VesselState::meas_fresh`: every channel.
+pub const MEAS_ALL: u32 = MEAS_POSITION | MEAS_HEADING | MEAS_VELOCITY;
 
 /// A thrust command answering one state (`/asv/command`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -131,6 +150,11 @@ pub struct ThrustCommand {
     pub qp_solve_ns: u64,
     /// QP laws: steps so far that fell back to the clipped unconstrained law.
     pub qp_fallbacks: u64,
+    /// The pose the law acted on `[x m, y m, psi rad]`: the estimator's estimate when
+    /// `[estimator]` is on, else the measurement (the truth with `[sensors]` off).
+    pub eta_est: [f64; 3],
+    /// The body velocity the law acted on `[u m/s, v m/s, r rad/s]` (as `eta_est`).
+    pub nu_est: [f64; 3],
 }
 
 /// The reference the controller tracked for one state (`/asv/reference`).
@@ -666,11 +690,15 @@ mod tests {
 
     #[test]
     fn no_implicit_padding() {
-        assert_eq!(std::mem::size_of::<VesselState>(), 8 * (2 + 12 + 1 + 1 + 4));
+        // ... + the measurements: six f64, two u32 in one word.
+        assert_eq!(
+            std::mem::size_of::<VesselState>(),
+            8 * (2 + 12 + 1 + 1 + 4 + 6 + 1)
+        );
         // ... + the QP tail: two u32 in one word, two u64.
         assert_eq!(
             std::mem::size_of::<ThrustCommand>(),
-            8 * (3 + 1 + 15 + 5 + 3)
+            8 * (3 + 1 + 15 + 5 + 3 + 6)
         );
         assert_eq!(std::mem::size_of::<ReferenceMsg>(), 8 * (2 + 9 + 2 + 2 + 2));
         assert_eq!(std::mem::size_of::<Event>(), 8 * 3 + 16 + EVENT_TEXT_LEN);

@@ -202,7 +202,7 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
         // saturated, nothing about another law's.
         let input = ControlInput {
             tau_applied: reproduce.then_some(Vec3::from(s.tau_applied)),
-            ..ControlInput::from_state(s)
+            ..controller.observe(s)
         };
         // The run's scripted operator requests, as the plant played them; its modes are in
         // the recorded states.

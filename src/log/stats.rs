@@ -8,6 +8,7 @@ use asv_recorder::Log;
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_shared::config::Config;
+use asv_shared::estimation::{EstimationReport, EstimationTally};
 use asv_shared::messages::{
     OperatorAuditMsg, PlantMode, Source, ThrustCommand, VesselState, mode_name,
 };
@@ -48,6 +49,11 @@ pub struct LogStats {
     /// The super-twisting integrator as a disturbance estimate against the plant's ground
     /// truth (integrating laws, with the config stored in the log for the nominal model).
     pub disturbance: Option<super::disturbance::DisturbanceEstimate>,
+    /// How well the controller knew the state (docs/estimation.md): the commands' `eta_est`,
+    /// `nu_est` and the states' measurements against the truth, over the last plant run
+    /// (`None` unless the states say `sensors_enabled` or the stored config has the estimator
+    /// on).
+    pub estimator: Option<EstimationReport>,
     /// Whether the run was in lockstep (from the stored config).
     pub lockstep: Option<bool>,
     /// The version of the software that wrote the log.
@@ -344,6 +350,19 @@ impl LogStats {
             (Some(cfg), Some(ts)) => super::disturbance::of_run(&run, &cfg.nominal_model(), ts),
             _ => None,
         };
+        let sensed = run.states.iter().any(|a| a.state.sensors_enabled != 0)
+            || cfg.as_ref().is_some_and(|c| c.estimator.enabled);
+        let estimator = sensed
+            .then(|| {
+                let mut tally = EstimationTally::default();
+                for a in &run.states {
+                    if let Some(c) = a.command {
+                        tally.record(a.state, &c.eta_est, &c.nu_est);
+                    }
+                }
+                tally.report()
+            })
+            .flatten();
         let (tracking, tracking_samples) = match ts_s {
             Some(ts) if !samples.is_empty() => (
                 Some(Metrics::compute(&samples, ts, outcome)),
@@ -376,6 +395,7 @@ impl LogStats {
             duration_s,
             controller,
             disturbance,
+            estimator,
             lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
             version: log.version.clone(),
             mode_changes: mode_changes(&log.states),
@@ -505,6 +525,18 @@ impl LogStats {
                 d.lag_s,
                 ax(Some(d.rms_error_at_lag))
             );
+        }
+        if let Some(e) = &self.estimator {
+            let row = |c: &asv_shared::estimation::Components| {
+                c.to_array().map(|v| format!("{v:>11.4e}")).join(" ")
+            };
+            let _ = writeln!(
+                s,
+                "\nestimator vs truth ({} states)    x           y           psi         u           v           r",
+                e.samples
+            );
+            let _ = writeln!(s, "estimate rms       {}", row(&e.estimate_rms));
+            let _ = writeln!(s, "measurement rms    {}", row(&e.measurement_rms));
         }
         for n in &self.notes {
             let _ = writeln!(s, "note: {n}");

@@ -63,6 +63,10 @@ pub fn state(k: u64) -> VesselState {
         tick_wake_ns: target + 20_000 + (k % 7) * 1_000,
         publish_ns: target + 40_000,
         publish_wall_ns: T0_WALL + k * PERIOD_NS + 40_000,
+        eta_meas: [0.25, -1.5, 3.5],
+        nu_meas: [t.cos(), -0.125, 1e-9],
+        meas_fresh: (k % 8) as u32,
+        sensors_enabled: 1,
     }
 }
 
@@ -84,6 +88,8 @@ pub fn command(k: u64) -> ThrustCommand {
         compute_ns: 50_000,
         publish_wall_ns: s.publish_wall_ns + 260_000,
         settings_seq: k / 100,
+        eta_est: [0.5, 0.1, -0.2],
+        nu_est: [1e-3, 2e-3, -3e-3],
         ..ThrustCommand::default()
     }
 }

@@ -26,3 +26,5 @@ uint32 qp_status                # QP solve: 0 none (not a QP law), 1 solved, 2 a
 uint32 qp_iterations            # solver iterations of this step
 uint64 qp_solve_ns              # solver wall time of this step (ns)
 uint64 qp_fallbacks             # steps so far whose QP was not usable: the clipped unconstrained law answered
+float64[3] eta_est              # pose the law acted on [x m, y m, psi rad]: the estimate (estimator on), else the measurement
+float64[3] nu_est               # body velocity the law acted on [u m/s, v m/s, r rad/s]

@@ -5,6 +5,9 @@ uint32 MODE_SAFE=1
 uint32 MODE_DIVERGED=2
 uint32 MODE_ESTOP=3
 uint32 MODE_HOLD=4
+uint32 MEAS_POSITION=1           # meas_fresh bit: eta_meas x, y sampled at this tick
+uint32 MEAS_HEADING=2            # meas_fresh bit: eta_meas psi sampled at this tick
+uint32 MEAS_VELOCITY=4           # meas_fresh bit: nu_meas sampled at this tick
 builtin_interfaces/Time stamp   # publish_wall_ns
 uint64 seq                      # tick number, from 0 at plant start
 float64 t                       # plant time (s)
@@ -19,3 +22,7 @@ uint64 tick_target_ns           # when the tick was due (monotonic)
 uint64 tick_wake_ns             # when the plant woke for it (monotonic)
 uint64 publish_ns               # when the state was published (monotonic)
 uint64 publish_wall_ns          # when the state was published (wall clock)
+float64[3] eta_meas             # measured pose [x m, y m, psi rad]: truth + bias + noise, held between samples (sensors off: eta)
+float64[3] nu_meas              # measured body velocity [u m/s, v m/s, r rad/s] (sensors off: nu)
+uint32 meas_fresh               # MEAS_* bits of the channels sampled at this tick (sensors off: all, 7)
+uint32 sensors_enabled          # 1 when the sensor model is on, 0 when the measurements are the truth
