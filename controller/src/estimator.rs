@@ -5,7 +5,7 @@
 //! I/O, no clock, no allocation in a step (static nalgebra matrices).
 
 use asv_shared::config::{Config, EstimatorConfig, SensorsConfig};
-use asv_shared::messages::{MEAS_HEADING, MEAS_POSITION, MEAS_VELOCITY, VesselState};
+use asv_shared::messages::{MEAS_BIT_OF, VesselState};
 use asv_shared::model::{Vec3, VesselModel};
 use nalgebra::{Matrix6, Vector6};
 
@@ -55,16 +55,6 @@ pub struct Estimate {
     /// The standard deviation the filter claims for each of `[x, y, psi, u, v, r]`.
     pub std: [f64; 6],
 }
-
-/// The `meas_fresh` bit of each state component.
-const CHANNEL_OF: [u32; 6] = [
-    MEAS_POSITION,
-    MEAS_POSITION,
-    MEAS_HEADING,
-    MEAS_VELOCITY,
-    MEAS_VELOCITY,
-    MEAS_VELOCITY,
-];
 
 /// The extended Kalman filter.
 #[derive(Debug, Clone, PartialEq)]
@@ -189,7 +179,7 @@ impl Estimator {
         self.x = Vector6::zeros();
         self.p = Matrix6::zeros();
         for i in 0..6 {
-            let usable = obs.fresh & CHANNEL_OF[i] != 0 && z[i].is_finite();
+            let usable = obs.fresh & MEAS_BIT_OF[i] != 0 && z[i].is_finite();
             if usable {
                 self.x[i] = z[i];
                 self.p[(i, i)] = self.meas_var[i];
@@ -216,7 +206,7 @@ impl Estimator {
                 }
                 self.t_s = Some(obs.t_s);
                 for (i, &zi) in z.iter().enumerate() {
-                    if obs.fresh & CHANNEL_OF[i] != 0 && zi.is_finite() {
+                    if obs.fresh & MEAS_BIT_OF[i] != 0 && zi.is_finite() {
                         self.update(i, zi);
                     }
                 }
@@ -236,7 +226,7 @@ impl Estimator {
 mod tests {
     use super::*;
     use asv_shared::config::SensorChannel;
-    use asv_shared::messages::MEAS_ALL;
+    use asv_shared::messages::{MEAS_ALL, MEAS_HEADING, MEAS_POSITION, MEAS_VELOCITY};
     use asv_shared::model::ModelPreset;
 
     /// A Gaussian deviate from a fixed linear congruential sequence (test-local, so these tests

@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::messages::{MEAS_HEADING, MEAS_POSITION, MEAS_VELOCITY, VesselState};
+use crate::messages::{MEAS_BIT_OF, VesselState};
 
 /// One value per state component.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -70,16 +70,6 @@ pub struct EstimationTally {
     measurement_samples: [u64; 6],
 }
 
-/// The `meas_fresh` bit of each component.
-const CHANNEL_OF: [u32; 6] = [
-    MEAS_POSITION,
-    MEAS_POSITION,
-    MEAS_HEADING,
-    MEAS_VELOCITY,
-    MEAS_VELOCITY,
-    MEAS_VELOCITY,
-];
-
 fn six(a: &[f64; 3], b: &[f64; 3]) -> [f64; 6] {
     [a[0], a[1], a[2], b[0], b[1], b[2]]
 }
@@ -94,7 +84,7 @@ impl EstimationTally {
         self.sensors_enabled |= s.sensors_enabled != 0;
         for i in 0..6 {
             self.estimate_sq[i] += (est[i] - truth[i]).powi(2);
-            if s.meas_fresh & CHANNEL_OF[i] != 0 {
+            if s.meas_fresh & MEAS_BIT_OF[i] != 0 {
                 self.measurement_sq[i] += (meas[i] - truth[i]).powi(2);
                 self.measurement_samples[i] += 1;
             }
@@ -124,7 +114,7 @@ impl EstimationTally {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::messages::MEAS_ALL;
+    use crate::messages::{MEAS_ALL, MEAS_VELOCITY};
 
     #[test]
     fn rms_per_component_and_measurements_only_when_fresh() {

@@ -108,6 +108,15 @@ pub const MEAS_HEADING: u32 = 2;
 pub const MEAS_VELOCITY: u32 = 4;
 /// `VesselState::meas_fresh`: every channel.
 pub const MEAS_ALL: u32 = MEAS_POSITION | MEAS_HEADING | MEAS_VELOCITY;
+/// The `VesselState::meas_fresh` bit of each measured component `[x, y, psi, u, v, r]`.
+pub const MEAS_BIT_OF: [u32; 6] = [
+    MEAS_POSITION,
+    MEAS_POSITION,
+    MEAS_HEADING,
+    MEAS_VELOCITY,
+    MEAS_VELOCITY,
+    MEAS_VELOCITY,
+];
 
 /// A thrust command answering one state (`/asv/command`).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
