@@ -302,7 +302,11 @@ fn asv_run(inst: &str, out: &Path, extra: &[&str]) -> Proc {
 fn stop_cleanly(run: Proc, out: &Path) {
     let summary = run.stop_run();
     let log = the_log_in(out);
-    assert_eq!(summary["log"], log.to_str().expect("utf-8"), "{summary}");
+    assert_eq!(
+        summary["files"],
+        serde_json::json!([log.to_str().expect("utf-8")]),
+        "{summary}"
+    );
     let dump = python_dump(&log);
     let states = dump.iter().filter(|m| m["topic"] == "/asv/state").count();
     assert!(states > 100, "{states} states in the run's log");
