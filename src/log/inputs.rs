@@ -43,10 +43,13 @@ pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
     Ok(files)
 }
 
+/// The files of one recorder run read as one log, and the files in the order read.
+pub type Run = (Log, Vec<PathBuf>);
+
 /// Reads the logs `paths` stand for as one run: they must come from one recorder run (the
 /// same instance and start in their run info), and are put in the order of their part number
 /// (the order given where it is equal). Returns the log and the files in that order.
-pub fn read_run(paths: &[PathBuf]) -> Result<(Log, Vec<PathBuf>), DaemonError> {
+pub fn read_run(paths: &[PathBuf]) -> Result<Run, DaemonError> {
     let files = expand(paths)?;
     let mut logs = Vec::with_capacity(files.len());
     for f in files {
@@ -64,7 +67,7 @@ fn run_of(log: &Log) -> Option<(String, u64)> {
 }
 
 /// The logs `logs` of one recorder run (checked) as one log, in the order of their parts.
-fn join_run(mut logs: Vec<(PathBuf, Log)>) -> Result<(Log, Vec<PathBuf>), DaemonError> {
+fn join_run(mut logs: Vec<(PathBuf, Log)>) -> Result<Run, DaemonError> {
     if let Some((first_path, first)) = logs.first() {
         let run = run_of(first);
         if let Some((other_path, _)) = logs.iter().find(|(_, l)| run_of(l) != run) {
@@ -124,7 +127,7 @@ fn append(run: &mut Log, next: Log) {
 pub fn read_recorder_run(
     first: &Path,
     instance: &str,
-) -> Result<(Option<(Log, Vec<PathBuf>)>, Vec<PathBuf>), DaemonError> {
+) -> Result<(Option<Run>, Vec<PathBuf>), DaemonError> {
     let first_name = first.file_name().unwrap_or_default().to_owned();
     let dir = first.parent().unwrap_or(Path::new("."));
     let entries = std::fs::read_dir(dir)
