@@ -392,6 +392,27 @@ struct Ratios {
     spin_p99_over_timer_p99: f64,
 }
 
+/// Refuses a phase length outside 0–3600 s.
+pub(crate) fn check_phase(phase_s: f64) -> Result<(), DaemonError> {
+    if phase_s.is_finite() && phase_s > 0.0 && phase_s <= 3600.0 {
+        Ok(())
+    } else {
+        Err(DaemonError::Usage(format!(
+            "--phase must be 0–3600 s, not {phase_s}"
+        )))
+    }
+}
+
+/// Prints a benchmark's report as one JSON object or with `print`.
+pub(crate) fn emit<R: Serialize>(report: &R, json: bool, print: fn(&R)) -> Result<(), DaemonError> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+    } else {
+        print(report);
+    }
+    Ok(())
+}
+
 /// The median of `xs` (NaN if empty).
 pub(crate) fn median(mut xs: Vec<f64>) -> f64 {
     xs.sort_by(f64::total_cmp);
@@ -409,12 +430,7 @@ fn ratio(a: f64, b: f64) -> f64 {
 /// Runs `asv bench loop`.
 pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     let cfg: Config = args.config.load()?;
-    if !(args.phase.is_finite() && args.phase > 0.0) {
-        return Err(DaemonError::Usage(format!(
-            "--phase must be a positive number of seconds, not {}",
-            args.phase
-        )));
-    }
+    check_phase(args.phase)?;
     install_stop_handler();
     for w in apply_realtime(&cfg.runtime) {
         tracing::warn!("{w}");
@@ -498,12 +514,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
         rounds,
     };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print_report(&report);
-    }
-    Ok(())
+    emit(&report, args.json, print_report)
 }
 
 fn print_report(r: &Report) {

@@ -17,7 +17,7 @@ use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
 use serde::Serialize;
 
-use crate::bench::{loop_phase, median};
+use crate::bench::{check_phase, emit, loop_phase, median};
 use crate::launcher::{gateway_addresses, spawn_ready, terminate};
 use crate::log::Percentiles;
 
@@ -422,12 +422,7 @@ fn loaded_phase(
 /// Runs `asv bench gateway`.
 pub fn run(args: &GatewayBenchArgs) -> Result<(), DaemonError> {
     let cfg = args.config.load()?;
-    if !(args.phase.is_finite() && args.phase > 0.0 && args.phase <= 3600.0) {
-        return Err(DaemonError::Usage(format!(
-            "--phase must be 0–3600 s, not {}",
-            args.phase
-        )));
-    }
+    check_phase(args.phase)?;
     if !(1..=100).contains(&args.rounds) || args.connections > 10_000 || args.ws_clients > 1000 {
         return Err(DaemonError::Usage(
             "--rounds 1–100, --connections at most 10000, --ws-clients at most 1000".into(),
@@ -485,12 +480,7 @@ pub fn run(args: &GatewayBenchArgs) -> Result<(), DaemonError> {
         median_gateway_cpu_fraction_loaded: of(&|r| r.load.gateway_cpu_fraction),
         rounds,
     };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print_report(&report);
-    }
-    Ok(())
+    emit(&report, args.json, print_report)
 }
 
 fn print_report(r: &GatewayReport) {

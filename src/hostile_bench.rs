@@ -15,7 +15,7 @@ use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{Event, EventCode, Source, ThrustCommand, VesselState, topic};
 use serde::Serialize;
 
-use crate::bench::{FOREIGN_CONTROLLER_ID, FOREIGN_WAKE_NS, loop_phase, median};
+use crate::bench::{FOREIGN_CONTROLLER_ID, FOREIGN_WAKE_NS, check_phase, emit, loop_phase, median};
 use crate::gateway_bench::{LoopFigures, loop_figures};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -165,12 +165,7 @@ fn flooded_phase(
 
 pub fn run(args: &HostileBenchArgs) -> Result<(), DaemonError> {
     let cfg = args.config.load()?;
-    if !(args.phase.is_finite() && args.phase > 0.0 && args.phase <= 3600.0) {
-        return Err(DaemonError::Usage(format!(
-            "--phase must be 0–3600 s, not {}",
-            args.phase
-        )));
-    }
+    check_phase(args.phase)?;
     if !(1..=100).contains(&args.rounds) {
         return Err(DaemonError::Usage("--rounds must be 1–100".into()));
     }
@@ -210,12 +205,7 @@ pub fn run(args: &HostileBenchArgs) -> Result<(), DaemonError> {
         }),
         rounds,
     };
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print_report(&report);
-    }
-    Ok(())
+    emit(&report, args.json, print_report)
 }
 
 fn print_report(r: &HostileReport) {
