@@ -322,7 +322,7 @@ impl Scanner<'_> {
             // The summary repeats definitions; the data section has been read.
             return Ok(());
         }
-        let rec = mcap::read::parse_record(opcode, data)
+        let rec = parse_record(opcode, data)
             .map_err(|e| corrupt(self.path, format!("record 0x{opcode:02x}: {e}")))?;
         match rec {
             Record::Schema { header, data } => {
@@ -467,6 +467,35 @@ impl Scanner<'_> {
             payload,
         })
     }
+}
+
+/// `mcap::read::parse_record`, but an attachment record shorter than its own header plus CRC is
+/// an error: mcap 0.26 slices `body[header_len..len - 4]` and panics on one (found by the
+/// `read_log` fuzz target; regression test in recorder/tests/log_io.rs).
+pub fn parse_record(opcode: u8, body: &[u8]) -> Result<Record<'_>, McapError> {
+    if opcode == op::ATTACHMENT {
+        let need = attachment_header_len(body).and_then(|h| h.checked_add(4));
+        if need.is_none_or(|n| n > body.len()) {
+            return Err(McapError::BadAttachmentLength {
+                header: need.map_or(u64::MAX, |n| n as u64),
+                available: body.len() as u64,
+            });
+        }
+    }
+    mcap::read::parse_record(opcode, body)
+}
+
+/// The length of an attachment record's header (log time, create time, name, media type, data
+/// length); `None` if the body ends inside it.
+fn attachment_header_len(body: &[u8]) -> Option<usize> {
+    let string_end = |at: usize| -> Option<usize> {
+        let len = u32::from_le_bytes(body.get(at..at.checked_add(4)?)?.try_into().ok()?);
+        (at + 4)
+            .checked_add(len as usize)
+            .filter(|&end| end <= body.len())
+    };
+    let media_end = string_end(string_end(16)?)?;
+    media_end.checked_add(8).filter(|&end| end <= body.len())
 }
 
 /// Reads the log from `input` (named `path` in errors), calling `on_message` for each message

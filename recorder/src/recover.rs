@@ -261,7 +261,7 @@ impl<W: std::io::Write + std::io::Seek> Recovery<W> {
                 }
                 break;
             }
-            let Ok(rec) = mcap::read::parse_record(opcode, &body) else {
+            let Ok(rec) = crate::reader::parse_record(opcode, &body) else {
                 break;
             };
             let kept = self.report.kept;
@@ -290,7 +290,7 @@ impl<W: std::io::Write + std::io::Seek> Recovery<W> {
         let valid = for_each_chunk_record(
             body,
             |e| e,
-            |opcode, data| mcap::read::parse_record(opcode, data).map(|_| ()),
+            |opcode, data| crate::reader::parse_record(opcode, data).map(|_| ()),
         );
         if valid.is_err() {
             self.report.damaged_chunks += 1;
@@ -303,7 +303,7 @@ impl<W: std::io::Write + std::io::Seek> Recovery<W> {
                 path: out_path.to_owned(),
                 detail: format!("chunk at byte {at} changed between two reads: {e}"),
             },
-            |opcode, data| match mcap::read::parse_record(opcode, data) {
+            |opcode, data| match crate::reader::parse_record(opcode, data) {
                 Ok(rec) => self.apply(rec, out_path),
                 Err(e) => Err(LogError::Corrupt {
                     path: out_path.to_owned(),
@@ -524,7 +524,7 @@ fn recover_stream<R: Read, W: std::io::Write + std::io::Seek>(
         body.resize(len as usize, 0);
         input.read_exact(&mut body, in_path)?;
         if opcode == op::MESSAGE_INDEX && r.after_damaged_chunk {
-            if let Ok(Record::MessageIndex(ix)) = mcap::read::parse_record(opcode, &body) {
+            if let Ok(Record::MessageIndex(ix)) = crate::reader::parse_record(opcode, &body) {
                 r.report.lost += ix.records.len() as u64;
             }
             continue;
@@ -534,7 +534,7 @@ fn recover_stream<R: Read, W: std::io::Write + std::io::Seek>(
             r.chunk(&body, at, output)?;
             continue;
         }
-        let rec = match mcap::read::parse_record(opcode, &body) {
+        let rec = match crate::reader::parse_record(opcode, &body) {
             Ok(rec) => rec,
             Err(_) if opcode == op::MESSAGE => {
                 r.report.lost += 1;
