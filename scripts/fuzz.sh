@@ -3,11 +3,14 @@
 # the committed seed corpus, with a memory limit. New inputs go to a scratch corpus (the
 # committed one stays as it is); a crash, a timeout or an input over the RSS limit fails and
 # leaves the input in recorder/fuzz/artifacts/<target>/: turn it into a regression test
-# (tests/crafted_logs.rs or recorder/tests/). Run by .ci/run.
+# (tests/crafted_logs.rs or recorder/tests/). Not yet run by .ci/run (see there).
 #
-# Built without a sanitizer (`-s none`): the fuzzed code is safe Rust, so AddressSanitizer finds
+# Built like the release binaries (`-O`: no overflow checks, as `cargo build --release`) and
+# without a sanitizer (`-s none`): the fuzzed code is safe Rust, so AddressSanitizer finds
 # nothing the Rust checks do not, and it made the build of the iceoryx2 tree take over 50 min on
-# a 2-core host. Coverage guidance, the RSS limit and the timeout work as with ASan. Uses the
+# a 2-core host. Coverage guidance, the RSS limit and the timeout work as with ASan. (With
+# overflow checks, mcap 0.26's linear reader panics at sans_io/linear_reader.rs:745 on a chunk
+# record longer than its chunk; the release build wraps there and reports the chunk damaged.) Uses the
 # nightly toolchain when there is one, else the stable one with RUSTC_BOOTSTRAP (cargo-fuzz
 # passes nightly-only flags); installs cargo-fuzz if missing.
 set -euo pipefail
@@ -25,9 +28,9 @@ fi
 fuzz_scratch=$(mktemp -d)
 trap 'rm -rf "$fuzz_scratch"' EXIT
 cd recorder/fuzz
-"${fuzz[@]}" build -s none
+"${fuzz[@]}" build -O -s none
 for target in cdr read_log recover; do
     mkdir -p "$fuzz_scratch/$target"
-    "${fuzz[@]}" run -s none "$target" "$fuzz_scratch/$target" "corpus/$target" -- \
+    "${fuzz[@]}" run -O -s none "$target" "$fuzz_scratch/$target" "corpus/$target" -- \
         -max_total_time="$seconds" -rss_limit_mb=512 -timeout=10
 done
