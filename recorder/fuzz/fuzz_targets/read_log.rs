@@ -1,5 +1,5 @@
 //! Any bytes: `read_log` returns a log or an error (never a panic, never an unbounded
-//! allocation: `-rss_limit_mb` in `.ci/run` catches one), and a log that reads has decoded every
+//! allocation: `-rss_limit_mb` in `scripts/fuzz.sh` catches one), and a log that reads has decoded every
 //! message of the known topics it counts.
 #![no_main]
 
