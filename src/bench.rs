@@ -182,14 +182,10 @@ pub fn loop_phase(
     let outcome = loop {
         // Collect while the plant runs: a publisher's queued samples go with it when it exits.
         while let Some(s) = state_sub.try_recv()? {
-            if s.tick_wake_ns != FOREIGN_WAKE_NS {
-                states.push(s);
-            }
+            states.push(s);
         }
         while let Some(c) = command_sub.try_recv()? {
-            if c.controller_id != FOREIGN_CONTROLLER_ID {
-                commands.push(c);
-            }
+            commands.push(c);
         }
         if let Some(done) = try_reap(&plant) {
             break Ok(done);
@@ -206,9 +202,7 @@ pub fn loop_phase(
         std::thread::sleep(Duration::from_millis(10));
     };
     while let Some(c) = command_sub.try_recv()? {
-        if c.controller_id != FOREIGN_CONTROLLER_ID {
-            commands.push(c);
-        }
+        commands.push(c);
     }
     terminate(&mut controller, "controller", Duration::from_secs(5));
     let (status, cpu_s) = outcome?;
@@ -218,6 +212,8 @@ pub fn loop_phase(
             status,
         });
     }
+    states.retain(|s| s.tick_wake_ns != FOREIGN_WAKE_NS);
+    commands.retain(|c| c.controller_id != FOREIGN_CONTROLLER_ID);
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
     Ok((analyse(&states, &commands, period_ns), cpu_s))
 }
@@ -365,6 +361,16 @@ struct WakeRound {
     deadline_misses: u64,
 }
 
+impl WakeRound {
+    fn of(loop_: &LoopAnalysis, cyclictest: Option<Percentiles>) -> Self {
+        Self {
+            loop_wake_p99_us: loop_.wake_jitter_slept_us.p99,
+            cyclictest_p99_us: cyclictest.map(|c| c.p99),
+            deadline_misses: loop_.deadline_misses,
+        }
+    }
+}
+
 #[derive(Debug, Serialize)]
 struct IpcFloor {
     one_way_us: Percentiles,
@@ -461,20 +467,12 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     tracing::info!("OS floor: cyclictest (if installed)");
     let cyclic = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
     let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
-    let mut rounds = vec![WakeRound {
-        loop_wake_p99_us: a.wake_jitter_slept_us.p99,
-        cyclictest_p99_us: cyclic.map(|c| c.p99),
-        deadline_misses: a.deadline_misses,
-    }];
+    let mut rounds = vec![WakeRound::of(&a, cyclic)];
     for round in 2..=args.rounds {
         tracing::info!("round {round}: full loop, then cyclictest");
         let (a, _) = loop_phase(&exe, &args.config, &instance, args.phase)?;
         let c = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
-        rounds.push(WakeRound {
-            loop_wake_p99_us: a.wake_jitter_slept_us.p99,
-            cyclictest_p99_us: c.map(|c| c.p99),
-            deadline_misses: a.deadline_misses,
-        });
+        rounds.push(WakeRound::of(&a, c));
     }
     let round_ratios: Option<Vec<f64>> = rounds
         .iter()
