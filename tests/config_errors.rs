@@ -53,6 +53,19 @@ const CASES: &[(&str, &str)] = &[
         "plant.initial_nu[1]",
     ),
     ("[plant]\ninitial_eta = [0.0, 0.0]", "initial_eta"),
+    // Too long: serde alone would keep the first three and drop the rest.
+    (
+        "[plant]\ninitial_eta = [0.0, 0.0, 0.0, 1.0]",
+        "plant.initial_eta",
+    ),
+    (
+        "[sensors]\nposition = { std = [0.1, 0.1, 0.1] }",
+        "sensors.position.std",
+    ),
+    (
+        "[controller.stsmc]\nk1 = [1.0, 1.0, 1.0, 1.0]\nk2 = [0.2, 0.2, 0.2]",
+        "controller.stsmc.k1",
+    ),
     ("[plant]\nmax_speed = 0.0", "plant.max_speed"),
     (
         "[actuator]\nthrust_limit = [8.0, 0.0, 2.0]",

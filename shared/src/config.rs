@@ -1276,6 +1276,49 @@ impl ReferenceConfig {
     }
 }
 
+/// Refuses an array longer than its key holds: serde fills a fixed-size array from the first
+/// elements and ignores the rest (a shorter one is a parse error already). Compares every array
+/// of the input with the same key of the parsed config serialised back, so every key — nested
+/// tables and arrays of tables included — is checked by one rule.
+fn check_array_lengths(text: &str, cfg: &Config) -> Result<(), ConfigError> {
+    // Both parse: `text` parsed as a Config, and a Config always serialises (see `to_toml`).
+    let (Ok(input), Ok(parsed)) = (
+        toml::from_str::<toml::Table>(text),
+        toml::Table::try_from(cfg),
+    ) else {
+        return Ok(());
+    };
+    compare_tables(&input, &parsed, "")
+}
+
+fn compare_tables(input: &toml::Table, parsed: &toml::Table, path: &str) -> Result<(), ConfigError> {
+    for (key, value) in input {
+        if let Some(kept) = parsed.get(key) {
+            let key = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+            compare_values(value, kept, &key)?;
+        }
+    }
+    Ok(())
+}
+
+fn compare_values(input: &toml::Value, parsed: &toml::Value, key: &str) -> Result<(), ConfigError> {
+    use toml::Value;
+    match (input, parsed) {
+        (Value::Table(i), Value::Table(p)) => compare_tables(i, p, key),
+        (Value::Array(i), Value::Array(p)) if i.len() != p.len() => Err(invalid(
+            key,
+            input,
+            &format!("expected {} values, got {}", p.len(), i.len()),
+        )),
+        (Value::Array(i), Value::Array(p)) => i
+            .iter()
+            .zip(p)
+            .enumerate()
+            .try_for_each(|(n, (i, p))| compare_values(i, p, &format!("{key}[{n}]"))),
+        _ => Ok(()),
+    }
+}
+
 impl Config {
     /// Parses TOML (strict) and validates it. `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
@@ -1283,6 +1326,7 @@ impl Config {
             origin: origin.into(),
             reason: e.to_string().trim_end().into(),
         })?;
+        check_array_lengths(text, &cfg)?;
         cfg.validate()?;
         Ok(cfg)
     }
