@@ -3,8 +3,14 @@
 //!
 //! Every service name is `<instance>/<topic>`, so instances never see each other. Every process
 //! opens a topic with the same settings ([`TopicSettings`]), derived from the configuration.
+//!
+//! Every node lives under the installation's private iceoryx2 root ([`ipc_root`]): a directory
+//! only its user can enter, and a per-user prefix for the shared memory in `/dev/shm`.
 
 use std::fmt::Debug;
+use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+use std::path::PathBuf;
+use std::sync::OnceLock;
 use std::time::Duration;
 
 use iceoryx2::active_request::ActiveRequest;
@@ -40,6 +46,10 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Message for T {}
 /// source and naming the node or topic it concerns.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
+    /// The iceoryx2 root directory ([`ipc_root`]) is missing and cannot be made, or another
+    /// user could reach it: refused rather than shared.
+    #[error("iceoryx2 root {path}: {reason} (set {IPC_ROOT_ENV} to a private directory)")]
+    Root { path: String, reason: String },
     /// `<instance>-<role>` is not a valid iceoryx2 node name (too long, or characters iceoryx2
     /// does not allow): choose a shorter or plainer instance name.
     #[error("invalid node name {name:?}: {source}")]
@@ -47,8 +57,8 @@ pub enum IpcError {
         name: String,
         source: SemanticStringError,
     },
-    /// iceoryx2 could not create the node (permissions on /tmp/iceoryx2 or /dev/shm, or
-    /// resources removed by another process).
+    /// iceoryx2 could not create the node (permissions on the root or /dev/shm, or resources
+    /// removed by another process).
     #[error("creating iceoryx2 node {name}: {source}")]
     NodeCreate {
         name: String,
@@ -346,6 +356,7 @@ impl Ipc {
     ) -> Result<Self, IpcError> {
         let node_name = format!("{instance}-{role}");
         quiet_logging();
+        let config = ipc_config()?;
         cleanup_dead_nodes();
         if claim == NodeClaim::Exclusive
             && let Some(pid) = live_node_pid(&node_name)
@@ -366,6 +377,7 @@ impl Ipc {
         };
         let node = NodeBuilder::new()
             .name(&name)
+            .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|source| IpcError::NodeCreate {
@@ -553,9 +565,93 @@ pub fn quiet_logging() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// The variable naming the installation's iceoryx2 root directory; by default
+/// `/tmp/asv-ipc-<euid>` ([`ipc_root`]).
+pub const IPC_ROOT_ENV: &str = "ASV_IPC_ROOT";
+
+/// The iceoryx2 root every process of this installation shares: `$ASV_IPC_ROOT`, or
+/// `/tmp/asv-ipc-<euid>` (under the units' shared private /tmp, one per stack).
+pub fn ipc_root() -> PathBuf {
+    match std::env::var_os(IPC_ROOT_ENV) {
+        Some(dir) if !dir.is_empty() => PathBuf::from(dir),
+        _ => PathBuf::from(format!("/tmp/asv-ipc-{}", euid())),
+    }
+}
+
+fn euid() -> u32 {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// Makes the root (mode 0700) if it is missing, then checks that only this user can reach it:
+/// a real directory, not a link, owned by the effective user, no access for group or others.
+/// A root another user made first, or one they can write into, is refused: they could plant
+/// services, node records and event sockets the daemons would then trust.
+pub fn ensure_private_dir(dir: &std::path::Path) -> Result<(), String> {
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(format!("cannot create it: {e}")),
+    }
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| format!("cannot inspect it: {e}"))?;
+    if !meta.file_type().is_dir() {
+        return Err("is not a directory (a symbolic link or a file is refused)".into());
+    }
+    if meta.uid() != euid() {
+        return Err(format!(
+            "is owned by uid {}, not by this user (uid {})",
+            meta.uid(),
+            euid()
+        ));
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Err(format!(
+            "has mode {:04o}: group and others must have no access (chmod 700)",
+            meta.mode() & 0o7777
+        ));
+    }
+    Ok(())
+}
+
+/// The iceoryx2 configuration of every node: the private root ([`ipc_root`], checked once per
+/// process) and the shared-memory prefix `asv<euid>_`, so another user's segments in
+/// `/dev/shm` never share names with ours (iceoryx2 makes ours 0600 whatever the umask).
+fn ipc_config() -> Result<&'static Config, IpcError> {
+    static CONFIG: OnceLock<Result<Config, String>> = OnceLock::new();
+    let root = ipc_root();
+    CONFIG
+        .get_or_init(|| private_config(&root))
+        .as_ref()
+        .map_err(|reason| IpcError::Root {
+            path: root.display().to_string(),
+            reason: reason.clone(),
+        })
+}
+
+fn private_config(root: &std::path::Path) -> Result<Config, String> {
+    ensure_private_dir(root)?;
+    let bytes = root.as_os_str().as_encoded_bytes();
+    // iceoryx2 puts its event sockets in the root: their paths (root, prefix, a 39-digit id)
+    // must fit a socket address of 108 bytes.
+    if bytes.len() > 56 {
+        return Err(format!(
+            "its path is {} bytes long; at most 56 leave room for iceoryx2's socket names",
+            bytes.len()
+        ));
+    }
+    let mut config = Config::default();
+    let path = iceoryx2::prelude::Path::new(bytes)
+        .map_err(|e| format!("not a path iceoryx2 accepts: {e}"))?;
+    config.global.set_root_path(&path);
+    config.global.prefix = FileName::new(format!("asv{}_", euid()).as_bytes())
+        .map_err(|e| format!("prefix: {e}"))?;
+    Ok(config)
+}
+
 /// Removes the resources of nodes whose processes died (after `kill -9`).
 pub fn cleanup_dead_nodes() {
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let Ok(config) = ipc_config() else { return };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
             let _ = view.try_remove_stale_resources();
         }
@@ -566,7 +662,8 @@ pub fn cleanup_dead_nodes() {
 /// The pid of a live node named `name`, if any.
 pub fn live_node_pid(name: &str) -> Option<i64> {
     let mut pid = None;
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let config = ipc_config().ok()?;
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
             && d.name().as_str() == name
@@ -865,7 +962,10 @@ impl<T: Message> Sub<T> {
 pub fn live_nodes(instance: &str) -> Vec<String> {
     let prefix = format!("{instance}-");
     let mut names = Vec::new();
-    let _ = Node::<ipc::Service>::list(Config::global_config(), |state| {
+    let Ok(config) = ipc_config() else {
+        return names;
+    };
+    let _ = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
             && d.name().as_str().starts_with(&prefix)
