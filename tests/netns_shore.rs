@@ -46,12 +46,22 @@ struct Vessel {
 }
 
 fn vessel(net: &Netns, test: &str, proto: &str) -> Vessel {
+    let endpoint = format!("{proto}/{}:{PORT}", ADDR[0]);
+    vessel_with(net, test, &["--shore", &endpoint])
+}
+
+/// The same vessel without the bridge: the baseline a bridged run's loop is compared with.
+fn vessel_without_bridge(net: &Netns, test: &str) -> Vessel {
+    vessel_with(net, test, &[])
+}
+
+fn vessel_with(net: &Netns, test: &str, extra: &[&str]) -> Vessel {
     let inst = instance(test);
     let out = TempDir::new(&format!("{test}-vessel"));
-    let endpoint = format!("{proto}/{}:{PORT}", ADDR[0]);
     let mut cmd = net.command(Side::A, common::asv());
     cmd.args(["run", "--duration", "0", "--no-gateway", "--json"])
-        .args(["--shore", &endpoint, "--instance", &inst, "--out"])
+        .args(extra)
+        .args(["--instance", &inst, "--out"])
         .arg(out.path())
         .env("ASV_GATEWAY_TOKEN", TOKEN);
     let run = Proc::spawn(&format!("vessel {test}"), cmd);
@@ -150,6 +160,15 @@ fn loop_figures(summary: &Value) -> (u64, Value) {
         .as_u64()
         .unwrap_or_else(|| panic!("no deadline_misses in {summary}"));
     (misses, stats["wake_jitter_us"].clone())
+}
+
+/// Ticks the run's summary covers.
+fn ticks(summary: &Value) -> f64 {
+    summary["stats"]["duration_s"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("no duration_s in {summary}"))
+        * 1e9
+        / PERIOD_NS as f64
 }
 
 /// `asv <args>` in namespace `side`, to completion: (exit code, stdout).
@@ -271,9 +290,12 @@ fn at_256_kbit_the_telemetry_keeps_its_rate_and_an_estop_from_shore_stops_within
         "telemetry at {:.1} % of its rate",
         100.0 * fraction
     );
-    // The plant takes the request at its next tick (≤ one period after arrival); one that
-    // arrives while that tick is being taken (the server thread's hand-off to the loop) waits
-    // one period more — seen once, 10.2 ms, on a loaded host. A later state would be a fault.
+    // The acceptance is the loop above, as in tests/operator.rs: every state due a period or
+    // more after the arrival has zero thrust. The plant applies the estop from the first
+    // substep starting at or after the arrival in the period it takes it at; a request handed
+    // over just after a tick's wake (stamped before that tick, seen once: first estop state
+    // due 10.2 ms after) is taken at the next tick, and zero thrust then holds from the start
+    // of that period — still within a period of the arrival, but reported one state later.
     assert!(due <= 2 * PERIOD_NS, "estop due {due} ns after arrival");
 }
 
@@ -283,6 +305,9 @@ fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
         return;
     };
     let v = vessel(&net, "ns-part", "tcp");
+    // Beside it, over the same seconds, the same vessel without the bridge: the host's own
+    // deadline misses and jitter, which the bridged loop's are compared with.
+    let baseline = vessel_without_bridge(&net, "ns-base");
     let record = TempDir::new("ns-part-shore");
     let endpoint = format!("tcp/{}:{PORT}", ADDR[0]);
     let mut watch = shore(&net, "ns-part", &endpoint, record.path());
@@ -336,6 +361,7 @@ fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
     let table = shore_out.lines().last().unwrap_or_default().to_owned();
     let v_name = v.inst.clone();
     let (summary, _) = v.stop();
+    let (base_summary, _) = baseline.stop();
 
     let log = recorded(record.path());
     let got = states(&log);
@@ -404,23 +430,33 @@ fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
     let row = row(&table, &v_name).expect("the vessel in the last table");
     assert_eq!(row["events"], row["events_last"], "{row}");
     let (misses, jitter) = loop_figures(&summary);
+    let (base_misses, base_jitter) = loop_figures(&base_summary);
+    let p99 = |j: &Value| j["p99"].as_f64().unwrap_or_else(|| panic!("no p99 in {j}"));
     eprintln!(
         "FIGURES 10 s partition: {} events during it, all delivered in order; telemetry resumed \
-         {resumed:.2} s after link up; plant deadline misses {misses}, wake jitter µs {jitter}",
-        during.len()
+         {resumed:.2} s after link up; plant deadline misses {misses} with the bridge vs \
+         {base_misses} without it beside it, wake jitter p99 {:.0} vs {:.0} µs \
+         (with: {jitter}; without: {base_jitter})",
+        during.len(),
+        p99(&jitter),
+        p99(&base_jitter),
     );
     assert!(
         resumed <= 2.0,
         "telemetry resumed {resumed:.2} s after the link"
     );
-    // The loop is not held up by the partition: a plant waiting on the bridge would miss most
-    // ticks; a loaded 2-core host alone has cost 46 of about 2,000 (the figure above is the
-    // measurement; the bound only catches a stall).
-    let ticks =
-        summary["stats"]["duration_s"].as_f64().expect("duration_s") * 1e9 / PERIOD_NS as f64;
+    // The loop is not held up by the partition. A plant waiting on the bridge would miss most
+    // ticks and wake late by whole periods; the host's own noise is what the run beside it
+    // shows (on a loaded 2-core host, up to 46 misses of about 2,000 ticks). The figures above
+    // are the measurement; the bounds only catch a loop the bridge holds up.
+    let ticks = ticks(&summary);
     assert!(
-        (misses as f64) <= 0.1 * ticks,
-        "{misses} deadline misses in {ticks:.0} ticks"
+        (misses as f64) <= 2.0 * base_misses as f64 + 0.05 * ticks,
+        "{misses} deadline misses with the bridge against {base_misses} without, {ticks:.0} ticks"
+    );
+    assert!(
+        p99(&jitter) <= 3.0 * p99(&base_jitter) + PERIOD_NS as f64 / 1e3,
+        "wake jitter p99 {jitter} with the bridge against {base_jitter} without"
     );
 }
 
