@@ -29,6 +29,8 @@ pub enum BenchCommand {
     Gateway(crate::gateway_bench::GatewayBenchArgs),
     /// What a bounded flood of invalid commands and states costs the loop
     Hostile(crate::hostile_bench::HostileBenchArgs),
+    /// A long run with kill -9, SIGSTOP and full-disk faults: recovery, loss, memory
+    Soak(crate::soak_bench::SoakBenchArgs),
     /// The echo side of the IPC ping-pong (started by `asv bench loop`)
     #[command(hide = true)]
     Pong {

@@ -135,6 +135,9 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
         Command::Bench(crate::bench::BenchCommand::Hostile(a)) => {
             crate::hostile_bench::run(a).map(|()| ExitCode::SUCCESS)
         }
+        Command::Bench(crate::bench::BenchCommand::Soak(a)) => {
+            crate::soak_bench::run(a).map(|()| ExitCode::SUCCESS)
+        }
         Command::Bench(crate::bench::BenchCommand::Pong { config }) => {
             crate::bench::pong(config).map(|()| ExitCode::SUCCESS)
         }

@@ -10,3 +10,4 @@ pub mod launcher;
 pub mod log;
 pub mod report;
 pub mod sim;
+pub mod soak_bench;
