@@ -10,9 +10,10 @@
 //! `runtime.heartbeat_timeout_s`. A child counts as started when it sends `READY=1`; one whose
 //! `WATCHDOG=1` pings stop for longer than the timeout (hung, SIGSTOPped, deadlocked) is killed
 //! with SIGKILL and restarted, like one that died. Every failure — a death, a failed or timed-out
-//! start, a lost heartbeat — counts toward the restart budget. One poll loop watches every
-//! daemon, so none goes unsupervised while another starts.
+//! start, a lost heartbeat — counts toward the restart budget (5 in 120 s, as the units). One
+//! poll loop watches every daemon, so none goes unsupervised while another starts.
 
+use std::collections::VecDeque;
 use std::io::IsTerminal;
 use std::net::SocketAddr;
 use std::os::unix::net::UnixDatagram;
@@ -131,12 +132,17 @@ struct Daemon {
     killed_for: Option<String>,
     /// Failures so far (deaths, failed starts, lost heartbeats), each one restart.
     restarts: u32,
+    /// When the failures of the last [`RESTART_WINDOW`] happened: the budget and the back-off.
+    recent: VecDeque<Instant>,
     /// Set when the daemon ended with a failure at any point of the run.
     failed: bool,
 }
 
-/// Restarts of one daemon before `asv run` gives up and stops the run.
-const MAX_RESTARTS: u32 = 5;
+/// Restarts of one daemon within [`RESTART_WINDOW`] before `asv run` gives up and stops the run
+/// (the units' `StartLimitBurst=5` in `StartLimitIntervalSec=120`): a run of days survives a
+/// failure now and then, a daemon that keeps failing is given up.
+const MAX_RESTARTS: usize = 5;
+const RESTART_WINDOW: Duration = Duration::from_secs(120);
 
 /// How long a daemon may take to set up its IPC and run its loop once.
 const READY_TIMEOUT: Duration = Duration::from_secs(20);
@@ -499,12 +505,26 @@ impl Supervision<'_> {
             d.phase = Phase::Ended;
             return give_up;
         }
-        if d.restarts >= MAX_RESTARTS {
-            error!(daemon = name, "failed {} times; giving up", d.restarts + 1);
+        while d
+            .recent
+            .front()
+            .is_some_and(|t| now.duration_since(*t) >= RESTART_WINDOW)
+        {
+            d.recent.pop_front();
+        }
+        if d.recent.len() >= MAX_RESTARTS {
+            error!(
+                daemon = name,
+                "failed {} times in {} s; giving up",
+                d.recent.len() + 1,
+                RESTART_WINDOW.as_secs()
+            );
             d.phase = Phase::Ended;
             return give_up;
         }
-        let backoff = Duration::from_millis(200 * 2u64.pow(d.restarts.min(5)));
+        // Doubling with each recent failure; back to the shortest after a quiet window.
+        let backoff = Duration::from_millis(200 * 2u64.pow(d.recent.len().min(5) as u32));
+        d.recent.push_back(now);
         d.restarts += 1;
         warn!(daemon = name, "restarting in {:?}", backoff);
         d.phase = Phase::Waiting { at: now + backoff };
@@ -629,6 +649,7 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
             stopping: false,
             killed_for: None,
             restarts: 0,
+            recent: VecDeque::new(),
             failed: false,
         });
     }
@@ -702,12 +723,14 @@ pub fn run(args: &RunArgs, log_format: LogFormat) -> Result<ExitCode, DaemonErro
         wall_s = started.elapsed().as_secs_f64(),
         "all daemons stopped"
     );
+    // One summary from the first log announced: it covers the later files of the instance too,
+    // a restarted recorder's among them.
     let mut unreadable = false;
-    for log in &logs {
-        if let Err(e) = crate::log::summary::print(log, &cfg, args.json) {
-            error!("the run's log cannot be summarised: {e}");
-            unreadable = true;
-        }
+    if let Some(first) = logs.first()
+        && let Err(e) = crate::log::summary::print(first, &cfg, args.json)
+    {
+        error!("the run's log cannot be summarised: {e}");
+        unreadable = true;
     }
     Ok(if any_failed || failure || unreadable {
         ExitCode::from(1)

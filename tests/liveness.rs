@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use asv_shared::messages::{PlantMode, VesselState};
 use common::{Probe, TempDir, asv, instance, run_asv};
@@ -29,16 +29,18 @@ struct Run {
 }
 
 impl Run {
-    fn start(dir: &Path, inst: &str) -> Self {
+    /// `asv run` with the test's heartbeat timeout and `extra` TOML.
+    fn start(dir: &Path, inst: &str, extra: &str) -> Self {
         let cfg = dir.join("liveness.toml");
         std::fs::write(
             &cfg,
-            format!("[runtime]\nheartbeat_timeout_s = {HEARTBEAT_S:?}\n"),
+            format!("[runtime]\nheartbeat_timeout_s = {HEARTBEAT_S:?}\n{extra}"),
         )
         .expect("config");
         let stderr = std::fs::File::create(dir.join("launcher.log")).expect("launcher log");
+        let stdout = std::fs::File::create(dir.join("summary.json")).expect("summary file");
         let child = Command::new(asv())
-            .arg("run")
+            .args(["run", "--json"])
             .arg("--config")
             .arg(&cfg)
             .args(["--duration", "0", "--instance", inst])
@@ -51,7 +53,7 @@ impl Run {
             .arg("--out")
             .arg(dir)
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
+            .stdout(stdout)
             .stderr(stderr)
             .spawn()
             .expect("asv run");
@@ -89,6 +91,14 @@ impl Run {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+
+    /// [`Run::stop`], and the run's closing summary (`asv run --json`).
+    fn stop_with_summary(self) -> serde_json::Value {
+        let path = self.dir.join("summary.json");
+        self.stop();
+        let text = std::fs::read_to_string(path).expect("summary");
+        serde_json::from_str(&text).unwrap_or_else(|e| panic!("summary JSON: {e}: {text}"))
     }
 
     /// SIGTERM, and the launcher's exit within 60 s.
@@ -151,12 +161,28 @@ fn children(parent: i32) -> Vec<(i32, String)> {
 
 /// One test's stack: the serial lock, its directory, a probe on its instance, its `asv run`.
 fn stack(name: &str) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
+    stack_with(name, "")
+}
+
+/// [`stack`] with `extra` TOML in the run's config.
+fn stack_with(name: &str, extra: &str) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
     let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = TempDir::new(&format!("live-{name}"));
     let inst = instance(&format!("live{name}"));
     let probe = Probe::new(&inst);
-    let run = Run::start(dir.path(), &inst);
+    let run = Run::start(dir.path(), &inst, extra);
     (serial, dir, probe, run)
+}
+
+/// The logs in `dir`, in name (= start) order.
+fn logs_in(dir: &Path) -> Vec<PathBuf> {
+    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("out dir")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    logs.sort();
+    logs
 }
 
 /// The loop is closed: the plant applies commands.
@@ -239,34 +265,57 @@ fn a_stopped_controller_is_killed_and_restarted_and_thrust_is_zero_meanwhile() {
 
 #[test]
 fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs_on() {
-    let (_serial, dir, probe, run) = stack("rec");
+    // Split every second, so the stopped recorder has finished files before the one it dies in.
+    let (_serial, dir, probe, run) = stack_with("rec", "[recorder]\nmax_file_s = 1.0\n");
     let before = probe.state_where(S, |st| st.seq >= 50 && running(st));
+    let deadline = Instant::now() + S;
+    while logs_in(dir.path()).len() < 2 {
+        assert!(Instant::now() < deadline, "the recorder never split its log");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 
     let stopped = stop(&run, "asv-recorder");
     replaced(&run, "asv-recorder", stopped);
+    let restarted = SystemTime::now();
     // The recorder is off the control path: every tick of its outage applied commands.
     let after = probe.state_where(S, |st| {
         assert!(running(st), "tick {} not closed-loop: {st:?}", st.seq);
         st.seq >= before.seq + 300
     });
     assert!(after.seq > before.seq);
-    run.stop();
-    // The new recorder wrote a second log, finished on the stop and readable.
-    let mut logs: Vec<PathBuf> = std::fs::read_dir(dir.path())
-        .expect("out dir")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    logs.sort();
-    assert_eq!(logs.len(), 2, "{logs:?}");
-    let newest = logs[1].to_str().expect("utf-8 path");
-    let (status, stdout, stderr) = run_asv(&["log", "stats", "--json", newest]);
+    let summary = run.stop_with_summary();
+    // The new recorder wrote logs of its own, finished on the stop and readable.
+    let logs = logs_in(dir.path());
+    let newest = logs.last().expect("logs").to_str().expect("utf-8 path").to_owned();
+    let (status, stdout, stderr) = run_asv(&["log", "stats", "--json", &newest]);
     assert!(status.success(), "{stderr}");
     let stats: serde_json::Value = serde_json::from_str(&stdout).expect("stats JSON");
     let states = stats["topics"]["/asv/state"]["count"]
         .as_u64()
         .expect("count");
-    assert!(states >= 100, "{states} states in the second log");
+    assert!(states >= 1, "no state in the last log {newest}");
+    let written_after = |p: &PathBuf| {
+        std::fs::metadata(p).and_then(|m| m.modified()).is_ok_and(|t| t > restarted)
+    };
+    assert!(logs.iter().any(written_after), "no log after the restart: {logs:?}");
+    // The run's summary covers the files of both recorder runs — the stopped one's finished
+    // files and the restarted one's (a run of its own) — and names the file the stopped one
+    // died in, which ends without its summary, for `asv log recover`.
+    let listed = |key: &str| -> Vec<String> {
+        summary[key]
+            .as_array()
+            .unwrap_or_else(|| panic!("no {key} in {summary}"))
+            .iter()
+            .map(|v| v.as_str().expect("path").to_owned())
+            .collect()
+    };
+    let (files, cut_back) = (listed("files"), listed("cut_back"));
+    assert_eq!(cut_back.len(), 1, "{summary}");
+    let mut all: Vec<String> = files.iter().chain(&cut_back).cloned().collect();
+    all.sort();
+    let on_disk: Vec<String> = logs.iter().map(|p| p.to_str().unwrap().to_owned()).collect();
+    assert_eq!(all, on_disk, "{summary}");
+    assert!(files.contains(&newest) && files[0] == on_disk[0], "{summary}");
 }
 
 #[test]

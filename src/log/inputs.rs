@@ -3,6 +3,7 @@
 //! The files are read into one [`Log`] in the order the recorder wrote them, so that every
 //! statistic is over their union and a sequence gap between two files counts like any other.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use asv_recorder::storage::is_log_of;
@@ -119,11 +120,13 @@ fn append(run: &mut Log, next: Log) {
     }
 }
 
-/// The logs one recorder run wrote into the directory of `first`, its first file: `first` and
-/// the later files of `instance` there, up to the first of another run, read as one run
-/// ([`read_run`]). A file that ends without its summary — cut back to its last complete chunk
-/// after a write failure — is not read here; it is returned in the second list (`asv log
-/// recover` makes it readable). `None`: no file of the run could be read that way.
+/// The logs one launch's recorder wrote into the directory of `first`, its first file: `first`
+/// and the later files of `instance` there, read as one log — every recorder run among them
+/// (a recorder restarted mid-run starts a run of its own) in the order they started, each
+/// run's files in part order. A file that ends without its summary — a killed recorder's, or
+/// one cut back to its last complete chunk after a write failure — is not read here; it is
+/// returned in the second list (`asv log recover` makes it readable). `None`: no file could be
+/// read that way.
 pub fn read_recorder_run(
     first: &Path,
     instance: &str,
@@ -141,28 +144,31 @@ pub fn read_recorder_run(
         .map(|e| e.path())
         .collect();
     candidates.sort();
-    let (mut readable, mut cut_back) = (Vec::new(), Vec::new());
+    // Recorder runs by their start, each with its files.
+    let mut runs: BTreeMap<u64, Vec<(PathBuf, Log)>> = BTreeMap::new();
+    let mut cut_back = Vec::new();
     for f in candidates {
         match read_log(&f) {
             Ok(log) => {
-                if readable
-                    .first()
-                    .is_some_and(|(_, l)| run_of(l) != run_of(&log))
-                {
-                    break;
-                }
-                readable.push((f, log));
+                let start = run_of(&log).map_or(0, |(_, start)| start);
+                runs.entry(start).or_default().push((f, log));
             }
             Err(LogError::Truncated { .. }) => cut_back.push(f),
             Err(e) => return Err(e.into()),
         }
     }
-    let run = if readable.is_empty() {
-        None
-    } else {
-        Some(join_run(readable)?)
-    };
-    Ok((run, cut_back))
+    let mut joined: Option<Run> = None;
+    for logs in runs.into_values() {
+        let (log, files) = join_run(logs)?;
+        match &mut joined {
+            None => joined = Some((log, files)),
+            Some((all, all_files)) => {
+                append(all, log);
+                all_files.extend(files);
+            }
+        }
+    }
+    Ok((joined, cut_back))
 }
 
 /// How a set of files is named in output: the one file, or the first and how many follow.
