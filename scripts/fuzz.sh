@@ -3,7 +3,7 @@
 # the committed seed corpus, with a memory limit. New inputs go to a scratch corpus (the
 # committed one stays as it is); a crash, a timeout or an input over the RSS limit fails and
 # leaves the input in recorder/fuzz/artifacts/<target>/: turn it into a regression test
-# (tests/crafted_logs.rs or recorder/tests/). Not yet run by .ci/run (see there).
+# (tests/crafted_logs.rs or recorder/tests/). `.ci/run` runs it with FUZZ_SECONDS=60.
 #
 # Built like the release binaries (`-O`: no overflow checks, as `cargo build --release`) and
 # without a sanitizer (`-s none`): the fuzzed code is safe Rust, so AddressSanitizer finds

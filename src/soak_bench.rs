@@ -95,6 +95,8 @@ struct MemoryRecord {
     daemon: String,
     pid: i64,
     lived_s: f64,
+    /// The stretch the growth is measured over (s).
+    measured_s: f64,
     rss_after_warm_up_kib: u64,
     rss_max_kib: u64,
     growth_kib: u64,
@@ -187,8 +189,8 @@ struct Watch {
     events: Sub<Event>,
     latest: Option<VesselState>,
     seen_events: Vec<Event>,
-    /// (daemon, pid) → (first seen, samples of (elapsed since first seen, RSS KiB)).
-    memory: BTreeMap<(String, i64), (Instant, Vec<(Duration, u64)>)>,
+    /// (daemon, pid) → samples of (monotonic ns, RSS KiB).
+    memory: BTreeMap<(String, i64), Vec<(u64, u64)>>,
     launcher_pid: i64,
     last_sample: Instant,
 }
@@ -215,11 +217,10 @@ impl Watch {
             pids.push(("asv run".into(), self.launcher_pid));
             for (name, pid) in pids {
                 if let Some(kib) = rss_kib(pid) {
-                    let (since, samples) = self
-                        .memory
+                    self.memory
                         .entry((name, pid))
-                        .or_insert_with(|| (Instant::now(), Vec::new()));
-                    samples.push((since.elapsed(), kib));
+                        .or_default()
+                        .push((mono_ns(), kib));
                 }
             }
         }
@@ -248,15 +249,15 @@ impl Watch {
     /// The loop is closed: a state published after `after_ns` by a plant in its running mode
     /// (commands taken), from the live plant.
     fn loop_closed(&self, after_ns: u64) -> bool {
-        self.latest.is_some_and(|s| {
-            s.publish_ns > after_ns && s.mode == PlantMode::Running as u32
-        }) && ROLES.iter().all(|r| self.pid(r).is_some())
+        self.latest
+            .is_some_and(|s| s.publish_ns > after_ns && s.mode == PlantMode::Running as u32)
+            && ROLES.iter().all(|r| self.pid(r).is_some())
     }
 
     fn event_since(&self, from: usize, codes: &[EventCode]) -> bool {
-        self.seen_events[from..]
-            .iter()
-            .any(|e| e.source == Source::Recorder as u32 && codes.iter().any(|c| *c as u32 == e.code))
+        self.seen_events[from..].iter().any(|e| {
+            e.source == Source::Recorder as u32 && codes.iter().any(|c| *c as u32 == e.code)
+        })
     }
 }
 
@@ -270,7 +271,8 @@ fn fill(disk: &Path) -> Result<PathBuf, DaemonError> {
     let filler = disk.join("filler");
     let free = asv_recorder::storage::free_mb(disk).map_err(|e| DaemonError::Log(Box::new(e)))?;
     let bytes = (free * 1_048_576.0) as u64;
-    let file = std::fs::File::create(&filler).map_err(|e| DaemonError::io("making the filler", e))?;
+    let file =
+        std::fs::File::create(&filler).map_err(|e| DaemonError::io("making the filler", e))?;
     // Written, not just sized: a sparse file would leave the tmpfs its room.
     let block = vec![0xA5u8; 1 << 20];
     let mut w = std::io::BufWriter::new(file);
@@ -307,7 +309,8 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
         .out
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join(format!("asv-soak-{}", std::process::id())));
-    std::fs::create_dir_all(&out).map_err(|e| DaemonError::io(format!("creating {}", out.display()), e))?;
+    std::fs::create_dir_all(&out)
+        .map_err(|e| DaemonError::io(format!("creating {}", out.display()), e))?;
     let disk = out.join("disk");
     std::fs::create_dir_all(&disk).map_err(|e| DaemonError::io("creating the log directory", e))?;
     let tmpfs = Tmpfs::mount(&disk);
@@ -321,7 +324,8 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
     cfg.recorder.out_dir = disk.display().to_string();
     cfg.validate()?;
     let cfg_path = out.join("soak.toml");
-    std::fs::write(&cfg_path, cfg.to_toml()).map_err(|e| DaemonError::io("writing the soak config", e))?;
+    std::fs::write(&cfg_path, cfg.to_toml())
+        .map_err(|e| DaemonError::io("writing the soak config", e))?;
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
 
     let exe = std::env::current_exe().map_err(|e| DaemonError::io("finding the asv binary", e))?;
@@ -343,7 +347,12 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
         launcher_pid: i64::from(child.id()),
         last_sample: Instant::now(),
     };
-    let result = soak(args, &mut watch, tmpfs.as_ref().map(|_| disk.as_path()), period_ns);
+    let result = soak(
+        args,
+        &mut watch,
+        tmpfs.as_ref().map(|_| disk.as_path()),
+        period_ns,
+    );
     let _ = terminate(&mut child, "asv run", Duration::from_secs(30));
     let faults = match result {
         Ok(f) => f,
@@ -361,7 +370,7 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
     report.control_hz = cfg.rates.control_hz;
     report.seed = args.seed;
     report.disk_faults = faults.iter().any(|f| f.kind == FaultKind::DiskFull);
-    report.memory = memory_records(&watch);
+    report.memory = memory_records(&watch, &report.faults);
     for f in &report.faults {
         if f.detected_ms.is_none() {
             report.failures.push(format!(
@@ -419,7 +428,10 @@ fn soak(
     let count = ((total - WARM_UP - QUIET_TAIL).as_secs_f64() / args.fault_every).floor() as usize;
     let chunk_ns = 1_000_000_000; // recorder.chunk_interval_s at most 1 s: what a kill may cost
     let mut faults = Vec::new();
-    for (i, (kind, daemon)) in fault_order(args.seed, count, disk.is_some()).into_iter().enumerate() {
+    for (i, (kind, daemon)) in fault_order(args.seed, count, disk.is_some())
+        .into_iter()
+        .enumerate()
+    {
         let due = WARM_UP + every * i as u32;
         watch.until(due.saturating_sub(start.elapsed()), |_| false)?;
         if stop_requested() {
@@ -431,13 +443,27 @@ fn soak(
         let (detected, recovered) = match kind {
             FaultKind::Kill | FaultKind::Stop => {
                 let Some(pid) = old else {
-                    faults.push(record(start, at, kind, daemon, None, None, (at_ns, mono_ns())));
+                    faults.push(record(
+                        start,
+                        at,
+                        kind,
+                        daemon,
+                        None,
+                        None,
+                        (at_ns, mono_ns()),
+                    ));
                     continue;
                 };
-                signal(pid, if kind == FaultKind::Kill { libc::SIGKILL } else { libc::SIGSTOP });
-                let detected = watch.until(RECOVERY_BOUND, |w| {
-                    w.pid(daemon).is_some_and(|p| p != pid)
-                })?;
+                signal(
+                    pid,
+                    if kind == FaultKind::Kill {
+                        libc::SIGKILL
+                    } else {
+                        libc::SIGSTOP
+                    },
+                );
+                let detected =
+                    watch.until(RECOVERY_BOUND, |w| w.pid(daemon).is_some_and(|p| p != pid))?;
                 let recovered = match detected {
                     Some(_) => {
                         let after = mono_ns();
@@ -456,8 +482,9 @@ fn soak(
                 })?;
                 watch.until(DISK_FULL_HOLD, |_| false)?;
                 let _ = std::fs::remove_file(&filler);
-                let recovered = watch
-                    .until(RECOVERY_BOUND, |w| w.event_since(from, &[EventCode::WriteResumed]))?;
+                let recovered = watch.until(RECOVERY_BOUND, |w| {
+                    w.event_since(from, &[EventCode::WriteResumed])
+                })?;
                 (detected, recovered)
             }
         };
@@ -577,27 +604,36 @@ fn gaps(msgs: &mut Vec<(u64, u64)>, in_fault: &impl Fn(u64, u64) -> bool) -> (u6
     (inside, outside)
 }
 
-/// Memory growth of each process that lived past the warm-up, from its first sample after it.
-fn memory_records(watch: &Watch) -> Vec<MemoryRecord> {
+/// Memory growth of each process that lived past its warm-up: the largest sample after it
+/// over the first one. A process that lived through a full disk is measured from the end of
+/// that fault's window (it then holds a new file's buffers), so what is left is a leak.
+fn memory_records(watch: &Watch, faults: &[FaultRecord]) -> Vec<MemoryRecord> {
+    let warm_up_ns = WARM_UP.as_nanos() as u64;
     let mut out = Vec::new();
-    for ((daemon, pid), (_, samples)) in &watch.memory {
-        let Some(last) = samples.last() else { continue };
-        let Some(&(_, base)) = samples.iter().find(|(t, _)| *t >= WARM_UP) else {
+    for ((daemon, pid), samples) in &watch.memory {
+        let (Some(&(first, _)), Some(&(last, _))) = (samples.first(), samples.last()) else {
             continue;
         };
-        let max = samples
+        let from = faults
             .iter()
-            .filter(|(t, _)| *t >= WARM_UP)
+            .filter(|f| f.kind == FaultKind::DiskFull && (first..last).contains(&f.window.0))
+            .map(|f| f.window.1)
+            .fold(first + warm_up_ns, u64::max);
+        let after: Vec<u64> = samples
+            .iter()
+            .filter(|(t, _)| *t >= from)
             .map(|(_, k)| *k)
-            .max()
-            .unwrap_or(base);
+            .collect();
+        let Some(&base) = after.first() else { continue };
+        let max = after.iter().copied().max().unwrap_or(base);
         out.push(MemoryRecord {
             daemon: daemon.clone(),
             pid: *pid,
-            lived_s: last.0.as_secs_f64(),
+            lived_s: (last - first) as f64 / 1e9,
+            measured_s: (last - from) as f64 / 1e9,
             rss_after_warm_up_kib: base,
             rss_max_kib: max,
-            growth_kib: max.saturating_sub(base),
+            growth_kib: max - base,
         });
     }
     out
@@ -610,9 +646,16 @@ fn print(r: &SoakReport) {
         r.control_hz,
         r.seed,
         r.faults.len(),
-        if r.disk_faults { "" } else { " (no full-disk faults: no tmpfs)" }
+        if r.disk_faults {
+            ""
+        } else {
+            " (no full-disk faults: no tmpfs)"
+        }
     );
-    println!("{:>8}  {:<9}  {:<10}  {:>11}  {:>12}", "at (s)", "fault", "daemon", "detected ms", "recovered ms");
+    println!(
+        "{:>8}  {:<9}  {:<10}  {:>11}  {:>12}",
+        "at (s)", "fault", "daemon", "detected ms", "recovered ms"
+    );
     let ms = |v: Option<f64>| v.map_or("—".to_owned(), |v| format!("{v:.0}"));
     for f in &r.faults {
         println!(
@@ -635,11 +678,20 @@ fn print(r: &SoakReport) {
         r.states_lost_outside_faults,
         r.commands_lost_outside_faults
     );
-    println!("{:<12} {:>8} {:>8} {:>14} {:>10} {:>10}", "memory", "pid", "lived s", "after warm-up", "max KiB", "growth");
+    println!(
+        "{:<12} {:>8} {:>8} {:>10} {:>14} {:>10} {:>10}",
+        "memory", "pid", "lived s", "measured s", "after warm-up", "max KiB", "growth"
+    );
     for m in &r.memory {
         println!(
-            "{:<12} {:>8} {:>8.0} {:>14} {:>10} {:>10}",
-            m.daemon, m.pid, m.lived_s, m.rss_after_warm_up_kib, m.rss_max_kib, m.growth_kib
+            "{:<12} {:>8} {:>8.0} {:>10.0} {:>14} {:>10} {:>10}",
+            m.daemon,
+            m.pid,
+            m.lived_s,
+            m.measured_s,
+            m.rss_after_warm_up_kib,
+            m.rss_max_kib,
+            m.growth_kib
         );
     }
     if r.failures.is_empty() {

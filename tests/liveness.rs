@@ -270,7 +270,10 @@ fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs
     let before = probe.state_where(S, |st| st.seq >= 50 && running(st));
     let deadline = Instant::now() + S;
     while logs_in(dir.path()).len() < 2 {
-        assert!(Instant::now() < deadline, "the recorder never split its log");
+        assert!(
+            Instant::now() < deadline,
+            "the recorder never split its log"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 
@@ -286,7 +289,12 @@ fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs
     let summary = run.stop_with_summary();
     // The new recorder wrote logs of its own, finished on the stop and readable.
     let logs = logs_in(dir.path());
-    let newest = logs.last().expect("logs").to_str().expect("utf-8 path").to_owned();
+    let newest = logs
+        .last()
+        .expect("logs")
+        .to_str()
+        .expect("utf-8 path")
+        .to_owned();
     let (status, stdout, stderr) = run_asv(&["log", "stats", "--json", &newest]);
     assert!(status.success(), "{stderr}");
     let stats: serde_json::Value = serde_json::from_str(&stdout).expect("stats JSON");
@@ -295,9 +303,14 @@ fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs
         .expect("count");
     assert!(states >= 1, "no state in the last log {newest}");
     let written_after = |p: &PathBuf| {
-        std::fs::metadata(p).and_then(|m| m.modified()).is_ok_and(|t| t > restarted)
+        std::fs::metadata(p)
+            .and_then(|m| m.modified())
+            .is_ok_and(|t| t > restarted)
     };
-    assert!(logs.iter().any(written_after), "no log after the restart: {logs:?}");
+    assert!(
+        logs.iter().any(written_after),
+        "no log after the restart: {logs:?}"
+    );
     // The run's summary covers the files of both recorder runs — the stopped one's finished
     // files and the restarted one's (a run of its own) — and names the file the stopped one
     // died in, which ends without its summary, for `asv log recover`.
@@ -313,9 +326,15 @@ fn a_stopped_recorder_is_killed_and_restarted_into_a_new_log_while_the_loop_runs
     assert_eq!(cut_back.len(), 1, "{summary}");
     let mut all: Vec<String> = files.iter().chain(&cut_back).cloned().collect();
     all.sort();
-    let on_disk: Vec<String> = logs.iter().map(|p| p.to_str().unwrap().to_owned()).collect();
+    let on_disk: Vec<String> = logs
+        .iter()
+        .map(|p| p.to_str().unwrap().to_owned())
+        .collect();
     assert_eq!(all, on_disk, "{summary}");
-    assert!(files.contains(&newest) && files[0] == on_disk[0], "{summary}");
+    assert!(
+        files.contains(&newest) && files[0] == on_disk[0],
+        "{summary}"
+    );
 }
 
 #[test]

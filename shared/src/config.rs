@@ -1291,10 +1291,18 @@ fn check_array_lengths(text: &str, cfg: &Config) -> Result<(), ConfigError> {
     compare_tables(&input, &parsed, "")
 }
 
-fn compare_tables(input: &toml::Table, parsed: &toml::Table, path: &str) -> Result<(), ConfigError> {
+fn compare_tables(
+    input: &toml::Table,
+    parsed: &toml::Table,
+    path: &str,
+) -> Result<(), ConfigError> {
     for (key, value) in input {
         if let Some(kept) = parsed.get(key) {
-            let key = if path.is_empty() { key.clone() } else { format!("{path}.{key}") };
+            let key = if path.is_empty() {
+                key.clone()
+            } else {
+                format!("{path}.{key}")
+            };
             compare_values(value, kept, &key)?;
         }
     }

@@ -643,8 +643,8 @@ fn private_config(root: &std::path::Path) -> Result<Config, String> {
     let path = iceoryx2::prelude::Path::new(bytes)
         .map_err(|e| format!("not a path iceoryx2 accepts: {e}"))?;
     config.global.set_root_path(&path);
-    config.global.prefix = FileName::new(format!("asv{}_", euid()).as_bytes())
-        .map_err(|e| format!("prefix: {e}"))?;
+    config.global.prefix =
+        FileName::new(format!("asv{}_", euid()).as_bytes()).map_err(|e| format!("prefix: {e}"))?;
     Ok(config)
 }
 
