@@ -43,6 +43,8 @@ struct ExecArgs {
 enum Command {
     /// Simulate a scenario in-process (lockstep, faster than real time) and print its metrics
     Sim(SimArgs),
+    /// Search every law's gains with one budget and one cost (fair baselines; docs/tuning.md)
+    Tune(TuneArgs),
     /// Start plant, controller and recorder as child processes and run a scenario
     Run(crate::launcher::RunArgs),
     /// The vessel simulator daemon (also installed as asv-plant)
@@ -82,6 +84,28 @@ struct SimArgs {
     plot: Option<std::path::PathBuf>,
 }
 
+#[derive(clap::Args)]
+struct TuneArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Tune this law (default: the configured one, controller.law)
+    #[arg(long, value_name = "NAME", conflicts_with = "all")]
+    law: Option<asv_shared::config::LawKind>,
+    /// Tune all six laws
+    #[arg(long)]
+    all: bool,
+    /// Simulations per law (the published gains are the first)
+    #[arg(long, value_name = "N", default_value_t = crate::tune::DEFAULT_BUDGET,
+          value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    budget: u32,
+    /// Seed of the search: same seed, same result
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    seed: u64,
+    /// Print one JSON object instead of the tables and TOML
+    #[arg(long)]
+    json: bool,
+}
+
 /// Runs the daemon `subcommand` with the process's own arguments (for the `asv-*` binaries).
 pub fn daemon_main(subcommand: &str) -> ExitCode {
     let mut args: Vec<OsString> = std::env::args_os().collect();
@@ -112,7 +136,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     }
     if matches!(
         cli.command,
-        Command::Sim(_) | Command::Log(_) | Command::Ctl(_)
+        Command::Sim(_) | Command::Tune(_) | Command::Log(_) | Command::Ctl(_)
     ) {
         // A tool whose reader went away (`asv log stats FILE | head`) ends quietly by SIGPIPE,
         // as Unix tools do, instead of panicking in println!. (Rust ignores SIGPIPE by default;
@@ -122,6 +146,7 @@ pub fn main(args: impl IntoIterator<Item = OsString>) -> ExitCode {
     }
     let result = match &cli.command {
         Command::Sim(a) => cmd_sim(a),
+        Command::Tune(a) => cmd_tune(a),
         Command::Run(a) => crate::launcher::run(a, cli.log_format),
         Command::Plant(a) => asv_plant::daemon::run(a).map(|()| ExitCode::SUCCESS),
         Command::Controller(a) => asv_controller::daemon::run(a).map(|()| ExitCode::SUCCESS),
@@ -222,6 +247,28 @@ fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     }
     if let Some(dir) = &a.plot {
         crate::log::plot::sim_plot(&cfg.name, &runs, dir, a.json)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_tune(a: &TuneArgs) -> Result<ExitCode, DaemonError> {
+    let cfg = a.config.load()?;
+    sim::check_bounded(&cfg)?;
+    let laws = if a.all {
+        asv_shared::config::LawKind::ALL.to_vec()
+    } else {
+        vec![a.law.unwrap_or(cfg.controller.law)]
+    };
+    let results = crate::tune::tune(&cfg, &laws, a.budget, a.seed);
+    if a.json {
+        let out = crate::tune::json(&cfg.name, &results, a.budget, a.seed);
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        print!(
+            "{}\n```toml\n{}```\n",
+            crate::tune::report(&cfg.name, &results, a.budget, a.seed),
+            crate::tune::toml_snippets(&cfg.name, &results)
+        );
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -11,3 +11,4 @@ pub mod log;
 pub mod report;
 pub mod sim;
 pub mod soak_bench;
+pub mod tune;

@@ -5,7 +5,7 @@ use std::fmt::Write;
 use asv_shared::metrics::Metrics;
 
 /// A number with four decimals, or in scientific notation when that would hide it.
-fn num(x: f64) -> String {
+pub fn num(x: f64) -> String {
     if x == 0.0 || x.abs() >= 1e-3 || !x.is_finite() {
         format!("{x:.4}")
     } else {
