@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the comparison tables in README.md from `asv sim --compare` on every shipped
-# scenario. Never edit the tables by hand; `cargo test` checks they match the code.
+# scenario, and the fair-baselines section from `asv tune --all`. Never edit the tables by
+# hand; `cargo test` checks they match the code.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet --bin asv
@@ -23,4 +24,15 @@ begin, end = "<!-- BEGIN comparison tables -->\n", "<!-- END comparison tables -
 a, b = readme.index(begin) + len(begin), readme.index(end)
 open("README.md", "w").write(readme[:a] + tables + readme[b:])
 PY
+# The fair-baselines section: every law tuned on the paper scenario (deterministic: seed 1).
+"$asv" tune --all --budget 60 --seed 1 > "$tables"
+python3 - "$tables" <<'PY'
+import sys
+out = open(sys.argv[1]).read()
+readme = open("README.md").read()
+begin, end = "<!-- BEGIN fair baselines -->\n", "<!-- END fair baselines -->"
+a, b = readme.index(begin) + len(begin), readme.index(end)
+open("README.md", "w").write(readme[:a] + out + readme[b:])
+PY
+rm -f "$tables"
 echo "README.md tables regenerated"

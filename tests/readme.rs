@@ -1,7 +1,8 @@
 //! The README's comparison tables are what the code computes today (regenerate them with
 //! `scripts/readme-tables.sh`), for every shipped scenario.
 
-use asv::{report, sim};
+use asv::{report, sim, tune};
+use asv_shared::config::LawKind;
 use asv_shared::config::Config;
 
 #[test]
@@ -31,4 +32,23 @@ fn readme_tables_match_the_code_for_every_shipped_scenario() {
         checked += 1;
     }
     assert!(checked >= 6, "{checked} scenarios");
+}
+
+/// The "Fair baselines" section is `asv tune --all --budget 60 --seed 1` on the paper scenario
+/// (the command scripts/readme-tables.sh runs).
+#[test]
+fn readme_fair_baselines_match_the_tuner() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let readme = std::fs::read_to_string(format!("{root}/README.md")).expect("README.md");
+    let cfg = Config::paper();
+    let results = tune::tune(&cfg, &LawKind::ALL, 60, 1);
+    for part in [
+        tune::report(&cfg.name, &results, 60, 1),
+        tune::toml_snippets(&cfg.name, &results),
+    ] {
+        assert!(
+            readme.contains(&part),
+            "README.md's fair-baselines section is stale: run scripts/readme-tables.sh"
+        );
+    }
 }
