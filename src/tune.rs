@@ -59,30 +59,75 @@ struct Param {
 }
 
 const SCALE: Space = Space::Scale { lo: 0.1, hi: 10.0 };
-const WEIGHT_SCALE: Space = Space::Scale { lo: 0.01, hi: 100.0 };
+const WEIGHT_SCALE: Space = Space::Scale {
+    lo: 0.01,
+    hi: 100.0,
+};
 
 /// The gains searched for `law` (docs/tuning.md says why these).
 fn params(law: LawKind) -> &'static [Param] {
     match law {
-        LawKind::SmMpc => &[Param { key: "lambda", space: SCALE }, Param { key: "t_d_s", space: SCALE }],
+        LawKind::SmMpc => &[
+            Param {
+                key: "lambda",
+                space: SCALE,
+            },
+            Param {
+                key: "t_d_s",
+                space: SCALE,
+            },
+        ],
         LawKind::Stsmc => &[
-            Param { key: "lambda", space: SCALE },
-            Param { key: "stsmc.k1", space: SCALE },
-            Param { key: "stsmc.k2", space: SCALE },
+            Param {
+                key: "lambda",
+                space: SCALE,
+            },
+            Param {
+                key: "stsmc.k1",
+                space: SCALE,
+            },
+            Param {
+                key: "stsmc.k2",
+                space: SCALE,
+            },
         ],
         LawKind::MpStsmc | LawKind::MpStsmcQp => &[
-            Param { key: "lambda", space: SCALE },
-            Param { key: "t_d_s", space: SCALE },
-            Param { key: "mp_stsmc.k1", space: SCALE },
-            Param { key: "mp_stsmc.k2", space: SCALE },
+            Param {
+                key: "lambda",
+                space: SCALE,
+            },
+            Param {
+                key: "t_d_s",
+                space: SCALE,
+            },
+            Param {
+                key: "mp_stsmc.k1",
+                space: SCALE,
+            },
+            Param {
+                key: "mp_stsmc.k2",
+                space: SCALE,
+            },
         ],
         LawKind::Lmpc => &[
-            Param { key: "lmpc.qd", space: Space::Linear { lo: 0.0, hi: 4.0 } },
-            Param { key: "lmpc.r_w", space: WEIGHT_SCALE },
+            Param {
+                key: "lmpc.qd",
+                space: Space::Linear { lo: 0.0, hi: 4.0 },
+            },
+            Param {
+                key: "lmpc.r_w",
+                space: WEIGHT_SCALE,
+            },
         ],
         LawKind::Cmpc => &[
-            Param { key: "cmpc.qd", space: Space::Linear { lo: 0.0, hi: 4.0 } },
-            Param { key: "cmpc.r_w", space: WEIGHT_SCALE },
+            Param {
+                key: "cmpc.qd",
+                space: Space::Linear { lo: 0.0, hi: 4.0 },
+            },
+            Param {
+                key: "cmpc.r_w",
+                space: WEIGHT_SCALE,
+            },
         ],
     }
 }
@@ -143,9 +188,7 @@ fn published_point(base: &ControllerConfig, law: LawKind) -> Vec<f64> {
         .iter()
         .map(|p| match p.space {
             Space::Scale { lo, hi } => ((1.0f64).ln() - lo.ln()) / (hi.ln() - lo.ln()),
-            Space::Linear { lo, hi } => {
-                ((get(base, p.key)[0] - lo) / (hi - lo)).clamp(0.0, 1.0)
-            }
+            Space::Linear { lo, hi } => ((get(base, p.key)[0] - lo) / (hi - lo)).clamp(0.0, 1.0),
         })
         .collect()
 }

@@ -2,8 +2,8 @@
 //! `scripts/readme-tables.sh`), for every shipped scenario.
 
 use asv::{report, sim, tune};
-use asv_shared::config::LawKind;
 use asv_shared::config::Config;
+use asv_shared::config::LawKind;
 
 #[test]
 fn readme_tables_match_the_code_for_every_shipped_scenario() {

@@ -26,7 +26,10 @@ fn same_seed_same_result_and_never_worse_than_published() {
         assert!(t.cost_published.is_finite(), "{}", t.law);
         assert_eq!(
             t.cost_published,
-            tune::cost(&sim::simulate(&with_law(&cfg, t.law)).metrics, cfg.duration_s),
+            tune::cost(
+                &sim::simulate(&with_law(&cfg, t.law)).metrics,
+                cfg.duration_s
+            ),
             "{}: the first candidate is the published gains",
             t.law
         );
@@ -58,7 +61,10 @@ fn the_toml_snippet_reruns_the_tuned_gains() {
         let t = tune::tune_law(&cfg, law, BUDGET, 3);
         let snippet = Config::from_toml(&t.toml(), "snippet").expect("--config accepts it");
         assert_eq!(snippet.controller.law, law);
-        assert_eq!(snippet.controller, t.tuned, "{law}: every tuned gain round-trips");
+        assert_eq!(
+            snippet.controller, t.tuned,
+            "{law}: every tuned gain round-trips"
+        );
         let run = sim::simulate(&snippet);
         assert_eq!(tune::cost(&run.metrics, cfg.duration_s), t.cost_tuned);
     }
@@ -94,7 +100,10 @@ fn bad_arguments_are_usage_errors() {
     let (code, out, err) = asv_tune(&["--budget", "0"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(out.is_empty());
-    assert!(err.contains("--budget") && err.contains("0 is not in 1..="), "{err}");
+    assert!(
+        err.contains("--budget") && err.contains("0 is not in 1..="),
+        "{err}"
+    );
     let (code, _, err) = asv_tune(&["--law", "pid"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("unknown controller 'pid'"), "{err}");
