@@ -667,6 +667,30 @@ fn print(r: &SoakReport) {
             ms(f.recovered_ms)
         );
     }
+    println!("\nby fault: count, detected and recovered (ms, median / max)");
+    let mut kinds: Vec<(FaultKind, &str)> = r.faults.iter().map(|f| (f.kind, f.daemon)).collect();
+    kinds.sort_by_key(|(k, d)| (format!("{k:?}"), *d));
+    kinds.dedup();
+    for (kind, daemon) in kinds {
+        let of: Vec<&FaultRecord> = r
+            .faults
+            .iter()
+            .filter(|f| f.kind == kind && f.daemon == daemon)
+            .collect();
+        let stat = |get: fn(&FaultRecord) -> Option<f64>| {
+            let xs: Vec<f64> = of.iter().filter_map(|f| get(f)).collect();
+            let max = xs.iter().copied().fold(f64::NAN, f64::max);
+            format!("{:.0} / {:.0}", crate::bench::median(xs), max)
+        };
+        println!(
+            "  {:<9} {:<10} {:>3}  detected {:>12}  recovered {:>12}",
+            format!("{kind:?}").to_lowercase(),
+            daemon,
+            of.len(),
+            stat(|f| f.detected_ms),
+            stat(|f| f.recovered_ms)
+        );
+    }
     println!(
         "logs: {} files ({} recovered), {} states, {} commands; states missing in fault \
          windows {}, outside {}; commands missing outside {}",
