@@ -605,7 +605,7 @@ fn gaps(msgs: &mut Vec<(u64, u64)>, in_fault: &impl Fn(u64, u64) -> bool) -> (u6
 }
 
 /// Memory growth of each process that lived past its warm-up: the largest sample after it
-/// over the first one. A process that lived through a full disk is measured from the end of
+/// over the first one. A recorder that lived through a full disk is measured from the end of
 /// that fault's window (it then holds a new file's buffers), so what is left is a leak.
 fn memory_records(watch: &Watch, faults: &[FaultRecord]) -> Vec<MemoryRecord> {
     let warm_up_ns = WARM_UP.as_nanos() as u64;
@@ -616,7 +616,11 @@ fn memory_records(watch: &Watch, faults: &[FaultRecord]) -> Vec<MemoryRecord> {
         };
         let from = faults
             .iter()
-            .filter(|f| f.kind == FaultKind::DiskFull && (first..last).contains(&f.window.0))
+            .filter(|f| {
+                f.kind == FaultKind::DiskFull
+                    && f.daemon == daemon.as_str()
+                    && (first..last).contains(&f.window.0)
+            })
             .map(|f| f.window.1)
             .fold(first + warm_up_ns, u64::max);
         let after: Vec<u64> = samples
