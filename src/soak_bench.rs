@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+use asv_plant::sensors::Rng;
 use asv_recorder::reader::{Payload, scan};
 use asv_recorder::recover::recover_bytes;
 use asv_shared::DaemonError;
@@ -121,15 +122,6 @@ struct SoakReport {
     failures: Vec<String>,
 }
 
-/// splitmix64.
-fn next(state: &mut u64) -> u64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Every fault kind once per cycle, each cycle in a seeded random order.
 fn fault_order(seed: u64, count: usize, disk: bool) -> Vec<(FaultKind, &'static str)> {
     let mut kinds: Vec<(FaultKind, &'static str)> = ROLES
@@ -139,12 +131,12 @@ fn fault_order(seed: u64, count: usize, disk: bool) -> Vec<(FaultKind, &'static 
     if disk {
         kinds.push((FaultKind::DiskFull, "recorder"));
     }
-    let mut state = seed;
+    let mut rng = Rng::new(seed);
     let mut order = Vec::with_capacity(count);
     while order.len() < count {
         let mut cycle = kinds.clone();
         for i in (1..cycle.len()).rev() {
-            cycle.swap(i, (next(&mut state) % (i as u64 + 1)) as usize);
+            cycle.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
         }
         order.extend(cycle);
     }
