@@ -2,13 +2,13 @@
 //! recorder, until stopped) runs for `--minutes` while this process injects faults at a
 //! seeded random order, one every `--fault-every` seconds: kill -9 and SIGSTOP of each daemon
 //! (a stopped one must be found by its lost heartbeat and restarted) and, where a tmpfs can be
-//! mounted (root), a full disk under the recorder. It samples every daemon's resident memory
+//! mounted (root), a full disk under the recorder. It samples every daemon's private memory
 //! each second, and at the end reads every log file of the run (recovering the ones a killed
 //! recorder left) and looks for messages lost outside the fault windows.
 //!
 //! Pass criteria (exit 1 otherwise, after the report): every fault detected and recovered
-//! within its bound; no state and no command lost outside a fault window; resident memory of
-//! every process that outlived the warm-up grew by at most 1 MiB after it.
+//! within its bound; no state and no command lost outside a fault window; the private resident
+//! memory of every process that outlived the warm-up grew by at most 1 MiB after it.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -42,8 +42,8 @@ pub struct SoakBenchArgs {
     /// Seed of the fault order
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Directory for the run's logs (default: a fresh one under the temporary directory,
-    /// removed at the end)
+    /// Directory to keep the run's logs in (default: none kept; the run writes them to a tmpfs,
+    /// or without root to a scratch directory, removed at the end)
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Print one JSON object
@@ -165,12 +165,15 @@ impl Drop for Tmpfs {
     }
 }
 
-/// Resident memory of `pid` (KiB), if it runs.
+/// Private resident memory of `pid` (KiB, `RssAnon`: heap and stacks), if it runs. Shared
+/// memory and mapped files are left out: an iceoryx2 segment's pages count once first touched,
+/// so a subscriber's resident size grows for minutes as the publisher cycles through its
+/// samples, with nothing allocated (a 1 kHz soak saw up to 1 MiB of VmRSS that way).
 fn rss_kib(pid: i64) -> Option<u64> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     status
         .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .find_map(|l| l.strip_prefix("RssAnon:"))
         .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
 
@@ -354,6 +357,9 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
         }
     };
     let mut report = analyse_logs(&disk, &faults)?;
+    if !scratch && tmpfs.is_some() {
+        keep_logs(&disk, &out)?;
+    }
     drop(tmpfs);
     if scratch {
         let _ = std::fs::remove_dir_all(&out);
@@ -379,7 +385,7 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
     for m in &report.memory {
         if m.growth_kib > RSS_GROWTH_KIB {
             report.failures.push(format!(
-                "{} (pid {}): resident memory grew {} KiB after the warm-up",
+                "{} (pid {}): private resident memory grew {} KiB after the warm-up",
                 m.daemon, m.pid, m.growth_kib
             ));
         }
@@ -396,6 +402,21 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
     } else {
         Err(DaemonError::Log(report.failures.join("; ").into()))
     }
+}
+
+/// Copies the run's logs from the tmpfs (`disk`) to `out`, which outlives it.
+fn keep_logs(disk: &Path, out: &Path) -> Result<(), DaemonError> {
+    let entries =
+        std::fs::read_dir(disk).map_err(|e| DaemonError::io("listing the run's logs", e))?;
+    for path in entries.filter_map(Result::ok).map(|e| e.path()) {
+        if path.extension().is_some_and(|x| x == "mcap")
+            && let Some(name) = path.file_name()
+        {
+            std::fs::copy(&path, out.join(name))
+                .map_err(|e| DaemonError::io(format!("keeping {}", path.display()), e))?;
+        }
+    }
+    Ok(())
 }
 
 /// Runs the fault schedule; returns what happened to each fault.
