@@ -110,16 +110,24 @@ struct SoakReport {
     seed: u64,
     disk_faults: bool,
     faults: Vec<FaultRecord>,
+    #[serde(flatten)]
+    logs: LogCounts,
+    memory: Vec<MemoryRecord>,
+    failures: Vec<String>,
+}
+
+/// What the run's logs hold.
+#[derive(Debug, Clone, Serialize)]
+struct LogCounts {
     states: u64,
     commands: u64,
     files: usize,
     recovered_files: usize,
-    /// Ticks missing from the logs inside fault windows (expected) and outside them (lost).
+    /// State numbers missing from the logs inside fault windows (expected) and outside them
+    /// (lost); command numbers missing outside them.
     states_lost_in_faults: u64,
     states_lost_outside_faults: u64,
     commands_lost_outside_faults: u64,
-    memory: Vec<MemoryRecord>,
-    failures: Vec<String>,
 }
 
 /// Every fault kind once per cycle, each cycle in a seeded random order.
@@ -356,7 +364,7 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
             return Err(e);
         }
     };
-    let mut report = analyse_logs(&disk, &faults)?;
+    let logs = analyse_logs(&disk, &faults)?;
     if !scratch && tmpfs.is_some() {
         keep_logs(&disk, &out)?;
     }
@@ -364,11 +372,16 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
     if scratch {
         let _ = std::fs::remove_dir_all(&out);
     }
-    report.minutes = args.minutes;
-    report.control_hz = cfg.rates.control_hz;
-    report.seed = args.seed;
-    report.disk_faults = faults.iter().any(|f| f.kind == FaultKind::DiskFull);
-    report.memory = memory_records(&watch, &report.faults);
+    let mut report = SoakReport {
+        minutes: args.minutes,
+        control_hz: cfg.rates.control_hz,
+        seed: args.seed,
+        disk_faults: faults.iter().any(|f| f.kind == FaultKind::DiskFull),
+        memory: memory_records(&watch, &faults),
+        faults,
+        logs,
+        failures: Vec::new(),
+    };
     for f in &report.faults {
         if f.detected_ms.is_none() {
             report.failures.push(format!(
@@ -390,10 +403,10 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
             ));
         }
     }
-    if report.states_lost_outside_faults > 0 || report.commands_lost_outside_faults > 0 {
+    if report.logs.states_lost_outside_faults > 0 || report.logs.commands_lost_outside_faults > 0 {
         report.failures.push(format!(
             "lost outside the fault windows: {} states, {} commands",
-            report.states_lost_outside_faults, report.commands_lost_outside_faults
+            report.logs.states_lost_outside_faults, report.logs.commands_lost_outside_faults
         ));
     }
     emit(&report, args.json, print)?;
@@ -536,7 +549,7 @@ fn record(
 /// Reads every log of the run (recovering those a killed recorder left unfinished) and counts
 /// the messages missing from it: gaps in the plant's state numbers and in the controller's
 /// command numbers (each counts from its process's start), inside and outside the fault windows.
-fn analyse_logs(dir: &Path, faults: &[FaultRecord]) -> Result<SoakReport, DaemonError> {
+fn analyse_logs(dir: &Path, faults: &[FaultRecord]) -> Result<LogCounts, DaemonError> {
     // (monotonic time, sequence number) of every state (its tick) and command (its receipt).
     let (mut states, mut commands) = (Vec::new(), Vec::new());
     let (mut files, mut recovered_files) = (0, 0);
@@ -579,12 +592,7 @@ fn analyse_logs(dir: &Path, faults: &[FaultRecord]) -> Result<SoakReport, Daemon
     let in_fault = |a: u64, b: u64| faults.iter().any(|f| a < f.window.1 && b > f.window.0);
     let (states_in, states_out) = gaps(&mut states, &in_fault);
     let (_, commands_out) = gaps(&mut commands, &in_fault);
-    Ok(SoakReport {
-        minutes: 0.0,
-        control_hz: 0.0,
-        seed: 0,
-        disk_faults: false,
-        faults: faults.to_vec(),
+    Ok(LogCounts {
         states: states.len() as u64,
         commands: commands.len() as u64,
         files,
@@ -592,8 +600,6 @@ fn analyse_logs(dir: &Path, faults: &[FaultRecord]) -> Result<SoakReport, Daemon
         states_lost_in_faults: states_in,
         states_lost_outside_faults: states_out,
         commands_lost_outside_faults: commands_out,
-        memory: Vec::new(),
-        failures: Vec::new(),
     })
 }
 
@@ -711,13 +717,13 @@ fn print(r: &SoakReport) {
     println!(
         "logs: {} files ({} recovered), {} states, {} commands; states missing in fault \
          windows {}, outside {}; commands missing outside {}",
-        r.files,
-        r.recovered_files,
-        r.states,
-        r.commands,
-        r.states_lost_in_faults,
-        r.states_lost_outside_faults,
-        r.commands_lost_outside_faults
+        r.logs.files,
+        r.logs.recovered_files,
+        r.logs.states,
+        r.logs.commands,
+        r.logs.states_lost_in_faults,
+        r.logs.states_lost_outside_faults,
+        r.logs.commands_lost_outside_faults
     );
     println!(
         "{:<12} {:>8} {:>8} {:>10} {:>14} {:>10} {:>10}",
