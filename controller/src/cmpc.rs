@@ -414,6 +414,11 @@ impl Cmpc {
         self.core.fallbacks
     }
 
+    /// The QP of the last step (`None` without limits: no QP is formed).
+    pub fn qp(&self) -> Option<&Qp> {
+        self.core.qp.as_ref()
+    }
+
     /// The thrust the rate limit runs from (the last one sent; zero after a restart).
     pub fn set_previous_thrust(&mut self, tau: &Vec3) {
         self.core.prev_tau = *tau;
@@ -562,6 +567,11 @@ impl MpStsmcQp {
 
     pub fn fallbacks(&self) -> u64 {
         self.core.fallbacks
+    }
+
+    /// The QP of the last step (`None` without limits: no QP is formed).
+    pub fn qp(&self) -> Option<&Qp> {
+        self.core.qp.as_ref()
     }
 
     /// The thrust the rate limit runs from (the last one sent; zero after a restart).

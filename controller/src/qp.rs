@@ -11,7 +11,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
 };
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
 /// How a step's QP ended, as carried in `ThrustCommand::qp_status`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -293,4 +293,34 @@ impl Qp {
     pub fn x(&self) -> &[f64] {
         &self.solver.solution.x
     }
+
+    /// A dense copy of the problem as written (what the last [`Qp::solve`] solved, if the law
+    /// has not written since). Allocates: for benchmarks and tests, not the control step.
+    pub fn snapshot(&self) -> QpSnapshot {
+        let (n, m) = (self.q.len(), self.b.len());
+        let mut a = DMatrix::zeros(m, n);
+        for (&v, &(r, c)) in self.a_values.iter().zip(&self.a_entries) {
+            a[(r, c)] = v;
+        }
+        QpSnapshot {
+            p_upper: DMatrix::from_fn(n, n, |r, c| if r <= c { self.p[(r, c)] } else { 0.0 }),
+            q: DVector::from_column_slice(&self.q),
+            a,
+            a_pattern: self.a_entries.clone(),
+            b: DVector::from_column_slice(&self.b),
+        }
+    }
+}
+
+/// One QP `min ½ xᵀ P x + qᵀ x` subject to `A x ≤ b`, copied out of a [`Qp`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpSnapshot {
+    /// P's upper triangle (`n × n`, zero below the diagonal), as the solver is given it.
+    pub p_upper: DMatrix<f64>,
+    pub q: DVector<f64>,
+    /// `m × n`, zero outside the pattern.
+    pub a: DMatrix<f64>,
+    /// `(row, column)` of A's structural nonzeros, column by column.
+    pub a_pattern: Vec<(usize, usize)>,
+    pub b: DVector<f64>,
 }
