@@ -222,9 +222,25 @@ pub enum Outcome {
 pub struct Solve {
     /// Wall time of the data update and the solve (ns).
     pub wall_ns: u64,
+    /// The thread's CPU time over the same span (ns): without the host's preemption.
+    pub cpu_ns: u64,
     pub iterations: u32,
     pub outcome: Outcome,
     pub x: Vec<f64>,
+}
+
+/// The calling thread's CPU time (ns).
+fn thread_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid timespec for the call to write.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// Solves `qps` in order with one [`Qp`] of the controller (Clarabel, our settings, `budget`),
@@ -245,14 +261,15 @@ pub fn solve_clarabel(qps: &[QpSnapshot], budget: QpBudget) -> Vec<Solve> {
     qps.iter()
         .map(|s| {
             assert!(s.p_upper == first.p_upper && s.a_pattern == first.a_pattern);
-            let t0 = Instant::now();
+            let (t0, c0) = (Instant::now(), thread_cpu_ns());
             qp.q_mut().copy_from_slice(s.q.as_slice());
             qp.b_mut().copy_from_slice(s.b.as_slice());
             qp.set_a(&s.a);
             let stats = qp.solve();
-            let wall_ns = t0.elapsed().as_nanos() as u64;
+            let (wall_ns, cpu_ns) = (t0.elapsed().as_nanos() as u64, thread_cpu_ns() - c0);
             Solve {
                 wall_ns,
+                cpu_ns,
                 iterations: stats.iterations,
                 outcome: if stats.status.usable() {
                     Outcome::Solved
@@ -335,7 +352,7 @@ pub fn solve_osqp(qps: &[QpSnapshot], opts: &OsqpOptions) -> Vec<Solve> {
     qps.iter()
         .map(|s| {
             assert!(s.p_upper == first.p_upper && s.a_pattern == first.a_pattern);
-            let t0 = Instant::now();
+            let (t0, c0) = (Instant::now(), thread_cpu_ns());
             for (v, &(r, c)) in a.data.to_mut().iter_mut().zip(&s.a_pattern) {
                 *v = s.a[(r, c)];
             }
@@ -343,7 +360,7 @@ pub fn solve_osqp(qps: &[QpSnapshot], opts: &OsqpOptions) -> Vec<Solve> {
             problem.update_A(&a);
             problem.update_upper_bound(s.b.as_slice());
             let status = problem.solve();
-            let wall_ns = t0.elapsed().as_nanos() as u64;
+            let (wall_ns, cpu_ns) = (t0.elapsed().as_nanos() as u64, thread_cpu_ns() - c0);
             let (outcome, x) = match &status {
                 osqp::Status::Solved(sol) => (Outcome::Solved, sol.x().to_vec()),
                 osqp::Status::SolvedInaccurate(sol) => (Outcome::Inaccurate, sol.x().to_vec()),
@@ -354,6 +371,7 @@ pub fn solve_osqp(qps: &[QpSnapshot], opts: &OsqpOptions) -> Vec<Solve> {
             };
             Solve {
                 wall_ns,
+                cpu_ns,
                 iterations: status.iter(),
                 outcome,
                 x,
@@ -403,10 +421,14 @@ pub fn reference_budget() -> QpBudget {
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub qps: usize,
-    /// Median over the repetitions of each repetition's percentile (µs).
+    /// Wall time: median over the repetitions of each repetition's percentile (µs).
     pub p50_us: f64,
     pub p99_us: f64,
     pub max_us: f64,
+    /// The same of the thread's CPU time (what the solve costs, without preemption).
+    pub cpu_p50_us: f64,
+    pub cpu_p99_us: f64,
+    pub cpu_max_us: f64,
     pub iterations_p50: u32,
     pub iterations_max: u32,
     /// Over the QPs both solved: `max |x - x_clarabel|` (Clarabel with our settings).
@@ -428,11 +450,11 @@ pub fn summarise(
     clarabel: &[Solve],
     reference: &[Solve],
 ) -> Summary {
-    let per_run = |p: f64| {
+    let per_run = |p: f64, time: fn(&Solve) -> u64| {
         median(
             runs.iter()
                 .map(|r| {
-                    let mut t: Vec<u64> = r.iter().map(|s| s.wall_ns).collect();
+                    let mut t: Vec<u64> = r.iter().map(time).collect();
                     t.sort_unstable();
                     quantile(&t, p) as f64 / 1e3
                 })
@@ -459,9 +481,12 @@ pub fn summarise(
     let count = |o: Outcome| first.iter().filter(|s| s.outcome == o).count();
     Summary {
         qps: qps.len(),
-        p50_us: per_run(0.5),
-        p99_us: per_run(0.99),
-        max_us: per_run(1.0),
+        p50_us: per_run(0.5, |s| s.wall_ns),
+        p99_us: per_run(0.99, |s| s.wall_ns),
+        max_us: per_run(1.0, |s| s.wall_ns),
+        cpu_p50_us: per_run(0.5, |s| s.cpu_ns),
+        cpu_p99_us: per_run(0.99, |s| s.cpu_ns),
+        cpu_max_us: per_run(1.0, |s| s.cpu_ns),
         iterations_p50: quantile(&iterations, 0.5) as u32,
         iterations_max: quantile(&iterations, 1.0) as u32,
         max_dx_clarabel: dx_clarabel,

@@ -200,13 +200,16 @@ fn run(args: &Args) -> Result<Report, Box<dyn std::error::Error>> {
 /// The results as the Markdown tables of docs/constrained-mpc.md.
 fn table(r: &Report) -> String {
     let mut s = String::from(
-        "| scenario | law | solver | QPs | p50 µs | p99 µs | max µs | iterations p50 / max | max \\|x − x_clarabel\\| | max \\|x − x_ref\\| | max violation | inaccurate | not solved |\n\
-         |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| scenario | law | solver | QPs | CPU p50 / p99 / max µs | wall p50 / p99 / max µs | iterations p50 / max | max \\|x − x_clarabel\\| | max \\|x − x_ref\\| | max violation | inaccurate | not solved |\n\
+         |---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
     let cells = |m: &Summary| {
         format!(
-            "{} | {:.1} | {:.1} | {:.1} | {} / {} | {:.1e} | {:.1e} | {:.1e} | {} | {}",
+            "{} | {:.0} / {:.0} / {:.0} | {:.0} / {:.0} / {:.0} | {} / {} | {:.1e} | {:.1e} | {:.1e} | {} | {}",
             m.qps,
+            m.cpu_p50_us,
+            m.cpu_p99_us,
+            m.cpu_max_us,
             m.p50_us,
             m.p99_us,
             m.max_us,
@@ -229,8 +232,8 @@ fn table(r: &Report) -> String {
         );
     }
     if !r.eps_sweep.is_empty() {
-        s += "\n| scenario | law | OSQP warm, eps | polish | QPs | p50 µs | p99 µs | max µs | iterations p50 / max | max \\|x − x_clarabel\\| | max \\|x − x_ref\\| | max violation | inaccurate | not solved |\n\
-              |---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+        s += "\n| scenario | law | OSQP warm, eps | polish | QPs | CPU p50 / p99 / max µs | wall p50 / p99 / max µs | iterations p50 / max | max \\|x − x_clarabel\\| | max \\|x − x_ref\\| | max violation | inaccurate | not solved |\n\
+              |---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
         for row in &r.eps_sweep {
             s += &format!(
                 "| {} | {} | {:.0e} | {} | {} |\n",
