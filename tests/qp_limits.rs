@@ -93,8 +93,7 @@ fn constrained_laws_beat_clipping_on_the_thrust_limits_scenario() {
         qp.overshoot_x <= clipped.overshoot_x,
         "{qp:?} vs {clipped:?}"
     );
-    // Position RMS no worse (the heading RMS is 2 % worse: see docs/constrained-mpc.md).
-    for i in 0..2 {
+    for i in 0..3 {
         assert!(
             qp.rms_error[i] <= clipped.rms_error[i],
             "axis {i}: {qp:?} vs {clipped:?}"

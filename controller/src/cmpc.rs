@@ -545,19 +545,26 @@ impl Cmpc {
 #[derive(Debug, Clone)]
 pub struct MpStsmcQp {
     core: Constrained,
-    /// `controller.cmpc.axis_weight`, largest 1.
-    axis_w: Vec3,
+    /// The step's cost matrix (the metric), written before each solve.
+    p: DMatrix<f64>,
+    /// `diag(1, 1, √heading_weight)`.
+    heading_scale: Mat3,
 }
 
 impl MpStsmcQp {
     /// `timed`: solves bounded by the time budget too (see [`crate::Controller::real_time`]).
     pub fn new(cfg: &Config, timed: bool) -> Self {
-        let axis_w = axis_weights(cfg);
-        let p = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(axis_w.as_slice()));
-        let core = Constrained::new(cfg, timed, p, 1, |core| {
+        let p = DMatrix::identity(3, 3);
+        let core = Constrained::new(cfg, timed, p.clone(), 1, |core| {
             Self::write_rows(core, &Mat3::repeat(1.0), &Vec3::zeros());
         });
-        Self { core, axis_w }
+        let w = cfg.controller.cmpc.mp_stsmc_qp_heading_weight;
+        let heading_scale = Mat3::from_diagonal(&Vec3::new(1.0, 1.0, w.sqrt()));
+        Self {
+            core,
+            p,
+            heading_scale,
+        }
     }
 
     pub fn fallbacks(&self) -> u64 {
@@ -595,9 +602,9 @@ impl MpStsmcQp {
     /// `-k1 √|σ| sign σ + z`; `tau_free` MP-STSMC's own thrust, `A (base - k_mp σ + twisting)
     /// + c`. When `tau_free` is inside this step's box it is the answer (the QP below is a
     /// projection of it, and a feasible point is its own projection): no solve, status
-    /// `unconstrained`. Otherwise the eq. 19 part `v` minimises `(t_d³/6) |v|² + (t_d²/2) σᵀ v`
-    /// (scaled: `½ vᵀ W v + k_mp σᵀ W v`) with the limits on the whole thrust
-    /// `A (base + twisting + v) + c`, and the integrator is frozen.
+    /// `unconstrained`. Otherwise the eq. 19 part `v` minimises `½ (v + k_mp σ)ᵀ G (v + k_mp σ)`
+    /// (its unconstrained optimum is eq. 19's; `G` the step's metric) with the limits on the
+    /// whole thrust `A (base + twisting + v) + c`, and the integrator is frozen.
     pub fn step(
         &mut self,
         map: &ThrustMap,
@@ -625,10 +632,15 @@ impl MpStsmcQp {
             };
         }
         if let Some(qp) = &mut self.core.qp {
-            let q = qp.q_mut();
-            for j in 0..3 {
-                q[j] = self.axis_w[j] * k_mp * sigma[j];
-            }
+            // The metric: the nominal inertia's in thrust space, δτᵀ M̂⁻¹ δτ = δaᵀ R M̂ Rᵀ δa
+            // (Gauss's least constraint; scaled to a largest diagonal of 1), its heading row and
+            // column weighted by `controller.cmpc.mp_stsmc_qp_heading_weight`.
+            let g = map.r_t.transpose() * map.mass * map.r_t;
+            let g = self.heading_scale * (g / g.diagonal().max()) * self.heading_scale;
+            self.p.copy_from(&g);
+            qp.set_p(&self.p);
+            let q = g * (k_mp * sigma);
+            qp.q_mut().copy_from_slice(q.as_slice());
         }
         let offset = base + twisting;
         Self::write_rows(&mut self.core, &map.a, &map.thrust(&offset));

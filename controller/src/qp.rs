@@ -123,6 +123,10 @@ pub struct Qp {
     a_values: Vec<f64>,
     q: Vec<f64>,
     b: Vec<f64>,
+    /// The upper triangle of `P`, column by column (the solver's order), and whether it
+    /// changed since the last solve.
+    p_values: Vec<f64>,
+    p_changed: bool,
     /// Kept to rebuild the solver for [`Clone`].
     p: DMatrix<f64>,
     budget: QpBudget,
@@ -181,16 +185,14 @@ impl Qp {
                 p.nrows()
             )));
         }
-        // P: its upper triangle, column by column.
-        let (mut colptr, mut rowval, mut nzval) = (vec![0], Vec::new(), Vec::new());
+        // P: its upper triangle, column by column, every entry stored (so that it can change).
+        let (mut colptr, mut rowval) = (vec![0], Vec::new());
         for c in 0..n {
-            for r in 0..=c {
-                rowval.push(r);
-                nzval.push(p[(r, c)]);
-            }
+            rowval.extend(0..=c);
             colptr.push(rowval.len());
         }
-        let p_csc = CscMatrix::new(n, n, colptr, rowval, nzval);
+        let p_values = upper_triangle(p);
+        let p_csc = CscMatrix::new(n, n, colptr, rowval, p_values.clone());
         // A: the pattern with ones, so that no entry is structurally zero.
         let mut colptr = vec![0; n + 1];
         for &(_, c) in &a_entries {
@@ -227,9 +229,27 @@ impl Qp {
             a_entries,
             q,
             b,
+            p_values,
+            p_changed: false,
             p: p.clone(),
             budget,
         })
+    }
+
+    /// Replaces the cost matrix `P` (symmetric positive definite, `n × n`; only its upper
+    /// triangle is read) for the next solves.
+    pub fn set_p(&mut self, p: &DMatrix<f64>) {
+        let n = self.n();
+        let mut k = 0;
+        for c in 0..n {
+            for r in 0..=c {
+                self.p_values[k] = p[(r, c)];
+                self.p[(r, c)] = p[(r, c)];
+                self.p[(c, r)] = p[(r, c)];
+                k += 1;
+            }
+        }
+        self.p_changed = true;
     }
 
     /// Variables.
@@ -256,9 +276,13 @@ impl Qp {
 
     /// Solves with the data as written; the solution is [`Qp::x`] when the status is usable.
     pub fn solve(&mut self) -> QpStats {
-        let updated = self
-            .solver
-            .update_A(&self.a_values)
+        let p_updated = if std::mem::take(&mut self.p_changed) {
+            self.solver.update_P(&self.p_values)
+        } else {
+            Ok(())
+        };
+        let updated = p_updated
+            .and_then(|()| self.solver.update_A(&self.a_values))
             .and_then(|()| self.solver.update_q(&self.q))
             .and_then(|()| self.solver.update_b(&self.b));
         if updated.is_err() {
@@ -293,4 +317,11 @@ impl Qp {
     pub fn x(&self) -> &[f64] {
         &self.solver.solution.x
     }
+}
+
+/// The upper triangle of the square `p`, column by column.
+fn upper_triangle(p: &DMatrix<f64>) -> Vec<f64> {
+    (0..p.ncols())
+        .flat_map(|c| (0..=c).map(move |r| p[(r, c)]))
+        .collect()
 }

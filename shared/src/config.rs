@@ -85,6 +85,8 @@ pub mod limits {
     pub const CMPC_MAX_ITER: Limit = Limit::new(1.0, 1000.0);
     /// `controller.cmpc.tolerance`: the solver's gap and feasibility tolerances.
     pub const CMPC_TOLERANCE: Limit = Limit::new(1e-12, 1e-2);
+    /// `controller.cmpc.mp_stsmc_qp_heading_weight`: relative to the inertia metric's own.
+    pub const QP_HEADING_WEIGHT: Limit = Limit::new(1e-6, 1e6);
     /// `controller.cmpc.time_budget_s` (s); also below one control period.
     pub const CMPC_TIME_BUDGET_S: Limit = Limit::new(1e-5, 1.0);
     /// `[[operator]]` `at_s` (s).
@@ -491,6 +493,10 @@ pub struct CmpcConfig {
     /// leaves each axis's unconstrained optimum alone and sets what the QP gives up on which
     /// axis when the limits couple them (metres against radians).
     pub axis_weight: [f64; 3],
+    /// `mp-stsmc-qp`: the weight of the heading acceleration in its metric, the nominal
+    /// inertia's `δτᵀ M̂⁻¹ δτ` (1: that metric; below 1 the QP gives up heading first, above 1
+    /// position).
+    pub mp_stsmc_qp_heading_weight: f64,
     /// Interior-point iterations per solve; past them the step falls back.
     pub max_iter: u32,
     /// Wall time per solve (s); past it the step falls back. At most half the control period
@@ -840,6 +846,7 @@ impl Default for CmpcConfig {
             r_w: 0.25,
             terminal_cost: true,
             axis_weight: [1.0, 1.0, 0.001],
+            mp_stsmc_qp_heading_weight: 1.25,
             max_iter: 50,
             time_budget_s: 0.004,
             tolerance: 1e-7,
@@ -1223,6 +1230,11 @@ impl CmpcConfig {
         non_negative(&key("qd"), self.qd)?;
         positive(&key("r_w"), self.r_w)?;
         each(&key("axis_weight"), &self.axis_weight, positive)?;
+        within(
+            &key("mp_stsmc_qp_heading_weight"),
+            self.mp_stsmc_qp_heading_weight,
+            limits::QP_HEADING_WEIGHT,
+        )?;
         within(
             &key("max_iter"),
             f64::from(self.max_iter),

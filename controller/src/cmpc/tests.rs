@@ -204,12 +204,7 @@ fn mp_stsmc_qp_solves_only_where_its_closed_form_is_outside_the_limits() {
         xs.sort_by(f64::total_cmp);
         xs[xs.len() * 4 / 5]
     });
-    // Equal axis weights: with a small one that axis's bound is met only loosely (its dual
-    // is small, and the solver's tolerance is on the duality gap).
-    let cfg = config(LawKind::MpStsmcQp, |c| {
-        c.actuator.thrust_limit = Some(limits);
-        c.controller.cmpc.axis_weight = [1.0, 1.0, 1.0];
-    });
+    let cfg = config(LawKind::MpStsmcQp, |c| c.actuator.thrust_limit = Some(limits));
     let mut c = Controller::new(&cfg);
     let (mut solved, mut free) = (0, 0);
     for input in inputs() {
@@ -234,6 +229,48 @@ fn mp_stsmc_qp_solves_only_where_its_closed_form_is_outside_the_limits() {
         }
     }
     assert!(solved > 5 && free > 5, "{solved} solved, {free} free");
+}
+
+/// With heading weight 1 the QP moves the thrust the least in the nominal inertia's metric
+/// (Gauss's least constraint): where only the sway limit binds, the change `δτ` from the
+/// closed form is the minimiser of `δτᵀ M̂⁻¹ δτ` with its sway part fixed, so `M̂⁻¹ δτ` has no
+/// surge or yaw component (the optimality condition, checked here without the law's algebra).
+/// Surge is uncoupled in M̂, so clipping would leave yaw alone; the projection does not.
+#[test]
+fn mp_stsmc_qp_moves_the_thrust_least_in_the_inertia_metric() {
+    let mut plain = Controller::new(&config(LawKind::MpStsmc, |_| {}));
+    let sways: Vec<f64> = inputs().map(|i| plain.step(&i).tau[1].abs()).collect();
+    let mut sorted = sways.clone();
+    sorted.sort_by(f64::total_cmp);
+    let sway_limit = sorted[sorted.len() / 2];
+    let cfg = config(LawKind::MpStsmcQp, |c| {
+        c.actuator.thrust_limit = Some([1e4, sway_limit, 1e4]);
+        c.controller.cmpc.mp_stsmc_qp_heading_weight = 1.0;
+    });
+    let m_inv = cfg
+        .nominal_model()
+        .mass()
+        .try_inverse()
+        .expect("M̂ is invertible");
+    let mut c = Controller::new(&cfg);
+    let mut checked = 0;
+    for input in inputs() {
+        let out = c.step(&input);
+        if out.qp.status != QpStatus::Solved {
+            continue;
+        }
+        let d = out.tau - out.tau_unsaturated;
+        // On the bound to the interior-point solver's distance from it.
+        assert!((out.tau[1].abs() - sway_limit).abs() < 1e-3 * sway_limit);
+        let g = m_inv * d;
+        assert!(
+            g[0].abs() < 1e-5 * g[1].abs() && g[2].abs() < 1e-5 * g[1].abs(),
+            "M̂⁻¹ δτ = {g:?} for δτ = {d:?}"
+        );
+        assert!(d[2].abs() > 1e-3 * d[1].abs(), "yaw unchanged: {d:?}");
+        checked += 1;
+    }
+    assert!(checked > 5, "{checked} steps with the sway limit binding");
 }
 
 #[test]
