@@ -204,7 +204,9 @@ fn mp_stsmc_qp_solves_only_where_its_closed_form_is_outside_the_limits() {
         xs.sort_by(f64::total_cmp);
         xs[xs.len() * 4 / 5]
     });
-    let cfg = config(LawKind::MpStsmcQp, |c| c.actuator.thrust_limit = Some(limits));
+    let cfg = config(LawKind::MpStsmcQp, |c| {
+        c.actuator.thrust_limit = Some(limits)
+    });
     let mut c = Controller::new(&cfg);
     let (mut solved, mut free) = (0, 0);
     for input in inputs() {
