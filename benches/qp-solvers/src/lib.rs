@@ -247,7 +247,7 @@ fn thread_cpu_ns() -> u64 {
 /// writing each QP's data into it in place as the law does.
 ///
 /// # Panics
-/// If `qps` is empty or its QPs differ in shape or `P` (one law's sequence never does).
+/// If `qps` is empty or its QPs differ in shape (one law's sequence never does).
 pub fn solve_clarabel(qps: &[QpSnapshot], budget: QpBudget) -> Vec<Solve> {
     let first = &qps[0];
     let pattern = &first.a_pattern;
@@ -260,8 +260,12 @@ pub fn solve_clarabel(qps: &[QpSnapshot], budget: QpBudget) -> Vec<Solve> {
     .unwrap_or_else(|e| panic!("{e}"));
     qps.iter()
         .map(|s| {
-            assert!(s.p_upper == first.p_upper && s.a_pattern == first.a_pattern);
+            assert!(s.a_pattern == first.a_pattern);
             let (t0, c0) = (Instant::now(), thread_cpu_ns());
+            // `mp-stsmc-qp`'s metric changes with the heading; cmpc's P is constant.
+            if s.p_upper != first.p_upper {
+                qp.set_p(&s.p_upper);
+            }
             qp.q_mut().copy_from_slice(s.q.as_slice());
             qp.b_mut().copy_from_slice(s.b.as_slice());
             qp.set_a(&s.a);
@@ -321,10 +325,10 @@ fn csc(dense: &nalgebra::DMatrix<f64>, pattern: &[(usize, usize)]) -> osqp::CscM
 }
 
 /// Solves `qps` in order with one OSQP problem, set up on the first and updated in place
-/// (`q`, the values of `A`, `b`) for each.
+/// (`q`, the values of `A`, `b`, and of `P` where it changed) for each.
 ///
 /// # Panics
-/// If `qps` is empty, differ in shape or `P`, or OSQP refuses the setup.
+/// If `qps` is empty, differ in shape, or OSQP refuses the setup.
 pub fn solve_osqp(qps: &[QpSnapshot], opts: &OsqpOptions) -> Vec<Solve> {
     let first = &qps[0];
     let n = first.q.len();
@@ -351,8 +355,11 @@ pub fn solve_osqp(qps: &[QpSnapshot], opts: &OsqpOptions) -> Vec<Solve> {
     let mut a = csc(&first.a, &first.a_pattern);
     qps.iter()
         .map(|s| {
-            assert!(s.p_upper == first.p_upper && s.a_pattern == first.a_pattern);
+            assert!(s.a_pattern == first.a_pattern);
             let (t0, c0) = (Instant::now(), thread_cpu_ns());
+            if s.p_upper != first.p_upper {
+                problem.update_P(csc(&s.p_upper, &p_pattern));
+            }
             for (v, &(r, c)) in a.data.to_mut().iter_mut().zip(&s.a_pattern) {
                 *v = s.a[(r, c)];
             }
