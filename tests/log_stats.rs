@@ -13,6 +13,18 @@ use asv_shared::messages::topic;
 use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
 use synthetic::*;
 
+/// The statistics of the log at `path`, read message by message from the file and from the
+/// log read whole: the same, to the bit.
+fn both(path: &std::path::Path) -> LogStats {
+    let streamed = LogStats::of_files(&[path.to_owned()]).expect("stats of the file");
+    let whole = LogStats::compute(&read_log(path).expect("read"));
+    assert_eq!(
+        serde_json::to_string(&streamed).expect("json"),
+        serde_json::to_string(&whole).expect("json")
+    );
+    streamed
+}
+
 fn close(a: f64, b: f64, rel: f64) -> bool {
     (a - b).abs() <= rel * b.abs().max(1e-9)
 }
@@ -23,8 +35,7 @@ fn stats_of_a_known_log() {
     let path = dir.path("run.mcap");
     let dropped = [10, 11, 500];
     write_run(&path, 1000, 100, &dropped);
-    let log = read_log(&path).expect("read");
-    let s = LogStats::compute(&log);
+    let s = both(&path);
 
     let st = &s.topics[topic::STATE];
     assert_eq!(
@@ -152,7 +163,7 @@ fn a_plant_restart_splits_the_run() {
             .expect("reference");
     }
     w.finish().expect("finish");
-    let s = LogStats::compute(&read_log(&path).expect("read"));
+    let s = both(&path);
     assert_eq!(s.topics[topic::STATE].restarts, 1);
     assert_eq!(s.topics[topic::STATE].gaps, 0);
     assert_eq!(s.tracking_samples, 200);
@@ -167,7 +178,7 @@ fn an_empty_log_has_no_timing() {
         .expect("create")
         .finish()
         .expect("finish");
-    let s = LogStats::compute(&read_log(&path).expect("read"));
+    let s = both(&path);
     assert!(s.period_us.is_none() && s.tracking.is_none());
     assert_eq!(s.topics[topic::STATE].count, 0);
     let v = serde_json::to_value(&s).expect("json");
@@ -221,7 +232,7 @@ fn references_are_expected_per_command_not_per_state() {
         }
     }
     w.finish().expect("finish");
-    let s = LogStats::compute(&read_log(&path).expect("read"));
+    let s = both(&path);
     let r = &s.topics[topic::REFERENCE];
     assert_eq!((r.count, r.gaps, r.missing), (94, 2, 4));
     assert_eq!(
@@ -230,5 +241,138 @@ fn references_are_expected_per_command_not_per_state() {
             s.topics[topic::COMMAND].gaps
         ),
         (98, 0)
+    );
+}
+
+/// Runs `asv log stats --json` on `path` as a child process: its report, its peak resident
+/// memory (KiB, `ru_maxrss` of that child from `wait4`: at least this process's resident size
+/// when it spawned the child, so an upper bound) and its wall time.
+fn stats_child(path: &std::path::Path) -> (serde_json::Value, u64, f64) {
+    use std::io::Read;
+    let t = Instant::now();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
+        .args(["log", "stats", "--json"])
+        .arg(path)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn asv log stats");
+    let mut out = String::new();
+    child
+        .stdout
+        .take()
+        .expect("stdout")
+        .read_to_string(&mut out)
+        .expect("read stdout");
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut err)
+        .expect("read stderr");
+    let pid = libc::pid_t::try_from(child.id()).expect("pid");
+    let mut status = 0;
+    // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
+    assert!(
+        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+        "asv log stats failed: {err}"
+    );
+    let secs = t.elapsed().as_secs_f64();
+    let json = serde_json::from_str(&out).expect("stats JSON");
+    (json, u64::try_from(usage.ru_maxrss).unwrap_or(0), secs)
+}
+
+/// Where [`write_long_log`] writes, and how many ticks: `PATH:TICKS`.
+const LONG_LOG_ENV: &str = "ASV_TEST_LONG_LOG";
+
+/// Not a test: the writer of the long logs, run in a child process of this test binary so that
+/// the memory writing takes is not this process's. (A child's peak memory, `ru_maxrss`, starts
+/// from its parent's resident size when it is spawned.)
+#[test]
+#[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
+fn write_long_log() {
+    let Some((path, ticks)) = std::env::var(LONG_LOG_ENV).ok().and_then(|v| {
+        v.split_once(':')
+            .map(|(p, t)| (p.to_owned(), t.parse::<u64>()))
+    }) else {
+        return;
+    };
+    let ticks = ticks.expect("ticks");
+    write_run(
+        std::path::Path::new(&path),
+        ticks,
+        1000,
+        &[5, 6, ticks - 10],
+    );
+}
+
+/// Writes `ticks` synthetic ticks and checks `asv log stats` on them: right counts, at most
+/// 64 MiB resident. Returns the log's size, the peak memory (KiB) and the time.
+fn long_log_within_64_mib(ticks: u64) -> (u64, u64, f64) {
+    let dir = Scratch::new("long");
+    let path = dir.path("long.mcap");
+    let status = std::process::Command::new(std::env::current_exe().expect("test binary"))
+        .args(["--ignored", "--exact", "write_long_log", "--quiet"])
+        .env(LONG_LOG_ENV, format!("{}:{ticks}", path.display()))
+        .stdout(std::process::Stdio::null())
+        .status()
+        .expect("spawn the writer");
+    assert!(status.success(), "writing the long log failed");
+    let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    let (v, rss_kib, secs) = stats_child(&path);
+    let topic = |t: &str, k: &str| v["topics"][t][k].as_u64();
+    assert_eq!(topic(topic::STATE, "count"), Some(ticks - 3));
+    assert_eq!(topic(topic::STATE, "gaps"), Some(2));
+    assert_eq!(topic(topic::STATE, "missing"), Some(3));
+    assert_eq!(topic(topic::COMMAND, "count"), Some(ticks));
+    assert_eq!(topic(topic::REFERENCE, "count"), Some(ticks));
+    assert_eq!(topic(topic::REFERENCE, "missing"), Some(0));
+    assert_eq!(v["tracking_samples"].as_u64(), Some(ticks - 3));
+    assert_eq!(v["state_to_command_us"]["count"].as_u64(), Some(ticks - 3));
+    assert_eq!(v["period_us"]["count"].as_u64(), Some(ticks - 1 - 3 - 2));
+    assert_eq!(v["deadline_misses"].as_u64(), Some((ticks - 1) / 100));
+    // Settings change every 100 commands: the list is capped, the rest counted.
+    let changes = v["settings_changes"].as_array().map_or(0, Vec::len) as u64;
+    assert_eq!(changes, asv::log::stats::LIST_MAX as u64);
+    assert_eq!(
+        v["settings_changes_more"].as_u64(),
+        Some((ticks - 1) / 100 - changes)
+    );
+    assert!(
+        v["disturbance"]["samples"].as_u64().is_some_and(|n| n > 0),
+        "{}",
+        v["disturbance"]
+    );
+    assert!(
+        rss_kib <= 64 * 1024,
+        "asv log stats of {} MB peaked at {rss_kib} KiB",
+        bytes / 1_000_000
+    );
+    (bytes, rss_kib, secs)
+}
+
+/// A log of 10^6 ticks (3 M messages; the old reader held ~30 × its size) in bounded memory.
+#[test]
+fn a_long_log_is_read_in_bounded_memory() {
+    let (bytes, rss_kib, secs) = long_log_within_64_mib(1_000_000);
+    println!(
+        "10^6 ticks: {} MB, asv log stats {rss_kib} KiB peak, {secs:.2} s",
+        bytes / 1_000_000
+    );
+}
+
+/// The same at 10^7 ticks (about 1.5 GB on disk, a day at 100 Hz in one file). Run with
+/// `cargo test --release --test log_stats -- --ignored --nocapture ten_million`.
+#[test]
+#[ignore = "benchmark: writes a 10^7-tick log"]
+fn ten_million_ticks_in_bounded_memory() {
+    let (bytes, rss_kib, secs) = long_log_within_64_mib(10_000_000);
+    println!(
+        "10^7 ticks: {} MB, asv log stats {rss_kib} KiB peak, {secs:.2} s",
+        bytes / 1_000_000
     );
 }

@@ -595,6 +595,25 @@ pub fn scan(
     Ok(summary)
 }
 
+impl ScanSummary {
+    /// The version of the software that wrote the log, if stored.
+    pub fn version(&self) -> Option<String> {
+        self.info
+            .as_ref()
+            .map(|i| i.version.clone())
+            .filter(|v| !v.is_empty())
+    }
+
+    /// The run's configuration (TOML), from the run info or else the attachment, if stored.
+    pub fn config_toml(&self) -> Option<String> {
+        self.info
+            .as_ref()
+            .map(|i| i.config_toml.clone())
+            .filter(|c| !c.is_empty())
+            .or_else(|| self.config_attachment.clone())
+    }
+}
+
 impl Log {
     fn push(&mut self, m: Timed) {
         match m.payload {
@@ -609,20 +628,68 @@ impl Log {
     }
 
     fn finish(mut self, summary: ScanSummary) -> Self {
+        self.version = summary.version();
+        self.config_toml = summary.config_toml();
         self.topic_counts = summary.topic_counts;
-        self.version = summary
-            .info
-            .as_ref()
-            .map(|i| i.version.clone())
-            .filter(|v| !v.is_empty());
-        self.config_toml = summary
-            .info
-            .as_ref()
-            .map(|i| i.config_toml.clone())
-            .filter(|c| !c.is_empty())
-            .or(summary.config_attachment);
         self.info = summary.info;
         self
+    }
+}
+
+/// [`scan`] of the file at `path`: each message of a known topic is passed to `on_message` in
+/// file order and dropped, so that memory does not grow with the file (one chunk record and one
+/// record of it at a time, see [`CHUNK_LIMIT`] and [`RECORD_LIMIT`]).
+pub fn scan_file(
+    path: &Path,
+    on_message: impl FnMut(Timed) -> Result<(), LogError>,
+) -> Result<ScanSummary, LogError> {
+    let file = std::fs::File::open(path).map_err(|e| LogError::io(path, "opening", e))?;
+    scan(file, path, on_message)
+}
+
+/// The run info of the log at `path` (`None` if it has none), found without decoding its
+/// chunks: the recorder writes it right after the first chunk. Stops reading there. Checks
+/// little: a file this accepts may still fail [`scan`]; where this fails, the error is the one
+/// [`scan`] gives.
+pub fn read_run_info(path: &Path) -> Result<Option<RunInfo>, LogError> {
+    let quick = || -> Result<Option<RunInfo>, ()> {
+        let mut file = std::fs::File::open(path).map_err(drop)?;
+        let mut reader = LinearReader::new_with_options(
+            LinearReaderOptions::default()
+                .with_emit_chunks(true)
+                .with_record_length_limit(RECORD_LIMIT),
+        );
+        while let Some(event) = reader.next_event() {
+            match event.map_err(drop)? {
+                LinearReadEvent::ReadRequest(need) => {
+                    let buf = reader.insert(need.clamp(4096, 1 << 20));
+                    let got = file.read(buf).map_err(drop)?;
+                    reader.notify_read(got);
+                }
+                LinearReadEvent::Record { data, opcode } => match opcode {
+                    op::METADATA => {
+                        if let Ok(Record::Metadata(m)) = parse_record(opcode, data) {
+                            if m.name == METADATA_NAME {
+                                return Ok(Some(RunInfo::from_metadata(&m.metadata)));
+                            }
+                        }
+                    }
+                    op::DATA_END | op::FOOTER => return Ok(None),
+                    _ => {}
+                },
+            }
+        }
+        Ok(None)
+    };
+    match quick() {
+        Ok(info) => Ok(info),
+        // The canonical error (or, should the whole scan succeed, its info).
+        Err(()) => scan(
+            std::fs::File::open(path).map_err(|e| LogError::io(path, "opening", e))?,
+            path,
+            |_| Ok(()),
+        )
+        .map(|summary| summary.info),
     }
 }
 

@@ -74,104 +74,174 @@ fn per_axis(f: impl Fn(usize) -> f64) -> [f64; 3] {
     [f(0), f(1), f(2)]
 }
 
-fn rms(xs: impl Iterator<Item = f64>) -> f64 {
-    let (sum, n) = xs.fold((0.0, 0usize), |(s, n), x| (s + x * x, n + 1));
-    if n == 0 { 0.0 } else { (sum / n as f64).sqrt() }
+/// The most samples the chatter's moving window keeps (a window and a half plus one): a
+/// control period under about 4.6 µs (0.2 s over 43 690 samples) gives no chatter figure.
+pub const CHATTER_BUFFER_MAX: usize = 1 << 16;
+
+/// The metrics of SPEC §5 computed one sample at a time, in memory independent of the run's
+/// length: [`Metrics::compute`] is this over a slice. Bit for bit the same figures as the
+/// definitions over the whole trajectory (the same sums in the same order).
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    ts_s: f64,
+    /// Half the chatter window (samples), and `None` when the window exceeds
+    /// [`CHATTER_BUFFER_MAX`].
+    half: Option<usize>,
+    samples: usize,
+    finite: bool,
+    err_sq: [f64; 3],
+    /// `sign(x_d(0) - x(0))`, from the first sample.
+    side: Option<f64>,
+    overshoot_x: f64,
+    last_outside: [f64; 3],
+    abs_tau: [f64; 3],
+    peak_thrust: [f64; 3],
+    steady: usize,
+    steady_err_sq: [f64; 3],
+    steady_max_err: [f64; 3],
+    tv: [f64; 3],
+    prev_tau: Option<[f64; 3]>,
+    /// The last steady thrusts, as many as the chatter of the centre a window back needs.
+    window: std::collections::VecDeque<[f64; 3]>,
+    chatter_sq: [f64; 3],
+    chatter_centres: usize,
 }
 
-/// The overshoot of `x` past its target, see [`Metrics::overshoot_x`].
-fn overshoot_x(samples: &[TrackingSample]) -> f64 {
-    let below = |s: &TrackingSample| s.eta_d[0] - s.eta[0];
-    let side = samples.first().map_or(0.0, |s| {
-        let d = below(s);
-        if d > 0.0 {
+impl MetricsAccumulator {
+    /// No samples yet; they will be `ts_s` seconds apart.
+    pub fn new(ts_s: f64) -> Self {
+        // The odd window nearest 0.2 s, ties up (21 samples at 100 Hz, 5 at 25 Hz).
+        let half = ((0.2 / ts_s + 1e-9) / 2.0).floor().max(1.0);
+        let half = (half < (CHATTER_BUFFER_MAX / 3) as f64).then_some(half as usize);
+        let zero_sum = std::iter::empty::<f64>().sum::<f64>();
+        Self {
+            ts_s,
+            half,
+            samples: 0,
+            finite: true,
+            err_sq: [0.0; 3],
+            side: None,
+            overshoot_x: 0.0,
+            last_outside: [0.0; 3],
+            abs_tau: [zero_sum; 3],
+            peak_thrust: [0.0; 3],
+            steady: 0,
+            steady_err_sq: [0.0; 3],
+            steady_max_err: [0.0; 3],
+            tv: [zero_sum; 3],
+            prev_tau: None,
+            window: std::collections::VecDeque::new(),
+            chatter_sq: [0.0; 3],
+            chatter_centres: 0,
+        }
+    }
+
+    /// Samples so far.
+    pub fn len(&self) -> usize {
+        self.samples
+    }
+
+    /// Whether no sample has been added.
+    pub fn is_empty(&self) -> bool {
+        self.samples == 0
+    }
+
+    /// Adds the next sample.
+    pub fn push(&mut self, s: &TrackingSample) {
+        let err = per_axis(|i| s.eta[i] - s.eta_d[i]);
+        self.samples += 1;
+        self.finite &= s
+            .eta
+            .iter()
+            .chain(&s.eta_d)
+            .chain(&s.tau)
+            .all(|x| x.is_finite());
+        for i in 0..3 {
+            self.err_sq[i] += err[i] * err[i];
+            if err[i].abs() > SETTLING_BAND[i] {
+                self.last_outside[i] = s.t_s;
+            }
+            self.abs_tau[i] += s.tau[i].abs();
+            self.peak_thrust[i] = f64::max(self.peak_thrust[i], s.tau[i].abs());
+        }
+        let below = s.eta_d[0] - s.eta[0];
+        let side = *self.side.get_or_insert(if below > 0.0 {
             1.0
-        } else if d < 0.0 {
+        } else if below < 0.0 {
             -1.0
         } else {
             0.0
+        });
+        self.overshoot_x = f64::max(self.overshoot_x, -side * below);
+        let in_steady = self.steady > 0 || s.t_s >= STEADY_FROM_S - 1e-9;
+        if !in_steady {
+            return;
         }
-    });
-    if side == 0.0 {
-        return 0.0;
+        self.steady += 1;
+        for i in 0..3 {
+            self.steady_err_sq[i] += err[i] * err[i];
+            self.steady_max_err[i] = f64::max(self.steady_max_err[i], err[i].abs());
+            if let Some(prev) = self.prev_tau {
+                self.tv[i] += (s.tau[i] - prev[i]).abs();
+            }
+        }
+        self.prev_tau = Some(s.tau);
+        let Some(half) = self.half else { return };
+        // The centre `w` samples back, once it is `w` or more into the window: its residual
+        // about the centred mean of `w` samples (the centres kept start and end a whole window
+        // inside the steady window, so a centre counts once `w` samples follow it).
+        let w = 2 * half + 1;
+        self.window.push_back(s.tau);
+        if self.window.len() > w + half + 1 {
+            self.window.pop_front();
+        }
+        let j = self.steady - 1;
+        if j >= 2 * w {
+            for i in 0..3 {
+                let mean = self.window.range(0..w).map(|t| t[i]).sum::<f64>() / w as f64;
+                let r = self.window[half][i] - mean;
+                self.chatter_sq[i] += r * r;
+            }
+            self.chatter_centres += 1;
+        }
     }
-    samples.iter().map(|s| -side * below(s)).fold(0.0, f64::max)
-}
 
-/// Residual RMS of `tau[i]` about its centred `2 half + 1` moving average; the centres start and
-/// end one full window inside `steady`. `None` when no centre is left.
-fn chatter_rms(steady: &[TrackingSample], half: usize, i: usize) -> Option<f64> {
-    let w = 2 * half + 1;
-    let centres = w..steady.len().checked_sub(w)?;
-    if centres.is_empty() {
-        return None;
+    /// The metrics of the samples added, for a run that ended as `outcome`.
+    pub fn finish(&self, outcome: RunOutcome) -> Metrics {
+        let rms = |sum: f64, n: usize| if n == 0 { 0.0 } else { (sum / n as f64).sqrt() };
+        let stable = outcome == RunOutcome::Completed && self.finite;
+        let steady = stable && self.steady > 0;
+        let duration = self.steady as f64 * self.ts_s;
+        let chatter = self.chatter_centres > 0;
+        Metrics {
+            stable,
+            rms_error: per_axis(|i| rms(self.err_sq[i], self.samples)),
+            rms_error_steady: steady.then(|| per_axis(|i| rms(self.steady_err_sq[i], self.steady))),
+            max_error_steady: steady.then_some(self.steady_max_err),
+            overshoot_x: if self.side == Some(0.0) {
+                0.0
+            } else {
+                self.overshoot_x
+            },
+            settling_time: stable.then_some(self.last_outside),
+            effort: per_axis(|i| self.abs_tau[i] * self.ts_s),
+            peak_thrust: self.peak_thrust,
+            tv_rate_steady: steady.then(|| per_axis(|i| self.tv[i] / duration)),
+            chatter_rms_steady: (steady && chatter)
+                .then(|| per_axis(|i| rms(self.chatter_sq[i], self.chatter_centres))),
+        }
     }
-    Some(rms(centres.map(|c| {
-        let win = &steady[c - half..=c + half];
-        let mean = win.iter().map(|s| s.tau[i]).sum::<f64>() / w as f64;
-        steady[c].tau[i] - mean
-    })))
 }
 
 impl Metrics {
     /// Computes the metrics of `samples` taken every `ts_s` seconds in a run that ended as
     /// `outcome`.
     pub fn compute(samples: &[TrackingSample], ts_s: f64, outcome: RunOutcome) -> Self {
-        let err = |s: &TrackingSample, i: usize| s.eta[i] - s.eta_d[i];
-        let finite = samples.iter().all(|s| {
-            s.eta
-                .iter()
-                .chain(&s.eta_d)
-                .chain(&s.tau)
-                .all(|x| x.is_finite())
-        });
-        let stable = outcome == RunOutcome::Completed && finite;
-        let steady_start = samples
-            .iter()
-            .position(|s| s.t_s >= STEADY_FROM_S - 1e-9)
-            .unwrap_or(samples.len());
-        let steady = Some(&samples[steady_start..]).filter(|s| stable && !s.is_empty());
-
-        let settling_time = stable.then(|| {
-            per_axis(|i| {
-                samples
-                    .iter()
-                    .rev()
-                    .find(|s| err(s, i).abs() > SETTLING_BAND[i])
-                    .map_or(0.0, |s| s.t_s)
-            })
-        });
-        let tv_rate_steady = steady.map(|steady| {
-            let duration = steady.len() as f64 * ts_s;
-            per_axis(|i| {
-                let tv: f64 = steady
-                    .windows(2)
-                    .map(|w| (w[1].tau[i] - w[0].tau[i]).abs())
-                    .sum();
-                tv / duration
-            })
-        });
-        // The odd window nearest 0.2 s, ties up (21 samples at 100 Hz, 5 at 25 Hz).
-        let half = ((0.2 / ts_s + 1e-9) / 2.0).floor().max(1.0) as usize;
-        let chatter_rms_steady = steady.and_then(|steady| {
-            let c = [0, 1, 2].map(|i| chatter_rms(steady, half, i));
-            Some([c[0]?, c[1]?, c[2]?])
-        });
-        Self {
-            stable,
-            rms_error: per_axis(|i| rms(samples.iter().map(|s| err(s, i)))),
-            rms_error_steady: steady
-                .map(|steady| per_axis(|i| rms(steady.iter().map(|s| err(s, i))))),
-            max_error_steady: steady.map(|steady| {
-                per_axis(|i| steady.iter().map(|s| err(s, i).abs()).fold(0.0, f64::max))
-            }),
-            overshoot_x: overshoot_x(samples),
-            settling_time,
-            effort: per_axis(|i| samples.iter().map(|s| s.tau[i].abs()).sum::<f64>() * ts_s),
-            peak_thrust: per_axis(|i| samples.iter().map(|s| s.tau[i].abs()).fold(0.0, f64::max)),
-            tv_rate_steady,
-            chatter_rms_steady,
+        let mut acc = MetricsAccumulator::new(ts_s);
+        for s in samples {
+            acc.push(s);
         }
+        acc.finish(outcome)
     }
 }
 

@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use asv_recorder::{read_log, recover};
 use asv_shared::DaemonError;
 
-use super::inputs::read_run;
+use super::inputs::run_files;
 use super::replay::{ReplayOptions, replay};
 use super::resim::{ResimPurpose, resim};
 use super::stats::LogStats;
@@ -98,8 +98,8 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             files,
             json: as_json,
         } => {
-            let (log, order) = read_run(files)?;
-            let stats = LogStats::compute(&log);
+            let order = run_files(files)?;
+            let stats = LogStats::of_files(&order)?;
             if *as_json {
                 println!("{}", json(&stats)?);
             } else {

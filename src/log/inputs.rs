@@ -6,8 +6,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use asv_recorder::reader::read_run_info;
 use asv_recorder::storage::is_log_of;
-use asv_recorder::{Log, LogError, read_log};
+use asv_recorder::{Log, LogError, RunInfo, read_log};
 use asv_shared::DaemonError;
 
 /// The files `paths` stand for: a file as it is, a directory as its `*.mcap` files (not
@@ -60,6 +61,37 @@ pub fn read_run(paths: &[PathBuf]) -> Result<Run, DaemonError> {
     join_run(logs)
 }
 
+/// The files `paths` stand for, checked to be of one recorder run and put in the order of
+/// their part number (the order given where it is equal), as [`read_run`] reads them — but
+/// only their run info is read (`asv log stats` then reads them message by message).
+pub fn run_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
+    let files = expand(paths)?;
+    let mut infos = Vec::with_capacity(files.len());
+    for f in files {
+        let info = read_run_info(&f)?;
+        infos.push((f, info));
+    }
+    let run = |i: &Option<RunInfo>| i.as_ref().map(|i| (i.instance.clone(), i.start_wall_ns));
+    if let Some((first_path, first)) = infos.first() {
+        if let Some((other_path, _)) = infos.iter().find(|(_, i)| run(i) != run(first)) {
+            return Err(not_one_run(first_path, other_path));
+        }
+    }
+    if infos.is_empty() {
+        return Err(DaemonError::Usage("no log given".to_owned()));
+    }
+    infos.sort_by_key(|(_, i)| i.as_ref().map_or(0, |i| i.part));
+    Ok(infos.into_iter().map(|(f, _)| f).collect())
+}
+
+fn not_one_run(first: &Path, other: &Path) -> DaemonError {
+    DaemonError::Usage(format!(
+        "{} and {} are not logs of one recorder run (instance or start differ); pass the files of one run",
+        first.display(),
+        other.display()
+    ))
+}
+
 /// Which recorder run wrote `log`: its instance and start.
 fn run_of(log: &Log) -> Option<(String, u64)> {
     log.info
@@ -72,11 +104,7 @@ fn join_run(mut logs: Vec<(PathBuf, Log)>) -> Result<Run, DaemonError> {
     if let Some((first_path, first)) = logs.first() {
         let run = run_of(first);
         if let Some((other_path, _)) = logs.iter().find(|(_, l)| run_of(l) != run) {
-            return Err(DaemonError::Usage(format!(
-                "{} and {} are not logs of one recorder run (instance or start differ); pass the files of one run",
-                first_path.display(),
-                other_path.display()
-            )));
+            return Err(not_one_run(first_path, other_path));
         }
     }
     logs.sort_by_key(|(_, l)| l.info.as_ref().map_or(0, |i| i.part));

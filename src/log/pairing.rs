@@ -6,7 +6,7 @@
 //! them. A log is therefore cut into *seq runs* where a sequence goes back, and the plant's runs
 //! are paired with the controller's from the end, so that the latest runs always pair.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::ops::Range;
 
 use asv_recorder::Log;
@@ -138,6 +138,223 @@ pub fn last_run(log: &Log) -> LastRun<'_> {
     }
 }
 
+/// The same pairing one message at a time, for a log too long to hold: two sequences whose
+/// keys do not decrease (one seq run of each topic), merged as they come. Each left item is
+/// given the first right item with its key, or `None` where there is none, in left order.
+///
+/// Memory is what one side runs ahead of the other: right items wait for the left ones that
+/// may want them, left items for the right key to pass theirs. In a log the two are a few
+/// messages apart; past `window` items waiting on one side the oldest is let go (a left item
+/// as unmatched, a right item forgotten) and counted in [`SortedJoin::overflow`].
+#[derive(Debug, Clone)]
+pub struct SortedJoin<L, R> {
+    waiting_left: VecDeque<(u64, L)>,
+    /// The first right item of each key not below the last left key, while no left item waits.
+    waiting_right: VecDeque<(u64, R)>,
+    last_right: Option<u64>,
+    right_done: bool,
+    left_done: bool,
+    window: usize,
+    /// Items let go because the window was full.
+    pub overflow: u64,
+}
+
+impl<L, R: Copy> SortedJoin<L, R> {
+    /// An empty join letting at most `window` items wait on each side.
+    pub fn new(window: usize) -> Self {
+        Self {
+            waiting_left: VecDeque::new(),
+            waiting_right: VecDeque::new(),
+            last_right: None,
+            right_done: false,
+            left_done: false,
+            window,
+            overflow: 0,
+        }
+    }
+
+    /// The next left item, of key `key`; `out` gets the items resolved.
+    pub fn left(&mut self, key: u64, item: L, out: &mut impl FnMut(L, Option<R>)) {
+        if !self.waiting_left.is_empty() {
+            self.wait_left(key, item, out);
+            return;
+        }
+        while self.waiting_right.front().is_some_and(|r| r.0 < key) {
+            self.waiting_right.pop_front();
+        }
+        match self.waiting_right.front() {
+            Some(&(k, r)) if k == key => out(item, Some(r)),
+            _ if self.right_done || self.last_right.is_some_and(|k| k >= key) => out(item, None),
+            _ => self.wait_left(key, item, out),
+        }
+    }
+
+    fn wait_left(&mut self, key: u64, item: L, out: &mut impl FnMut(L, Option<R>)) {
+        self.waiting_left.push_back((key, item));
+        if self.waiting_left.len() > self.window {
+            if let Some((_, l)) = self.waiting_left.pop_front() {
+                self.overflow += 1;
+                out(l, None);
+            }
+        }
+    }
+
+    /// The next right item, of key `key` (a repeated key is ignored: the first one pairs).
+    pub fn right(&mut self, key: u64, item: R, out: &mut impl FnMut(L, Option<R>)) {
+        if self.last_right == Some(key) {
+            return;
+        }
+        self.last_right = Some(key);
+        while let Some((k, _)) = self.waiting_left.front() {
+            let matched = match (*k).cmp(&key) {
+                std::cmp::Ordering::Less => None,
+                std::cmp::Ordering::Equal => Some(item),
+                std::cmp::Ordering::Greater => break,
+            };
+            if let Some((_, l)) = self.waiting_left.pop_front() {
+                out(l, matched);
+            }
+        }
+        if self.waiting_left.is_empty() && !self.left_done {
+            self.waiting_right.push_back((key, item));
+            if self.waiting_right.len() > self.window {
+                self.waiting_right.pop_front();
+                self.overflow += 1;
+            }
+        }
+    }
+
+    /// No more right items: the left ones waiting have none.
+    pub fn right_done(&mut self, out: &mut impl FnMut(L, Option<R>)) {
+        self.right_done = true;
+        while let Some((_, l)) = self.waiting_left.pop_front() {
+            out(l, None);
+        }
+    }
+
+    /// No more left items: the right ones waiting are of no use (the left ones waiting still
+    /// get theirs).
+    pub fn left_done(&mut self) {
+        self.left_done = true;
+        self.waiting_right.clear();
+    }
+}
+
+/// [`SortedJoin`]s of successive run pairs: pair `j` joins left run `j` with its right run,
+/// each pair with a state `S` of its own that its results update. Runs end in order; a pair
+/// is dropped once both its runs have ended, and at most `runs` pairs are open (past that the
+/// oldest is finished early and counted in `overflow`).
+#[derive(Debug, Clone)]
+pub struct PairedJoins<L, R, S> {
+    open: std::collections::BTreeMap<usize, (SortedJoin<L, R>, S)>,
+    /// Pairs below these have had their left / right run end.
+    left_ended: usize,
+    right_ended: usize,
+    window: usize,
+    runs: usize,
+    pub overflow: u64,
+}
+
+impl<L, R: Copy, S: Default> PairedJoins<L, R, S> {
+    pub fn new(window: usize, runs: usize) -> Self {
+        Self {
+            open: std::collections::BTreeMap::new(),
+            left_ended: 0,
+            right_ended: 0,
+            window,
+            runs,
+            overflow: 0,
+        }
+    }
+
+    fn pair(
+        &mut self,
+        j: usize,
+        out: &mut impl FnMut(&mut S, L, Option<R>),
+    ) -> &mut (SortedJoin<L, R>, S) {
+        if !self.open.contains_key(&j) {
+            let mut join = SortedJoin::new(self.window);
+            if j < self.right_ended {
+                join.right_done(&mut |_, _| {});
+            }
+            if j < self.left_ended {
+                join.left_done();
+            }
+            self.open.insert(j, (join, S::default()));
+            if self.open.len() > self.runs {
+                if let Some((_, (mut old, mut state))) = self.open.pop_first() {
+                    old.right_done(&mut |l, r| out(&mut state, l, r));
+                    self.overflow += 1 + old.overflow;
+                }
+            }
+        }
+        self.open
+            .entry(j)
+            .or_insert_with(|| (SortedJoin::new(0), S::default()))
+    }
+
+    /// The next item of left run `j`.
+    pub fn left(
+        &mut self,
+        j: usize,
+        key: u64,
+        item: L,
+        out: &mut impl FnMut(&mut S, L, Option<R>),
+    ) {
+        let (join, state) = self.pair(j, out);
+        join.left(key, item, &mut |l, r| out(state, l, r));
+    }
+
+    /// The next item of the right run of pair `j`.
+    pub fn right(
+        &mut self,
+        j: usize,
+        key: u64,
+        item: R,
+        out: &mut impl FnMut(&mut S, L, Option<R>),
+    ) {
+        let (join, state) = self.pair(j, out);
+        join.right(key, item, &mut |l, r| out(state, l, r));
+    }
+
+    /// The left runs up to pair `j` have ended.
+    pub fn left_ended(&mut self, j: usize) {
+        self.left_ended = self.left_ended.max(j + 1);
+        for (_, (join, _)) in self.open.range_mut(..=j) {
+            join.left_done();
+        }
+        self.close();
+    }
+
+    /// The right runs up to pair `j` have ended.
+    pub fn right_ended(&mut self, j: usize, out: &mut impl FnMut(&mut S, L, Option<R>)) {
+        self.right_ended = self.right_ended.max(j + 1);
+        for (_, (join, state)) in self.open.range_mut(..=j) {
+            join.right_done(&mut |l, r| out(state, l, r));
+        }
+        self.close();
+    }
+
+    fn close(&mut self) {
+        let done = self.left_ended.min(self.right_ended);
+        while let Some(entry) = self.open.first_entry() {
+            if *entry.key() >= done {
+                break;
+            }
+            let (join, _) = entry.remove();
+            self.overflow += join.overflow;
+        }
+    }
+
+    /// The end of the log: every pair finished.
+    pub fn finish(&mut self, out: &mut impl FnMut(&mut S, L, Option<R>)) {
+        for (_, (mut join, mut state)) in std::mem::take(&mut self.open) {
+            join.right_done(&mut |l, r| out(&mut state, l, r));
+            self.overflow += join.overflow;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,5 +398,51 @@ mod tests {
             answers(&states, &commands).pairs,
             vec![(0, 0), (1, 1), (3, 2)]
         );
+    }
+    #[test]
+    fn the_streaming_join_pairs_like_the_slices_whatever_the_interleaving() {
+        // Left keys with repeats and holes, right keys likewise; each left gets the first
+        // right of its key (the right items number their position).
+        let left = [0u64, 1, 1, 3, 4, 4, 7, 9, 12];
+        let right = [0u64, 0, 1, 2, 4, 5, 7, 7, 8, 12, 13];
+        let expected: Vec<(u64, Option<usize>)> = left
+            .iter()
+            .map(|&k| (k, right.iter().position(|&r| r == k)))
+            .collect();
+        // Every interleaving pattern of the two: left first, right first, alternating, ...
+        for pattern in 0u32..512 {
+            let mut join = SortedJoin::new(usize::MAX);
+            let mut got = Vec::new();
+            let mut out = |l: u64, r: Option<usize>| got.push((l, r));
+            let (mut i, mut j) = (0, 0);
+            let mut bit = 0;
+            while i < left.len() || j < right.len() {
+                let take_left =
+                    j == right.len() || (i < left.len() && pattern >> (bit % 9) & 1 == 1);
+                bit += 1;
+                if take_left {
+                    join.left(left[i], left[i], &mut out);
+                    i += 1;
+                } else {
+                    join.right(right[j], j, &mut out);
+                    j += 1;
+                }
+            }
+            join.right_done(&mut out);
+            assert_eq!(got, expected, "pattern {pattern:b}");
+            assert_eq!(join.overflow, 0);
+        }
+        // A window of 2: the left side three ahead lets its oldest go unmatched.
+        let mut join = SortedJoin::new(2);
+        let mut got = Vec::new();
+        let mut out = |l: u64, r: Option<u64>| got.push((l, r));
+        for k in 0..3 {
+            join.left(k, k, &mut out);
+        }
+        for k in 0..3 {
+            join.right(k, k, &mut out);
+        }
+        assert_eq!(got, vec![(0, None), (1, Some(1)), (2, Some(2))]);
+        assert_eq!(join.overflow, 1);
     }
 }

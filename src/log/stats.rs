@@ -2,22 +2,44 @@
 //! and the SPEC §5 tracking metrics, from a log alone.
 
 use std::collections::BTreeMap;
+use std::convert::Infallible;
 use std::fmt::Write as _;
+use std::path::PathBuf;
 
-use asv_recorder::Log;
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
+use asv_recorder::reader::{Payload, scan_file};
 use asv_recorder::seq::{SeqCounts, TopicSeq};
+use asv_recorder::{Log, LogError};
 use asv_shared::config::Config;
 use asv_shared::estimation::{EstimationReport, EstimationTally};
 use asv_shared::messages::{
-    OperatorAuditMsg, PlantMode, Source, ThrustCommand, VesselState, mode_name,
+    OperatorAuditMsg, PlantMode, ReferenceMsg, Source, ThrustCommand, VesselState, mode_name,
 };
-use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
+use asv_shared::metrics::{Metrics, MetricsAccumulator, RunOutcome, TrackingSample};
 use asv_shared::operator::RequestSource;
 use serde::Serialize;
 
-use super::pairing::{LastRun, answers, command_runs, last_run, reference_runs, state_runs};
-use super::percentiles::{NsHistogram, Percentiles};
+use super::disturbance::DisturbanceTally;
+use super::pairing::{PairedJoins, SortedJoin};
+use super::percentiles::{NsHistogram, Percentiles, ValueCounts};
+
+/// Entries kept per list of the report (mode changes, settings changes, operator requests):
+/// the rest are counted (`*_more` in JSON, "... N more" in text).
+pub const LIST_MAX: usize = 1000;
+
+/// Messages one topic of a pairing may run ahead of the other in a log file before the
+/// oldest is let go (`asv log stats` notes it); a recorder's topics are a few messages apart.
+pub const PAIRING_WINDOW: usize = 1 << 14;
+
+/// Seq runs of one topic a pairing follows at once in a log file.
+const PAIRING_RUNS: usize = 16;
+
+/// Distinct QP statuses named; beyond, an unknown status counts as `unknown (other)`.
+const QP_STATUS_MAX: usize = 64;
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
 
 /// The statistics of one log. Timing entries are `None` when the log has no sample of them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -60,11 +82,20 @@ pub struct LogStats {
     pub version: Option<String>,
     /// Every change of the plant's mode (running, safe, diverged, estop, hold), in log order.
     pub mode_changes: Vec<ModeChange>,
+    /// Mode changes beyond the first [`LIST_MAX`] (omitted when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub mode_changes_more: u64,
     /// Every change of the controller's operator settings (`settings_seq` of the commands):
     /// where a law, gain or reference request took effect.
     pub settings_changes: Vec<SettingsChange>,
+    /// Settings changes beyond the first [`LIST_MAX`] (omitted when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub settings_changes_more: u64,
     /// Every operator request of the audit trail (`/asv/operator`), in log order.
     pub requests: Vec<RequestRecord>,
+    /// Requests beyond the first [`LIST_MAX`] (omitted when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub requests_more: u64,
     /// Caveats (missing config, plant restarts, ...).
     pub notes: Vec<String>,
 }
@@ -82,29 +113,43 @@ pub struct QpSolveStats {
     pub fallbacks: u64,
 }
 
-impl QpSolveStats {
-    fn of(commands: &[ThrustCommand]) -> Option<Self> {
-        let solves: Vec<&ThrustCommand> = commands.iter().filter(|c| c.qp_status != 0).collect();
-        if solves.is_empty() {
-            return None;
+/// The QP statistics tallied one command at a time.
+#[derive(Default)]
+struct QpTally {
+    solves: u64,
+    status: BTreeMap<String, u64>,
+    solve: Option<NsHistogram>,
+    iterations: ValueCounts,
+    fallbacks: u64,
+}
+
+impl QpTally {
+    fn record(&mut self, c: &ThrustCommand) {
+        if c.qp_status == 0 {
+            return;
         }
-        let mut status = BTreeMap::new();
-        let mut solve = NsHistogram::new();
-        let mut iterations = Vec::with_capacity(solves.len());
-        for c in &solves {
-            let name = asv_controller::qp::QpStatus::from_u32(c.qp_status)
-                .map_or_else(|| format!("unknown ({})", c.qp_status), |s| s.name().into());
-            *status.entry(name).or_insert(0) += 1;
-            if c.qp_iterations > 0 {
-                solve.record(c.qp_solve_ns);
-                iterations.push(f64::from(c.qp_iterations));
-            }
+        self.solves += 1;
+        let mut name = asv_controller::qp::QpStatus::from_u32(c.qp_status)
+            .map_or_else(|| format!("unknown ({})", c.qp_status), |s| s.name().into());
+        if self.status.len() >= QP_STATUS_MAX && !self.status.contains_key(&name) {
+            name = "unknown (other)".into();
         }
-        Some(Self {
-            status,
-            iterations: Percentiles::of(&mut iterations),
-            solve_us: solve.percentiles(),
-            fallbacks: solves.last().map_or(0, |c| c.qp_fallbacks),
+        *self.status.entry(name).or_insert(0) += 1;
+        if c.qp_iterations > 0 {
+            self.solve
+                .get_or_insert_with(NsHistogram::new)
+                .record(c.qp_solve_ns);
+            self.iterations.add(f64::from(c.qp_iterations));
+        }
+        self.fallbacks = c.qp_fallbacks;
+    }
+
+    fn finish(self) -> Option<QpSolveStats> {
+        (self.solves > 0).then(|| QpSolveStats {
+            iterations: self.iterations.percentiles(),
+            solve_us: self.solve.and_then(|h| h.percentiles()),
+            status: self.status,
+            fallbacks: self.fallbacks,
         })
     }
 }
@@ -147,67 +192,564 @@ pub struct RequestRecord {
     pub settings_seq: u64,
 }
 
+/// The request of one audit record.
+fn request(a: &OperatorAuditMsg) -> RequestRecord {
+    RequestRecord {
+        t_s: a.t,
+        source: RequestSource::from_u32(a.source).map_or("unknown", RequestSource::name),
+        request: a.request().to_owned(),
+        accepted: a.accepted == 1,
+        reason: a.reason().to_owned(),
+        mode: mode_name(a.mode),
+        settings_seq: a.settings_seq,
+    }
+}
+
 /// The requests of an audit trail.
 pub fn requests(audit: &[OperatorAuditMsg]) -> Vec<RequestRecord> {
-    audit
-        .iter()
-        .map(|a| RequestRecord {
-            t_s: a.t,
-            source: RequestSource::from_u32(a.source).map_or("unknown", RequestSource::name),
-            request: a.request().to_owned(),
-            accepted: a.accepted == 1,
-            reason: a.reason().to_owned(),
-            mode: mode_name(a.mode),
-            settings_seq: a.settings_seq,
+    audit.iter().map(request).collect()
+}
+
+/// Follows the plant's mode along the states (the first state's mode is not a change, unless
+/// it is not running).
+struct ModeTracker(u32);
+
+impl Default for ModeTracker {
+    fn default() -> Self {
+        Self(PlantMode::Running as u32)
+    }
+}
+
+impl ModeTracker {
+    fn next(&mut self, s: &VesselState) -> Option<ModeChange> {
+        if s.mode == self.0 {
+            return None;
+        }
+        let change = ModeChange {
+            t_s: s.t,
+            seq: s.seq,
+            from: mode_name(self.0),
+            to: mode_name(s.mode),
+        };
+        self.0 = s.mode;
+        Some(change)
+    }
+}
+
+/// Follows the operator settings along the commands.
+#[derive(Default)]
+struct SettingsTracker(u64);
+
+impl SettingsTracker {
+    fn next(&mut self, c: &ThrustCommand) -> Option<SettingsChange> {
+        if c.settings_seq == self.0 {
+            return None;
+        }
+        self.0 = c.settings_seq;
+        Some(SettingsChange {
+            t_s: c.t,
+            command_seq: c.seq,
+            settings_seq: c.settings_seq,
+            law: asv_shared::config::LawKind::from_id(c.controller_id).map_or_else(
+                || format!("id {}", c.controller_id),
+                |l| l.name().to_owned(),
+            ),
         })
-        .collect()
+    }
 }
 
 /// The mode changes along `states` (the first state's mode is not a change, unless it is not
 /// running).
 pub fn mode_changes(states: &[VesselState]) -> Vec<ModeChange> {
-    let mut prev = PlantMode::Running as u32;
-    let mut out = Vec::new();
-    for s in states {
-        if s.mode != prev {
-            out.push(ModeChange {
-                t_s: s.t,
-                seq: s.seq,
-                from: mode_name(prev),
-                to: mode_name(s.mode),
-            });
-            prev = s.mode;
-        }
-    }
-    out
+    let mut t = ModeTracker::default();
+    states.iter().filter_map(|s| t.next(s)).collect()
 }
 
 /// The settings changes along `commands`.
 pub fn settings_changes(commands: &[ThrustCommand]) -> Vec<SettingsChange> {
-    let mut prev = 0;
-    let mut out = Vec::new();
-    for c in commands {
-        if c.settings_seq != prev {
-            out.push(SettingsChange {
-                t_s: c.t,
-                command_seq: c.seq,
-                settings_seq: c.settings_seq,
-                law: asv_shared::config::LawKind::from_id(c.controller_id).map_or_else(
-                    || format!("id {}", c.controller_id),
-                    |l| l.name().to_owned(),
-                ),
-            });
-            prev = c.settings_seq;
+    let mut t = SettingsTracker::default();
+    commands.iter().filter_map(|c| t.next(c)).collect()
+}
+
+/// A list of the report: the first [`LIST_MAX`] entries and how many followed.
+struct Capped<T> {
+    items: Vec<T>,
+    more: u64,
+}
+
+impl<T> Default for Capped<T> {
+    fn default() -> Self {
+        Self {
+            items: Vec::new(),
+            more: 0,
         }
     }
-    out
+}
+
+impl<T> Capped<T> {
+    fn push(&mut self, item: Option<T>) {
+        match item {
+            Some(x) if self.items.len() < LIST_MAX => self.items.push(x),
+            Some(_) => self.more += 1,
+            None => {}
+        }
+    }
+}
+
+/// What the statistics read besides the messages: the run's metadata.
+#[derive(Debug, Clone, Default)]
+struct Meta {
+    config_toml: Option<String>,
+    version: Option<String>,
+    /// Messages per channel topic, every channel included.
+    topic_counts: BTreeMap<String, u64>,
+}
+
+/// Where the statistics read a log from: every message in log order, as often as asked (they
+/// go over a log two or three times, keeping nothing that grows with it).
+trait Messages {
+    type Error;
+    /// Passes every message to `f`, in log order; then the metadata.
+    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, Self::Error>;
+}
+
+/// A log in memory: topic after topic (the pairings then wait for whole topics: memory that
+/// is already spent).
+struct InMemory<'a>(&'a Log);
+
+impl Messages for InMemory<'_> {
+    type Error = Infallible;
+    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, Infallible> {
+        let log = self.0;
+        log.states.iter().for_each(|&m| f(&Payload::State(m)));
+        log.commands.iter().for_each(|&m| f(&Payload::Command(m)));
+        log.references
+            .iter()
+            .for_each(|&m| f(&Payload::Reference(m)));
+        log.events.iter().for_each(|&m| f(&Payload::Event(m)));
+        log.loop_stats
+            .iter()
+            .for_each(|&m| f(&Payload::LoopStats(m)));
+        log.operator.iter().for_each(|&m| f(&Payload::Operator(m)));
+        Ok(Meta {
+            config_toml: log.config_toml.clone(),
+            version: log.version.clone(),
+            topic_counts: log.topic_counts.clone(),
+        })
+    }
+}
+
+/// The files of one run, in order, read message by message.
+struct Files<'a>(&'a [PathBuf]);
+
+impl Messages for Files<'_> {
+    type Error = LogError;
+    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, LogError> {
+        let mut meta = Meta::default();
+        for path in self.0 {
+            let summary = scan_file(path, |m| {
+                f(&m.payload);
+                Ok(())
+            })?;
+            // As the files of a run joined into one log: the first file's run info stays.
+            meta.config_toml = meta.config_toml.take().or_else(|| summary.config_toml());
+            meta.version = meta.version.take().or_else(|| summary.version());
+            for (topic, n) in summary.topic_counts {
+                *meta.topic_counts.entry(topic).or_default() += n;
+            }
+        }
+        Ok(meta)
+    }
+}
+
+/// How far the pairings may wait (see [`PAIRING_WINDOW`]).
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    messages: usize,
+    runs: usize,
+}
+
+/// Counts seq runs of a topic as its messages come: a run starts where the number goes back.
+#[derive(Debug, Clone, Copy, Default)]
+struct RunCounter {
+    last: Option<u64>,
+    /// Runs started so far; the current one is `runs - 1`.
+    runs: usize,
+}
+
+impl RunCounter {
+    /// The run of the next number `seq`, and whether it starts one after another.
+    fn next(&mut self, seq: u64) -> (usize, bool) {
+        let new_run = self.last.is_none_or(|last| seq < last);
+        let after_another = new_run && self.last.is_some();
+        if new_run {
+            self.runs += 1;
+        }
+        self.last = Some(seq);
+        (self.runs - 1, after_another)
+    }
+}
+
+/// The first pass: everything that needs nothing from later in the log.
+#[derive(Default)]
+struct FirstPass {
+    states: TopicSeq,
+    commands: TopicSeq,
+    events: TopicSeq,
+    loop_stats: TopicSeq,
+    operator: TopicSeq,
+    references: u64,
+    state_runs: RunCounter,
+    command_runs: RunCounter,
+    reference_runs: RunCounter,
+    /// The previous state's seq, plant time and wake time.
+    prev_state: Option<(u64, f64, u64)>,
+    period: Option<NsHistogram>,
+    wake: Option<NsHistogram>,
+    compute: Option<NsHistogram>,
+    /// Deadline misses: the most of the current plant run, and the sum over earlier runs.
+    run_misses: u64,
+    earlier_misses: u64,
+    plant_loop_misses: u64,
+    first_t: Option<f64>,
+    last_t: f64,
+    last_law: Option<u32>,
+    dts: ValueCounts,
+    qp: QpTally,
+    mode: ModeTracker,
+    settings: SettingsTracker,
+    mode_changes: Capped<ModeChange>,
+    settings_changes: Capped<SettingsChange>,
+    requests: Capped<RequestRecord>,
+}
+
+impl FirstPass {
+    fn add(&mut self, m: &Payload) {
+        match m {
+            Payload::State(s) => {
+                self.states.observe(0, s.seq);
+                if self.state_runs.next(s.seq).1 {
+                    self.earlier_misses += std::mem::take(&mut self.run_misses);
+                }
+                self.run_misses = self.run_misses.max(u64::from(s.deadline_misses));
+                let prev = self.prev_state.replace((s.seq, s.t, s.tick_wake_ns));
+                if let Some((seq, t, wake)) = prev {
+                    if seq.checked_add(1) == Some(s.seq) {
+                        if s.tick_wake_ns >= wake {
+                            self.period
+                                .get_or_insert_with(NsHistogram::new)
+                                .record(s.tick_wake_ns - wake);
+                        }
+                        let dt = s.t - t;
+                        if dt > 0.0 {
+                            self.dts.add(dt);
+                        }
+                    }
+                }
+                if prev.is_none_or(|(seq, _, _)| seq != s.seq) {
+                    self.wake
+                        .get_or_insert_with(NsHistogram::new)
+                        .record(s.tick_wake_ns.saturating_sub(s.tick_target_ns));
+                }
+                self.first_t.get_or_insert(s.t);
+                self.last_t = s.t;
+                let change = self.mode.next(s);
+                self.mode_changes.push(change);
+            }
+            Payload::Command(c) => {
+                self.commands.observe(0, c.seq);
+                self.command_runs.next(c.state_seq);
+                self.compute
+                    .get_or_insert_with(NsHistogram::new)
+                    .record(c.compute_ns);
+                self.qp.record(c);
+                self.last_law = Some(c.controller_id);
+                let change = self.settings.next(c);
+                self.settings_changes.push(change);
+            }
+            Payload::Reference(r) => {
+                self.references += 1;
+                self.reference_runs.next(r.seq);
+            }
+            Payload::Event(e) => {
+                self.events.observe(e.source, e.seq);
+            }
+            Payload::LoopStats(l) => {
+                self.loop_stats.observe(l.source, l.seq);
+                if l.source == Source::Plant as u32 {
+                    self.plant_loop_misses = self.plant_loop_misses.max(l.deadline_misses);
+                }
+            }
+            Payload::Operator(a) => {
+                self.operator.observe(0, a.seq);
+                self.requests.push(Some(request(a)));
+            }
+            Payload::Pose(_) => {}
+        }
+    }
+}
+
+/// Where the last plant run's states meet their references and commands, and what is made of
+/// them: the tracking metrics, the disturbance and the estimation figures.
+struct LastRunTally {
+    metrics: Option<MetricsAccumulator>,
+    diverged: bool,
+    disturbance: Option<DisturbanceTally>,
+    sensed: bool,
+    estimation: EstimationTally,
+}
+
+impl LastRunTally {
+    fn add(&mut self, s: &VesselState, r: Option<&ReferenceMsg>, c: Option<&ThrustCommand>) {
+        // Each state once, in seq order, until divergence, with the reference of the same seq
+        // and the command answering it.
+        self.diverged |= s.mode == PlantMode::Diverged as u32;
+        if let (false, Some(m), Some(r), Some(c)) = (self.diverged, &mut self.metrics, r, c) {
+            m.push(&TrackingSample {
+                t_s: s.t,
+                eta: s.eta,
+                eta_d: r.eta_d,
+                tau: c.tau,
+            });
+        }
+        self.sensed |= s.sensors_enabled != 0;
+        if let Some(c) = c {
+            if let Some(d) = &mut self.disturbance {
+                d.record(s, c);
+            }
+            self.estimation.record(s, &c.eta_est, &c.nu_est);
+        }
+    }
+}
+
+/// The runs of each topic, from the first pass: which are paired, which are the last.
+#[derive(Debug, Clone, Copy)]
+struct Runs {
+    states: usize,
+    commands: usize,
+    references: usize,
+}
+
+impl Runs {
+    /// The controller run paired with plant run `i` (runs pair from the end).
+    fn commands_of_states(&self, i: usize) -> Option<usize> {
+        (i + self.commands).checked_sub(self.states)
+    }
+    /// The controller run paired with reference run `i`.
+    fn commands_of_references(&self, i: usize) -> Option<usize> {
+        (i + self.commands).checked_sub(self.references)
+    }
+    /// Whether controller run `j` has a plant run / a reference run to pair with.
+    fn commands_paired(&self, j: usize) -> (bool, bool) {
+        (
+            j + self.states >= self.commands,
+            j + self.references >= self.commands,
+        )
+    }
+}
+
+/// A latency result: the command's publication and that of the state it answers.
+fn latency_result<'a>(
+    hist: &'a mut Option<NsHistogram>,
+    unmatched: &'a mut u64,
+) -> impl FnMut(&mut (), u64, Option<u64>) + 'a {
+    move |(), command_ns, state_ns| match state_ns.and_then(|s| command_ns.checked_sub(s)) {
+        Some(ns) => hist.get_or_insert_with(NsHistogram::new).record(ns),
+        None => *unmatched += 1,
+    }
+}
+
+/// A reference result: whether the reference of a command's state is in the log (the state
+/// of the pair: whether the previous one was missing).
+fn reference_result(counts: &mut SeqCounts) -> impl FnMut(&mut bool, (), Option<()>) + '_ {
+    move |in_gap, (), found| {
+        let missing = found.is_none();
+        counts.missing += u64::from(missing);
+        counts.gaps += u64::from(missing && !*in_gap);
+        *in_gap = missing;
+    }
+}
+
+/// The second pass: the pairings, which need the run structure and the control period.
+struct SecondPass {
+    runs: Runs,
+    state_runs: RunCounter,
+    command_runs: RunCounter,
+    reference_runs: RunCounter,
+    /// Per controller run: its commands with the states of the paired plant run ...
+    latency: PairedJoins<u64, u64, ()>,
+    latency_ns: Option<NsHistogram>,
+    unmatched: u64,
+    /// ... and with the references of the paired reference run (once per state answered).
+    references: PairedJoins<(), (), bool>,
+    reference_counts: SeqCounts,
+    last_reference: Option<u64>,
+    last_command: Option<u64>,
+    /// The last plant run: its states (once per seq) with the last runs' references, then
+    /// with their commands.
+    last_state: Option<u64>,
+    with_reference: SortedJoin<VesselState, ReferenceMsg>,
+    with_command: SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
+    tally: LastRunTally,
+}
+
+/// Feeds a state of the last run, with its reference or none, to the command pairing.
+fn to_commands<'a>(
+    with_command: &'a mut SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
+    tally: &'a mut LastRunTally,
+) -> impl FnMut(VesselState, Option<ReferenceMsg>) + 'a {
+    move |s, r| {
+        with_command.left(s.seq, (s, r), &mut |(s, r), c| {
+            tally.add(&s, r.as_ref(), c.as_ref());
+        });
+    }
+}
+
+impl SecondPass {
+    fn new(runs: Runs, window: Window, tally: LastRunTally) -> Self {
+        let mut p = Self {
+            runs,
+            state_runs: RunCounter::default(),
+            command_runs: RunCounter::default(),
+            reference_runs: RunCounter::default(),
+            latency: PairedJoins::new(window.messages, window.runs),
+            latency_ns: None,
+            unmatched: 0,
+            references: PairedJoins::new(window.messages, window.runs),
+            reference_counts: SeqCounts::default(),
+            last_reference: None,
+            last_command: None,
+            last_state: None,
+            with_reference: SortedJoin::new(window.messages),
+            with_command: SortedJoin::new(window.messages),
+            tally,
+        };
+        // A topic with no message has no last run to wait for.
+        if runs.references == 0 {
+            p.with_reference.right_done(&mut |_, _| {});
+        }
+        if runs.commands == 0 {
+            p.with_command.right_done(&mut |_, _| {});
+        }
+        p
+    }
+
+    fn add(&mut self, m: &Payload) {
+        match m {
+            Payload::State(s) => {
+                let (i, new_run) = self.state_runs.next(s.seq);
+                let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
+                if new_run {
+                    if let Some(j) = self.runs.commands_of_states(i - 1) {
+                        self.latency.right_ended(j, &mut latency);
+                    }
+                }
+                if let Some(j) = self.runs.commands_of_states(i) {
+                    self.latency.right(j, s.seq, s.publish_ns, &mut latency);
+                }
+                if i + 1 == self.runs.states && self.last_state != Some(s.seq) {
+                    self.last_state = Some(s.seq);
+                    let mut next = to_commands(&mut self.with_command, &mut self.tally);
+                    self.with_reference.left(s.seq, *s, &mut |s, r| next(s, r));
+                }
+            }
+            Payload::Command(c) => {
+                let (j, new_run) = self.command_runs.next(c.state_seq);
+                if new_run {
+                    self.latency.left_ended(j - 1);
+                    self.references.left_ended(j - 1);
+                }
+                let (to_states, to_references) = self.runs.commands_paired(j);
+                if to_states {
+                    let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
+                    self.latency
+                        .left(j, c.state_seq, c.publish_ns, &mut latency);
+                }
+                let first_of_state = self.last_command != Some(c.state_seq);
+                self.last_command = Some(c.state_seq);
+                if to_references && first_of_state {
+                    let mut result = reference_result(&mut self.reference_counts);
+                    self.references.left(j, c.state_seq, (), &mut result);
+                }
+                if j + 1 == self.runs.commands {
+                    let tally = &mut self.tally;
+                    self.with_command.right(c.state_seq, *c, &mut |(s, r), c| {
+                        tally.add(&s, r.as_ref(), c.as_ref());
+                    });
+                }
+            }
+            Payload::Reference(r) => {
+                let (i, new_run) = self.reference_runs.next(r.seq);
+                if new_run {
+                    if let Some(j) = self.runs.commands_of_references(i - 1) {
+                        let mut result = reference_result(&mut self.reference_counts);
+                        self.references.right_ended(j, &mut result);
+                    }
+                }
+                if let Some(j) = self.runs.commands_of_references(i) {
+                    self.reference_counts.duplicates +=
+                        u64::from(self.last_reference == Some(r.seq));
+                    let mut result = reference_result(&mut self.reference_counts);
+                    self.references.right(j, r.seq, (), &mut result);
+                }
+                self.last_reference = Some(r.seq);
+                if i + 1 == self.runs.references {
+                    let mut next = to_commands(&mut self.with_command, &mut self.tally);
+                    self.with_reference.right(r.seq, *r, &mut |s, r| next(s, r));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The end of the log: every pairing finished. Returns the items let go.
+    fn finish(&mut self) -> u64 {
+        let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
+        self.latency.finish(&mut latency);
+        let mut result = reference_result(&mut self.reference_counts);
+        self.references.finish(&mut result);
+        {
+            let mut next = to_commands(&mut self.with_command, &mut self.tally);
+            self.with_reference.right_done(&mut |s, r| next(s, r));
+        }
+        let tally = &mut self.tally;
+        self.with_command.right_done(&mut |(s, r), c| {
+            tally.add(&s, r.as_ref(), c.as_ref());
+        });
+        self.latency.overflow
+            + self.references.overflow
+            + self.with_reference.overflow
+            + self.with_command.overflow
+    }
 }
 
 impl LogStats {
     /// Computes the statistics of `log`.
     pub fn compute(log: &Log) -> Self {
+        let unbounded = Window {
+            messages: usize::MAX,
+            runs: usize::MAX,
+        };
+        let Ok(stats) = Self::analyse(&mut InMemory(log), unbounded);
+        stats
+    }
+
+    /// The statistics of the files of one run, `files` in order (as [`super::inputs`] puts
+    /// them), read message by message: memory does not grow with the log (the pairings'
+    /// windows, [`PAIRING_WINDOW`], bound it).
+    pub fn of_files(files: &[PathBuf]) -> Result<Self, LogError> {
+        let window = Window {
+            messages: PAIRING_WINDOW,
+            runs: PAIRING_RUNS,
+        };
+        Self::analyse(&mut Files(files), window)
+    }
+
+    fn analyse<M: Messages>(source: &mut M, window: Window) -> Result<Self, M::Error> {
+        let mut first = FirstPass::default();
+        let meta = source.each(&mut |m| first.add(m))?;
         let mut notes = Vec::new();
-        let cfg = match log
+        let cfg = match meta
             .config_toml
             .as_deref()
             .map(|t| Config::from_toml(t, "the stored config"))
@@ -226,46 +768,83 @@ impl LogStats {
         };
 
         // Counts and loss per topic.
+        let state_counts = first.states.counts;
         let mut topics: BTreeMap<String, SeqCounts> = BTreeMap::new();
-        let mut track = |topic: &str, it: &mut dyn Iterator<Item = (u32, u64)>| {
-            let mut t = TopicSeq::default();
-            for (src, seq) in it {
-                t.observe(src, seq);
-            }
+        for (topic, t) in [
+            (VesselState::TOPIC, &first.states),
+            (ThrustCommand::TOPIC, &first.commands),
+            (asv_shared::messages::topic::EVENTS, &first.events),
+            (asv_shared::messages::topic::LOOP_STATS, &first.loop_stats),
+            (OperatorAuditMsg::TOPIC, &first.operator),
+        ] {
             topics.insert(topic.to_owned(), t.counts);
+        }
+
+        let runs = Runs {
+            states: first.state_runs.runs,
+            commands: first.command_runs.runs,
+            references: first.reference_runs.runs,
         };
-        track(
-            VesselState::TOPIC,
-            &mut log.states.iter().map(|m| (0, m.seq)),
-        );
-        track(
-            ThrustCommand::TOPIC,
-            &mut log.commands.iter().map(|m| (0, m.seq)),
-        );
-        track(
-            asv_shared::messages::topic::EVENTS,
-            &mut log.events.iter().map(|m| (m.source, m.seq)),
-        );
-        track(
-            asv_shared::messages::topic::LOOP_STATS,
-            &mut log.loop_stats.iter().map(|m| (m.source, m.seq)),
-        );
-        track(
-            OperatorAuditMsg::TOPIC,
-            &mut log.operator.iter().map(|m| (0, m.seq)),
-        );
+        let ts_s = cfg
+            .as_ref()
+            .map(Config::control_period_s)
+            .or_else(|| first.dts.median());
+        let nominal = cfg.as_ref().map(Config::nominal_model);
+        let second = |lags: &[usize], source: &mut M| -> Result<SecondPass, M::Error> {
+            let tally = LastRunTally {
+                metrics: ts_s.map(MetricsAccumulator::new),
+                diverged: false,
+                disturbance: match (&nominal, ts_s) {
+                    (Some(n), Some(ts)) => Some(DisturbanceTally::new(n, ts, lags)),
+                    _ => None,
+                },
+                sensed: false,
+                estimation: EstimationTally::default(),
+            };
+            let mut pass = SecondPass::new(runs, window, tally);
+            source.each(&mut |m| pass.add(m))?;
+            Ok(pass)
+        };
+        let mut pass = second(
+            &ts_s.map(DisturbanceTally::lags_for).unwrap_or_default(),
+            source,
+        )?;
+        let overflow = pass.finish();
+        let disturbance = match pass
+            .tally
+            .disturbance
+            .as_ref()
+            .map(DisturbanceTally::finish)
+        {
+            None => None,
+            Some(Ok(found)) => found,
+            // The lag search wandered off the lags tallied: once more over the log for them.
+            Some(Err(lags)) => {
+                let mut again = second(&lags, source)?;
+                again.finish();
+                again
+                    .tally
+                    .disturbance
+                    .as_ref()
+                    .and_then(|d| d.finish().ok().flatten())
+            }
+        };
+
+        let mut references = pass.reference_counts;
+        references.count = first.references;
+        references.restarts = runs.references.saturating_sub(1) as u64;
         topics.insert(
             asv_shared::messages::topic::REFERENCE.to_owned(),
-            reference_counts(log),
+            references,
         );
-        for (topic, &count) in &log.topic_counts {
+        for (topic, &count) in &meta.topic_counts {
             let entry = topics.entry(topic.clone()).or_default();
             if topic == POSE_TOPIC {
                 // A pose per state: its loss is the state's.
-                let s = log.states.len() as u64;
+                let s = state_counts.count;
                 *entry = SeqCounts {
                     count,
-                    ..topics_state_counts(&log.states)
+                    ..state_counts
                 };
                 if count != s {
                     notes.push(format!("{POSE_TOPIC} has {count} messages for {s} states"));
@@ -275,119 +854,50 @@ impl LogStats {
             }
         }
 
-        // Plant timing, per restart segment.
-        let mut period = NsHistogram::new();
-        let mut wake = NsHistogram::new();
-        let plant_runs = state_runs(&log.states);
-        if plant_runs.len() > 1 {
+        if runs.states > 1 {
             notes.push(format!(
                 "the plant restarted {} times; tracking metrics cover its last run",
-                plant_runs.len() - 1
+                runs.states - 1
             ));
         }
-        let mut deadline_misses = 0u64;
-        for run in &plant_runs {
-            let states = &log.states[run.clone()];
-            for w in states.windows(2) {
-                if w[0].seq.checked_add(1) == Some(w[1].seq)
-                    && w[1].tick_wake_ns >= w[0].tick_wake_ns
-                {
-                    period.record(w[1].tick_wake_ns - w[0].tick_wake_ns);
-                }
-            }
-            let mut last_seq = None;
-            for s in states {
-                if last_seq != Some(s.seq) {
-                    wake.record(s.tick_wake_ns.saturating_sub(s.tick_target_ns));
-                }
-                last_seq = Some(s.seq);
-            }
-            deadline_misses += states
-                .iter()
-                .map(|s| u64::from(s.deadline_misses))
-                .max()
-                .unwrap_or(0);
-        }
-        if log.states.is_empty() {
-            deadline_misses = log
-                .loop_stats
-                .iter()
-                .filter(|l| l.source == Source::Plant as u32)
-                .map(|l| l.deadline_misses)
-                .max()
-                .unwrap_or(0);
-        }
-
-        // Controller timing; commands paired with the states of the same run (from the end).
-        let mut latency = NsHistogram::new();
-        let mut compute = NsHistogram::new();
-        for c in &log.commands {
-            compute.record(c.compute_ns);
-        }
-        let answered = answers(&log.states, &log.commands);
-        let mut unmatched = answered.unmatched;
-        for &(i, j) in &answered.pairs {
-            let (s, c) = (&log.states[i], &log.commands[j]);
-            match c.publish_ns.checked_sub(s.publish_ns) {
-                Some(ns) => latency.record(ns),
-                None => unmatched += 1,
-            }
-        }
-        if unmatched > 0 {
-            notes.push(format!(
-                "{unmatched} commands answer a state that is not in the log"
-            ));
-        }
-
-        // Tracking metrics over the last plant run.
-        let ts_s = cfg
-            .as_ref()
-            .map(Config::control_period_s)
-            .or_else(|| median_dt(&log.states));
-        let run = last_run(log);
-        let (samples, outcome) = tracking_samples(&run);
-        let disturbance = match (&cfg, ts_s) {
-            (Some(cfg), Some(ts)) => super::disturbance::of_run(&run, &cfg.nominal_model(), ts),
-            _ => None,
+        let deadline_misses = if runs.states == 0 {
+            first.plant_loop_misses
+        } else {
+            first.earlier_misses + first.run_misses
         };
-        let sensed = run.states.iter().any(|a| a.state.sensors_enabled != 0)
-            || cfg.as_ref().is_some_and(|c| c.estimator.enabled);
-        let estimator = sensed
-            .then(|| {
-                let mut tally = EstimationTally::default();
-                for a in &run.states {
-                    if let Some(c) = a.command {
-                        tally.record(a.state, &c.eta_est, &c.nu_est);
-                    }
-                }
-                tally.report()
-            })
-            .flatten();
-        let (tracking, tracking_samples) = match ts_s {
-            Some(ts) if !samples.is_empty() => (
-                Some(Metrics::compute(&samples, ts, outcome)),
-                samples.len() as u64,
-            ),
+        if pass.unmatched > 0 {
+            notes.push(format!(
+                "{} commands answer a state that is not in the log",
+                pass.unmatched
+            ));
+        }
+        if overflow > 0 {
+            notes.push(format!(
+                "{overflow} messages were too far from their partners in the log to be paired (more than {PAIRING_WINDOW} messages or {PAIRING_RUNS} plant or controller restarts apart); the pairings, tracking metrics and latency leave them out"
+            ));
+        }
+
+        let tally = &pass.tally;
+        let outcome = RunOutcome::from_diverged(tally.diverged);
+        let (tracking, tracking_samples) = match &tally.metrics {
+            Some(m) if !m.is_empty() => (Some(m.finish(outcome)), m.len() as u64),
             _ => (None, 0),
         };
-
-        let duration_s = match (log.states.first(), log.states.last()) {
-            (Some(a), Some(b)) => (b.t - a.t).max(0.0),
-            _ => 0.0,
-        };
-        let controller = log
-            .commands
-            .last()
-            .and_then(|c| asv_shared::config::LawKind::from_id(c.controller_id))
+        let sensed = tally.sensed || cfg.as_ref().is_some_and(|c| c.estimator.enabled);
+        let estimator = sensed.then(|| tally.estimation.report()).flatten();
+        let duration_s = first.first_t.map_or(0.0, |a| (first.last_t - a).max(0.0));
+        let controller = first
+            .last_law
+            .and_then(asv_shared::config::LawKind::from_id)
             .or(cfg.as_ref().map(|c| c.controller.law))
             .map(|l| l.name().to_owned());
-        Self {
+        Ok(Self {
             topics,
-            period_us: period.percentiles(),
-            wake_jitter_us: wake.percentiles(),
-            state_to_command_us: latency.percentiles(),
-            compute_us: compute.percentiles(),
-            qp: QpSolveStats::of(&log.commands),
+            period_us: first.period.and_then(|h| h.percentiles()),
+            wake_jitter_us: first.wake.and_then(|h| h.percentiles()),
+            state_to_command_us: pass.latency_ns.as_ref().and_then(NsHistogram::percentiles),
+            compute_us: first.compute.and_then(|h| h.percentiles()),
+            qp: first.qp.finish(),
             deadline_misses,
             tracking,
             tracking_samples,
@@ -397,12 +907,15 @@ impl LogStats {
             disturbance,
             estimator,
             lockstep: cfg.as_ref().map(|c| c.runtime.lockstep),
-            version: log.version.clone(),
-            mode_changes: mode_changes(&log.states),
-            settings_changes: settings_changes(&log.commands),
-            requests: requests(&log.operator),
+            version: meta.version,
+            mode_changes: first.mode_changes.items,
+            mode_changes_more: first.mode_changes.more,
+            settings_changes: first.settings_changes.items,
+            settings_changes_more: first.settings_changes.more,
+            requests: first.requests.items,
+            requests_more: first.requests.more,
             notes,
-        }
+        })
     }
 
     /// A human-readable report.
@@ -470,11 +983,21 @@ impl LogStats {
                 m.t_s, m.seq, m.from, m.to
             );
         }
+        if self.mode_changes_more > 0 {
+            let _ = writeln!(s, "... {} more mode changes", self.mode_changes_more);
+        }
         for c in &self.settings_changes {
             let _ = writeln!(
                 s,
                 "operator settings {} in effect at t = {:.3} s (command {}), law {}",
                 c.settings_seq, c.t_s, c.command_seq, c.law
+            );
+        }
+        if self.settings_changes_more > 0 {
+            let _ = writeln!(
+                s,
+                "... {} more operator settings changes",
+                self.settings_changes_more
             );
         }
         for r in &self.requests {
@@ -488,6 +1011,9 @@ impl LogStats {
                 "operator request at t = {:.3} s ({}): {}: {outcome}",
                 r.t_s, r.source, r.request
             );
+        }
+        if self.requests_more > 0 {
+            let _ = writeln!(s, "... {} more operator requests", self.requests_more);
         }
         if let Some(m) = &self.tracking {
             let ax = crate::report::axes;
@@ -543,85 +1069,4 @@ impl LogStats {
         }
         s
     }
-}
-
-/// References carry the seq of the state they were computed for, and one follows each
-/// command: the ones missing are the commands' states without a reference (per plant run).
-fn reference_counts(log: &Log) -> SeqCounts {
-    let mut counts = SeqCounts {
-        count: log.references.len() as u64,
-        ..SeqCounts::default()
-    };
-    let refs = reference_runs(&log.references);
-    let cmds = command_runs(&log.commands);
-    counts.restarts = refs.len().saturating_sub(1) as u64;
-    for (rs, cs) in refs.iter().rev().zip(cmds.iter().rev()) {
-        let have: std::collections::HashSet<u64> =
-            log.references[rs.clone()].iter().map(|r| r.seq).collect();
-        let mut in_gap = false;
-        let mut last = None;
-        for c in &log.commands[cs.clone()] {
-            if last == Some(c.state_seq) {
-                continue;
-            }
-            last = Some(c.state_seq);
-            let missing = !have.contains(&c.state_seq);
-            counts.missing += u64::from(missing);
-            counts.gaps += u64::from(missing && !in_gap);
-            in_gap = missing;
-        }
-        let mut prev = None;
-        for r in &log.references[rs.clone()] {
-            counts.duplicates += u64::from(prev == Some(r.seq));
-            prev = Some(r.seq);
-        }
-    }
-    counts
-}
-
-fn topics_state_counts(states: &[VesselState]) -> SeqCounts {
-    let mut t = TopicSeq::default();
-    for s in states {
-        t.observe(0, s.seq);
-    }
-    t.counts
-}
-
-/// The median time step of the states (s), if there are two distinct ones.
-fn median_dt(states: &[VesselState]) -> Option<f64> {
-    let mut dts: Vec<f64> = states
-        .windows(2)
-        .filter(|w| w[0].seq.checked_add(1) == Some(w[1].seq))
-        .map(|w| w[1].t - w[0].t)
-        .filter(|d| *d > 0.0)
-        .collect();
-    if dts.is_empty() {
-        return None;
-    }
-    let mid = dts.len() / 2;
-    let (_, m, _) = dts.select_nth_unstable_by(mid, f64::total_cmp);
-    Some(*m)
-}
-
-/// The tracking samples of the last plant run: each state (once, in seq order, until
-/// divergence) with the reference of the same seq and the command answering it; and how the
-/// run ended.
-fn tracking_samples(run: &LastRun<'_>) -> (Vec<TrackingSample>, RunOutcome) {
-    let diverged_mode = PlantMode::Diverged as u32;
-    let diverged = run.states.iter().any(|a| a.state.mode == diverged_mode);
-    let samples = run
-        .states
-        .iter()
-        .take_while(|a| a.state.mode != diverged_mode)
-        .filter_map(|a| {
-            let (s, r, c) = (a.state, a.reference?, a.command?);
-            Some(TrackingSample {
-                t_s: s.t,
-                eta: s.eta,
-                eta_d: r.eta_d,
-                tau: c.tau,
-            })
-        })
-        .collect();
-    (samples, RunOutcome::from_diverged(diverged))
 }
