@@ -247,6 +247,7 @@ fn references_are_expected_per_command_not_per_state() {
 /// Runs `asv log stats --json` on `path` as a child process: its report, its peak resident
 /// memory (KiB, `ru_maxrss` of that child from `wait4`: at least this process's resident size
 /// when it spawned the child, so an upper bound) and its wall time.
+#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
 fn stats_child(path: &std::path::Path) -> (serde_json::Value, u64, f64) {
     use std::io::Read;
     let t = Instant::now();

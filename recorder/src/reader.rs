@@ -668,10 +668,10 @@ pub fn read_run_info(path: &Path) -> Result<Option<RunInfo>, LogError> {
                 }
                 LinearReadEvent::Record { data, opcode } => match opcode {
                     op::METADATA => {
-                        if let Ok(Record::Metadata(m)) = parse_record(opcode, data) {
-                            if m.name == METADATA_NAME {
-                                return Ok(Some(RunInfo::from_metadata(&m.metadata)));
-                            }
+                        if let Ok(Record::Metadata(m)) = parse_record(opcode, data)
+                            && m.name == METADATA_NAME
+                        {
+                            return Ok(Some(RunInfo::from_metadata(&m.metadata)));
                         }
                     }
                     op::DATA_END | op::FOOTER => return Ok(None),

@@ -142,7 +142,7 @@ impl DisturbanceTally {
         lags.sort_unstable();
         lags.dedup();
         Self {
-            nominal: nominal.clone(),
+            nominal: *nominal,
             ts_s,
             max_lag,
             sums: vec![[0.0; 3]; lags.len()],

@@ -72,10 +72,10 @@ pub fn run_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
         infos.push((f, info));
     }
     let run = |i: &Option<RunInfo>| i.as_ref().map(|i| (i.instance.clone(), i.start_wall_ns));
-    if let Some((first_path, first)) = infos.first() {
-        if let Some((other_path, _)) = infos.iter().find(|(_, i)| run(i) != run(first)) {
-            return Err(not_one_run(first_path, other_path));
-        }
+    if let Some((first_path, first)) = infos.first()
+        && let Some((other_path, _)) = infos.iter().find(|(_, i)| run(i) != run(first))
+    {
+        return Err(not_one_run(first_path, other_path));
     }
     if infos.is_empty() {
         return Err(DaemonError::Usage("no log given".to_owned()));

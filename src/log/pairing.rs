@@ -191,11 +191,11 @@ impl<L, R: Copy> SortedJoin<L, R> {
 
     fn wait_left(&mut self, key: u64, item: L, out: &mut impl FnMut(L, Option<R>)) {
         self.waiting_left.push_back((key, item));
-        if self.waiting_left.len() > self.window {
-            if let Some((_, l)) = self.waiting_left.pop_front() {
-                self.overflow += 1;
-                out(l, None);
-            }
+        if self.waiting_left.len() > self.window
+            && let Some((_, l)) = self.waiting_left.pop_front()
+        {
+            self.overflow += 1;
+            out(l, None);
         }
     }
 
@@ -281,11 +281,11 @@ impl<L, R: Copy, S: Default> PairedJoins<L, R, S> {
                 join.left_done();
             }
             self.open.insert(j, (join, S::default()));
-            if self.open.len() > self.runs {
-                if let Some((_, (mut old, mut state))) = self.open.pop_first() {
-                    old.right_done(&mut |l, r| out(&mut state, l, r));
-                    self.overflow += 1 + old.overflow;
-                }
+            if self.open.len() > self.runs
+                && let Some((_, (mut old, mut state))) = self.open.pop_first()
+            {
+                old.right_done(&mut |l, r| out(&mut state, l, r));
+                self.overflow += 1 + old.overflow;
             }
         }
         self.open

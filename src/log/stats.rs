@@ -433,17 +433,17 @@ impl FirstPass {
                 }
                 self.run_misses = self.run_misses.max(u64::from(s.deadline_misses));
                 let prev = self.prev_state.replace((s.seq, s.t, s.tick_wake_ns));
-                if let Some((seq, t, wake)) = prev {
-                    if seq.checked_add(1) == Some(s.seq) {
-                        if s.tick_wake_ns >= wake {
-                            self.period
-                                .get_or_insert_with(NsHistogram::new)
-                                .record(s.tick_wake_ns - wake);
-                        }
-                        let dt = s.t - t;
-                        if dt > 0.0 {
-                            self.dts.add(dt);
-                        }
+                if let Some((seq, t, wake)) = prev
+                    && seq.checked_add(1) == Some(s.seq)
+                {
+                    if s.tick_wake_ns >= wake {
+                        self.period
+                            .get_or_insert_with(NsHistogram::new)
+                            .record(s.tick_wake_ns - wake);
+                    }
+                    let dt = s.t - t;
+                    if dt > 0.0 {
+                        self.dts.add(dt);
                     }
                 }
                 if prev.is_none_or(|(seq, _, _)| seq != s.seq) {
@@ -639,10 +639,8 @@ impl SecondPass {
             Payload::State(s) => {
                 let (i, new_run) = self.state_runs.next(s.seq);
                 let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
-                if new_run {
-                    if let Some(j) = self.runs.commands_of_states(i - 1) {
-                        self.latency.right_ended(j, &mut latency);
-                    }
+                if new_run && let Some(j) = self.runs.commands_of_states(i - 1) {
+                    self.latency.right_ended(j, &mut latency);
                 }
                 if let Some(j) = self.runs.commands_of_states(i) {
                     self.latency.right(j, s.seq, s.publish_ns, &mut latency);
@@ -680,11 +678,9 @@ impl SecondPass {
             }
             Payload::Reference(r) => {
                 let (i, new_run) = self.reference_runs.next(r.seq);
-                if new_run {
-                    if let Some(j) = self.runs.commands_of_references(i - 1) {
-                        let mut result = reference_result(&mut self.reference_counts);
-                        self.references.right_ended(j, &mut result);
-                    }
+                if new_run && let Some(j) = self.runs.commands_of_references(i - 1) {
+                    let mut result = reference_result(&mut self.reference_counts);
+                    self.references.right_ended(j, &mut result);
                 }
                 if let Some(j) = self.runs.commands_of_references(i) {
                     self.reference_counts.duplicates +=
