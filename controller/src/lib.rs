@@ -604,6 +604,16 @@ impl Controller {
         self.law.kind()
     }
 
+    /// The QP the running law wrote in its last step (`cmpc`, `mp-stsmc-qp` with limits; `None`
+    /// for the other laws), as handed to the solver: for solver benchmarks.
+    pub fn qp(&self) -> Option<&qp::Qp> {
+        match self.law.kind() {
+            LawKind::Cmpc => self.qp.cmpc.qp(),
+            LawKind::MpStsmcQp => self.qp.mp_stsmc.qp(),
+            _ => None,
+        }
+    }
+
     /// The super-twisting integrator used in the last step (earth-frame acceleration).
     pub fn integrator(&self) -> Vec3 {
         self.z

@@ -1,10 +1,7 @@
 //! Clarabel against OSQP on the QPs the constrained laws (`cmpc`, `mp-stsmc-qp`) solve.
 //!
 //! [`capture`] runs a scenario in process (plant, controller, lockstep, as `asv sim` does) and
-//! copies out every QP the law solved. It cannot reach the controller's own solver state, so it
-//! drives a second instance of the law (a *shadow*) with the inputs the controller used, taken
-//! from each step's `ControlOutput`, and checks that the shadow's thrust and solver status equal
-//! the controller's at every step: the captured QPs are the controller's, bit for bit.
+//! copies out every QP the controller's law handed to its solver (`Controller::qp`).
 //!
 //! [`solve_clarabel`] re-solves a captured sequence with the controller's own [`Qp`] (Clarabel,
 //! our settings, data updated in place); [`solve_osqp`] with one OSQP problem whose `q`, `A` and
@@ -13,14 +10,11 @@
 
 use std::time::Instant;
 
-use asv_controller::cmpc::{Cmpc, MpStsmcQp, ThrustMap};
+use asv_controller::Controller;
 use asv_controller::qp::{Qp, QpBudget, QpSnapshot, QpStatus};
-use asv_controller::{Controller, sign};
 use asv_plant::Health;
 use asv_plant::lockstep::LockstepPlant;
 use asv_shared::config::{Config, LawKind};
-use asv_shared::model::{Vec3, rotation};
-use asv_shared::reference::{ReferenceSample, Trajectory};
 use serde::Serialize;
 
 /// The scenarios of the benchmark (files under `configs/`).
@@ -32,12 +26,6 @@ pub const LAWS: [LawKind; 2] = [LawKind::Cmpc, LawKind::MpStsmcQp];
 #[derive(Debug)]
 pub enum CaptureError {
     Config(String),
-    /// The shadow law answered a step differently from the controller: the captured QPs would
-    /// not be the controller's.
-    Diverged {
-        step: u64,
-        what: String,
-    },
     /// The state diverged (the closed loop is unstable): no sequence to compare on.
     Unstable {
         step: u64,
@@ -48,12 +36,6 @@ impl std::fmt::Display for CaptureError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             Self::Config(e) => write!(f, "config: {e}"),
-            Self::Diverged { step, what } => {
-                write!(
-                    f,
-                    "shadow law differs from the controller at step {step}: {what}"
-                )
-            }
             Self::Unstable { step } => write!(f, "the closed loop diverged at step {step}"),
         }
     }
@@ -90,49 +72,16 @@ pub fn sim_budget(cfg: &Config) -> QpBudget {
     }
 }
 
-/// The QP law being shadowed.
-enum Shadow {
-    Cmpc(Box<Cmpc>),
-    MpStsmcQp(Box<MpStsmcQp>),
-}
-
-impl Shadow {
-    fn qp(&self) -> Option<&Qp> {
-        match self {
-            Self::Cmpc(l) => l.qp(),
-            Self::MpStsmcQp(l) => l.qp(),
-        }
-    }
-}
-
-/// The SPEC §2 heading branch of the controller (`wrap_heading`): the whole turns that put the
-/// first heading error in [-π, π).
-fn heading_branch(psi_minus_psi_d: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    TAU * ((psi_minus_psi_d + PI) / TAU).floor()
-}
-
-/// Every QP the configured law (`cmpc` or `mp-stsmc-qp`) solved in the run of `cfg`, in order.
-/// `cfg` must have no operator script (a law switch or hold would leave the shadow behind; the
-/// step-by-step check would report it).
+/// Every QP the configured law (`cmpc` or `mp-stsmc-qp`) solved in the run of `cfg`, in order:
+/// after each step the controller's own QP (`Controller::qp`) is copied out when the step's
+/// status says it was handed to the solver.
 pub fn capture(cfg: &Config) -> Result<Vec<QpSnapshot>, CaptureError> {
-    let mut shadow = match cfg.controller.law {
-        LawKind::Cmpc => Shadow::Cmpc(Box::new(Cmpc::new(cfg, false))),
-        LawKind::MpStsmcQp => Shadow::MpStsmcQp(Box::new(MpStsmcQp::new(cfg, false))),
-        other => {
-            return Err(CaptureError::Config(format!(
-                "{} solves no QP",
-                other.name()
-            )));
-        }
-    };
-    let nominal = cfg.nominal_model();
-    let reference = cfg.reference.build();
-    let lambda = Vec3::from(cfg.controller.lambda);
-    let k_mp = 3.0 / (2.0 * cfg.controller.t_d_s);
-    let k1 = Vec3::from(cfg.controller.mp_stsmc.k1);
-    let mut heading_offset: Option<f64> = None;
-
+    if !LAWS.contains(&cfg.controller.law) {
+        return Err(CaptureError::Config(format!(
+            "{} solves no QP",
+            cfg.controller.law.name()
+        )));
+    }
     let mut plant = LockstepPlant::new(cfg);
     let mut controller = Controller::new(cfg);
     let mut qps = Vec::new();
@@ -145,60 +94,15 @@ pub fn capture(cfg: &Config) -> Result<Vec<QpSnapshot>, CaptureError> {
             controller.adopt(settings, &input);
         }
         let out = controller.step(&input);
-
-        // The shadow's inputs, as `Controller::step` forms them.
-        if cfg.controller.wrap_heading && heading_offset.is_none() {
-            let raw = reference.sample(input.t_s);
-            heading_offset = Some(heading_branch(input.eta[2] - raw.eta_d[2]));
-        }
-        let r = &out.reference;
-        let e_dot = rotation(input.eta[2]) * input.nu - r.eta_d_dot;
-        let mv = match &mut shadow {
-            Shadow::Cmpc(law) => {
-                let preview = |t_s: f64| -> ReferenceSample {
-                    let mut s = reference.sample(t_s);
-                    s.eta_d[2] += heading_offset.unwrap_or(0.0);
-                    s
-                };
-                law.step(
-                    &nominal,
-                    &preview,
-                    &input,
-                    &out.error,
-                    &e_dot,
-                    &out.tau_unsaturated,
-                )
-            }
-            Shadow::MpStsmcQp(law) => {
-                let map = ThrustMap::at(&nominal, input.eta[2], &input.nu);
-                let base = r.eta_d_ddot - lambda.component_mul(&e_dot);
-                let s = &out.sigma;
-                let push = Vec3::from_fn(|i, _| -k1[i] * s[i].abs().sqrt() * sign(s[i]) + out.z[i]);
-                law.step(&map, k_mp, s, &base, &push, &out.tau_unsaturated)
-            }
-        };
-        let step = state.seq;
-        if mv.tau != out.tau || mv.stats.status != out.qp.status {
-            return Err(CaptureError::Diverged {
-                step,
-                what: format!(
-                    "thrust {:?} vs {:?}, status {} vs {}",
-                    mv.tau.as_slice(),
-                    out.tau.as_slice(),
-                    mv.stats.status.name(),
-                    out.qp.status.name()
-                ),
-            });
-        }
         // A QP was handed to the solver unless the closed form answered.
-        if !matches!(mv.stats.status, QpStatus::None | QpStatus::Unconstrained)
-            && let Some(qp) = shadow.qp()
+        if !matches!(out.qp.status, QpStatus::None | QpStatus::Unconstrained)
+            && let Some(qp) = controller.qp()
         {
             qps.push(qp.snapshot());
         }
         let command = controller.command_message(&out, state.seq, state.seq, state.t);
         if plant.answer(&command).health == Health::Diverged {
-            return Err(CaptureError::Unstable { step });
+            return Err(CaptureError::Unstable { step: state.seq });
         }
     }
     Ok(qps)

@@ -26,8 +26,7 @@ fn osqp(eps: f64, warm: bool) -> OsqpOptions {
 
 #[test]
 fn cmpc_solves_one_qp_per_step_and_the_capture_is_the_controllers() {
-    // `capture` fails if the shadow law's thrust or status differs from the controller's at
-    // any step; cmpc under limits solves at every step.
+    // cmpc under limits solves at every step.
     let qps = captured("tight-limits", LawKind::Cmpc, 1.0);
     assert_eq!(qps.len(), 100);
     let n = qps[0].q.len();
