@@ -196,13 +196,12 @@ fn one_hour_log_stats_within_two_seconds() {
     write_run(&path, 360_000, 100, &[]);
     let write_s = t.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+    // As `asv log stats` reads it: message by message.
     let t = Instant::now();
-    let log = read_log(&path).expect("read");
-    let read_s = t.elapsed().as_secs_f64();
-    let s = LogStats::compute(&log);
+    let s = LogStats::of_files(&[path.clone()]).expect("stats");
     let total_s = t.elapsed().as_secs_f64();
     println!(
-        "one hour at 100 Hz: {} MB ({:.0} bytes/tick), write {write_s:.2} s, read {read_s:.2} s, read+stats {total_s:.2} s",
+        "one hour at 100 Hz: {} MB ({:.0} bytes/tick), write {write_s:.2} s, read+stats {total_s:.2} s",
         bytes / 1_000_000,
         bytes as f64 / 360_000.0
     );
