@@ -3,12 +3,12 @@
 
 use std::path::PathBuf;
 
-use asv_recorder::{read_log, recover};
+use asv_recorder::recover;
 use asv_shared::DaemonError;
 
 use super::inputs::run_files;
 use super::replay::{ReplayOptions, replay};
-use super::resim::{ResimPurpose, resim};
+use super::resim::{ResimLog, ResimPurpose};
 use super::stats::LogStats;
 
 /// `asv log` subcommands.
@@ -165,11 +165,11 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             config,
             json: as_json,
         } => {
-            let log = read_log(file)?;
+            let log = ResimLog::open(std::slice::from_ref(file))?;
             let mut cfg = match config {
                 Some(path) => asv_shared::Config::load(Some(path))?,
                 None => {
-                    let text = log.config_toml.as_deref().ok_or_else(|| {
+                    let text = log.config_toml().ok_or_else(|| {
                         DaemonError::Usage(format!(
                             "{}: the log stores no configuration; pass --config FILE",
                             file.display()
@@ -184,16 +184,13 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
             if let Some(law) = controller {
                 cfg.controller.law = *law;
             }
-            let recorded = log
-                .commands
-                .first()
-                .and_then(|c| asv_shared::LawKind::from_id(c.controller_id));
+            let recorded = log.recorded_law();
             let purpose = if config.is_none() && recorded == Some(cfg.controller.law) {
                 ResimPurpose::Reproduce
             } else {
                 ResimPurpose::Compare
             };
-            let r = resim(&log, &cfg, purpose)?;
+            let r = log.resim(&cfg, purpose)?;
             if *as_json {
                 println!("{}", json(&r)?);
             } else {

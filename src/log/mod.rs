@@ -11,7 +11,8 @@
 //! - [`loops`]: loop timing from the states and commands of a live run.
 //! - [`pairing`]: the one pairing of commands with the states they answer;
 //!   [`Percentiles`]: the one order-statistics type.
-//! - [`inputs`]: the files of one run read as one log (`stats` and `plot` take several).
+//! - [`inputs`]: the files of one run read as one log (`stats` and `plot` take several);
+//!   [`stream`]: a log read message by message, in passes (`stats` and `resim`).
 //! - [`LogCommand`] and [`run`]: the `asv log` command line.
 
 mod command;
@@ -24,6 +25,7 @@ pub mod plot;
 pub mod replay;
 pub mod resim;
 pub mod stats;
+pub mod stream;
 pub mod summary;
 
 pub use command::{LogCommand, run};

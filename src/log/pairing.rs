@@ -355,6 +355,158 @@ impl<L, R: Copy, S: Default> PairedJoins<L, R, S> {
     }
 }
 
+/// Messages one topic of a pairing may run ahead of the other in a log file before the
+/// oldest is let go (`asv log stats` notes it); a recorder's topics are a few messages apart.
+pub const PAIRING_WINDOW: usize = 1 << 14;
+
+/// Seq runs of one topic a pairing follows at once in a log file.
+pub const PAIRING_RUNS: usize = 16;
+
+/// How far the streaming pairings may wait (see [`PAIRING_WINDOW`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Window {
+    pub messages: usize,
+    pub runs: usize,
+}
+
+impl Window {
+    /// For a log read from its files: [`PAIRING_WINDOW`] messages, [`PAIRING_RUNS`] runs.
+    pub const FILES: Self = Self {
+        messages: PAIRING_WINDOW,
+        runs: PAIRING_RUNS,
+    };
+    /// For a log in memory (topic after topic): no limit, nothing let go.
+    pub const UNBOUNDED: Self = Self {
+        messages: usize::MAX,
+        runs: usize::MAX,
+    };
+}
+
+/// Counts seq runs of a topic as its messages come: a run starts where the number goes back.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RunCounter {
+    last: Option<u64>,
+    /// Runs started so far; the current one is `runs - 1`.
+    pub runs: usize,
+}
+
+impl RunCounter {
+    /// The run of the next number `seq`, and whether it starts one after another.
+    pub fn next(&mut self, seq: u64) -> (usize, bool) {
+        let new_run = self.last.is_none_or(|last| seq < last);
+        let after_another = new_run && self.last.is_some();
+        if new_run {
+            self.runs += 1;
+        }
+        self.last = Some(seq);
+        (self.runs - 1, after_another)
+    }
+}
+
+/// The runs of each topic, from a first pass: which are paired, which are the last.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Runs {
+    pub states: usize,
+    pub commands: usize,
+    pub references: usize,
+}
+
+impl Runs {
+    /// The controller run paired with plant run `i` (runs pair from the end).
+    pub fn commands_of_states(&self, i: usize) -> Option<usize> {
+        (i + self.commands).checked_sub(self.states)
+    }
+    /// The controller run paired with reference run `i`.
+    pub fn commands_of_references(&self, i: usize) -> Option<usize> {
+        (i + self.commands).checked_sub(self.references)
+    }
+    /// Whether controller run `j` has a plant run / a reference run to pair with.
+    pub fn commands_paired(&self, j: usize) -> (bool, bool) {
+        (
+            j + self.states >= self.commands,
+            j + self.references >= self.commands,
+        )
+    }
+}
+
+/// [`answers`] one message at a time, for a log too long to hold: each command of a paired
+/// controller run gets the first state of the paired plant run with its `state_seq` (or
+/// `None`), in command order. The runs of the log ([`Runs`], from a first pass) say which
+/// runs pair. What travels with a command (`C`) and a state (`S`) is the caller's: a stamp for
+/// the latency, the whole message for the re-simulation.
+#[derive(Debug, Clone)]
+pub struct AnswerJoin<C, S> {
+    runs: Runs,
+    state_runs: RunCounter,
+    command_runs: RunCounter,
+    joins: PairedJoins<C, S, ()>,
+    /// Commands of runs with no plant run to pair with (not passed on).
+    pub unpaired: u64,
+}
+
+impl<C, S: Copy> AnswerJoin<C, S> {
+    /// No message yet, of a log with the runs `runs`.
+    pub fn new(runs: Runs, window: Window) -> Self {
+        Self {
+            runs,
+            state_runs: RunCounter::default(),
+            command_runs: RunCounter::default(),
+            joins: PairedJoins::new(window.messages, window.runs),
+            unpaired: 0,
+        }
+    }
+
+    /// The next state, of seq `seq`; `out` gets the commands resolved. Returns the state's
+    /// plant run and whether it starts one after another.
+    pub fn state(
+        &mut self,
+        seq: u64,
+        item: S,
+        out: &mut impl FnMut(C, Option<S>),
+    ) -> (usize, bool) {
+        let (i, new_run) = self.state_runs.next(seq);
+        let mut out = |(): &mut (), c, s| out(c, s);
+        if new_run && let Some(j) = self.runs.commands_of_states(i - 1) {
+            self.joins.right_ended(j, &mut out);
+        }
+        if let Some(j) = self.runs.commands_of_states(i) {
+            self.joins.right(j, seq, item, &mut out);
+        }
+        (i, new_run)
+    }
+
+    /// The next command, answering state `state_seq`; `out` gets the commands resolved.
+    /// Returns the command's controller run and whether it starts one after another.
+    pub fn command(
+        &mut self,
+        state_seq: u64,
+        item: C,
+        out: &mut impl FnMut(C, Option<S>),
+    ) -> (usize, bool) {
+        let (j, new_run) = self.command_runs.next(state_seq);
+        if new_run {
+            self.joins.left_ended(j - 1);
+        }
+        if self.runs.commands_paired(j).0 {
+            let mut out = |(): &mut (), c, s| out(c, s);
+            self.joins.left(j, state_seq, item, &mut out);
+        } else {
+            self.unpaired += 1;
+        }
+        (j, new_run)
+    }
+
+    /// The end of the log: the commands still waiting resolved.
+    pub fn finish(&mut self, out: &mut impl FnMut(C, Option<S>)) {
+        self.joins.finish(&mut |(), c, s| out(c, s));
+    }
+
+    /// Messages let go because a window was full ([`Window`]).
+    pub fn overflow(&self) -> u64 {
+        self.joins.overflow
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

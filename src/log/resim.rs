@@ -6,20 +6,26 @@
 //! The law steps on exactly the states the recorded controller answered (the commands'
 //! `state_seq`, in order), so a real-time log, where the controller may skip states, is
 //! reproduced as well as a lockstep one. A plant restart resets the law, as the daemon does.
+//!
+//! The log is read in two passes over its files ([`ResimLog`]), in memory that does not grow
+//! with it: the pairing of `asv log stats` ([`super::pairing::AnswerJoin`]) and the streaming
+//! metrics ([`MetricsAccumulator`]); [`resim`] is the same over a [`Log`] in memory.
 
 use std::fmt::Write as _;
+use std::path::PathBuf;
 
 use asv_controller::{ControlInput, Controller};
+use asv_recorder::reader::Payload;
+use asv_recorder::{Log, LogError};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::messages::{PlantMode, ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
+use asv_shared::metrics::{Metrics, MetricsAccumulator, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
 use asv_shared::operator::OperatorScript;
 use serde::Serialize;
 
-use asv_recorder::{Log, LogError};
-
-use super::pairing::answers;
+use super::pairing::{AnswerJoin, PAIRING_RUNS, PAIRING_WINDOW, RunCounter, Runs, Window};
+use super::stream::{Files, InMemory, Messages, Meta};
 
 /// The first field in which a re-simulated command differs from the recorded one.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -56,6 +62,15 @@ pub struct ResimReport {
     pub metrics_resim: Option<Metrics>,
     /// `metrics_resim - metrics_recorded`, field by field.
     pub metrics_difference: Option<serde_json::Value>,
+    /// Messages too far from their partners in the log to be paired (more than
+    /// [`PAIRING_WINDOW`] messages or [`PAIRING_RUNS`] restarts apart): their commands are not
+    /// re-simulated. Omitted when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub overflow: u64,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 fn compare(rec: &ThrustCommand, sim: &ThrustCommand) -> Option<(String, f64, f64)> {
@@ -128,98 +143,155 @@ pub enum ResimPurpose {
     Compare,
 }
 
-/// Re-simulates `cfg`'s law over `log` for `purpose`.
-pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimReport, LogError> {
-    // The states each recorded command answered, in command order; without commands, every
-    // state once.
-    let mut steps: Vec<(&VesselState, Option<&ThrustCommand>)> = Vec::new();
-    if log.commands.is_empty() {
-        let mut last = None;
-        for s in &log.states {
-            if last != Some(s.seq) {
-                steps.push((s, None));
+/// What a re-simulation needs to know of a log before it steps, from a first pass: how its
+/// runs pair, whether it has commands, which law recorded them.
+#[derive(Debug, Clone, Copy, Default)]
+struct Survey {
+    runs: Runs,
+    state_runs: RunCounter,
+    command_runs: RunCounter,
+    states: u64,
+    commands: u64,
+    /// The first command's `controller_id`.
+    recorded_law: Option<u32>,
+}
+
+impl Survey {
+    fn add(&mut self, m: &Payload) {
+        match m {
+            Payload::State(s) => {
+                self.states += 1;
+                self.state_runs.next(s.seq);
             }
-            last = Some(s.seq);
+            Payload::Command(c) => {
+                self.commands += 1;
+                self.command_runs.next(c.state_seq);
+                self.recorded_law.get_or_insert(c.controller_id);
+            }
+            _ => {}
         }
-    } else {
-        // Plant runs (split at restarts) paired from the end, as in the statistics.
-        let answered = answers(&log.states, &log.commands);
-        let missing = answered.unpaired + answered.unmatched;
-        steps.extend(
-            answered
-                .pairs
-                .iter()
-                .map(|&(i, j)| (&log.states[i], Some(&log.commands[j]))),
-        );
-        if steps.is_empty() {
-            return Err(LogError::Invalid(format!(
-                "none of the {} commands' states is in the log ({missing} missing)",
-                log.commands.len()
-            )));
-        }
-    }
-    if steps.is_empty() {
-        return Err(LogError::Invalid(
-            "the log has no states to re-simulate".into(),
-        ));
     }
 
-    let mut controller = Controller::new(cfg);
-    let reproduce = purpose == ResimPurpose::Reproduce;
-    let mut script = OperatorScript::new(cfg).map_err(|e| LogError::Invalid(e.to_string()))?;
-    let mut report = ResimReport {
-        controller: cfg.controller.law.name().to_owned(),
-        recorded_controller: log
-            .commands
-            .first()
-            .and_then(|c| LawKind::from_id(c.controller_id))
-            .map(|l| l.name().to_owned()),
-        reproduce,
-        steps: 0,
-        differing: 0,
-        first_difference: None,
-        max_abs_tau_difference: [0.0; 3],
-        rms_tau_difference: [0.0; 3],
-        metrics_recorded: None,
-        metrics_resim: None,
-        metrics_difference: None,
-    };
-    let mut sum_sq = [0.0; 3];
-    let mut compared = 0u64;
-    let (mut rec_samples, mut sim_samples) = (Vec::new(), Vec::new());
-    let mut diverged = false;
-    let mut last_seq: Option<u64> = None;
-    let diverged_mode = PlantMode::Diverged as u32;
-    for (k, (s, recorded)) in steps.iter().enumerate() {
-        if last_seq.is_some_and(|p| s.seq < p) {
+    fn of<M: Messages>(source: &mut M) -> Result<(Self, Meta), M::Error> {
+        let mut survey = Self::default();
+        let meta = source.each(&mut |m| survey.add(m))?;
+        survey.runs = Runs {
+            states: survey.state_runs.runs,
+            commands: survey.command_runs.runs,
+            references: 0,
+        };
+        Ok((survey, meta))
+    }
+
+    fn recorded_law(&self) -> Option<LawKind> {
+        self.recorded_law.and_then(LawKind::from_id)
+    }
+}
+
+/// A log to re-simulate, read from its files message by message: a first pass has found its
+/// stored configuration, the law that recorded it and how its runs pair; each
+/// [`ResimLog::resim`] is one more pass. Memory does not grow with the log (the pairing's
+/// window, [`PAIRING_WINDOW`], bounds it).
+#[derive(Debug, Clone)]
+pub struct ResimLog {
+    files: Vec<PathBuf>,
+    survey: Survey,
+    meta: Meta,
+}
+
+impl ResimLog {
+    /// Surveys the files of one run, `files` in order.
+    pub fn open(files: &[PathBuf]) -> Result<Self, LogError> {
+        let (survey, meta) = Survey::of(&mut Files(files))?;
+        Ok(Self {
+            files: files.to_vec(),
+            survey,
+            meta,
+        })
+    }
+
+    /// The configuration (TOML) stored in the log, if any.
+    pub fn config_toml(&self) -> Option<&str> {
+        self.meta.config_toml.as_deref()
+    }
+
+    /// The law of the log's first command, if it has commands.
+    pub fn recorded_law(&self) -> Option<LawKind> {
+        self.survey.recorded_law()
+    }
+
+    /// Re-simulates `cfg`'s law over the log for `purpose`.
+    pub fn resim(&self, cfg: &Config, purpose: ResimPurpose) -> Result<ResimReport, LogError> {
+        run(
+            &mut Files(&self.files),
+            &self.survey,
+            cfg,
+            purpose,
+            Window::FILES,
+        )?
+    }
+}
+
+/// Re-simulates `cfg`'s law over `log` (in memory) for `purpose`: what [`ResimLog::resim`]
+/// does over files.
+pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimReport, LogError> {
+    let Ok((survey, _)) = Survey::of(&mut InMemory(log));
+    let Ok(report) = run(&mut InMemory(log), &survey, cfg, purpose, Window::UNBOUNDED);
+    report
+}
+
+/// The re-simulation, one state at a time: the law, the comparison with the recorded commands
+/// and the two metric sets.
+struct Stepper {
+    controller: Controller,
+    script: OperatorScript,
+    reproduce: bool,
+    ts_s: f64,
+    report: ResimReport,
+    sum_sq: [f64; 3],
+    compared: u64,
+    /// The metrics of the recorded and of the re-simulated thrust, since the last restart.
+    recorded: MetricsAccumulator,
+    resimulated: MetricsAccumulator,
+    diverged: bool,
+    last_seq: Option<u64>,
+}
+
+impl Stepper {
+    /// Steps the law on state `s`, which the recorded command `recorded` (if any) answered.
+    fn step(&mut self, s: &VesselState, recorded: Option<&ThrustCommand>) {
+        let controller = &mut self.controller;
+        let report = &mut self.report;
+        if self.last_seq.is_some_and(|p| s.seq < p) {
+            // A plant restart resets the law, as the daemon does; the metrics start again.
             controller.reset();
-            rec_samples.clear();
-            sim_samples.clear();
-            diverged = false;
+            self.recorded = MetricsAccumulator::new(self.ts_s);
+            self.resimulated = MetricsAccumulator::new(self.ts_s);
+            self.diverged = false;
         }
-        last_seq = Some(s.seq);
+        self.last_seq = Some(s.seq);
         // The plant's reported thrust is the recorded law's: it says whether that law's command
         // saturated, nothing about another law's.
         let input = ControlInput {
-            tau_applied: reproduce.then_some(Vec3::from(s.tau_applied)),
+            tau_applied: self.reproduce.then_some(Vec3::from(s.tau_applied)),
             ..controller.observe(s)
         };
         // The run's scripted operator requests, as the plant played them; its modes are in
         // the recorded states.
         controller.set_mode(s.mode);
-        while let Some(step) = script.next_due(s.t) {
+        while let Some(step) = self.script.next_due(s.t) {
             if let Ok(Some(settings)) = &step.outcome {
                 controller.adopt(settings, &input);
             }
         }
         let out = controller.step(&input);
-        let seq = recorded.map_or(k as u64, |c| c.seq);
+        let seq = recorded.map_or(report.steps, |c| c.seq);
         let sim = controller.command_message(&out, seq, s.seq, s.t);
         report.steps += 1;
         let eta_d: [f64; 3] = out.reference.eta_d.into();
-        diverged |= s.mode == diverged_mode;
+        self.diverged |= s.mode == PlantMode::Diverged as u32;
         if let Some(rec) = recorded {
-            compared += 1;
+            self.compared += 1;
             if let Some((field, a, b)) = compare(rec, &sim) {
                 report.differing += 1;
                 if report.first_difference.is_none() {
@@ -235,15 +307,15 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             for ((max, sq), (a, b)) in report
                 .max_abs_tau_difference
                 .iter_mut()
-                .zip(&mut sum_sq)
+                .zip(&mut self.sum_sq)
                 .zip(sim.tau.iter().zip(&rec.tau))
             {
                 let d = a - b;
                 *max = max.max(d.abs());
                 *sq += d * d;
             }
-            if !diverged {
-                rec_samples.push(TrackingSample {
+            if !self.diverged {
+                self.recorded.push(&TrackingSample {
                     t_s: s.t,
                     eta: s.eta,
                     eta_d,
@@ -251,8 +323,8 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
                 });
             }
         }
-        if !diverged {
-            sim_samples.push(TrackingSample {
+        if !self.diverged {
+            self.resimulated.push(&TrackingSample {
                 t_s: s.t,
                 eta: s.eta,
                 eta_d,
@@ -260,29 +332,112 @@ pub fn resim(log: &Log, cfg: &Config, purpose: ResimPurpose) -> Result<ResimRepo
             });
         }
     }
-    if compared > 0 {
-        report.rms_tau_difference = sum_sq.map(|x| (x / compared as f64).sqrt());
+
+    fn finish(self) -> ResimReport {
+        let mut report = self.report;
+        if self.compared > 0 {
+            report.rms_tau_difference = self.sum_sq.map(|x| (x / self.compared as f64).sqrt());
+        }
+        let outcome = RunOutcome::from_diverged(self.diverged);
+        if !self.resimulated.is_empty() {
+            report.metrics_resim = Some(self.resimulated.finish(outcome));
+        }
+        if !self.recorded.is_empty() {
+            report.metrics_recorded = Some(self.recorded.finish(outcome));
+        }
+        if let (Some(a), Some(b)) = (&report.metrics_resim, &report.metrics_recorded) {
+            let (a, b) = (serde_json::to_value(a).ok(), serde_json::to_value(b).ok());
+            report.metrics_difference = a.zip(b).map(|(a, b)| diff_json(&a, &b));
+        }
+        report
     }
-    let ts = cfg.control_period_s();
-    if !sim_samples.is_empty() {
-        report.metrics_resim = Some(Metrics::compute(
-            &sim_samples,
-            ts,
-            RunOutcome::from_diverged(diverged),
-        ));
+}
+
+/// The second pass: the law stepped on the states each recorded command answered, in command
+/// order (paired as the statistics pair them: plant runs split at restarts, paired from the
+/// end); without commands, on every state once. The outer error is the source's.
+fn run<M: Messages>(
+    source: &mut M,
+    survey: &Survey,
+    cfg: &Config,
+    purpose: ResimPurpose,
+    window: Window,
+) -> Result<Result<ResimReport, LogError>, M::Error> {
+    if survey.states == 0 && survey.commands == 0 {
+        return Ok(Err(LogError::Invalid(
+            "the log has no states to re-simulate".into(),
+        )));
     }
-    if !rec_samples.is_empty() {
-        report.metrics_recorded = Some(Metrics::compute(
-            &rec_samples,
-            ts,
-            RunOutcome::from_diverged(diverged),
-        ));
+    let script = match OperatorScript::new(cfg) {
+        Ok(s) => s,
+        Err(e) => return Ok(Err(LogError::Invalid(e.to_string()))),
+    };
+    let ts_s = cfg.control_period_s();
+    let mut stepper = Stepper {
+        controller: Controller::new(cfg),
+        script,
+        reproduce: purpose == ResimPurpose::Reproduce,
+        ts_s,
+        report: ResimReport {
+            controller: cfg.controller.law.name().to_owned(),
+            recorded_controller: survey.recorded_law().map(|l| l.name().to_owned()),
+            reproduce: purpose == ResimPurpose::Reproduce,
+            steps: 0,
+            differing: 0,
+            first_difference: None,
+            max_abs_tau_difference: [0.0; 3],
+            rms_tau_difference: [0.0; 3],
+            metrics_recorded: None,
+            metrics_resim: None,
+            metrics_difference: None,
+            overflow: 0,
+        },
+        sum_sq: [0.0; 3],
+        compared: 0,
+        recorded: MetricsAccumulator::new(ts_s),
+        resimulated: MetricsAccumulator::new(ts_s),
+        diverged: false,
+        last_seq: None,
+    };
+    if survey.commands == 0 {
+        let mut last = None;
+        source.each(&mut |m| {
+            if let Payload::State(s) = m {
+                if last != Some(s.seq) {
+                    stepper.step(s, None);
+                }
+                last = Some(s.seq);
+            }
+        })?;
+        return Ok(Ok(stepper.finish()));
     }
-    if let (Some(a), Some(b)) = (&report.metrics_resim, &report.metrics_recorded) {
-        let (a, b) = (serde_json::to_value(a).ok(), serde_json::to_value(b).ok());
-        report.metrics_difference = a.zip(b).map(|(a, b)| diff_json(&a, &b));
+    let mut join = AnswerJoin::<ThrustCommand, VesselState>::new(survey.runs, window);
+    let mut unmatched = 0u64;
+    {
+        let mut answered = |c: ThrustCommand, s: Option<VesselState>| match s {
+            Some(s) => stepper.step(&s, Some(&c)),
+            None => unmatched += 1,
+        };
+        source.each(&mut |m| match m {
+            Payload::State(s) => {
+                join.state(s.seq, *s, &mut answered);
+            }
+            Payload::Command(c) => {
+                join.command(c.state_seq, *c, &mut answered);
+            }
+            _ => {}
+        })?;
+        join.finish(&mut answered);
     }
-    Ok(report)
+    if stepper.report.steps == 0 {
+        let missing = join.unpaired + unmatched;
+        return Ok(Err(LogError::Invalid(format!(
+            "none of the {} commands' states is in the log ({missing} missing)",
+            survey.commands
+        ))));
+    }
+    stepper.report.overflow = join.overflow();
+    Ok(Ok(stepper.finish()))
 }
 
 impl ResimReport {
@@ -339,6 +494,13 @@ impl ResimReport {
                 let _ = writeln!(s, "{name:<22} {x} → {y}");
             }
             let _ = writeln!(s, "rms_error (recorded states) {}", ax(a.rms_error));
+        }
+        if self.overflow > 0 {
+            let _ = writeln!(
+                s,
+                "note: {} messages were too far from their partners in the log to be paired (more than {PAIRING_WINDOW} messages or {PAIRING_RUNS} plant or controller restarts apart); their commands were not re-simulated",
+                self.overflow
+            );
         }
         s
     }

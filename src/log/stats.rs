@@ -2,12 +2,11 @@
 //! and the SPEC §5 tracking metrics, from a log alone.
 
 use std::collections::BTreeMap;
-use std::convert::Infallible;
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
 use asv_recorder::format::{LogMessage, POSE_TOPIC};
-use asv_recorder::reader::{Payload, scan_file};
+use asv_recorder::reader::Payload;
 use asv_recorder::seq::{SeqCounts, TopicSeq};
 use asv_recorder::{Log, LogError};
 use asv_shared::config::Config;
@@ -20,19 +19,14 @@ use asv_shared::operator::RequestSource;
 use serde::Serialize;
 
 use super::disturbance::DisturbanceTally;
-use super::pairing::{PairedJoins, SortedJoin};
+pub use super::pairing::PAIRING_WINDOW;
+use super::pairing::{AnswerJoin, PAIRING_RUNS, PairedJoins, RunCounter, Runs, SortedJoin, Window};
 use super::percentiles::{NsHistogram, Percentiles, ValueCounts};
+use super::stream::{Files, InMemory, Messages};
 
 /// Entries kept per list of the report (mode changes, settings changes, operator requests):
 /// the rest are counted (`*_more` in JSON, "... N more" in text).
 pub const LIST_MAX: usize = 1000;
-
-/// Messages one topic of a pairing may run ahead of the other in a log file before the
-/// oldest is let go (`asv log stats` notes it); a recorder's topics are a few messages apart.
-pub const PAIRING_WINDOW: usize = 1 << 14;
-
-/// Seq runs of one topic a pairing follows at once in a log file.
-const PAIRING_RUNS: usize = 16;
 
 /// Distinct QP statuses named; beyond, an unknown status counts as `unknown (other)`.
 const QP_STATUS_MAX: usize = 64;
@@ -296,100 +290,6 @@ impl<T> Capped<T> {
     }
 }
 
-/// What the statistics read besides the messages: the run's metadata.
-#[derive(Debug, Clone, Default)]
-struct Meta {
-    config_toml: Option<String>,
-    version: Option<String>,
-    /// Messages per channel topic, every channel included.
-    topic_counts: BTreeMap<String, u64>,
-}
-
-/// Where the statistics read a log from: every message in log order, as often as asked (they
-/// go over a log two or three times, keeping nothing that grows with it).
-trait Messages {
-    type Error;
-    /// Passes every message to `f`, in log order; then the metadata.
-    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, Self::Error>;
-}
-
-/// A log in memory: topic after topic (the pairings then wait for whole topics: memory that
-/// is already spent).
-struct InMemory<'a>(&'a Log);
-
-impl Messages for InMemory<'_> {
-    type Error = Infallible;
-    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, Infallible> {
-        let log = self.0;
-        log.states.iter().for_each(|&m| f(&Payload::State(m)));
-        log.commands.iter().for_each(|&m| f(&Payload::Command(m)));
-        log.references
-            .iter()
-            .for_each(|&m| f(&Payload::Reference(m)));
-        log.events.iter().for_each(|&m| f(&Payload::Event(m)));
-        log.loop_stats
-            .iter()
-            .for_each(|&m| f(&Payload::LoopStats(m)));
-        log.operator.iter().for_each(|&m| f(&Payload::Operator(m)));
-        Ok(Meta {
-            config_toml: log.config_toml.clone(),
-            version: log.version.clone(),
-            topic_counts: log.topic_counts.clone(),
-        })
-    }
-}
-
-/// The files of one run, in order, read message by message.
-struct Files<'a>(&'a [PathBuf]);
-
-impl Messages for Files<'_> {
-    type Error = LogError;
-    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, LogError> {
-        let mut meta = Meta::default();
-        for path in self.0 {
-            let summary = scan_file(path, |m| {
-                f(&m.payload);
-                Ok(())
-            })?;
-            // As the files of a run joined into one log: the first file's run info stays.
-            meta.config_toml = meta.config_toml.take().or_else(|| summary.config_toml());
-            meta.version = meta.version.take().or_else(|| summary.version());
-            for (topic, n) in summary.topic_counts {
-                *meta.topic_counts.entry(topic).or_default() += n;
-            }
-        }
-        Ok(meta)
-    }
-}
-
-/// How far the pairings may wait (see [`PAIRING_WINDOW`]).
-#[derive(Debug, Clone, Copy)]
-struct Window {
-    messages: usize,
-    runs: usize,
-}
-
-/// Counts seq runs of a topic as its messages come: a run starts where the number goes back.
-#[derive(Debug, Clone, Copy, Default)]
-struct RunCounter {
-    last: Option<u64>,
-    /// Runs started so far; the current one is `runs - 1`.
-    runs: usize,
-}
-
-impl RunCounter {
-    /// The run of the next number `seq`, and whether it starts one after another.
-    fn next(&mut self, seq: u64) -> (usize, bool) {
-        let new_run = self.last.is_none_or(|last| seq < last);
-        let after_another = new_run && self.last.is_some();
-        if new_run {
-            self.runs += 1;
-        }
-        self.last = Some(seq);
-        (self.runs - 1, after_another)
-    }
-}
-
 /// The first pass: everything that needs nothing from later in the log.
 #[derive(Default)]
 struct FirstPass {
@@ -522,38 +422,12 @@ impl LastRunTally {
     }
 }
 
-/// The runs of each topic, from the first pass: which are paired, which are the last.
-#[derive(Debug, Clone, Copy)]
-struct Runs {
-    states: usize,
-    commands: usize,
-    references: usize,
-}
-
-impl Runs {
-    /// The controller run paired with plant run `i` (runs pair from the end).
-    fn commands_of_states(&self, i: usize) -> Option<usize> {
-        (i + self.commands).checked_sub(self.states)
-    }
-    /// The controller run paired with reference run `i`.
-    fn commands_of_references(&self, i: usize) -> Option<usize> {
-        (i + self.commands).checked_sub(self.references)
-    }
-    /// Whether controller run `j` has a plant run / a reference run to pair with.
-    fn commands_paired(&self, j: usize) -> (bool, bool) {
-        (
-            j + self.states >= self.commands,
-            j + self.references >= self.commands,
-        )
-    }
-}
-
 /// A latency result: the command's publication and that of the state it answers.
 fn latency_result<'a>(
     hist: &'a mut Option<NsHistogram>,
     unmatched: &'a mut u64,
-) -> impl FnMut(&mut (), u64, Option<u64>) + 'a {
-    move |(), command_ns, state_ns| match state_ns.and_then(|s| command_ns.checked_sub(s)) {
+) -> impl FnMut(u64, Option<u64>) + 'a {
+    move |command_ns, state_ns| match state_ns.and_then(|s| command_ns.checked_sub(s)) {
         Some(ns) => hist.get_or_insert_with(NsHistogram::new).record(ns),
         None => *unmatched += 1,
     }
@@ -573,11 +447,10 @@ fn reference_result(counts: &mut SeqCounts) -> impl FnMut(&mut bool, (), Option<
 /// The second pass: the pairings, which need the run structure and the control period.
 struct SecondPass {
     runs: Runs,
-    state_runs: RunCounter,
-    command_runs: RunCounter,
     reference_runs: RunCounter,
-    /// Per controller run: its commands with the states of the paired plant run ...
-    latency: PairedJoins<u64, u64, ()>,
+    /// Per controller run: its commands with the states of the paired plant run (their
+    /// publication stamps) ...
+    latency: AnswerJoin<u64, u64>,
     latency_ns: Option<NsHistogram>,
     unmatched: u64,
     /// ... and with the references of the paired reference run (once per state answered).
@@ -609,10 +482,8 @@ impl SecondPass {
     fn new(runs: Runs, window: Window, tally: LastRunTally) -> Self {
         let mut p = Self {
             runs,
-            state_runs: RunCounter::default(),
-            command_runs: RunCounter::default(),
             reference_runs: RunCounter::default(),
-            latency: PairedJoins::new(window.messages, window.runs),
+            latency: AnswerJoin::new(runs, window),
             latency_ns: None,
             unmatched: 0,
             references: PairedJoins::new(window.messages, window.runs),
@@ -637,14 +508,8 @@ impl SecondPass {
     fn add(&mut self, m: &Payload) {
         match m {
             Payload::State(s) => {
-                let (i, new_run) = self.state_runs.next(s.seq);
                 let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
-                if new_run && let Some(j) = self.runs.commands_of_states(i - 1) {
-                    self.latency.right_ended(j, &mut latency);
-                }
-                if let Some(j) = self.runs.commands_of_states(i) {
-                    self.latency.right(j, s.seq, s.publish_ns, &mut latency);
-                }
+                let (i, _) = self.latency.state(s.seq, s.publish_ns, &mut latency);
                 if i + 1 == self.runs.states && self.last_state != Some(s.seq) {
                     self.last_state = Some(s.seq);
                     let mut next = to_commands(&mut self.with_command, &mut self.tally);
@@ -652,17 +517,14 @@ impl SecondPass {
                 }
             }
             Payload::Command(c) => {
-                let (j, new_run) = self.command_runs.next(c.state_seq);
+                let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
+                let (j, new_run) = self
+                    .latency
+                    .command(c.state_seq, c.publish_ns, &mut latency);
                 if new_run {
-                    self.latency.left_ended(j - 1);
                     self.references.left_ended(j - 1);
                 }
-                let (to_states, to_references) = self.runs.commands_paired(j);
-                if to_states {
-                    let mut latency = latency_result(&mut self.latency_ns, &mut self.unmatched);
-                    self.latency
-                        .left(j, c.state_seq, c.publish_ns, &mut latency);
-                }
+                let to_references = self.runs.commands_paired(j).1;
                 let first_of_state = self.last_command != Some(c.state_seq);
                 self.last_command = Some(c.state_seq);
                 if to_references && first_of_state {
@@ -712,7 +574,7 @@ impl SecondPass {
         self.with_command.right_done(&mut |(s, r), c| {
             tally.add(&s, r.as_ref(), c.as_ref());
         });
-        self.latency.overflow
+        self.latency.overflow()
             + self.references.overflow
             + self.with_reference.overflow
             + self.with_command.overflow
@@ -722,11 +584,7 @@ impl SecondPass {
 impl LogStats {
     /// Computes the statistics of `log`.
     pub fn compute(log: &Log) -> Self {
-        let unbounded = Window {
-            messages: usize::MAX,
-            runs: usize::MAX,
-        };
-        let Ok(stats) = Self::analyse(&mut InMemory(log), unbounded);
+        let Ok(stats) = Self::analyse(&mut InMemory(log), Window::UNBOUNDED);
         stats
     }
 
@@ -734,11 +592,7 @@ impl LogStats {
     /// them), read message by message: memory does not grow with the log (the pairings'
     /// windows, [`PAIRING_WINDOW`], bound it).
     pub fn of_files(files: &[PathBuf]) -> Result<Self, LogError> {
-        let window = Window {
-            messages: PAIRING_WINDOW,
-            runs: PAIRING_RUNS,
-        };
-        Self::analyse(&mut Files(files), window)
+        Self::analyse(&mut Files(files), Window::FILES)
     }
 
     fn analyse<M: Messages>(source: &mut M, window: Window) -> Result<Self, M::Error> {
