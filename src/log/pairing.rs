@@ -552,6 +552,86 @@ mod tests {
         );
     }
     #[test]
+    fn the_streaming_answers_are_the_slices_answers() {
+        // Plant: two runs (a restart), a state repeated. Controller: an old run with no plant
+        // run left to pair with, then one per plant run, a command answering no state.
+        let states: Vec<_> = [0, 1, 2, 3, 4, 0, 1, 1, 2, 3].map(state).to_vec();
+        let commands = [
+            (0, 7),
+            (1, 8),
+            (2, 0),
+            (3, 1),
+            (4, 3),
+            (5, 4),
+            (6, 9),
+            (7, 0),
+        ]
+        .into_iter()
+        .chain([(8, 1), (9, 3)])
+        .map(|(seq, state_seq)| command(seq, state_seq))
+        .collect::<Vec<_>>();
+        let expected = answers(&states, &commands);
+        assert_eq!((expected.unpaired, expected.unmatched), (2, 1));
+        let runs = Runs {
+            states: state_runs(&states).len(),
+            commands: command_runs(&commands).len(),
+            references: 0,
+        };
+        // Topic after topic (a log in memory), and as a recorder logs them: each state, then
+        // the commands answering it; the old run's commands first.
+        let whole: Vec<(bool, usize)> = (0..states.len())
+            .map(|i| (true, i))
+            .chain((0..commands.len()).map(|j| (false, j)))
+            .collect();
+        let logged = [
+            (false, 0),
+            (false, 1),
+            (true, 0),
+            (false, 2),
+            (true, 1),
+            (false, 3),
+        ]
+        .into_iter()
+        .chain([
+            (true, 2),
+            (true, 3),
+            (false, 4),
+            (true, 4),
+            (false, 5),
+            (false, 6),
+        ])
+        .chain([
+            (true, 5),
+            (false, 7),
+            (true, 6),
+            (true, 7),
+            (false, 8),
+            (true, 8),
+        ])
+        .chain([(true, 9), (false, 9)])
+        .collect::<Vec<_>>();
+        for (order, window) in [(whole, Window::UNBOUNDED), (logged, Window::FILES)] {
+            let mut join = AnswerJoin::<usize, usize>::new(runs, window);
+            let (mut pairs, mut unmatched) = (Vec::new(), 0);
+            let mut out = |j: usize, i: Option<usize>| match i {
+                Some(i) => pairs.push((i, j)),
+                None => unmatched += 1,
+            };
+            for &(is_state, k) in &order {
+                if is_state {
+                    join.state(states[k].seq, k, &mut out);
+                } else {
+                    join.command(commands[k].state_seq, k, &mut out);
+                }
+            }
+            join.finish(&mut out);
+            assert_eq!(pairs, expected.pairs, "{order:?}");
+            assert_eq!((join.unpaired, unmatched), (2, 1));
+            assert_eq!(join.overflow(), 0);
+        }
+    }
+
+    #[test]
     fn the_streaming_join_pairs_like_the_slices_whatever_the_interleaving() {
         // Left keys with repeats and holes, right keys likewise; each left gets the first
         // right of its key (the right items number their position).
