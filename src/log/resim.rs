@@ -24,7 +24,7 @@ use asv_shared::model::Vec3;
 use asv_shared::operator::OperatorScript;
 use serde::Serialize;
 
-use super::pairing::{AnswerJoin, PAIRING_RUNS, PAIRING_WINDOW, RunCounter, Runs, Window};
+use super::pairing::{AnswerJoin, RunCounter, Runs, Window};
 use super::stream::{Files, InMemory, Messages, Meta};
 
 /// The first field in which a re-simulated command differs from the recorded one.
@@ -63,7 +63,7 @@ pub struct ResimReport {
     /// `metrics_resim - metrics_recorded`, field by field.
     pub metrics_difference: Option<serde_json::Value>,
     /// Messages too far from their partners in the log to be paired (more than
-    /// [`PAIRING_WINDOW`] messages or [`PAIRING_RUNS`] restarts apart): their commands are not
+    /// [`RESIM_WINDOW`]'s messages or restarts apart): their commands are not
     /// re-simulated. Omitted when 0.
     #[serde(skip_serializing_if = "is_zero")]
     pub overflow: u64,
@@ -143,6 +143,17 @@ pub enum ResimPurpose {
     Compare,
 }
 
+/// How far the pairing of a log file may wait: 4096 messages one topic ahead of the other
+/// (40 s at 100 Hz; a recorder's topics are a few messages apart) and 4 runs of each topic at
+/// once (a recorder's log has two open at a restart). Tighter than the statistics'
+/// [`Window::FILES`], since the items are whole messages (a few hundred bytes, where the
+/// statistics pair 8-byte stamps): the pairing holds at most about 12 MiB whatever the input
+/// (see the test).
+pub const RESIM_WINDOW: Window = Window {
+    messages: 1 << 12,
+    runs: 4,
+};
+
 /// What a re-simulation needs to know of a log before it steps, from a first pass: how its
 /// runs pair, whether it has commands, which law recorded them.
 #[derive(Debug, Clone, Copy, Default)]
@@ -191,7 +202,7 @@ impl Survey {
 /// A log to re-simulate, read from its files message by message: a first pass has found its
 /// stored configuration, the law that recorded it and how its runs pair; each
 /// [`ResimLog::resim`] is one more pass. Memory does not grow with the log (the pairing's
-/// window, [`PAIRING_WINDOW`], bounds it).
+/// window, [`RESIM_WINDOW`], bounds it).
 #[derive(Debug, Clone)]
 pub struct ResimLog {
     files: Vec<PathBuf>,
@@ -227,7 +238,7 @@ impl ResimLog {
             &self.survey,
             cfg,
             purpose,
-            Window::FILES,
+            RESIM_WINDOW,
         )?
     }
 }
@@ -498,10 +509,26 @@ impl ResimReport {
         if self.overflow > 0 {
             let _ = writeln!(
                 s,
-                "note: {} messages were too far from their partners in the log to be paired (more than {PAIRING_WINDOW} messages or {PAIRING_RUNS} plant or controller restarts apart); their commands were not re-simulated",
-                self.overflow
+                "note: {} messages were too far from their partners in the log to be paired (more than {} messages or {} plant or controller restarts apart); their commands were not re-simulated",
+                self.overflow, RESIM_WINDOW.messages, RESIM_WINDOW.runs
             );
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pairing_of_a_file_holds_a_bounded_memory() {
+        // Each open run pair waits on one side at a time, for at most its window of items plus
+        // the one that overflows it, in a VecDeque that may double past that; one pair more
+        // than the window's runs is open before the oldest is let go.
+        let item = size_of::<(u64, ThrustCommand)>().max(size_of::<(u64, VesselState)>());
+        let per_pair = item * (RESIM_WINDOW.messages + 1).next_power_of_two();
+        let bound = per_pair * (RESIM_WINDOW.runs + 1);
+        assert!(bound <= 16 << 20, "{item} B per item: {bound} B");
     }
 }
