@@ -212,7 +212,7 @@ pub fn requests(audit: &[OperatorAuditMsg]) -> Vec<RequestRecord> {
 
 /// Follows the plant's mode along the states (the first state's mode is not a change, unless
 /// it is not running).
-struct ModeTracker(u32);
+pub(crate) struct ModeTracker(u32);
 
 impl Default for ModeTracker {
     fn default() -> Self {
@@ -221,7 +221,7 @@ impl Default for ModeTracker {
 }
 
 impl ModeTracker {
-    fn next(&mut self, s: &VesselState) -> Option<ModeChange> {
+    pub(crate) fn next(&mut self, s: &VesselState) -> Option<ModeChange> {
         if s.mode == self.0 {
             return None;
         }
@@ -238,10 +238,10 @@ impl ModeTracker {
 
 /// Follows the operator settings along the commands.
 #[derive(Default)]
-struct SettingsTracker(u64);
+pub(crate) struct SettingsTracker(u64);
 
 impl SettingsTracker {
-    fn next(&mut self, c: &ThrustCommand) -> Option<SettingsChange> {
+    pub(crate) fn next(&mut self, c: &ThrustCommand) -> Option<SettingsChange> {
         if c.settings_seq == self.0 {
             return None;
         }
@@ -371,15 +371,15 @@ struct Window {
 
 /// Counts seq runs of a topic as its messages come: a run starts where the number goes back.
 #[derive(Debug, Clone, Copy, Default)]
-struct RunCounter {
+pub(crate) struct RunCounter {
     last: Option<u64>,
     /// Runs started so far; the current one is `runs - 1`.
-    runs: usize,
+    pub(crate) runs: usize,
 }
 
 impl RunCounter {
     /// The run of the next number `seq`, and whether it starts one after another.
-    fn next(&mut self, seq: u64) -> (usize, bool) {
+    pub(crate) fn next(&mut self, seq: u64) -> (usize, bool) {
         let new_run = self.last.is_none_or(|last| seq < last);
         let after_another = new_run && self.last.is_some();
         if new_run {

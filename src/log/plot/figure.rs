@@ -5,7 +5,8 @@ use asv_shared::metrics::STEADY_FROM_S;
 use plotters::style::RGBColor;
 
 use super::FIGURES;
-use super::data::{PlotData, Sample};
+use super::data::{Curves, PlotData};
+use super::reduce::{Polylines, plottable};
 
 const REFERENCE_COLOR: RGBColor = RGBColor(0, 0, 0);
 
@@ -53,35 +54,8 @@ pub(super) struct Figure {
     pub(super) panels: Vec<Panel>,
 }
 
-/// Values beyond this are not drawn (a diverging run would squash every other curve).
-const PLOT_LIMIT: f64 = 1e12;
-
-fn plottable(v: f64) -> bool {
-    v.is_finite() && v.abs() < PLOT_LIMIT
-}
-
-/// Splits `points` into polylines (continuous pieces) at missing or unplottable values.
-fn polylines(points: impl Iterator<Item = Option<(f64, f64)>>) -> Vec<Vec<(f64, f64)>> {
-    let mut out: Vec<Vec<(f64, f64)>> = Vec::new();
-    let mut cur = Vec::new();
-    for p in points {
-        match p {
-            Some((x, y)) if plottable(x) && plottable(y) => cur.push((x, y)),
-            _ => {
-                if !cur.is_empty() {
-                    out.push(std::mem::take(&mut cur));
-                }
-            }
-        }
-    }
-    if !cur.is_empty() {
-        out.push(cur);
-    }
-    out
-}
-
 /// The range of the values, widened by `pad` of its span on each side; never empty.
-fn data_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
+pub(super) fn data_range(values: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| plottable(*v))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
@@ -115,12 +89,26 @@ fn curves_range(curves: &[Curve], axis: usize, pad: f64) -> (f64, f64) {
     )
 }
 
+/// Where the zoom on the steady-state control inputs starts on the time axis `time_range`,
+/// and how the title says it: the steady window, or the second half of a shorter run.
+pub(super) fn zoom_window((t0, t1): (f64, f64)) -> (f64, String) {
+    if t1 > STEADY_FROM_S {
+        (
+            STEADY_FROM_S,
+            format!("t ≥ {STEADY_FROM_S:.0} s, the steady window"),
+        )
+    } else {
+        let from = t0 + 0.5 * (t1 - t0);
+        (
+            from,
+            format!("t ≥ {from:.2} s, the second half of a run shorter than {STEADY_FROM_S:.0} s"),
+        )
+    }
+}
+
 /// Builds the four figures of `data`.
 pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
-    let reference = data
-        .series
-        .iter()
-        .find(|t| t.samples.iter().any(|s| s.eta_d.is_some()));
+    let reference = data.series.iter().find(|t| t.has_reference);
     let ref_entry = LegendEntry {
         label: "reference".to_owned(),
         color: REFERENCE_COLOR,
@@ -136,30 +124,25 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
         })
         .collect();
     // Drawn last to first: the first series (MP-STSMC in a comparison) ends up on top.
-    let law_curves = |f: &dyn Fn(&Sample) -> Option<(f64, f64)>| -> Vec<Curve> {
+    let law_curves = |f: &dyn Fn(&Curves) -> &Polylines| -> Vec<Curve> {
         data.series
             .iter()
             .rev()
             .map(|t| Curve {
                 color: t.color,
                 dashed: false,
-                polylines: polylines(t.samples.iter().map(f)),
+                polylines: f(&t.curves).clone(),
             })
             .collect()
     };
-    let ref_curve = |f: &dyn Fn(&Sample) -> Option<(f64, f64)>| -> Option<Curve> {
+    let ref_curve = |f: &dyn Fn(&Curves) -> &Polylines| -> Option<Curve> {
         reference.map(|t| Curve {
             color: REFERENCE_COLOR,
             dashed: true,
-            polylines: polylines(t.samples.iter().map(f)),
+            polylines: f(&t.curves).clone(),
         })
     };
-    let time_range = data_range(
-        data.series
-            .iter()
-            .flat_map(|t| t.samples.iter().map(|s| s.t)),
-        0.0,
-    );
+    let time_range = data.time_range;
     let subject = &data.subject;
 
     let pose_names = [("x", "m"), ("y", "m"), ("ψ", "rad")];
@@ -192,12 +175,12 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
 
     // Fig. 3: the x–y path, and each pose component against its reference.
     let mut path_panels = Vec::new();
-    let mut xy = law_curves(&|s| Some((s.eta[0], s.eta[1])));
-    xy.extend(ref_curve(&|s| s.eta_d.map(|d| (d[0], d[1]))));
+    let mut xy = law_curves(&|c| &c.path);
+    xy.extend(ref_curve(&|c| &c.ref_path));
     path_panels.push(panel("x (m)", "y (m)".to_owned(), xy, None));
     for (i, (name, unit)) in pose_names.iter().enumerate() {
-        let mut c = law_curves(&|s| Some((s.t, s.eta[i])));
-        c.extend(ref_curve(&|s| s.eta_d.map(|d| (s.t, d[i]))));
+        let mut c = law_curves(&|c| &c.pose[i]);
+        c.extend(ref_curve(&|c| &c.ref_pose[i]));
         path_panels.push(panel(
             "t (s)",
             format!("{name} ({unit})"),
@@ -215,7 +198,7 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
         .iter()
         .enumerate()
         .map(|(i, (name, unit))| {
-            let c = law_curves(&|s| s.eta_d.map(|d| (s.t, s.eta[i] - d[i])));
+            let c = law_curves(&|c| &c.error[i]);
             panel("t (s)", format!("e_{name} ({unit})"), c, Some(time_range))
         })
         .collect();
@@ -227,34 +210,19 @@ pub(super) fn build_figures(data: &PlotData) -> Vec<Figure> {
             panel(
                 "t (s)",
                 format!("{name} {what} ({unit})"),
-                law_curves(&|s| s.tau.map(|u| (s.t, u[i]))),
+                law_curves(&|c| &c.thrust[i]),
                 Some(time_range),
             )
         })
         .collect();
 
     // Fig. 6: the control inputs over the steady window, autoscaled to it.
-    let (t0, t1) = time_range;
-    let (zoom_from, zoom_what) = if t1 > STEADY_FROM_S {
-        (
-            STEADY_FROM_S,
-            format!("t ≥ {STEADY_FROM_S:.0} s, the steady window"),
-        )
-    } else {
-        let from = t0 + 0.5 * (t1 - t0);
-        (
-            from,
-            format!("t ≥ {from:.2} s, the second half of a run shorter than {STEADY_FROM_S:.0} s"),
-        )
-    };
+    let (_, t1) = time_range;
+    let (zoom_from, zoom_what) = zoom_window(time_range);
     let zoom_panels = (0..3)
         .map(|i| {
             let (name, what, unit) = thrust_names[i];
-            let c = law_curves(&|s| {
-                s.tau
-                    .filter(|_| s.t >= zoom_from - 1e-9)
-                    .map(|u| (s.t, u[i]))
-            });
+            let c = law_curves(&|c| &c.zoom[i]);
             panel(
                 "t (s)",
                 format!("{name} {what} ({unit})"),
@@ -313,20 +281,5 @@ mod tests {
         assert!(lo < 5.0 && hi > 5.0 && hi - lo < 2.0);
         let (lo, hi) = data_range([1.0, 3.0].into_iter(), 0.5);
         assert_eq!((lo, hi), (0.0, 4.0));
-    }
-
-    #[test]
-    fn lines_break_at_gaps() {
-        let s = polylines(
-            [
-                Some((0.0, 1.0)),
-                Some((1.0, 2.0)),
-                None,
-                Some((2.0, f64::NAN)),
-                Some((3.0, 1.0)),
-            ]
-            .into_iter(),
-        );
-        assert_eq!(s, vec![vec![(0.0, 1.0), (1.0, 2.0)], vec![(3.0, 1.0)]]);
     }
 }

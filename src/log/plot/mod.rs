@@ -2,8 +2,9 @@
 //! inputs and a zoom on the steady-state control inputs, from an MCAP log (`asv log plot`) or
 //! from in-process simulations with every law overlaid (`asv sim --compare --plot DIR`).
 //!
-//! By idea: [`data`] is what is plotted (a log's last plant run, or the simulated runs),
-//! `figure` the figure model (panels, curves, axes, titles, legends), `render` the drawing with
+//! By idea: [`data`] is what is plotted (a log's last plant run, read in two streaming passes,
+//! or the simulated runs), `reduce` the min/max decimation by time bucket that keeps a long
+//! series to a bounded number of points, `figure` the figure model (panels, curves, axes, titles, legends), `render` the drawing with
 //! `plotters` into SVG and PNG. No system library is needed: PNG text is rasterised by ab_glyph
 //! from DejaVu Sans, embedded in the binary (the `dejavu` crate), so every figure has text;
 //! SVG text is left to the viewer.
@@ -16,9 +17,10 @@ use crate::sim::SimRun;
 
 pub mod data;
 mod figure;
+mod reduce;
 mod render;
 
-pub use data::{LawSeries, PlotData, Sample, law_color, law_label};
+pub use data::{BUCKETS, CurveBuilder, Curves, LawSeries, PlotData, Sample, law_color, law_label};
 
 /// The figures, as file stems (each is written as `.png` and `.svg`), in the paper's order.
 pub const FIGURES: [&str; 4] = [
@@ -106,11 +108,12 @@ fn print_written(files: &[PathBuf], to_stderr: bool) {
     }
 }
 
-/// `asv log plot FILE... [-o DIR]`: the figures of one log, or of the files of one run.
+/// `asv log plot FILE... [-o DIR]`: the figures of one log, or of the files of one run, read
+/// message by message (memory does not grow with the log: see [`PlotData::of_files`]).
 pub fn log_plot(files: &[PathBuf], out: Option<&Path>) -> Result<(), DaemonError> {
-    let (log, order) = crate::log::inputs::read_run(files)?;
+    let order = crate::log::inputs::run_files(files)?;
     let subject = crate::log::inputs::subject(&order);
-    let data = PlotData::from_log(&subject, &log)?;
+    let data = PlotData::of_files(&subject, &order)?;
     let first = order
         .first()
         .map_or_else(|| Path::new("log"), PathBuf::as_path);
