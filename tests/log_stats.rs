@@ -1,6 +1,8 @@
 //! `LogStats`: counts, gaps, timing percentiles, latency and tracking metrics of a synthetic
 //! log whose true values are known.
 
+#[path = "common/longlog.rs"]
+mod longlog;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
@@ -244,87 +246,26 @@ fn references_are_expected_per_command_not_per_state() {
     );
 }
 
-/// Runs `asv log stats --json` on `path` as a child process: its report, its peak resident
-/// memory (KiB, `ru_maxrss` of that child from `wait4`: at least this process's resident size
-/// when it spawned the child, so an upper bound) and its wall time.
-#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
-fn stats_child(path: &std::path::Path) -> (serde_json::Value, u64, f64) {
-    use std::io::Read;
-    let t = Instant::now();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
-        .args(["log", "stats", "--json"])
-        .arg(path)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("spawn asv log stats");
-    let mut out = String::new();
-    child
-        .stdout
-        .take()
-        .expect("stdout")
-        .read_to_string(&mut out)
-        .expect("read stdout");
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .expect("stderr")
-        .read_to_string(&mut err)
-        .expect("read stderr");
-    let pid = libc::pid_t::try_from(child.id()).expect("pid");
-    let mut status = 0;
-    // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
-    assert!(
-        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
-        "asv log stats failed: {err}"
-    );
-    let secs = t.elapsed().as_secs_f64();
-    let json = serde_json::from_str(&out).expect("stats JSON");
-    (json, u64::try_from(usage.ru_maxrss).unwrap_or(0), secs)
-}
-
-/// Where [`write_long_log`] writes, and how many ticks: `PATH:TICKS`.
-const LONG_LOG_ENV: &str = "ASV_TEST_LONG_LOG";
-
-/// Not a test: the writer of the long logs, run in a child process of this test binary so that
-/// the memory writing takes is not this process's. (A child's peak memory, `ru_maxrss`, starts
-/// from its parent's resident size when it is spawned.)
+/// Not a test: the writer of the long logs ([`longlog`]).
 #[test]
 #[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
 fn write_long_log() {
-    let Some((path, ticks)) = std::env::var(LONG_LOG_ENV).ok().and_then(|v| {
-        v.split_once(':')
-            .map(|(p, t)| (p.to_owned(), t.parse::<u64>()))
-    }) else {
-        return;
-    };
-    let ticks = ticks.expect("ticks");
-    write_run(
-        std::path::Path::new(&path),
-        ticks,
-        1000,
-        &[5, 6, ticks - 10],
-    );
+    longlog::write_if_asked();
 }
 
 /// Writes `ticks` synthetic ticks and checks `asv log stats` on them: right counts, at most
 /// 64 MiB resident. Returns the log's size, the peak memory (KiB) and the time.
 fn long_log_within_64_mib(ticks: u64) -> (u64, u64, f64) {
     let dir = Scratch::new("long");
-    let path = dir.path("long.mcap");
-    let status = std::process::Command::new(std::env::current_exe().expect("test binary"))
-        .args(["--ignored", "--exact", "write_long_log", "--quiet"])
-        .env(LONG_LOG_ENV, format!("{}:{ticks}", path.display()))
-        .stdout(std::process::Stdio::null())
-        .status()
-        .expect("spawn the writer");
-    assert!(status.success(), "writing the long log failed");
+    let path = longlog::write(&dir, ticks);
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    let (v, rss_kib, secs) = stats_child(&path);
+    let (out, rss_kib, secs) = longlog::asv_child(&[
+        "log".as_ref(),
+        "stats".as_ref(),
+        "--json".as_ref(),
+        path.as_ref(),
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).expect("stats JSON");
     let topic = |t: &str, k: &str| v["topics"][t][k].as_u64();
     assert_eq!(topic(topic::STATE, "count"), Some(ticks - 3));
     assert_eq!(topic(topic::STATE, "gaps"), Some(2));

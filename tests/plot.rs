@@ -3,6 +3,10 @@
 //! clean failures for bad inputs.
 
 mod common;
+#[path = "common/longlog.rs"]
+mod longlog;
+#[path = "../recorder/tests/common/mod.rs"]
+mod synthetic;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -484,4 +488,46 @@ fn bad_inputs_fail_cleanly() {
     // Arguments: clap's usage errors.
     assert_clean_failure(&["log", "plot"], 2, "FILE");
     assert_clean_failure(&["sim", "--plot"], 2, "DIR");
+}
+
+/// Not a test: the writer of the long logs ([`longlog`]).
+#[test]
+#[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
+fn write_long_log() {
+    longlog::write_if_asked();
+}
+
+/// A log of 10^6 ticks (240 MB; the old plot held it whole, 1.16 GB) plotted within 64 MiB:
+/// each curve reduced to 4800 time buckets of at most 4 points (the x–y path 6).
+#[test]
+fn a_long_log_is_plotted_in_bounded_memory() {
+    let ticks = 1_000_000;
+    let dir = synthetic::Scratch::new("plot-long");
+    let path = longlog::write(&dir, ticks);
+    let out = dir.path("figures");
+    let (stdout, rss_kib, secs) = longlog::asv_child(&[
+        "log".as_ref(),
+        "plot".as_ref(),
+        path.as_os_str(),
+        "-o".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert_eq!(listed(&stdout), expected_files(&out));
+    let buckets = asv::log::plot::BUCKETS;
+    for fig in FIGURES {
+        check_png(&out.join(format!("{fig}.png")), size_of(fig));
+        let svg = check_svg(&out.join(format!("{fig}.svg")), size_of(fig));
+        let n = longest_polyline(&svg, LAWS[0].1);
+        let most = if fig == "fig3-path" { 6 } else { 4 } * buckets;
+        // The zoom window covers all but the first 20 s of 10^4 s: most of its buckets.
+        assert!(
+            n >= buckets && n <= most,
+            "{fig}.svg: the law's line has {n} points"
+        );
+    }
+    println!("10^6 ticks: asv log plot {rss_kib} KiB peak, {secs:.2} s");
+    assert!(
+        rss_kib <= 64 * 1024,
+        "asv log plot of 10^6 ticks peaked at {rss_kib} KiB"
+    );
 }
