@@ -75,10 +75,20 @@ pub struct CurveBuilder {
 
 impl CurveBuilder {
     /// A builder for a series of `samples` samples spanning `span` (the least and greatest
-    /// plottable time), its zoom window `zoom` (`from..=to`, s).
+    /// plottable time), its zoom window `zoom` (`from..=to`, s): every sample kept if there
+    /// are at most [`BUCKETS`], else each curve reduced to that many time buckets.
     pub fn new(samples: usize, span: (f64, f64), zoom: (f64, f64)) -> Self {
+        Self::keeping(samples <= BUCKETS, span, zoom)
+    }
+
+    /// A builder that keeps every sample (the series is in memory already).
+    pub fn every(zoom: (f64, f64)) -> Self {
+        Self::keeping(true, (0.0, 0.0), zoom)
+    }
+
+    fn keeping(every: bool, span: (f64, f64), zoom: (f64, f64)) -> Self {
         let keep = |(t0, t1): (f64, f64)| {
-            if samples <= BUCKETS {
+            if every {
                 Keep::Every
             } else {
                 Keep::Buckets { t0, t1, n: BUCKETS }
@@ -207,7 +217,8 @@ fn time_axes(spans: impl Iterator<Item = Span>) -> ((f64, f64), (f64, f64)) {
 }
 
 impl PlotData {
-    /// The series of simulated runs (one per law, as `asv sim` made them).
+    /// The series of simulated runs (one per law, as `asv sim` made them), every sample kept
+    /// (the runs are in memory already).
     pub fn from_runs(subject: &str, runs: &[SimRun]) -> Self {
         let spans: Vec<Span> = runs
             .iter()
@@ -220,9 +231,8 @@ impl PlotData {
         let (time_range, zoom) = time_axes(spans.iter().copied());
         let series = runs
             .iter()
-            .zip(&spans)
-            .map(|(r, span)| {
-                let mut b = CurveBuilder::new(r.samples.len(), span.of(), zoom);
+            .map(|r| {
+                let mut b = CurveBuilder::every(zoom);
                 for s in &r.samples {
                     b.push(&Sample {
                         t: s.t_s,
