@@ -498,7 +498,8 @@ fn write_long_log() {
 }
 
 /// A log of 10^6 ticks (240 MB; the old plot held it whole, 1.16 GB) plotted within 64 MiB:
-/// each curve reduced to 4800 time buckets of at most 4 points (the x–y path 6).
+/// each time curve reduced to 4800 time buckets of at most 4 points, the x–y path to at most
+/// 2^16 points.
 #[test]
 fn a_long_log_is_plotted_in_bounded_memory() {
     let ticks = 1_000_000;
@@ -518,7 +519,11 @@ fn a_long_log_is_plotted_in_bounded_memory() {
         check_png(&out.join(format!("{fig}.png")), size_of(fig));
         let svg = check_svg(&out.join(format!("{fig}.svg")), size_of(fig));
         let n = longest_polyline(&svg, LAWS[0].1);
-        let most = if fig == "fig3-path" { 6 } else { 4 } * buckets;
+        let most = if fig == "fig3-path" {
+            1 << 16
+        } else {
+            4 * buckets
+        };
         // The zoom window covers all but the first 20 s of 10^4 s: most of its buckets.
         assert!(
             n >= buckets && n <= most,

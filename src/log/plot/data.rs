@@ -16,7 +16,7 @@ use asv_shared::config::LawKind;
 use asv_shared::messages::{ReferenceMsg, ThrustCommand, VesselState};
 use plotters::style::RGBColor;
 
-use super::reduce::{Keep, Polylines, Reducer, plottable};
+use super::reduce::{Keep, PathReducer, Polylines, Reducer, plottable};
 use crate::log::pairing::SortedJoin;
 use crate::log::stats::{ModeTracker, PAIRING_WINDOW, RunCounter, SettingsTracker};
 use crate::sim::SimRun;
@@ -62,8 +62,8 @@ pub struct Curves {
 
 /// The curves of a series made as its samples come, in time order.
 pub struct CurveBuilder {
-    path: Reducer,
-    ref_path: Reducer,
+    path: PathReducer,
+    ref_path: PathReducer,
     pose: [Reducer; 3],
     ref_pose: [Reducer; 3],
     error: [Reducer; 3],
@@ -96,8 +96,8 @@ impl CurveBuilder {
         };
         let r = || Reducer::new(keep(span));
         Self {
-            path: r(),
-            ref_path: r(),
+            path: PathReducer::new(),
+            ref_path: PathReducer::new(),
             pose: [r(), r(), r()],
             ref_pose: [r(), r(), r()],
             error: [r(), r(), r()],
@@ -111,8 +111,8 @@ impl CurveBuilder {
     /// The next sample.
     pub fn push(&mut self, s: &Sample) {
         let t = s.t;
-        self.path.push(t, Some((s.eta[0], s.eta[1])));
-        self.ref_path.push(t, s.eta_d.map(|d| (d[0], d[1])));
+        self.path.push(Some((s.eta[0], s.eta[1])));
+        self.ref_path.push(s.eta_d.map(|d| (d[0], d[1])));
         self.has_reference |= s.eta_d.is_some();
         for i in 0..3 {
             self.pose[i].push(t, Some((t, s.eta[i])));
@@ -715,7 +715,7 @@ mod tests {
             "the spike is kept"
         );
         assert!(c.zoom[0].concat().contains(&(spike as f64 / 100.0, 50.0)));
-        assert!(c.path.concat().len() <= 6 * BUCKETS);
+        assert!(c.path.concat().len() <= super::super::reduce::PATH_POINTS_MAX);
         // Every 7th reference missing: less than a bucket apart, the gaps are kept per bucket.
         assert!(c.error[0].len() <= 2 * BUCKETS + 1);
         assert_eq!(data.time_range, (0.0, (n - 1) as f64 / 100.0));

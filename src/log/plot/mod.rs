@@ -3,8 +3,9 @@
 //! from in-process simulations with every law overlaid (`asv sim --compare --plot DIR`).
 //!
 //! By idea: [`data`] is what is plotted (a log's last plant run, read in two streaming passes,
-//! or the simulated runs), `reduce` the min/max decimation by time bucket that keeps a long
-//! series to a bounded number of points, `figure` the figure model (panels, curves, axes, titles, legends), `render` the drawing with
+//! or the simulated runs), `reduce` the min/max decimation by time bucket (and the thinning of
+//! the x–y path) that keeps a long series to a bounded number of points, `figure` the figure
+//! model (panels, curves, axes, titles, legends), `render` the drawing with
 //! `plotters` into SVG and PNG. No system library is needed: PNG text is rasterised by ab_glyph
 //! from DejaVu Sans, embedded in the binary (the `dejavu` crate), so every figure has text;
 //! SVG text is left to the viewer.

@@ -1,7 +1,8 @@
 //! A curve reduced to a bounded number of points as its samples stream in: min/max decimation
-//! per time bucket. For `n` buckets across the time span, each bucket keeps its first and last
-//! point and the points where x and y are least and greatest (for a time series, x is the time:
-//! first, min, max, last), in time order. At 4 buckets per pixel or more the line drawn covers
+//! per time bucket ([`Reducer`]; the x–y path has its own, [`PathReducer`]). For `n` buckets
+//! across the time span, each bucket keeps its first and last point and the points where x and
+//! y are least and greatest (for a time series, x is the time: first, min, max, last), in time
+//! order. At 4 buckets per pixel or more the line drawn covers
 //! the same pixels as the line through every sample: within a bucket it runs from the bucket's
 //! least to its greatest value, and its ends join the neighbours as before.
 //!
@@ -213,6 +214,102 @@ impl Reducer {
     }
 }
 
+/// Points an x–y path keeps at most (16 B each); past this it is thinned coarser.
+pub const PATH_POINTS_MAX: usize = 1 << 16;
+
+/// An x–y path being reduced. Time buckets do not suit a path: where the vessel moves fast a
+/// bucket spans many pixels, and its few points would cut the corners. Instead a point is
+/// kept only where it is more than `eps` (in x or y) from the point kept before it: at first
+/// every point (`eps` none: a short path is drawn sample by sample); when more than
+/// [`PATH_POINTS_MAX`] are kept, `eps` is doubled (from 2⁻¹⁶ of the path's extent) and the
+/// points kept so far thinned again, until half of them or fewer remain. The line drawn is
+/// within `eps` of every sample, and a spike further out than that survives; a line left
+/// with one point (between two gaps) is dropped, as it draws nothing.
+#[derive(Debug, Clone, Default)]
+pub struct PathReducer {
+    out: Polylines,
+    line: Vec<(f64, f64)>,
+    kept: usize,
+    eps: Option<f64>,
+    /// The extent of the points so far: least and greatest x and y.
+    extent: Option<[f64; 4]>,
+}
+
+fn far(a: (f64, f64), b: (f64, f64), eps: f64) -> bool {
+    (a.0 - b.0).abs() > eps || (a.1 - b.1).abs() > eps
+}
+
+/// `line` with the points within `eps` of the one kept before them left out.
+fn thin(line: &mut Vec<(f64, f64)>, eps: f64) {
+    let mut last: Option<(f64, f64)> = None;
+    line.retain(|&p| {
+        let keep = last.is_none_or(|l| far(p, l, eps));
+        if keep {
+            last = Some(p);
+        }
+        keep
+    });
+}
+
+impl PathReducer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    fn break_line(&mut self) {
+        if self.line.len() > 1 || (self.eps.is_none() && !self.line.is_empty()) {
+            self.out.push(std::mem::take(&mut self.line));
+        } else {
+            self.kept -= self.line.len();
+            self.line.clear();
+        }
+    }
+
+    /// The next point of the path; `None` (or an unplottable value) is a gap.
+    pub fn push(&mut self, point: Option<(f64, f64)>) {
+        let Some(p) = point.filter(|&(x, y)| plottable(x) && plottable(y)) else {
+            self.break_line();
+            return;
+        };
+        let e = self.extent.get_or_insert([p.0, p.0, p.1, p.1]);
+        *e = [e[0].min(p.0), e[1].max(p.0), e[2].min(p.1), e[3].max(p.1)];
+        if let (Some(eps), Some(&last)) = (self.eps, self.line.last())
+            && !far(p, last, eps)
+        {
+            return;
+        }
+        self.line.push(p);
+        self.kept += 1;
+        if self.kept > PATH_POINTS_MAX {
+            self.coarser();
+        }
+    }
+
+    /// Doubles `eps` and thins what is kept until half the budget or less is used.
+    fn coarser(&mut self) {
+        let [x0, x1, y0, y1] = self.extent.unwrap_or_default();
+        let floor = ((x1 - x0).max(y1 - y0) / 65_536.0).max(1e-300);
+        while self.kept > PATH_POINTS_MAX / 2 {
+            let eps = self.eps.map_or(floor, |e| (2.0 * e).max(floor));
+            self.eps = Some(eps);
+            for l in &mut self.out {
+                thin(l, eps);
+            }
+            self.out.retain(|l| l.len() > 1);
+            thin(&mut self.line, eps);
+            self.kept = self.out.iter().map(Vec::len).sum::<usize>() + self.line.len();
+        }
+    }
+
+    /// The path's continuous pieces.
+    pub fn finish(mut self) -> Polylines {
+        if !self.line.is_empty() {
+            self.out.push(std::mem::take(&mut self.line));
+        }
+        self.out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -308,20 +405,55 @@ mod tests {
     }
 
     #[test]
-    fn a_path_keeps_its_extremes_in_both_coordinates() {
-        // A circle traced 3 times: each bucket's x and y extremes, at most 6 points a bucket.
-        let len = 30_000usize;
-        let n = 30;
-        let mut r = Reducer::new(buckets(n, len));
-        for i in 0..len {
-            let a = i as f64 / len as f64 * 6.0 * std::f64::consts::PI;
-            r.push(i as f64, Some((a.cos(), a.sin())));
+    fn a_path_is_drawn_within_eps_of_every_sample_in_bounded_points() {
+        // A fast approach (500 samples across the panel), then 10^6 samples wandering over
+        // a small circle many times, with a one-sample spike and gaps.
+        let mut r = PathReducer::new();
+        let mut samples = Vec::new();
+        for i in 0..500 {
+            let s = i as f64 / 500.0;
+            samples.push(Some((s, s * s)));
         }
-        let line = r.finish().concat();
-        assert!(line.len() <= 6 * n);
-        let max_x = line.iter().map(|p| p.0).fold(f64::MIN, f64::max);
-        let min_y = line.iter().map(|p| p.1).fold(f64::MAX, f64::min);
-        assert!(max_x > 1.0 - 1e-6 && min_y < -1.0 + 1e-6);
+        for i in 0..1_000_000 {
+            let a = i as f64 * 0.01;
+            let p = (1.0 + 0.01 * a.cos(), 1.0 + 0.01 * a.sin());
+            samples.push(match i {
+                777_777 => Some((1.5, 0.2)),
+                _ if i % 100_003 == 0 => None,
+                _ => Some(p),
+            });
+        }
+        for &p in &samples {
+            r.push(p);
+        }
+        let eps = r.eps.expect("thinned");
+        let lines = r.finish();
+        let kept: Vec<(f64, f64)> = lines.concat();
+        assert!(kept.len() <= PATH_POINTS_MAX, "{} points", kept.len());
+        assert!(kept.contains(&(1.5, 0.2)), "the spike is kept");
+        // Every approach sample is kept (they are further apart than eps).
+        assert!(eps < 0.002, "eps {eps}");
+        for p in samples.iter().take(500).flatten().skip(1) {
+            assert!(kept.iter().any(|k| !far(*k, *p, eps)), "{p:?} is drawn");
+        }
+        assert_eq!(lines.len(), 10 + 1, "a line per gap");
+    }
+
+    #[test]
+    fn a_short_path_keeps_every_point() {
+        let mut r = PathReducer::new();
+        let pts = [
+            Some((0.0, 0.0)),
+            Some((0.0, 0.0)),
+            None,
+            Some((1.0, 2.0)),
+            None,
+        ];
+        pts.iter().for_each(|&p| r.push(p));
+        assert_eq!(
+            r.finish(),
+            vec![vec![(0.0, 0.0), (0.0, 0.0)], vec![(1.0, 2.0)]]
+        );
     }
 
     #[test]
