@@ -1,8 +1,8 @@
 //! `LogStats`: counts, gaps, timing percentiles, latency and tracking metrics of a synthetic
 //! log whose true values are known.
 
-#[path = "common/longlog.rs"]
-mod longlog;
+#[path = "common/long_log.rs"]
+mod long_log;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
@@ -246,20 +246,20 @@ fn references_are_expected_per_command_not_per_state() {
     );
 }
 
-/// Not a test: the writer of the long logs ([`longlog`]).
+/// Not a test: the writer of the long logs ([`long_log`]).
 #[test]
 #[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
 fn write_long_log() {
-    longlog::write_if_asked();
+    long_log::write_if_asked();
 }
 
 /// Writes `ticks` synthetic ticks and checks `asv log stats` on them: right counts, at most
 /// 64 MiB resident. Returns the log's size, the peak memory (KiB) and the time.
 fn long_log_within_64_mib(ticks: u64) -> (u64, u64, f64) {
     let dir = Scratch::new("long");
-    let path = longlog::write(&dir, ticks);
+    let path = long_log::write(&dir, ticks);
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
-    let (out, rss_kib, secs) = longlog::asv_child(&[
+    let (out, rss_kib, secs) = long_log::asv_child(&[
         "log".as_ref(),
         "stats".as_ref(),
         "--json".as_ref(),

@@ -3,8 +3,8 @@
 //! clean failures for bad inputs.
 
 mod common;
-#[path = "common/longlog.rs"]
-mod longlog;
+#[path = "common/long_log.rs"]
+mod long_log;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
@@ -490,11 +490,11 @@ fn bad_inputs_fail_cleanly() {
     assert_clean_failure(&["sim", "--plot"], 2, "DIR");
 }
 
-/// Not a test: the writer of the long logs ([`longlog`]).
+/// Not a test: the writer of the long logs ([`long_log`]).
 #[test]
 #[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
 fn write_long_log() {
-    longlog::write_if_asked();
+    long_log::write_if_asked();
 }
 
 /// A log of 10^6 ticks (240 MB; the old plot held it whole, 1.16 GB) plotted within 64 MiB:
@@ -504,9 +504,9 @@ fn write_long_log() {
 fn a_long_log_is_plotted_in_bounded_memory() {
     let ticks = 1_000_000;
     let dir = synthetic::Scratch::new("plot-long");
-    let path = longlog::write(&dir, ticks);
+    let path = long_log::write(&dir, ticks);
     let out = dir.path("figures");
-    let (stdout, rss_kib, secs) = longlog::asv_child(&[
+    let (stdout, rss_kib, secs) = long_log::asv_child(&[
         "log".as_ref(),
         "plot".as_ref(),
         path.as_os_str(),

@@ -1,11 +1,11 @@
 //! Long synthetic logs for the bounded-memory tests of the log tools (`tests/log_stats.rs` and
-//! `tests/plot.rs` include this file beside `recorder/tests/common/mod.rs` as `synthetic`),
-//! and the peak memory of an `asv` child reading them.
+//! `tests/log_resim.rs` include this file beside `recorder/tests/common/mod.rs` as
+//! `synthetic`), and the peak memory of an `asv` child reading them.
 //!
 //! A child's peak memory (`ru_maxrss`) starts from its parent's resident size when it is
 //! spawned, so the log is written by another child — this test binary running its ignored
 //! `write_long_log` test, which each including binary defines as
-//! `fn write_long_log() { longlog::write_if_asked() }`.
+//! `fn write_long_log() { long_log::write_if_asked() }`.
 #![allow(dead_code)]
 
 use std::ffi::OsStr;
