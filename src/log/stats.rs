@@ -206,7 +206,7 @@ pub fn requests(audit: &[OperatorAuditMsg]) -> Vec<RequestRecord> {
 
 /// Follows the plant's mode along the states (the first state's mode is not a change, unless
 /// it is not running).
-struct ModeTracker(u32);
+pub(crate) struct ModeTracker(u32);
 
 impl Default for ModeTracker {
     fn default() -> Self {
@@ -215,7 +215,7 @@ impl Default for ModeTracker {
 }
 
 impl ModeTracker {
-    fn next(&mut self, s: &VesselState) -> Option<ModeChange> {
+    pub(crate) fn next(&mut self, s: &VesselState) -> Option<ModeChange> {
         if s.mode == self.0 {
             return None;
         }
@@ -232,10 +232,10 @@ impl ModeTracker {
 
 /// Follows the operator settings along the commands.
 #[derive(Default)]
-struct SettingsTracker(u64);
+pub(crate) struct SettingsTracker(u64);
 
 impl SettingsTracker {
-    fn next(&mut self, c: &ThrustCommand) -> Option<SettingsChange> {
+    pub(crate) fn next(&mut self, c: &ThrustCommand) -> Option<SettingsChange> {
         if c.settings_seq == self.0 {
             return None;
         }
