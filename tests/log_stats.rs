@@ -200,7 +200,7 @@ fn one_hour_log_stats_within_two_seconds() {
     let bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
     // As `asv log stats` reads it: message by message.
     let t = Instant::now();
-    let s = LogStats::of_files(&[path.clone()]).expect("stats");
+    let s = LogStats::of_files(std::slice::from_ref(&path)).expect("stats");
     let total_s = t.elapsed().as_secs_f64();
     println!(
         "one hour at 100 Hz: {} MB ({:.0} bytes/tick), write {write_s:.2} s, read+stats {total_s:.2} s",
