@@ -403,6 +403,84 @@ impl RunCounter {
     }
 }
 
+/// The last plant run's states joined with their reference, then with their command, as the
+/// messages come (`asv log stats` and `asv log plot`). Each state comes out once, in seq order,
+/// with its reference and command or none, through `out`. Feed it only the last runs' messages.
+pub struct TrackingJoin {
+    with_reference: SortedJoin<VesselState, ReferenceMsg>,
+    with_command: SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
+}
+
+impl TrackingJoin {
+    /// Joins waiting at most `window` messages; a topic without runs has nothing to wait for.
+    pub fn new(window: usize, runs: &Runs) -> Self {
+        let mut join = Self {
+            with_reference: SortedJoin::new(window),
+            with_command: SortedJoin::new(window),
+        };
+        if runs.references == 0 {
+            join.with_reference.right_done(&mut |_, _| {});
+        }
+        if runs.commands == 0 {
+            join.with_command.right_done(&mut |_, _| {});
+        }
+        join
+    }
+
+    /// A state of the last plant run (each seq once).
+    pub fn state(&mut self, s: &VesselState, out: &mut impl FnMut(Tracked<'_>)) {
+        let with_command = &mut self.with_command;
+        self.with_reference.left(s.seq, *s, &mut |s, r| {
+            Self::to_commands(with_command, s, r, out);
+        });
+    }
+
+    /// A reference of the last reference run.
+    pub fn reference(&mut self, r: &ReferenceMsg, out: &mut impl FnMut(Tracked<'_>)) {
+        let with_command = &mut self.with_command;
+        self.with_reference.right(r.seq, *r, &mut |s, r| {
+            Self::to_commands(with_command, s, r, out);
+        });
+    }
+
+    /// A command of the last controller run.
+    pub fn command(&mut self, c: &ThrustCommand, out: &mut impl FnMut(Tracked<'_>)) {
+        self.with_command.right(c.state_seq, *c, &mut |(s, r), c| {
+            out((&s, r.as_ref(), c.as_ref()));
+        });
+    }
+
+    /// The end of the log: every state still waiting comes out. Returns the messages let go.
+    pub fn finish(&mut self, out: &mut impl FnMut(Tracked<'_>)) -> u64 {
+        let with_command = &mut self.with_command;
+        self.with_reference.right_done(&mut |s, r| {
+            Self::to_commands(with_command, s, r, out);
+        });
+        self.with_command.right_done(&mut |(s, r), c| {
+            out((&s, r.as_ref(), c.as_ref()));
+        });
+        self.with_reference.overflow + self.with_command.overflow
+    }
+
+    fn to_commands(
+        with_command: &mut SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
+        s: VesselState,
+        r: Option<ReferenceMsg>,
+        out: &mut impl FnMut(Tracked<'_>),
+    ) {
+        with_command.left(s.seq, (s, r), &mut |(s, r), c| {
+            out((&s, r.as_ref(), c.as_ref()));
+        });
+    }
+}
+
+/// A state with its reference and command, as [`TrackingJoin`] gives them.
+pub type Tracked<'a> = (
+    &'a VesselState,
+    Option<&'a ReferenceMsg>,
+    Option<&'a ThrustCommand>,
+);
+
 /// The runs of each topic, from a first pass: which are paired, which are the last.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Runs {

@@ -20,7 +20,9 @@ use serde::Serialize;
 
 use super::disturbance::DisturbanceTally;
 pub use super::pairing::PAIRING_WINDOW;
-use super::pairing::{AnswerJoin, PAIRING_RUNS, PairedJoins, RunCounter, Runs, SortedJoin, Window};
+use super::pairing::{
+    AnswerJoin, PAIRING_RUNS, PairedJoins, RunCounter, Runs, TrackingJoin, Window,
+};
 use super::percentiles::{NsHistogram, Percentiles, ValueCounts};
 use super::stream::{Files, InMemory, Messages};
 
@@ -461,26 +463,13 @@ struct SecondPass {
     /// The last plant run: its states (once per seq) with the last runs' references, then
     /// with their commands.
     last_state: Option<u64>,
-    with_reference: SortedJoin<VesselState, ReferenceMsg>,
-    with_command: SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
+    tracking: TrackingJoin,
     tally: LastRunTally,
-}
-
-/// Feeds a state of the last run, with its reference or none, to the command pairing.
-fn to_commands<'a>(
-    with_command: &'a mut SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>,
-    tally: &'a mut LastRunTally,
-) -> impl FnMut(VesselState, Option<ReferenceMsg>) + 'a {
-    move |s, r| {
-        with_command.left(s.seq, (s, r), &mut |(s, r), c| {
-            tally.add(&s, r.as_ref(), c.as_ref());
-        });
-    }
 }
 
 impl SecondPass {
     fn new(runs: Runs, window: Window, tally: LastRunTally) -> Self {
-        let mut p = Self {
+        Self {
             runs,
             reference_runs: RunCounter::default(),
             latency: AnswerJoin::new(runs, window),
@@ -491,18 +480,9 @@ impl SecondPass {
             last_reference: None,
             last_command: None,
             last_state: None,
-            with_reference: SortedJoin::new(window.messages),
-            with_command: SortedJoin::new(window.messages),
+            tracking: TrackingJoin::new(window.messages, &runs),
             tally,
-        };
-        // A topic with no message has no last run to wait for.
-        if runs.references == 0 {
-            p.with_reference.right_done(&mut |_, _| {});
         }
-        if runs.commands == 0 {
-            p.with_command.right_done(&mut |_, _| {});
-        }
-        p
     }
 
     fn add(&mut self, m: &Payload) {
@@ -512,8 +492,8 @@ impl SecondPass {
                 let (i, _) = self.latency.state(s.seq, s.publish_ns, &mut latency);
                 if i + 1 == self.runs.states && self.last_state != Some(s.seq) {
                     self.last_state = Some(s.seq);
-                    let mut next = to_commands(&mut self.with_command, &mut self.tally);
-                    self.with_reference.left(s.seq, *s, &mut |s, r| next(s, r));
+                    let tally = &mut self.tally;
+                    self.tracking.state(s, &mut |(s, r, c)| tally.add(s, r, c));
                 }
             }
             Payload::Command(c) => {
@@ -533,9 +513,8 @@ impl SecondPass {
                 }
                 if j + 1 == self.runs.commands {
                     let tally = &mut self.tally;
-                    self.with_command.right(c.state_seq, *c, &mut |(s, r), c| {
-                        tally.add(&s, r.as_ref(), c.as_ref());
-                    });
+                    self.tracking
+                        .command(c, &mut |(s, r, c)| tally.add(s, r, c));
                 }
             }
             Payload::Reference(r) => {
@@ -552,8 +531,9 @@ impl SecondPass {
                 }
                 self.last_reference = Some(r.seq);
                 if i + 1 == self.runs.references {
-                    let mut next = to_commands(&mut self.with_command, &mut self.tally);
-                    self.with_reference.right(r.seq, *r, &mut |s, r| next(s, r));
+                    let tally = &mut self.tally;
+                    self.tracking
+                        .reference(r, &mut |(s, r, c)| tally.add(s, r, c));
                 }
             }
             _ => {}
@@ -566,18 +546,9 @@ impl SecondPass {
         self.latency.finish(&mut latency);
         let mut result = reference_result(&mut self.reference_counts);
         self.references.finish(&mut result);
-        {
-            let mut next = to_commands(&mut self.with_command, &mut self.tally);
-            self.with_reference.right_done(&mut |s, r| next(s, r));
-        }
         let tally = &mut self.tally;
-        self.with_command.right_done(&mut |(s, r), c| {
-            tally.add(&s, r.as_ref(), c.as_ref());
-        });
-        self.latency.overflow()
-            + self.references.overflow
-            + self.with_reference.overflow
-            + self.with_command.overflow
+        let tracking = self.tracking.finish(&mut |(s, r, c)| tally.add(s, r, c));
+        self.latency.overflow() + self.references.overflow + tracking
     }
 }
 

@@ -16,8 +16,7 @@ use asv_shared::messages::{ReferenceMsg, ThrustCommand, VesselState};
 use plotters::style::RGBColor;
 
 use super::reduce::{Keep, PathReducer, Polylines, Reducer, plottable};
-use crate::log::pairing::SortedJoin;
-use crate::log::pairing::{PAIRING_WINDOW, RunCounter};
+use crate::log::pairing::{PAIRING_WINDOW, RunCounter, Runs, TrackingJoin};
 use crate::log::stats::{ModeTracker, SettingsTracker};
 use crate::log::stream::{Files, InMemory, Messages};
 use crate::sim::SimRun;
@@ -456,16 +455,6 @@ impl FirstPass {
     }
 }
 
-/// How many runs each topic has (from the first pass): the last ones are paired.
-#[derive(Debug, Clone, Copy)]
-struct Runs {
-    states: usize,
-    commands: usize,
-    references: usize,
-}
-
-type WithCommand = SortedJoin<(VesselState, Option<ReferenceMsg>), ThrustCommand>;
-
 /// The second pass: the last plant run's states (once per seq) with the last runs'
 /// references, then with their commands, into the curves.
 struct SecondPass {
@@ -474,8 +463,7 @@ struct SecondPass {
     command_runs: RunCounter,
     reference_runs: RunCounter,
     last_state: Option<u64>,
-    with_reference: SortedJoin<VesselState, ReferenceMsg>,
-    with_command: WithCommand,
+    tracking: TrackingJoin,
     builder: CurveBuilder,
     mode: ModeTracker,
     mode_marks: Marks,
@@ -492,18 +480,6 @@ fn sample(s: &VesselState, r: Option<&ReferenceMsg>, c: Option<&ThrustCommand>) 
     }
 }
 
-/// Feeds a state of the last run, with its reference or none, to the command pairing.
-fn to_commands<'a>(
-    with_command: &'a mut WithCommand,
-    builder: &'a mut CurveBuilder,
-) -> impl FnMut(VesselState, Option<ReferenceMsg>) + 'a {
-    move |s, r| {
-        with_command.left(s.seq, (s, r), &mut |(s, r), c| {
-            builder.push(&sample(&s, r.as_ref(), c.as_ref()));
-        });
-    }
-}
-
 impl SecondPass {
     fn new(
         runs: Runs,
@@ -511,28 +487,19 @@ impl SecondPass {
         builder: CurveBuilder,
         (mode_marks, law_marks): (Marks, Marks),
     ) -> Self {
-        let mut p = Self {
+        Self {
             runs,
             state_runs: RunCounter::default(),
             command_runs: RunCounter::default(),
             reference_runs: RunCounter::default(),
             last_state: None,
-            with_reference: SortedJoin::new(window),
-            with_command: SortedJoin::new(window),
+            tracking: TrackingJoin::new(window, &runs),
             builder,
             mode: ModeTracker::default(),
             mode_marks,
             settings: SettingsTracker::default(),
             law_marks,
-        };
-        // A topic with no message has no last run to wait for.
-        if runs.references == 0 {
-            p.with_reference.right_done(&mut |_, _| {});
         }
-        if runs.commands == 0 {
-            p.with_command.right_done(&mut |_, _| {});
-        }
-        p
     }
 
     fn add(&mut self, m: &Payload) {
@@ -544,8 +511,9 @@ impl SecondPass {
                     if let Some(c) = self.mode.next(s) {
                         self.mode_marks.push(c.t_s, || c.to.to_owned());
                     }
-                    let mut next = to_commands(&mut self.with_command, &mut self.builder);
-                    self.with_reference.left(s.seq, *s, &mut |s, r| next(s, r));
+                    let builder = &mut self.builder;
+                    self.tracking
+                        .state(s, &mut |(s, r, c)| builder.push(&sample(s, r, c)));
                 }
             }
             Payload::Command(c) => {
@@ -556,16 +524,16 @@ impl SecondPass {
                         self.law_marks.push(change.t_s, || format!("law {law}"));
                     }
                     let builder = &mut self.builder;
-                    self.with_command.right(c.state_seq, *c, &mut |(s, r), c| {
-                        builder.push(&sample(&s, r.as_ref(), c.as_ref()));
-                    });
+                    self.tracking
+                        .command(c, &mut |(s, r, c)| builder.push(&sample(s, r, c)));
                 }
             }
             Payload::Reference(r) => {
                 let (i, _) = self.reference_runs.next(r.seq);
                 if i + 1 == self.runs.references {
-                    let mut next = to_commands(&mut self.with_command, &mut self.builder);
-                    self.with_reference.right(r.seq, *r, &mut |s, r| next(s, r));
+                    let builder = &mut self.builder;
+                    self.tracking
+                        .reference(r, &mut |(s, r, c)| builder.push(&sample(s, r, c)));
                 }
             }
             _ => {}
@@ -574,15 +542,9 @@ impl SecondPass {
 
     /// The end of the log: both pairings finished. Returns the messages let go.
     fn finish(&mut self) -> u64 {
-        {
-            let mut next = to_commands(&mut self.with_command, &mut self.builder);
-            self.with_reference.right_done(&mut |s, r| next(s, r));
-        }
         let builder = &mut self.builder;
-        self.with_command.right_done(&mut |(s, r), c| {
-            builder.push(&sample(&s, r.as_ref(), c.as_ref()));
-        });
-        self.with_reference.overflow + self.with_command.overflow
+        self.tracking
+            .finish(&mut |(s, r, c)| builder.push(&sample(s, r, c)))
     }
 }
 
