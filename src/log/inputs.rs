@@ -1,7 +1,8 @@
 //! The logs named on an `asv log stats` / `plot` command line: one file, several files of one
 //! run (a recorder that split its log), or a directory standing for the `.mcap` files in it.
-//! The files are read into one [`Log`] in the order the recorder wrote them, so that every
-//! statistic is over their union and a sequence gap between two files counts like any other.
+//! The files are put in the order the recorder wrote them and read as one run, so that every
+//! statistic is over their union and a sequence gap between two files counts like any other;
+//! `asv run`'s summary reads one launch's files into one [`Log`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -48,22 +49,9 @@ pub fn expand(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
 /// The files of one recorder run read as one log, and the files in the order read.
 pub type Run = (Log, Vec<PathBuf>);
 
-/// Reads the logs `paths` stand for as one run: they must come from one recorder run (the
-/// same instance and start in their run info), and are put in the order of their part number
-/// (the order given where it is equal). Returns the log and the files in that order.
-pub fn read_run(paths: &[PathBuf]) -> Result<Run, DaemonError> {
-    let files = expand(paths)?;
-    let mut logs = Vec::with_capacity(files.len());
-    for f in files {
-        let log = read_log(&f)?;
-        logs.push((f, log));
-    }
-    join_run(logs)
-}
-
-/// The files `paths` stand for, checked to be of one recorder run and put in the order of
-/// their part number (the order given where it is equal), as [`read_run`] reads them — but
-/// only their run info is read (`asv log stats` then reads them message by message).
+/// The files `paths` stand for, checked to be of one recorder run (the same instance and start
+/// in their run info) and put in the order of their part number (the order given where it is
+/// equal); only their run info is read (the log tools then read them message by message).
 pub fn run_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>, DaemonError> {
     let files = expand(paths)?;
     let mut infos = Vec::with_capacity(files.len());

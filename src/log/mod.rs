@@ -11,8 +11,8 @@
 //! - [`loops`]: loop timing from the states and commands of a live run.
 //! - [`pairing`]: the one pairing of commands with the states they answer;
 //!   [`Percentiles`]: the one order-statistics type.
-//! - [`inputs`]: the files of one run read as one log (`stats` and `plot` take several);
-//!   [`stream`]: a log read message by message, in passes (`stats` and `resim`).
+//! - [`inputs`]: the files of one run, in order (`stats` and `plot` take several);
+//!   [`stream`]: a log read message by message, in passes (`stats`, `resim` and `plot`).
 //! - [`LogCommand`] and [`run`]: the `asv log` command line.
 
 mod command;
