@@ -121,8 +121,17 @@ pub fn timer_phase(period_ns: u64, ticks: u64, spin_ns: u64) -> TimerResult {
     }
 }
 
-/// Waits for `child` without blocking; on exit returns (exit status, CPU seconds).
-fn try_reap(child: &Child) -> Option<(ExitStatus, f64)> {
+/// What an exited child used.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ChildUsage {
+    /// CPU time, user and system (s).
+    pub cpu_s: f64,
+    /// Voluntary context switches: how often it blocked (slept or waited for a message).
+    pub blocked: u64,
+}
+
+/// Waits for `child` without blocking; on exit returns its exit status and usage.
+fn try_reap(child: &Child) -> Option<(ExitStatus, ChildUsage)> {
     use std::os::unix::process::ExitStatusExt;
     let pid = child.id() as libc::pid_t;
     let mut status = 0;
@@ -134,7 +143,10 @@ fn try_reap(child: &Child) -> Option<(ExitStatus, f64)> {
     let secs = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 / 1e6;
     Some((
         ExitStatus::from_raw(status),
-        secs(ru.ru_utime) + secs(ru.ru_stime),
+        ChildUsage {
+            cpu_s: secs(ru.ru_utime) + secs(ru.ru_stime),
+            blocked: ru.ru_nvcsw as u64,
+        },
     ))
 }
 
@@ -143,15 +155,45 @@ pub const FOREIGN_WAKE_NS: u64 = u64::MAX;
 /// The controller id of a command no law published.
 pub const FOREIGN_CONTROLLER_ID: u32 = u32::MAX;
 
+/// The calling thread at SCHED_OTHER until dropped, then back to the policy it had.
+struct OrdinaryScheduling(Option<(libc::c_int, libc::sched_param)>);
+
+impl OrdinaryScheduling {
+    fn enter() -> Self {
+        // SAFETY: plain syscalls on the calling thread with a valid sched_param.
+        unsafe {
+            let policy = libc::sched_getscheduler(0);
+            let mut param: libc::sched_param = std::mem::zeroed();
+            if policy == libc::SCHED_OTHER || libc::sched_getparam(0, &mut param) != 0 {
+                return Self(None);
+            }
+            let ordinary = libc::sched_param { sched_priority: 0 };
+            if libc::sched_setscheduler(0, libc::SCHED_OTHER, &ordinary) != 0 {
+                return Self(None);
+            }
+            Self(Some((policy, param)))
+        }
+    }
+}
+
+impl Drop for OrdinaryScheduling {
+    fn drop(&mut self) {
+        if let Some((policy, param)) = self.0 {
+            // SAFETY: as in `enter`; restoring a policy this thread held is permitted.
+            unsafe { libc::sched_setscheduler(0, policy, &param) };
+        }
+    }
+}
+
 /// Runs controller and plant (`exe` is the asv binary) in real time for `duration_s` on
 /// instance `instance`, watching every state and command (not those marked foreign), and
-/// analyses the loop.
+/// analyses the loop; with the plant's usage.
 pub fn loop_phase(
     exe: &Path,
     config: &ConfigArgs,
     instance: &str,
     duration_s: f64,
-) -> Result<(LoopAnalysis, f64), DaemonError> {
+) -> Result<(LoopAnalysis, ChildUsage), DaemonError> {
     let cfg = config.load()?;
     let args = ConfigArgs {
         instance: Some(instance.to_owned()),
@@ -163,6 +205,9 @@ pub fn loop_phase(
         c.arg(role).args(&args).args(extra);
         c
     };
+    // The watcher polls at ordinary priority: at the plant's own SCHED_FIFO priority (the
+    // timer phases' setting) a drain could hold a CPU when the plant's timer fires.
+    let _ordinary = OrdinaryScheduling::enter();
     let probe = Ipc::open(instance, "bench-probe", TopicSettings::real_time())?;
     let state_sub = probe.subscriber::<VesselState>(topic::STATE, 4096)?;
     let command_sub = probe.subscriber::<ThrustCommand>(topic::COMMAND, 4096)?;
@@ -178,7 +223,12 @@ pub fn loop_phase(
             return Err(e);
         }
     };
-    let (mut states, mut commands) = (Vec::new(), Vec::new());
+    // Room for every message up front: no reallocation while the loop runs.
+    let expected = (duration_s * cfg.rates.control_hz * 1.1) as usize + 64;
+    let (mut states, mut commands) = (
+        Vec::with_capacity(expected.min(1 << 22)),
+        Vec::with_capacity(expected.min(1 << 22)),
+    );
     let allowed = Duration::from_secs_f64(duration_s + 30.0);
     let deadline = Instant::now() + allowed;
     let outcome = loop {
@@ -207,7 +257,7 @@ pub fn loop_phase(
         commands.push(c);
     }
     terminate(&mut controller, "controller", Duration::from_secs(5));
-    let (status, cpu_s) = outcome?;
+    let (status, usage) = outcome?;
     if !status.success() {
         return Err(DaemonError::ChildFailed {
             name: "plant".into(),
@@ -217,7 +267,7 @@ pub fn loop_phase(
     states.retain(|s| s.tick_wake_ns != FOREIGN_WAKE_NS);
     commands.retain(|c| c.controller_id != FOREIGN_CONTROLLER_ID);
     let period_ns = (1e9 / cfg.rates.control_hz).round() as u64;
-    Ok((analyse(&states, &commands, period_ns), cpu_s))
+    Ok((analyse(&states, &commands, period_ns), usage))
 }
 
 /// The echo side of the ping-pong, with the config's real-time settings: answers every ping
@@ -463,7 +513,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     tracing::info!("timer alone, sleep then spin {spin_us} µs");
     let timer_spin = timer_phase(period_ns, ticks, spin_us * 1000);
     tracing::info!("full loop: controller and plant, {} s", args.phase);
-    let (a, cpu_s) = loop_phase(&exe, &args.config, &instance, args.phase)?;
+    let (a, usage) = loop_phase(&exe, &args.config, &instance, args.phase)?;
     tracing::info!("IPC floor: event ping-pong");
     let ipc = ipc_phase(&exe, &args.config, &instance, period_ns, ticks)?;
     tracing::info!("OS floor: cyclictest (if installed)");
@@ -486,7 +536,7 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         state_to_command_us: a.state_to_command_us,
         deadline_misses: a.deadline_misses,
         ticks: a.ticks,
-        plant_cpu_fraction: cpu_s / args.phase,
+        plant_cpu_fraction: usage.cpu_s / args.phase,
     };
     let report = Report {
         rate_hz: cfg.rates.control_hz,

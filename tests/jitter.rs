@@ -16,13 +16,14 @@ fn run_at(rate_hz: u32, duration_s: f64) {
         rate: Some(f64::from(rate_hz)),
         ..ConfigArgs::default()
     };
-    let (a, cpu_s) = loop_phase(
+    let (a, usage) = loop_phase(
         Path::new(common::asv()),
         &config,
         &instance(&format!("jitter{rate_hz}")),
         duration_s,
     )
     .expect("loop ran");
+    let cpu_s = usage.cpu_s;
     eprintln!("{rate_hz} Hz: {a:#?}\nplant CPU {cpu_s:.3} s over {duration_s} s");
 
     let period_ns = 1_000_000_000 / u64::from(rate_hz);
