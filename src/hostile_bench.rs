@@ -15,7 +15,9 @@ use asv_shared::ipc::{Ipc, TopicSettings};
 use asv_shared::messages::{Event, EventCode, Source, ThrustCommand, VesselState, topic};
 use serde::Serialize;
 
-use crate::bench::{FOREIGN_CONTROLLER_ID, FOREIGN_WAKE_NS, check_phase, emit, loop_phase, median};
+use crate::bench::{
+    ChildUsage, FOREIGN_CONTROLLER_ID, FOREIGN_WAKE_NS, check_phase, emit, loop_phase, median,
+};
 use crate::gateway_bench::{LoopFigures, loop_figures};
 
 #[derive(Debug, Clone, clap::Args)]
@@ -89,6 +91,10 @@ pub struct Round {
     pub quiet: LoopFigures,
     pub flooded: LoopFigures,
     pub flood: FloodFigures,
+    /// How often the plant blocked per tick (voluntary context switches over ticks): about
+    /// two, the answer and the tick, when a flood does not wake it.
+    pub plant_blocked_per_tick_quiet: f64,
+    pub plant_blocked_per_tick_flooded: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -148,7 +154,7 @@ fn flooded_phase(
     args: &HostileBenchArgs,
     exe: &std::path::Path,
     instance: &str,
-) -> Result<(LoopFigures, FloodFigures), DaemonError> {
+) -> Result<(LoopFigures, f64, FloodFigures), DaemonError> {
     let stop = AtomicBool::new(false);
     let hard = Instant::now() + Duration::from_secs_f64(args.phase + 60.0);
     let (analysis, flood) = std::thread::scope(|s| {
@@ -160,7 +166,16 @@ fn flooded_phase(
             .unwrap_or_else(|_| Err(DaemonError::Usage("the flood thread panicked".into())));
         (analysis, flood)
     });
-    Ok((loop_figures(&analysis?.0), flood?))
+    let (analysis, usage) = analysis?;
+    Ok((
+        loop_figures(&analysis),
+        blocked_per_tick(&analysis, usage),
+        flood?,
+    ))
+}
+
+fn blocked_per_tick(a: &crate::log::LoopAnalysis, usage: ChildUsage) -> f64 {
+    usage.blocked as f64 / a.ticks.max(1) as f64
 }
 
 pub fn run(args: &HostileBenchArgs) -> Result<(), DaemonError> {
@@ -182,16 +197,18 @@ pub fn run(args: &HostileBenchArgs) -> Result<(), DaemonError> {
     let mut rounds = Vec::new();
     for round in 1..=args.rounds {
         tracing::info!("round {round}: quiet phase, {} s", args.phase);
-        let (quiet, _) = loop_phase(&exe, &args.config, &instance, args.phase)?;
+        let (quiet, quiet_usage) = loop_phase(&exe, &args.config, &instance, args.phase)?;
         tracing::info!(
             "round {round}: flooded phase, {} hostile commands and states a second",
             args.flood_hz
         );
-        let (flooded, flood) = flooded_phase(args, &exe, &instance)?;
+        let (flooded, flooded_blocked, flood) = flooded_phase(args, &exe, &instance)?;
         rounds.push(Round {
             quiet: loop_figures(&quiet),
             flooded,
             flood,
+            plant_blocked_per_tick_quiet: blocked_per_tick(&quiet, quiet_usage),
+            plant_blocked_per_tick_flooded: flooded_blocked,
         });
     }
     let of = |f: &dyn Fn(&Round) -> f64| median(rounds.iter().map(f).collect());
@@ -214,17 +231,19 @@ fn print_report(r: &HostileReport) {
         r.flood_hz, r.flood_hz, r.phase_s, r.rate_hz
     );
     println!(
-        "| round | misses quiet | misses flooded | wake p99 quiet (µs) | wake p99 flooded (µs) | hostile sent | CommandRejected events | StateRejected events |"
+        "| round | misses quiet | misses flooded | wake p99 quiet (µs) | wake p99 flooded (µs) | plant blocked/tick quiet | flooded | hostile sent | CommandRejected events | StateRejected events |"
     );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     for (i, x) in r.rounds.iter().enumerate() {
         println!(
-            "| {} | {} | {} | {:.0} | {:.0} | {} in {:.1} s | {} | {} |",
+            "| {} | {} | {} | {:.0} | {:.0} | {:.2} | {:.2} | {} in {:.1} s | {} | {} |",
             i + 1,
             x.quiet.deadline_misses,
             x.flooded.deadline_misses,
             x.quiet.wake_jitter_p99_us,
             x.flooded.wake_jitter_p99_us,
+            x.plant_blocked_per_tick_quiet,
+            x.plant_blocked_per_tick_flooded,
             x.flood.sent,
             x.flood.flood_s,
             x.flood.command_rejected_events,

@@ -124,6 +124,17 @@ fn the_hostile_bench_floods_side_by_side_and_counts_the_refusals() {
             "{key} {n} for {sent} in {flood_s} s"
         );
     }
+    // Once a period's state is answered the plant sleeps to the tick: a flood of five
+    // commands a tick adds a drain at the tick, not a wake-up each.
+    let blocked = |k: &str| round[k].as_f64().expect(k);
+    let (quiet, flooded) = (
+        blocked("plant_blocked_per_tick_quiet"),
+        blocked("plant_blocked_per_tick_flooded"),
+    );
+    assert!(
+        flooded < quiet + 1.0,
+        "plant blocked {flooded:.2} times a tick flooded, {quiet:.2} quiet"
+    );
     // The loop's own figures exclude the hostile messages: about 3 s of 100 Hz ticks each.
     for phase in ["quiet", "flooded"] {
         let ticks = round[phase]["ticks"].as_u64().expect("ticks");

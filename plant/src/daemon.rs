@@ -265,16 +265,21 @@ fn receive_commands(
     Ok(())
 }
 
-/// Receives commands as they arrive until `until_ns` (or a stop), each stamped on arrival.
+/// Receives commands as they arrive until `until_ns` (or a stop), each stamped on arrival,
+/// or until state `awaiting` is answered: the rest of the period is left to the timer, so a
+/// flood of commands (refused ones, or another process's) costs one drain at the tick rather
+/// than a wake-up each. Commands after the answer are stamped at the tick's wake.
 fn receive_until(
     ports: &Ports,
     supervisor: &mut Supervisor,
     until_ns: u64,
+    awaiting: Option<u64>,
 ) -> Result<(), DaemonError> {
     loop {
         let now = mono_ns();
         receive_commands(ports, supervisor, now)?;
-        if now >= until_ns || stop_requested() {
+        let answered = awaiting.is_some_and(|seq| supervisor.answered(seq));
+        if answered || now >= until_ns || stop_requested() {
             return Ok(());
         }
         ports.command.wait_until_ns(until_ns)?;
@@ -314,8 +319,15 @@ fn run_realtime(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
         // and the tick. With a spin margin it stops waiting that much earlier and spins the
         // rest. Commands found at the tick's wake are stamped with the wake time: they take
         // effect from the next period on, and one that answered the previous state counts as a
-        // deadline miss (the plant cannot tell that it arrived before the deadline).
-        receive_until(ports, &mut supervisor, target.saturating_sub(spin_ns))?;
+        // deadline miss (the plant cannot tell that it arrived before the deadline). Once the
+        // previous state is answered it stops waking on commands until the tick.
+        let awaiting = k.checked_sub(1);
+        receive_until(
+            ports,
+            &mut supervisor,
+            target.saturating_sub(spin_ns),
+            awaiting,
+        )?;
         wait_until_ns(target, spin_ns);
         if stop_requested() {
             break;

@@ -216,6 +216,11 @@ impl Supervisor {
         Ok(())
     }
 
+    /// Whether a command answering state `state_seq` (or a newer one) has been received.
+    pub fn answered(&self, state_seq: u64) -> bool {
+        self.answer.is_some_and(|(seq, _)| seq >= state_seq)
+    }
+
     /// Tick `seq`, due at `target_ns`: integrates `plant` over the period since the previous
     /// tick (nothing on the first), a command taking effect at the first substep starting at or
     /// after its arrival, and counts a deadline miss if the state of the previous tick was not

@@ -423,3 +423,29 @@ fn operator_modes_do_not_leave_divergence() {
     }
     assert_eq!(rig.plant.thrust(), Vec3::zeros());
 }
+
+#[test]
+fn a_state_is_answered_by_a_finite_command_for_it_or_a_newer_one() {
+    let mut rig = Rig::new();
+    rig.tick(0);
+    assert!(!rig.sup.answered(0), "nothing received yet");
+    // Refused commands answer nothing, whatever state they name.
+    assert!(
+        rig.sup
+            .receive(&cmd(1, 0, [f64::NAN, 0.0, 0.0]), t(0) + 10)
+            .is_err()
+    );
+    assert!(!rig.sup.answered(0));
+    rig.receive(cmd(2, 0, [1.0; 3]), t(0) + 20);
+    assert!(rig.sup.answered(0));
+    assert!(
+        !rig.sup.answered(1),
+        "state 1 is not answered by state 0's command"
+    );
+    rig.tick(1);
+    rig.receive(cmd(3, 2, [1.0; 3]), t(1) + 20);
+    assert!(
+        rig.sup.answered(1),
+        "a command for a newer state answers the older"
+    );
+}
