@@ -243,11 +243,17 @@ fn report(ports: &Ports, t: Transition) {
     if matches!(t.cause, Cause::WatchdogExpired | Cause::Diverged) {
         ports.link.fault(code, t.at_ns);
     }
-    ports.events.send_fmt(
-        severity,
-        code,
-        format_args!("{text} ({} -> {})", t.from.name(), t.to.name()),
-    );
+    let (from, to) = (t.from.name(), t.to.name());
+    ports
+        .events
+        .send_fmt(severity, code, format_args!("{text} ({from} -> {to})"));
+    // Rare (a transition), so also to stderr: the journal then has the safe state at warning
+    // and divergence at error priority.
+    match severity {
+        Severity::Error => tracing::error!(from, to, "{text}"),
+        Severity::Warning => warn!(from, to, "{text}"),
+        _ => info!(from, to, "{text}"),
+    }
 }
 
 /// Receives every queued command, stamping it `recv_ns`; refused ones become events.
