@@ -5,14 +5,13 @@
 pub mod daemon;
 pub mod lockstep;
 pub mod operator;
+mod rk4;
 pub mod sensors;
 pub mod supervisor;
 
 use asv_shared::config::Config;
 use asv_shared::messages::{MEAS_ALL, PlantMode, VesselState};
-use asv_shared::model::{
-    Vec3, VesselModel, disturbance, disturbance_force_body, disturbance_with_sin,
-};
+use asv_shared::model::{Vec3, VesselModel, disturbance, disturbance_force_body};
 
 /// A thrust command the plant refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -31,13 +30,14 @@ pub enum Health {
 #[derive(Debug, Clone)]
 pub struct Plant {
     model: VesselModel,
+    rhs: rk4::Rhs,
     disturbance_scale: f64,
     limit: Option<Vec3>,
     max_speed: f64,
     dt_s: f64,
     steps: u64,
-    eta: Vec3,
-    nu: Vec3,
+    /// `[η, ν]`.
+    x: rk4::State,
     thrust: Vec3,
     diverged: bool,
     sensors: sensors::Sensors,
@@ -46,15 +46,18 @@ pub struct Plant {
 impl Plant {
     /// The plant of a validated `cfg` at its initial state, with zero thrust.
     pub fn new(cfg: &Config) -> Self {
+        let model = cfg.plant_model();
+        let [x, y, psi] = cfg.plant.initial_eta;
+        let [u, v, r] = cfg.plant.initial_nu;
         Self {
-            model: cfg.plant_model(),
+            model,
+            rhs: rk4::Rhs::new(&model, cfg.plant.disturbance_scale),
             disturbance_scale: cfg.plant.disturbance_scale,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             max_speed: cfg.plant.max_speed,
             dt_s: cfg.physics_dt_s(),
             steps: 0,
-            eta: Vec3::from(cfg.plant.initial_eta),
-            nu: Vec3::from(cfg.plant.initial_nu),
+            x: [x, y, psi, u, v, r],
             thrust: Vec3::zeros(),
             diverged: false,
             sensors: sensors::Sensors::new(&cfg.sensors, cfg.rates.control_hz),
@@ -72,10 +75,10 @@ impl Plant {
         self.steps as f64 * self.dt_s
     }
     pub fn eta(&self) -> Vec3 {
-        self.eta
+        Vec3::new(self.x[0], self.x[1], self.x[2])
     }
     pub fn nu(&self) -> Vec3 {
-        self.nu
+        Vec3::new(self.x[3], self.x[4], self.x[5])
     }
     pub fn model(&self) -> &VesselModel {
         &self.model
@@ -87,8 +90,7 @@ impl Plant {
 
     /// Sets the state directly (tests, restarts).
     pub fn set_state(&mut self, eta: Vec3, nu: Vec3) {
-        self.eta = eta;
-        self.nu = nu;
+        self.x = [eta[0], eta[1], eta[2], nu[0], nu[1], nu[2]];
     }
 
     /// Holds `tau_body` from now on (zero-order hold), saturated at the actuator limits.
@@ -104,41 +106,21 @@ impl Plant {
         Ok(self.thrust)
     }
 
-    /// Time derivative of `(η, ν)` under the held thrust, given `sin t` at the stage time
-    /// (stages 2 and 3 share it).
-    fn derivative(&self, sin_t: f64, eta: &Vec3, nu: &Vec3) -> (Vec3, Vec3) {
-        let gamma = disturbance_with_sin(sin_t, nu, self.disturbance_scale);
-        let (s, c) = eta[2].sin_cos();
-        let (u, v) = (nu[0], nu[1]);
-        (
-            // R(ψ) ν over its nonzero entries.
-            Vec3::new(c * u + -s * v, s * u + c * v, nu[2]),
-            self.model.nu_dot_rotated((s, c), nu, &self.thrust, &gamma),
-        )
-    }
-
     /// One RK4 step of `dt_s`. After divergence the state is frozen and every step reports it.
     pub fn step(&mut self) -> Health {
         if self.diverged {
             return Health::Diverged;
         }
-        let (h, t) = (self.dt_s, self.t_s());
-        let (e, n) = (self.eta, self.nu);
-        let sin_mid = (t + h / 2.0).sin();
-        let (k1e, k1n) = self.derivative(t.sin(), &e, &n);
-        let (k2e, k2n) = self.derivative(sin_mid, &(e + k1e * (h / 2.0)), &(n + k1n * (h / 2.0)));
-        let (k3e, k3n) = self.derivative(sin_mid, &(e + k2e * (h / 2.0)), &(n + k2n * (h / 2.0)));
-        let (k4e, k4n) = self.derivative((t + h).sin(), &(e + k3e * h), &(n + k3n * h));
-        let eta = e + (k1e + 2.0 * k2e + 2.0 * k3e + k4e) * (h / 6.0);
-        let nu = n + (k1n + 2.0 * k2n + 2.0 * k3n + k4n) * (h / 6.0);
+        let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
+        let x = rk4::step(&self.rhs, &self.x, self.t_s(), self.dt_s, &tau);
+        let (u, v, r) = (x[3], x[4], x[5]);
         let valid =
-            eta.iter().chain(nu.iter()).all(|x| x.is_finite()) && nu.norm() <= self.max_speed;
+            x.iter().all(|x| x.is_finite()) && (u * u + v * v + r * r).sqrt() <= self.max_speed;
         if !valid {
             self.diverged = true;
             return Health::Diverged;
         }
-        self.eta = eta;
-        self.nu = nu;
+        self.x = x;
         self.steps += 1;
         Health::Ok
     }
@@ -155,14 +137,14 @@ impl Plant {
 
     /// Body-frame disturbance force `M Rᵀ Γ` at the current state (simulator ground truth).
     pub fn disturbance_force(&self) -> Vec3 {
-        let gamma = disturbance(self.t_s(), &self.nu, self.disturbance_scale);
-        disturbance_force_body(&self.model, self.eta[2], &gamma)
+        let gamma = disturbance(self.t_s(), &self.nu(), self.disturbance_scale);
+        disturbance_force_body(&self.model, self.x[2], &gamma)
     }
 
     /// Samples the sensors at tick `k` from the current state (once per tick, before
     /// [`Plant::state_message`]; the channels not due hold their last sample).
     pub fn sample_sensors(&mut self, k: u64) -> sensors::Measurement {
-        self.sensors.sample(k, &self.eta, &self.nu)
+        self.sensors.sample(k, &self.eta(), &self.nu())
     }
 
     /// The state message for tick `seq` (stamps, `cmd_seq` and counters left to the caller).
@@ -171,16 +153,16 @@ impl Plant {
         let meas = match self.sensors.enabled() {
             true => self.sensors.last(),
             false => sensors::Measurement {
-                eta: self.eta,
-                nu: self.nu,
+                eta: self.eta(),
+                nu: self.nu(),
                 fresh: MEAS_ALL,
             },
         };
         VesselState {
             seq,
             t: self.t_s(),
-            eta: self.eta.into(),
-            nu: self.nu.into(),
+            eta: [self.x[0], self.x[1], self.x[2]],
+            nu: [self.x[3], self.x[4], self.x[5]],
             tau_applied: tau_applied.into(),
             tau_disturbance: self.disturbance_force().into(),
             cmd_seq: u64::MAX,
