@@ -26,11 +26,24 @@ pub enum Health {
     Diverged,
 }
 
+/// The sines and cosines a step hands to the next: valid at step number `steps` for the heading
+/// `psi_rad` (bit for bit; `set_state` to another heading invalidates them).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Carried {
+    steps: u64,
+    psi_rad: f64,
+    heading: rk4::SinCos,
+    time: rk4::SinCos,
+}
+
 /// The simulated vessel.
 #[derive(Debug, Clone)]
 pub struct Plant {
     model: VesselModel,
     rhs: rk4::Rhs,
+    time_turns: rk4::TimeTurns,
+    /// The sines and cosines of ψ and t after the last step, for the next (see [`rk4`]).
+    carried: Option<Carried>,
     disturbance_scale: f64,
     limit: Option<Vec3>,
     max_speed: f64,
@@ -52,6 +65,8 @@ impl Plant {
         Self {
             model,
             rhs: rk4::Rhs::new(&model, cfg.plant.disturbance_scale),
+            time_turns: rk4::TimeTurns::new(cfg.physics_dt_s()),
+            carried: None,
             disturbance_scale: cfg.plant.disturbance_scale,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             max_speed: cfg.plant.max_speed,
@@ -67,6 +82,8 @@ impl Plant {
     /// Replaces the physics step (s); plant time keeps counting from where it is.
     pub fn with_dt(mut self, dt_s: f64) -> Self {
         self.dt_s = dt_s;
+        self.time_turns = rk4::TimeTurns::new(dt_s);
+        self.carried = None;
         self
     }
 
@@ -112,7 +129,25 @@ impl Plant {
             return Health::Diverged;
         }
         let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
-        let x = rk4::step(&self.rhs, &self.x, self.t_s(), self.dt_s, &tau);
+        let psi = self.x[2];
+        let trig = match self.carried {
+            Some(c)
+                if c.steps == self.steps
+                    && c.psi_rad.to_bits() == psi.to_bits()
+                    && !self.steps.is_multiple_of(rk4::ANCHOR_STEPS) =>
+            {
+                (c.heading, c.time)
+            }
+            _ => (rk4::SinCos::of(psi), rk4::SinCos::of(self.t_s())),
+        };
+        let stepped = rk4::step(
+            &self.rhs,
+            &self.x,
+            trig,
+            (self.dt_s, &self.time_turns),
+            &tau,
+        );
+        let x = stepped.x;
         let (u, v, r) = (x[3], x[4], x[5]);
         let valid =
             x.iter().all(|x| x.is_finite()) && (u * u + v * v + r * r).sqrt() <= self.max_speed;
@@ -122,6 +157,12 @@ impl Plant {
         }
         self.x = x;
         self.steps += 1;
+        self.carried = Some(Carried {
+            steps: self.steps,
+            psi_rad: x[2],
+            heading: stepped.heading,
+            time: stepped.time,
+        });
         Health::Ok
     }
 

@@ -165,3 +165,117 @@ fn divergence_is_detected_and_state_frozen() {
         PlantMode::Diverged as u32
     );
 }
+
+/// The RK4 step of SPEC §1 written the plain way on the model's public functions: libm's sin and
+/// cos at every stage, the dense products M⁻¹ (τ − C ν − D ν) + Rᵀ Γ and η̇ = R ν.
+fn reference_step(p: &Plant, scale: f64, t: f64, h: f64, x: &[f64; 6]) -> [f64; 6] {
+    use asv_shared::model::disturbance;
+    let m = p.model();
+    let tau = p.thrust();
+    let f = |t: f64, x: &[f64; 6]| -> [f64; 6] {
+        let nu = Vec3::new(x[3], x[4], x[5]);
+        let gamma = disturbance(t, &nu, scale);
+        let eta_dot = rotation(x[2]) * nu;
+        let nu_dot = m.mass_inv() * (tau - m.coriolis(&nu) * nu - m.damping(&nu) * nu)
+            + rotation(x[2]).transpose() * gamma;
+        [
+            eta_dot[0], eta_dot[1], eta_dot[2], nu_dot[0], nu_dot[1], nu_dot[2],
+        ]
+    };
+    let add = |x: &[f64; 6], k: &[f64; 6], a: f64| -> [f64; 6] {
+        std::array::from_fn(|i| x[i] + a * k[i])
+    };
+    let k1 = f(t, x);
+    let k2 = f(t + h / 2.0, &add(x, &k1, h / 2.0));
+    let k3 = f(t + h / 2.0, &add(x, &k2, h / 2.0));
+    let k4 = f(t + h, &add(x, &k3, h));
+    std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+}
+
+/// The plant's step (sines and cosines carried between stages and steps) against the plain RK4
+/// from the same state at every step, with the thrust changed every 10 steps as a controller
+/// would: the one-step difference stays within rounding, on a run that turns through a whole
+/// revolution (ψ crosses ±π and grows past 2π) so heading and time both move.
+/// Printed: the worst difference per step size.
+#[test]
+fn step_matches_the_plain_rk4_at_rounding_level() {
+    let cfg = Config::paper();
+    let scale = cfg.plant.disturbance_scale;
+    for dt in [1e-3, 1e-2, 0.1] {
+        let mut p = Plant::new(&cfg).with_dt(dt);
+        p.set_state(Vec3::new(0.0, 0.0, -3.0), Vec3::new(0.4, -0.2, 0.9));
+        let mut worst = 0.0_f64;
+        for k in 0..20_000_u32 {
+            if k % 10 == 0 {
+                let a = f64::from(k) * 1e-3;
+                p.set_thrust(Vec3::new(
+                    3.0 * a.sin(),
+                    2.0 * a.cos(),
+                    1.5 + (3.0 * a).sin(),
+                ))
+                .ok();
+            }
+            let x0 = [
+                p.eta()[0],
+                p.eta()[1],
+                p.eta()[2],
+                p.nu()[0],
+                p.nu()[1],
+                p.nu()[2],
+            ];
+            let want = reference_step(&p, scale, p.t_s(), dt, &x0);
+            assert_eq!(p.step(), Health::Ok);
+            let got = [
+                p.eta()[0],
+                p.eta()[1],
+                p.eta()[2],
+                p.nu()[0],
+                p.nu()[1],
+                p.nu()[2],
+            ];
+            // Relative to the size of the state and of its change over the step.
+            for i in 0..6 {
+                let size = x0[i].abs().max(1.0);
+                worst = worst.max((got[i] - want[i]).abs() / size);
+            }
+        }
+        println!("dt = {dt}: worst one-step difference {worst:e}");
+        assert!(worst <= 1e-14, "dt = {dt}: one-step difference {worst:e}");
+        assert!(
+            p.eta()[2].abs() > 2.0 * std::f64::consts::PI,
+            "ψ = {}",
+            p.eta()[2]
+        );
+    }
+}
+
+/// Stepping one at a time, in groups, or after a clone gives the same bits: the carried sines
+/// and cosines depend on the step number only, and `set_state` to a new heading drops them.
+#[test]
+fn carried_trigonometry_depends_on_the_step_number_only() {
+    let cfg = Config::paper();
+    let mut a = Plant::new(&cfg);
+    a.set_thrust(Vec3::new(5.0, -2.0, 1.0)).ok();
+    let mut b = a.clone();
+    for _ in 0..1000 {
+        a.step();
+    }
+    for _ in 0..10 {
+        b.run_steps(73);
+        let mut c = b.clone();
+        c.step();
+        b.step();
+        assert_eq!((b.eta(), b.nu()), (c.eta(), c.nu()));
+        b.run_steps(26);
+    }
+    assert_eq!((a.eta(), a.nu()), (b.eta(), b.nu()));
+    // A new heading is taken from libm, not turned from the old one.
+    let mut d = a.clone();
+    let mut e = a.clone();
+    d.set_state(d.eta() + Vec3::new(0.0, 0.0, 0.01), d.nu());
+    e.set_state(e.eta() + Vec3::new(0.0, 0.0, 0.01), e.nu());
+    e.carried = None;
+    d.step();
+    e.step();
+    assert_eq!((d.eta(), d.nu()), (e.eta(), e.nu()));
+}
