@@ -11,7 +11,7 @@ pub mod supervisor;
 
 use asv_shared::config::Config;
 use asv_shared::messages::{MEAS_ALL, PlantMode, VesselState};
-use asv_shared::model::{Vec3, VesselModel, disturbance, disturbance_force_body};
+use asv_shared::model::{Vec3, VesselModel, disturbance_with_sin};
 
 /// A thrust command the plant refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -129,17 +129,7 @@ impl Plant {
             return Health::Diverged;
         }
         let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
-        let psi = self.x[2];
-        let trig = match self.carried {
-            Some(c)
-                if c.steps == self.steps
-                    && c.psi_rad.to_bits() == psi.to_bits()
-                    && !self.steps.is_multiple_of(rk4::ANCHOR_STEPS) =>
-            {
-                (c.heading, c.time)
-            }
-            _ => (rk4::SinCos::of(psi), rk4::SinCos::of(self.t_s())),
-        };
+        let trig = self.trig(true);
         let stepped = rk4::step(
             &self.rhs,
             &self.x,
@@ -149,8 +139,9 @@ impl Plant {
         );
         let x = stepped.x;
         let (u, v, r) = (x[3], x[4], x[5]);
-        let valid =
-            x.iter().all(|x| x.is_finite()) && (u * u + v * v + r * r).sqrt() <= self.max_speed;
+        // Without short-circuits (no branch per component); a non-finite ν fails the bound.
+        let eta_finite = x[0].is_finite() & x[1].is_finite() & x[2].is_finite();
+        let valid = eta_finite && (u * u + v * v + r * r).sqrt() <= self.max_speed;
         if !valid {
             self.diverged = true;
             return Health::Diverged;
@@ -166,6 +157,21 @@ impl Plant {
         Health::Ok
     }
 
+    /// `(sin ψ, cos ψ)` and `(sin t, cos t)` of the current state: those the last step carried,
+    /// unless the state was set since, or (`anchor`) this step number takes them from libm.
+    fn trig(&self, anchor: bool) -> (rk4::SinCos, rk4::SinCos) {
+        match self.carried {
+            Some(c)
+                if c.steps == self.steps
+                    && c.psi_rad.to_bits() == self.x[2].to_bits()
+                    && !(anchor && self.steps.is_multiple_of(rk4::ANCHOR_STEPS)) =>
+            {
+                (c.heading, c.time)
+            }
+            _ => (rk4::SinCos::of(self.x[2]), rk4::SinCos::of(self.t_s())),
+        }
+    }
+
     /// `n` RK4 steps with the held thrust, stopping at a divergence.
     pub fn run_steps(&mut self, n: u32) -> Health {
         for _ in 0..n {
@@ -178,8 +184,11 @@ impl Plant {
 
     /// Body-frame disturbance force `M Rᵀ Γ` at the current state (simulator ground truth).
     pub fn disturbance_force(&self) -> Vec3 {
-        let gamma = disturbance(self.t_s(), &self.nu(), self.disturbance_scale);
-        disturbance_force_body(&self.model, self.x[2], &gamma)
+        let (heading, time) = self.trig(false);
+        let g = disturbance_with_sin(time.sin, &self.nu(), self.disturbance_scale);
+        let (s, c) = (heading.sin, heading.cos);
+        // M Rᵀ(ψ) Γ.
+        self.model.mass() * Vec3::new(c * g[0] + s * g[1], -s * g[0] + c * g[1], g[2])
     }
 
     /// Samples the sensors at tick `k` from the current state (once per tick, before

@@ -218,15 +218,18 @@ pub(crate) fn step(
     let mid = time.turned(&turns.half);
     let end = time.turned(&turns.full);
     let psi = x[2];
-    let k1 = rhs.derivative(x, heading, time.sin, tau);
-    let x2 = axpy(x, &k1, h / 2.0);
-    let k2 = rhs.derivative(&x2, heading.moved(psi, x2[2]), mid.sin, tau);
-    let x3 = axpy(x, &k2, h / 2.0);
-    let k3 = rhs.derivative(&x3, heading.moved(psi, x3[2]), mid.sin, tau);
-    let x4 = axpy(x, &k3, h);
-    let k4 = rhs.derivative(&x4, heading.moved(psi, x4[2]), end.sin, tau);
-    let next: State =
-        std::array::from_fn(|i| x[i] + (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) * (h / 6.0));
+    // k1 + 2 k2 + 2 k3 + k4 summed stage by stage, left to right as written.
+    let k = rhs.derivative(x, heading, time.sin, tau);
+    let mut sum = k;
+    let xs = axpy(x, &k, h / 2.0);
+    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), mid.sin, tau);
+    sum = std::array::from_fn(|i| sum[i] + 2.0 * k[i]);
+    let xs = axpy(x, &k, h / 2.0);
+    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), mid.sin, tau);
+    sum = std::array::from_fn(|i| sum[i] + 2.0 * k[i]);
+    let xs = axpy(x, &k, h);
+    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), end.sin, tau);
+    let next: State = std::array::from_fn(|i| x[i] + (sum[i] + k[i]) * (h / 6.0));
     Stepped {
         x: next,
         heading: heading.moved(psi, next[2]),

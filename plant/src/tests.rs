@@ -279,3 +279,40 @@ fn carried_trigonometry_depends_on_the_step_number_only() {
     e.step();
     assert_eq!((d.eta(), d.nu()), (e.eta(), e.nu()));
 }
+
+/// The ground-truth disturbance force of the state message, from the carried sines and cosines,
+/// agrees with `M Rᵀ Γ` from libm's at every tick of a turning run.
+#[test]
+fn disturbance_force_agrees_with_the_model_function() {
+    use asv_shared::model::{disturbance, disturbance_force_body};
+    let cfg = Config::paper();
+    let mut p = Plant::new(&cfg);
+    p.set_state(Vec3::new(0.0, 0.0, 2.5), Vec3::new(0.5, -0.3, 1.1));
+    p.set_thrust(Vec3::new(4.0, 3.0, 1.0)).ok();
+    for tick in 0..500 {
+        let gamma = disturbance(p.t_s(), &p.nu(), cfg.plant.disturbance_scale);
+        let want = disturbance_force_body(p.model(), p.eta()[2], &gamma);
+        let got = p.disturbance_force();
+        assert!(
+            (got - want).amax() <= 1e-14 * want.amax().max(1.0),
+            "tick {tick}: {got:?} vs {want:?}"
+        );
+        p.run_steps(10);
+    }
+}
+
+/// A non-finite component anywhere in the state is divergence, and the state is kept as it was.
+#[test]
+fn a_non_finite_state_is_divergence() {
+    let cfg = Config::paper();
+    for i in 0..6 {
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let mut x = [0.1, -0.2, 0.3, 0.4, 0.0, -0.1];
+            x[i] = bad;
+            let mut p = Plant::new(&cfg);
+            p.set_state(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]));
+            assert_eq!(p.step(), Health::Diverged, "component {i} = {bad}");
+            assert_eq!(p.t_s(), 0.0);
+        }
+    }
+}
