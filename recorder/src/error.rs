@@ -75,6 +75,11 @@ pub enum LogError {
     /// A request that cannot be carried out (bad option value, nothing to do).
     #[error("{0}")]
     Invalid(String),
+    /// A reader's caller ended it early: returned by a [`crate::reader::scan`] message
+    /// callback to stop the scan there (replay on SIGINT/SIGTERM). Not a fault of the log; the
+    /// caller that returned it handles it.
+    #[error("stopped before the end of the log")]
+    Stopped,
 }
 
 /// The limit a refused chunk is over.

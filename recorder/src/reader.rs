@@ -500,7 +500,8 @@ fn attachment_header_len(body: &[u8]) -> Option<usize> {
 
 /// Reads the log from `input` (named `path` in errors), calling `on_message` for each message
 /// of a known topic in file order. The whole file is checked: start and end magic, chunk CRCs,
-/// every record.
+/// every record. An error `on_message` returns ends the scan there and is returned as it is
+/// ([`LogError::Stopped`] for a caller that stops on purpose).
 pub fn scan(
     input: impl Read,
     path: &Path,
@@ -690,6 +691,57 @@ pub fn read_run_info(path: &Path) -> Result<Option<RunInfo>, LogError> {
             |_| Ok(()),
         )
         .map(|summary| summary.info),
+    }
+}
+
+/// Whether the log at `path` was finished, found from its two ends without reading what is
+/// between: it starts with the MCAP magic and ends with a footer record and the magic, as a
+/// recorder's file does once it has written its summary. [`LogError::Truncated`] if not (a
+/// killed recorder's file, or one cut back after a write failure), [`LogError::Empty`] or
+/// [`LogError::NotMcap`] as [`scan`] gives them. Checks nothing else: a file this accepts may
+/// still fail [`scan`].
+pub fn check_finished(path: &Path) -> Result<(), LogError> {
+    use std::io::{Seek, SeekFrom};
+    let mut file = std::fs::File::open(path).map_err(|e| LogError::io(path, "opening", e))?;
+    let len = file
+        .metadata()
+        .map_err(|e| LogError::io(path, "reading", e))?
+        .len();
+    let mut head = [0u8; 8];
+    let n = file
+        .by_ref()
+        .take(head.len() as u64)
+        .read(&mut head)
+        .map_err(|e| LogError::io(path, "reading", e))?;
+    if n == 0 {
+        return Err(LogError::Empty {
+            path: path.to_owned(),
+        });
+    }
+    if head[..n] != MAGIC[..n] {
+        return Err(LogError::NotMcap {
+            path: path.to_owned(),
+        });
+    }
+    // Footer: opcode, length 20, summary start, summary offset start, summary CRC; then magic.
+    const FOOTER_LEN: u64 = 1 + 8 + 20;
+    let tail_len = FOOTER_LEN + MAGIC.len() as u64;
+    let mut tail = [0u8; (1 + 8 + 20) + 8];
+    let finished = len >= MAGIC.len() as u64 + tail_len && {
+        file.seek(SeekFrom::Start(len - tail_len))
+            .and_then(|_| file.read_exact(&mut tail))
+            .map_err(|e| LogError::io(path, "reading", e))?;
+        tail[0] == op::FOOTER
+            && tail[1..9] == 20u64.to_le_bytes()
+            && tail[FOOTER_LEN as usize..] == MAGIC[..]
+    };
+    if finished {
+        Ok(())
+    } else {
+        Err(LogError::Truncated {
+            path: path.to_owned(),
+            detail: format!("no footer at its end ({len} bytes)"),
+        })
     }
 }
 
