@@ -428,6 +428,50 @@ fn a_replayed_log_records_to_the_same_payloads() {
     );
 }
 
+/// The replay's streamed schedule (reordered through a bounded buffer while the file is read)
+/// is the one sorting the whole log by stamp gives, equal stamps in file order.
+#[test]
+fn a_real_logs_streamed_schedule_is_its_sorted_order() {
+    use asv::log::replay::{ReplayOptions, schedule};
+    use asv_recorder::reader::scan_file;
+    let dir = TempDir::new("log-schedule");
+    let inst = instance("logsched");
+    let path = common::lockstep_log(dir.path(), &inst, "2", &[]);
+    let sched = schedule(&path, &ReplayOptions::default()).expect("schedule");
+    let mut whole = Vec::new();
+    scan_file(&path, |m| {
+        if !matches!(
+            m.payload,
+            asv_recorder::reader::Payload::Pose(_) | asv_recorder::reader::Payload::Operator(_)
+        ) {
+            whole.push(m);
+        }
+        Ok(())
+    })
+    .expect("scan");
+    // How often the file's (receive) order goes back in stamp: the reordering has work to do.
+    let inversions = whole
+        .windows(2)
+        .filter(|w| w[1].publish_time_ns < w[0].publish_time_ns)
+        .count();
+    whole.sort_by_key(|m| m.publish_time_ns);
+    let first = whole[0].publish_time_ns;
+    let sorted: Vec<_> = whole
+        .into_iter()
+        .map(|m| (m.publish_time_ns - first, m))
+        .collect();
+    assert!(sorted.len() > 600, "{} messages", sorted.len());
+    assert_eq!(sched.reordered_late, 0);
+    assert!(
+        sched.messages == sorted,
+        "{inversions} inversions in the file"
+    );
+    println!(
+        "{} messages, {inversions} stamp inversions in file order",
+        sorted.len()
+    );
+}
+
 #[test]
 fn sighup_stops_each_daemon_cleanly_and_the_log_is_complete_and_indexed() {
     let dir = TempDir::new("log-sighup");

@@ -1,6 +1,8 @@
 //! `replay`: a log's messages come back over iceoryx2 unchanged, in order, on the recorded
 //! schedule scaled by the rate.
 
+#[path = "common/long_log.rs"]
+mod long_log;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
@@ -67,6 +69,7 @@ fn schedule_orders_by_publish_time_and_checks_options() {
     assert_eq!(msgs.len(), 300 + 1 + 2);
     assert!(msgs.windows(2).all(|w| w[0].0 <= w[1].0));
     assert_eq!(msgs[0].0, 0);
+    assert_eq!(sched.reordered_late, 0);
     let window = schedule(
         &path,
         &ReplayOptions {
@@ -138,4 +141,138 @@ fn replay_refuses_an_instance_with_a_live_plant_unless_forced() {
         ..opts
     };
     assert_eq!(replay(&path, &forced).expect("forced replay").passes, 1);
+}
+
+/// Not a test: the writer of the long logs ([`long_log`]).
+#[test]
+#[ignore = "helper: writes the log ASV_TEST_LONG_LOG names"]
+fn write_long_log() {
+    long_log::write_if_asked();
+}
+
+/// `asv log replay` of 10^6 synthetic ticks (3 M messages; its states and commands, 2 M, at
+/// the fastest rate onto a throwaway instance) publishes them all, in stamp order, within
+/// 64 MiB resident: it reads the file as it publishes (it held every message, 2 GB for all
+/// topics, before). (The synthetic events and loop statistics carry stamps unlike a
+/// recorder's — every event stamped at the start — so they would be reordered late.)
+#[test]
+fn a_long_log_replays_in_bounded_memory() {
+    let ticks = 1_000_000u64;
+    let dir = Scratch::new("replay-long");
+    let path = long_log::write(&dir, ticks);
+    let instance = format!("rplong{}", std::process::id());
+    let (out, rss_kib, secs) = child_stderr(&[
+        "--log-format",
+        "json",
+        "log",
+        "replay",
+        path.to_str().expect("utf-8"),
+        "--rate",
+        "1000000",
+        "--topics",
+        "/asv/state,/asv/command",
+        "--instance",
+        &instance,
+    ]);
+    println!("10^6 ticks: asv log replay {rss_kib} KiB peak, {secs:.2} s");
+    // States (3 left out) and commands.
+    let expected = (ticks - 3) + ticks;
+    let finished: serde_json::Value = out
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["fields"]["message"] == "replay finished")
+        .expect("a 'replay finished' line");
+    assert_eq!(finished["fields"]["published"].as_u64(), Some(expected));
+    assert_eq!(finished["fields"]["reordered_late"].as_u64(), Some(0));
+    assert_eq!(finished["fields"]["interrupted"].as_bool(), Some(false));
+    assert!(
+        rss_kib <= 64 * 1024,
+        "asv log replay of 10^6 ticks peaked at {rss_kib} KiB"
+    );
+}
+
+/// Runs `asv` with `args` as a child process, which must succeed: its stderr (where the replay
+/// reports), its peak resident memory (KiB, `ru_maxrss` from `wait4`, as
+/// [`long_log::asv_child`] measures it) and its wall time (s).
+#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
+fn child_stderr(args: &[&str]) -> (String, u64, f64) {
+    use std::io::Read;
+    let t = Instant::now();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn asv");
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .expect("stderr")
+        .read_to_string(&mut err)
+        .expect("read stderr");
+    let pid = libc::pid_t::try_from(child.id()).expect("pid");
+    let mut status = 0;
+    // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
+    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
+    assert!(
+        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
+        "asv {args:?} failed: {err}"
+    );
+    let secs = t.elapsed().as_secs_f64();
+    (err, u64::try_from(usage.ru_maxrss).unwrap_or(0), secs)
+}
+
+/// `--loop` starts the log again at its end; SIGINT stops the replay at the next message, with
+/// a clean exit and the interruption reported (it reads the file while publishing: the stop
+/// ends the read).
+#[test]
+fn a_looped_replay_stops_on_sigint() {
+    let dir = Scratch::new("replay-loop");
+    let path = dir.path("run.mcap");
+    write_run(&path, 100, 50, &[]);
+    let instance = format!("rploop{}", std::process::id());
+    let ipc = Ipc::open(&instance, "probe", TopicSettings::real_time()).expect("ipc");
+    let states = ipc
+        .subscriber::<VesselState>(topic::STATE, 1024)
+        .expect("sub");
+    // 100 states 10 ms apart: a pass of about 0.1 s at rate 10.
+    let child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
+        .args(["--log-format", "json", "log", "replay"])
+        .arg(&path)
+        .args(["--loop", "--rate", "10", "--topics", topic::STATE])
+        .args(["--instance", &instance])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    // Until the second pass has begun: a state 0 after state 99.
+    let mut last = None;
+    let mut passes = 0;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while passes < 2 && Instant::now() < deadline {
+        while let Some(s) = states.try_recv().expect("recv") {
+            if last == Some(99) && s.seq == 0 {
+                passes = 2;
+            }
+            last = Some(s.seq);
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    assert_eq!(passes, 2, "the replay did not loop (last state {last:?})");
+    let pid = libc::pid_t::try_from(child.id()).expect("pid");
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(pid, libc::SIGINT) }, 0);
+    let out = child.wait_with_output().expect("wait");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let finished: serde_json::Value = err
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .find(|v| v["fields"]["message"] == "replay finished")
+        .expect("a 'replay finished' line");
+    assert_eq!(finished["fields"]["interrupted"].as_bool(), Some(true));
+    assert!(finished["fields"]["passes"].as_u64() >= Some(2), "{finished}");
+    assert!(!err.contains("ERROR"), "{err}");
 }

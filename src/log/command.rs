@@ -236,6 +236,7 @@ pub fn run(cmd: &LogCommand) -> Result<(), DaemonError> {
                 published = r.published,
                 passes = r.passes,
                 max_late_us = r.max_late_ns / 1000,
+                reordered_late = r.reordered_late,
                 interrupted = r.interrupted,
                 "replay finished"
             );
