@@ -8,7 +8,7 @@ use asv_shared::DaemonError;
 use asv_shared::config::{Config, LawKind};
 use asv_shared::estimation::{EstimationReport, EstimationTally};
 use asv_shared::messages::{ThrustCommand, VesselState};
-use asv_shared::metrics::{Metrics, RunOutcome, TrackingSample};
+use asv_shared::metrics::{Metrics, MetricsAccumulator, RunOutcome, TrackingSample};
 use asv_shared::model::Vec3;
 use serde::Serialize;
 
@@ -161,6 +161,22 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
         }
     }
     false
+}
+
+/// The SPEC §5 metrics of [`simulate`] (the same to the bit), accumulated step by step without
+/// keeping the trajectory: memory that does not grow with `cfg.duration_s` (the `asv run`
+/// summary simulates the plant time its run covered, which may be days).
+pub fn simulate_metrics(cfg: &Config) -> Metrics {
+    let mut acc = MetricsAccumulator::new(cfg.control_period_s());
+    let diverged = run_observed(cfg, |r| {
+        acc.push(&TrackingSample {
+            t_s: r.state.t,
+            eta: r.state.eta,
+            eta_d: r.eta_d.into(),
+            tau: r.command.tau,
+        });
+    });
+    acc.finish(RunOutcome::from_diverged(diverged))
 }
 
 /// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.

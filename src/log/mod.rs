@@ -12,7 +12,8 @@
 //! - [`pairing`]: the one pairing of commands with the states they answer;
 //!   [`Percentiles`]: the one order-statistics type.
 //! - [`inputs`]: the files of one run, in order (`stats` and `plot` take several);
-//!   [`stream`]: a log read message by message, in passes (`stats`, `resim` and `plot`).
+//!   [`stream`]: a log read message by message, in passes (`stats`, `resim`, `plot` and the
+//!   `asv run` summary).
 //! - [`LogCommand`] and [`run`]: the `asv log` command line.
 
 mod command;

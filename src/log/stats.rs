@@ -24,7 +24,7 @@ use super::pairing::{
     AnswerJoin, PAIRING_RUNS, PairedJoins, RunCounter, Runs, TrackingJoin, Window,
 };
 use super::percentiles::{NsHistogram, Percentiles, ValueCounts};
-use super::stream::{Files, InMemory, Messages};
+use super::stream::{AlsoFirst, Files, InMemory, Messages};
 
 /// Entries kept per list of the report (mode changes, settings changes, operator requests):
 /// the rest are counted (`*_more` in JSON, "... N more" in text).
@@ -564,6 +564,19 @@ impl LogStats {
     /// windows, [`PAIRING_WINDOW`], bound it).
     pub fn of_files(files: &[PathBuf]) -> Result<Self, LogError> {
         Self::analyse(&mut Files(files), Window::FILES)
+    }
+
+    /// [`Self::of_files`], with every message also shown once to `also`, in order (the first
+    /// pass's): the `asv run` summary folds its own figures without another read.
+    pub fn of_files_also(
+        files: &[PathBuf],
+        also: &mut dyn FnMut(&Payload),
+    ) -> Result<Self, LogError> {
+        let mut source = AlsoFirst {
+            source: Files(files),
+            also: Some(also),
+        };
+        Self::analyse(&mut source, Window::FILES)
     }
 
     fn analyse<M: Messages>(source: &mut M, window: Window) -> Result<Self, M::Error> {

@@ -73,3 +73,23 @@ impl Messages for Files<'_> {
         Ok(meta)
     }
 }
+
+/// A source whose first pass is also shown to `also`, message by message: a caller folds the
+/// messages its own way without reading the log once more.
+pub struct AlsoFirst<'f, M> {
+    pub source: M,
+    pub also: Option<&'f mut dyn FnMut(&Payload)>,
+}
+
+impl<M: Messages> Messages for AlsoFirst<'_, M> {
+    type Error = M::Error;
+    fn each(&mut self, f: &mut dyn FnMut(&Payload)) -> Result<Meta, M::Error> {
+        match self.also.take() {
+            Some(also) => self.source.each(&mut |m| {
+                also(m);
+                f(m);
+            }),
+            None => self.source.each(f),
+        }
+    }
+}

@@ -4,14 +4,14 @@
 
 use std::path::Path;
 
-use asv_recorder::Log;
+use asv_recorder::reader::Payload;
 use asv_shared::DaemonError;
 use asv_shared::config::Config;
 use asv_shared::messages::{Severity, Source};
 use asv_shared::metrics::Metrics;
 use serde::Serialize;
 
-use super::inputs::{read_recorder_run, subject};
+use super::inputs::{recorder_run, subject};
 use super::stats::LogStats;
 
 /// One daemon's `/asv/loop_stats` reports over the run.
@@ -29,6 +29,14 @@ pub struct DaemonLoop {
     pub overruns: u64,
 }
 
+/// Warnings kept in the summary; the rest are counted (`warnings_more` in JSON, "... N more"
+/// in the text), as the lists of [`LogStats`] are.
+pub const WARNINGS_MAX: usize = super::stats::LIST_MAX;
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
 /// What `asv run --json` prints.
 #[derive(Debug, Serialize)]
 pub struct RunSummary {
@@ -44,60 +52,103 @@ pub struct RunSummary {
     pub sim: Metrics,
     /// Live loop statistics per daemon ("plant", "controller").
     pub loops: Vec<(String, DaemonLoop)>,
-    /// Warnings and errors the daemons published, as "source: text".
+    /// Warnings and errors the daemons published, as "source: text" (the first
+    /// [`WARNINGS_MAX`]).
     pub warnings: Vec<String>,
+    /// Warnings beyond the first [`WARNINGS_MAX`] (omitted when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub warnings_more: u64,
 }
 
-fn loops(log: &Log) -> Vec<(String, DaemonLoop)> {
-    let us = |ns: u64| ns as f64 / 1e3;
-    [Source::Plant, Source::Controller]
-        .into_iter()
-        .filter_map(|src| {
-            let reports: Vec<_> = log
-                .loop_stats
-                .iter()
-                .filter(|s| s.source == src as u32)
-                .collect();
-            let last = reports.last()?;
-            let l = DaemonLoop {
-                reports: reports.len() as u64,
-                iterations: reports.iter().map(|s| u64::from(s.iterations)).sum(),
-                period_max_us: us(reports.iter().map(|s| s.period_max_ns).max().unwrap_or(0)),
-                exec_max_us: us(reports.iter().map(|s| s.exec_max_ns).max().unwrap_or(0)),
-                exec_p99_max_us: us(reports.iter().map(|s| s.exec_p99_ns).max().unwrap_or(0)),
-                deadline_misses: last.deadline_misses,
-                overruns: last.overruns,
-            };
-            Some((src.name().to_owned(), l))
-        })
-        .collect()
+/// One daemon's loop statistics, folded report by report.
+#[derive(Default)]
+struct LoopFold {
+    reports: u64,
+    iterations: u64,
+    period_max_ns: u64,
+    exec_max_ns: u64,
+    exec_p99_max_ns: u64,
+    last: Option<(u64, u64)>,
+}
+
+/// What the summary makes of the messages besides the statistics, in one pass.
+#[derive(Default)]
+struct Fold {
+    /// Plant, controller.
+    loops: [LoopFold; 2],
+    warnings: Vec<String>,
+    warnings_more: u64,
+}
+
+const LOOP_SOURCES: [Source; 2] = [Source::Plant, Source::Controller];
+
+impl Fold {
+    fn add(&mut self, m: &Payload) {
+        match m {
+            Payload::LoopStats(s) => {
+                if let Some(i) = LOOP_SOURCES.iter().position(|&src| s.source == src as u32) {
+                    let l = &mut self.loops[i];
+                    l.reports += 1;
+                    l.iterations += u64::from(s.iterations);
+                    l.period_max_ns = l.period_max_ns.max(s.period_max_ns);
+                    l.exec_max_ns = l.exec_max_ns.max(s.exec_max_ns);
+                    l.exec_p99_max_ns = l.exec_p99_max_ns.max(s.exec_p99_ns);
+                    l.last = Some((s.deadline_misses, s.overruns));
+                }
+            }
+            Payload::Event(e) if e.severity >= Severity::Warning as u32 => {
+                if self.warnings.len() < WARNINGS_MAX {
+                    self.warnings.push(format!(
+                        "{}: {}",
+                        Source::from_u32(e.source).map_or("?", Source::name),
+                        e.text()
+                    ));
+                } else {
+                    self.warnings_more += 1;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn loops(&self) -> Vec<(String, DaemonLoop)> {
+        let us = |ns: u64| ns as f64 / 1e3;
+        LOOP_SOURCES
+            .iter()
+            .zip(&self.loops)
+            .filter_map(|(src, l)| {
+                let (deadline_misses, overruns) = l.last?;
+                let d = DaemonLoop {
+                    reports: l.reports,
+                    iterations: l.iterations,
+                    period_max_us: us(l.period_max_ns),
+                    exec_max_us: us(l.exec_max_ns),
+                    exec_p99_max_us: us(l.exec_p99_max_ns),
+                    deadline_misses,
+                    overruns,
+                };
+                Some((src.name().to_owned(), d))
+            })
+            .collect()
+    }
 }
 
 /// Summarises the recorder run whose first file is `first`: all its files, as one run (a
-/// recorder that split its log wrote several). Files cut back after a write failure are
-/// named, not read; an error if no file of the run is readable as it is.
+/// recorder that split its log wrote several), read message by message (memory does not grow
+/// with the run: [`LogStats::of_files`], the loop figures folded as they come, the warnings
+/// capped). Files cut back after a write failure are named, not read; an error if no file of
+/// the run is readable as it is.
 pub fn summarise(first: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> {
-    let (run, cut_back) = read_recorder_run(first, &cfg.runtime.instance)?;
+    let (files, cut_back) = recorder_run(first, &cfg.runtime.instance)?;
     let cut_back: Vec<String> = cut_back.iter().map(|p| p.display().to_string()).collect();
-    let Some((log, files)) = run else {
+    if files.is_empty() {
         return Err(DaemonError::Usage(format!(
             "no log of the run is complete: {} end(s) without a summary (cut back after a write failure, or the recorder was killed); `asv log recover FILE OUT` makes a file readable",
             cut_back.join(", ")
         )));
-    };
-    let warnings = log
-        .events
-        .iter()
-        .filter(|e| e.severity >= Severity::Warning as u32)
-        .map(|e| {
-            format!(
-                "{}: {}",
-                Source::from_u32(e.source).map_or("?", Source::name),
-                e.text()
-            )
-        })
-        .collect();
-    let stats = LogStats::compute(&log);
+    }
+    let mut fold = Fold::default();
+    let stats = LogStats::of_files_also(&files, &mut |m| fold.add(m))?;
     // Simulate what ran: a run stopped early, or run until stopped (duration 0), is compared
     // over the plant time it covered.
     let mut sim_cfg = cfg.clone();
@@ -113,9 +164,10 @@ pub fn summarise(first: &Path, cfg: &Config) -> Result<RunSummary, DaemonError> 
         files: files.iter().map(|p| p.display().to_string()).collect(),
         cut_back,
         stats,
-        sim: crate::sim::simulate(&sim_cfg).metrics,
-        loops: loops(&log),
-        warnings,
+        sim: crate::sim::simulate_metrics(&sim_cfg),
+        loops: fold.loops(),
+        warnings: fold.warnings,
+        warnings_more: fold.warnings_more,
     })
 }
 
@@ -152,6 +204,9 @@ pub fn print(path: &str, cfg: &Config, json: bool) -> Result<(), DaemonError> {
         println!("\nwarnings and errors reported by the daemons:");
         for w in &s.warnings {
             println!("  {w}");
+        }
+        if s.warnings_more > 0 {
+            println!("  ... {} more", s.warnings_more);
         }
     }
     if let Some(m) = &s.stats.tracking {
