@@ -273,6 +273,9 @@ fn a_looped_replay_stops_on_sigint() {
         .find(|v| v["fields"]["message"] == "replay finished")
         .expect("a 'replay finished' line");
     assert_eq!(finished["fields"]["interrupted"].as_bool(), Some(true));
-    assert!(finished["fields"]["passes"].as_u64() >= Some(2), "{finished}");
+    assert!(
+        finished["fields"]["passes"].as_u64() >= Some(2),
+        "{finished}"
+    );
     assert!(!err.contains("ERROR"), "{err}");
 }

@@ -358,8 +358,6 @@ fn send<T: Message>(p: &Option<Pub<T>>, v: T) -> Result<(), LogError> {
     }
 }
 
-/// Replays `path` until its end (or forever with `looped`), or until SIGINT/SIGTERM (install
-/// the stop handler first).
 /// A replayed state or command would reach the live plant or controller of `instance` as if
 /// its peer had sent it: refused, naming the process.
 fn refuse_live_publishers(instance: &str, opts: &ReplayOptions) -> Result<(), LogError> {
@@ -379,6 +377,8 @@ fn refuse_live_publishers(instance: &str, opts: &ReplayOptions) -> Result<(), Lo
     Ok(())
 }
 
+/// Replays `path` until its end (or forever with `looped`), or until SIGINT/SIGTERM (install
+/// the stop handler first): stopped at the next message, `interrupted` in the report.
 pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogError> {
     let plan = plan(path, opts)?;
     let instance = opts
@@ -411,15 +411,17 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
     tracing::info!(file = %path.display(), instance = %instance, messages = plan.messages, rate = opts.rate, "replaying");
 
     let mut report = ReplayReport::default();
-    let mut t0 = mono_ns() + 1_000_000;
+    // The schedule starts when the first message is ready (the reorder buffer filled).
+    let mut start: Option<u64> = None;
     loop {
         report.passes += 1;
         let mut next_progress = mono_ns() + 1_000_000_000;
         // A message put out of stamp order is due at the latest deadline so far: it goes out
         // at once, its displacement counted in `reordered_late`, not in `max_late_ns`.
-        let mut due = t0;
+        let mut due = 0;
         let pass = each_scheduled(path, opts, &plan, |off, m| {
             let off = at_rate(off);
+            let t0 = *start.get_or_insert_with(|| mono_ns() + 1_000_000);
             let target = t0.saturating_add(off).max(due);
             due = target;
             sleep_until_ns(target);
@@ -458,7 +460,7 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, LogErro
         if !opts.looped {
             break;
         }
-        t0 += span + gap;
+        start = start.map(|t0| t0 + span + gap);
     }
     if progress {
         eprintln!();
