@@ -6,6 +6,7 @@ mod long_log;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
+use std::ffi::OsStr;
 use std::time::{Duration, Instant};
 
 use asv::log::replay::{ReplayOptions, replay, schedule};
@@ -161,7 +162,7 @@ fn a_long_log_replays_in_bounded_memory() {
     let dir = Scratch::new("replay-long");
     let path = long_log::write(&dir, ticks);
     let instance = format!("rplong{}", std::process::id());
-    let (out, rss_kib, secs) = child_stderr(&[
+    let args = [
         "--log-format",
         "json",
         "log",
@@ -173,7 +174,10 @@ fn a_long_log_replays_in_bounded_memory() {
         "/asv/state,/asv/command",
         "--instance",
         &instance,
-    ]);
+    ]
+    .map(OsStr::new);
+    // The replay reports on stderr.
+    let (_, out, rss_kib, secs) = long_log::asv_child_output(&args);
     println!("10^6 ticks: asv log replay {rss_kib} KiB peak, {secs:.2} s");
     // States (3 left out) and commands.
     let expected = (ticks - 3) + ticks;
@@ -189,40 +193,6 @@ fn a_long_log_replays_in_bounded_memory() {
         rss_kib <= 64 * 1024,
         "asv log replay of 10^6 ticks peaked at {rss_kib} KiB"
     );
-}
-
-/// Runs `asv` with `args` as a child process, which must succeed: its stderr (where the replay
-/// reports), its peak resident memory (KiB, `ru_maxrss` from `wait4`, as
-/// [`long_log::asv_child`] measures it) and its wall time (s).
-#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
-fn child_stderr(args: &[&str]) -> (String, u64, f64) {
-    use std::io::Read;
-    let t = Instant::now();
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
-        .args(args)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("spawn asv");
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .expect("stderr")
-        .read_to_string(&mut err)
-        .expect("read stderr");
-    let pid = libc::pid_t::try_from(child.id()).expect("pid");
-    let mut status = 0;
-    // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
-    assert!(
-        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
-        "asv {args:?} failed: {err}"
-    );
-    let secs = t.elapsed().as_secs_f64();
-    (err, u64::try_from(usage.ru_maxrss).unwrap_or(0), secs)
 }
 
 /// `--loop` starts the log again at its end; SIGINT stops the replay at the next message, with

@@ -3,6 +3,8 @@
 //! statistics as the whole log read at once, the live loop figures and the warnings (capped),
 //! in memory that does not grow with the run.
 
+#[path = "common/long_log.rs"]
+mod long_log;
 #[path = "../recorder/tests/common/mod.rs"]
 mod synthetic;
 
@@ -183,7 +185,6 @@ fn child() {
 
 /// Runs this test binary's `child` with `what`: its peak resident memory (KiB, `ru_maxrss`
 /// from `wait4`).
-#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
 fn run_child(what: &str) -> u64 {
     let child = std::process::Command::new(std::env::current_exe().expect("test binary"))
         .args(["--ignored", "--exact", "child", "--quiet"])
@@ -191,17 +192,7 @@ fn run_child(what: &str) -> u64 {
         .stdout(std::process::Stdio::null())
         .spawn()
         .expect("spawn");
-    let pid = libc::pid_t::try_from(child.id()).expect("pid");
-    let mut status = 0;
-    // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    let reaped = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
-    assert!(
-        libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
-        "child {what} failed"
-    );
-    u64::try_from(usage.ru_maxrss).unwrap_or(0)
+    long_log::reap(child, &format!("child {what}"))
 }
 
 /// 10^6 ticks in 4 files (about 240 MB; the summary read them whole, about 3 times that):

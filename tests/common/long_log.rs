@@ -49,10 +49,14 @@ pub fn write(dir: &Scratch, ticks: u64) -> PathBuf {
 }
 
 /// Runs `asv` with `args` as a child process, which must succeed: its stdout, its peak
-/// resident memory (KiB, `ru_maxrss` of that child from `wait4`: at least this process's
-/// resident size when it spawned the child, so an upper bound) and its wall time (s).
-#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
+/// resident memory (KiB, [`reap`]) and its wall time (s).
 pub fn asv_child(args: &[&OsStr]) -> (String, u64, f64) {
+    let (out, _, rss, secs) = asv_child_output(args);
+    (out, rss, secs)
+}
+
+/// [`asv_child`] with the child's stderr too: (stdout, stderr, peak KiB, wall s).
+pub fn asv_child_output(args: &[&OsStr]) -> (String, String, u64, f64) {
     use std::io::Read;
     let t = Instant::now();
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_asv"))
@@ -61,6 +65,12 @@ pub fn asv_child(args: &[&OsStr]) -> (String, u64, f64) {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("spawn asv");
+    let mut err_pipe = child.stderr.take().expect("stderr");
+    let err_reader = std::thread::spawn(move || {
+        let mut err = String::new();
+        err_pipe.read_to_string(&mut err).expect("read stderr");
+        err
+    });
     let mut out = String::new();
     child
         .stdout
@@ -68,13 +78,16 @@ pub fn asv_child(args: &[&OsStr]) -> (String, u64, f64) {
         .expect("stdout")
         .read_to_string(&mut out)
         .expect("read stdout");
-    let mut err = String::new();
-    child
-        .stderr
-        .take()
-        .expect("stderr")
-        .read_to_string(&mut err)
-        .expect("read stderr");
+    let err = err_reader.join().expect("stderr reader");
+    let rss = reap(child, &format!("asv {args:?}: {err}"));
+    (out, err, rss, t.elapsed().as_secs_f64())
+}
+
+/// Waits for `child`, which must exit with status 0 (else panics naming `what`); its peak
+/// resident memory (KiB, `ru_maxrss` from `wait4`: at least this process's resident size when
+/// it spawned the child, so an upper bound).
+#[allow(clippy::zombie_processes)] // reaped by `wait4`, which gives its resource usage
+pub fn reap(child: std::process::Child, what: &str) -> u64 {
     let pid = libc::pid_t::try_from(child.id()).expect("pid");
     let mut status = 0;
     // SAFETY: `rusage` is plain data the call fills in; `pid` is our child, not yet reaped.
@@ -83,8 +96,7 @@ pub fn asv_child(args: &[&OsStr]) -> (String, u64, f64) {
     assert_eq!(reaped, pid, "wait4: {}", std::io::Error::last_os_error());
     assert!(
         libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0,
-        "asv {args:?} failed: {err}"
+        "{what} failed"
     );
-    let secs = t.elapsed().as_secs_f64();
-    (out, u64::try_from(usage.ru_maxrss).unwrap_or(0), secs)
+    u64::try_from(usage.ru_maxrss).unwrap_or(0)
 }
