@@ -498,17 +498,11 @@ fn attachment_header_len(body: &[u8]) -> Option<usize> {
     media_end.checked_add(8).filter(|&end| end <= body.len())
 }
 
-/// Reads the log from `input` (named `path` in errors), calling `on_message` for each message
-/// of a known topic in file order. The whole file is checked: start and end magic, chunk CRCs,
-/// every record. An error `on_message` returns ends the scan there and is returned as it is
-/// ([`LogError::Stopped`] for a caller that stops on purpose).
-pub fn scan(
-    input: impl Read,
-    path: &Path,
-    mut on_message: impl FnMut(Timed) -> Result<(), LogError>,
-) -> Result<ScanSummary, LogError> {
-    let mut input = input;
-    let mut head = [0u8; 8];
+/// The first bytes of a log, up to the magic's length (short reads retried), checked to begin
+/// MCAP's magic: [`LogError::Empty`] for none, [`LogError::NotMcap`] for others; with how many
+/// were read (fewer than the magic's length: a truncated file).
+fn read_magic(input: &mut impl Read, path: &Path) -> Result<([u8; MAGIC.len()], usize), LogError> {
+    let mut head = [0u8; MAGIC.len()];
     let mut n = 0;
     while n < head.len() {
         match input.read(&mut head[n..]) {
@@ -528,6 +522,20 @@ pub fn scan(
             path: path.to_owned(),
         });
     }
+    Ok((head, n))
+}
+
+/// Reads the log from `input` (named `path` in errors), calling `on_message` for each message
+/// of a known topic in file order. The whole file is checked: start and end magic, chunk CRCs,
+/// every record. An error `on_message` returns ends the scan there and is returned as it is
+/// ([`LogError::Stopped`] for a caller that stops on purpose).
+pub fn scan(
+    input: impl Read,
+    path: &Path,
+    mut on_message: impl FnMut(Timed) -> Result<(), LogError>,
+) -> Result<ScanSummary, LogError> {
+    let mut input = input;
+    let (head, n) = read_magic(&mut input, path)?;
     if n < MAGIC.len() {
         return Err(LogError::Truncated {
             path: path.to_owned(),
@@ -707,33 +715,18 @@ pub fn check_finished(path: &Path) -> Result<(), LogError> {
         .metadata()
         .map_err(|e| LogError::io(path, "reading", e))?
         .len();
-    let mut head = [0u8; 8];
-    let n = file
-        .by_ref()
-        .take(head.len() as u64)
-        .read(&mut head)
-        .map_err(|e| LogError::io(path, "reading", e))?;
-    if n == 0 {
-        return Err(LogError::Empty {
-            path: path.to_owned(),
-        });
-    }
-    if head[..n] != MAGIC[..n] {
-        return Err(LogError::NotMcap {
-            path: path.to_owned(),
-        });
-    }
+    read_magic(&mut file, path)?;
     // Footer: opcode, length 20, summary start, summary offset start, summary CRC; then magic.
-    const FOOTER_LEN: u64 = 1 + 8 + 20;
-    let tail_len = FOOTER_LEN + MAGIC.len() as u64;
-    let mut tail = [0u8; (1 + 8 + 20) + 8];
+    const FOOTER_LEN: usize = 1 + 8 + 20;
+    let mut tail = [0u8; FOOTER_LEN + MAGIC.len()];
+    let tail_len = tail.len() as u64;
     let finished = len >= MAGIC.len() as u64 + tail_len && {
         file.seek(SeekFrom::Start(len - tail_len))
             .and_then(|_| file.read_exact(&mut tail))
             .map_err(|e| LogError::io(path, "reading", e))?;
         tail[0] == op::FOOTER
             && tail[1..9] == 20u64.to_le_bytes()
-            && tail[FOOTER_LEN as usize..] == MAGIC[..]
+            && tail[FOOTER_LEN..] == MAGIC[..]
     };
     if finished {
         Ok(())
