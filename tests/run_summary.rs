@@ -20,7 +20,7 @@ use synthetic::*;
 /// What the ignored `child` test does: `write:DIR:TICKS:PARTS` or `summarise:FIRST:OUT`.
 const CHILD_ENV: &str = "ASV_TEST_RUN_SUMMARY";
 
-/// Writes `ticks` synthetic ticks (as `write_run` does: states, commands, references, a
+/// Writes `ticks` synthetic ticks ([`write_ticks`]: states, commands, references, a
 /// warning every 100 ticks, loop statistics every 50) as one recorder run started at
 /// `start_wall_ns`, split into `parts` files named as the recorder names them; returns them.
 fn write_parts(dir: &Path, start_wall_ns: u64, ticks: u64, parts: u64) -> Vec<PathBuf> {
@@ -33,26 +33,12 @@ fn write_parts(dir: &Path, start_wall_ns: u64, ticks: u64, parts: u64) -> Vec<Pa
         run.start_wall_ns = start_wall_ns;
         run.part = u32::try_from(p).expect("part");
         let mut w = LogWriter::create(&path, &run, 1.0).expect("create");
-        for k in p * per_part..((p + 1) * per_part).min(ticks) {
-            let now = T0_MONO + k * PERIOD_NS;
-            let wall = T0_WALL + k * PERIOD_NS + 100_000;
-            w.write_state(&state(k), wall, now).expect("state");
-            w.write_command(&command(k), wall + 1, now)
-                .expect("command");
-            w.write_reference(&reference(k), wall + 2, now)
-                .expect("reference");
-            if k % 100 == 0 {
-                w.write_event(&event(k / 100), wall + 3, now)
-                    .expect("event");
-            }
-            if k % 50 == 0 {
-                w.write_loop_stats(&loop_stats(k / 50), wall + 4, now)
-                    .expect("stats");
-            }
-            if (k + 1) % 1000 == 0 {
-                w.close_chunk().expect("chunk");
-            }
-        }
+        write_ticks(
+            &mut w,
+            p * per_part..((p + 1) * per_part).min(ticks),
+            1000,
+            &[],
+        );
         w.finish().expect("finish");
         files.push(path);
     }

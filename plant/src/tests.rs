@@ -192,6 +192,12 @@ fn reference_step(p: &Plant, scale: f64, t: f64, h: f64, x: &[f64; 6]) -> [f64; 
     std::array::from_fn(|i| x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
 }
 
+/// The plant's `[x, y, ψ, u, v, r]`.
+fn state_of(p: &Plant) -> [f64; 6] {
+    let (eta, nu) = (p.eta(), p.nu());
+    [eta[0], eta[1], eta[2], nu[0], nu[1], nu[2]]
+}
+
 /// The plant's step (sines and cosines carried between stages and steps) against the plain RK4
 /// from the same state at every step, with the thrust changed every 10 steps as a controller
 /// would: the one-step difference stays within rounding, on a run that turns through a whole
@@ -215,24 +221,10 @@ fn step_matches_the_plain_rk4_at_rounding_level() {
                 ))
                 .ok();
             }
-            let x0 = [
-                p.eta()[0],
-                p.eta()[1],
-                p.eta()[2],
-                p.nu()[0],
-                p.nu()[1],
-                p.nu()[2],
-            ];
+            let x0 = state_of(&p);
             let want = reference_step(&p, scale, p.t_s(), dt, &x0);
             assert_eq!(p.step(), Health::Ok);
-            let got = [
-                p.eta()[0],
-                p.eta()[1],
-                p.eta()[2],
-                p.nu()[0],
-                p.nu()[1],
-                p.nu()[2],
-            ];
+            let got = state_of(&p);
             // Relative to the size of the state and of its change over the step.
             for i in 0..6 {
                 let size = x0[i].abs().max(1.0);

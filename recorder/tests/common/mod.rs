@@ -157,7 +157,19 @@ pub fn info() -> RunInfo {
 /// stats every 50), closing a chunk every `chunk_every` ticks. Skips the state seqs in `drop`.
 pub fn write_run(path: &std::path::Path, ticks: u64, chunk_every: u64, drop_states: &[u64]) -> u64 {
     let mut w = LogWriter::create(path, &info(), 1.0).expect("create");
-    for k in 0..ticks {
+    write_ticks(&mut w, 0..ticks, chunk_every, drop_states);
+    w.finish().expect("finish")
+}
+
+/// The ticks `ticks` of [`write_run`] written to `w` (a chunk closed after every tick `k` with
+/// `(k + 1)` a multiple of `chunk_every`), without finishing it.
+pub fn write_ticks<W: std::io::Write + std::io::Seek>(
+    w: &mut LogWriter<W>,
+    ticks: std::ops::Range<u64>,
+    chunk_every: u64,
+    drop_states: &[u64],
+) {
+    for k in ticks {
         let now = T0_MONO + k * PERIOD_NS;
         let wall = T0_WALL + k * PERIOD_NS + 100_000;
         if !drop_states.contains(&k) {
@@ -179,5 +191,4 @@ pub fn write_run(path: &std::path::Path, ticks: u64, chunk_every: u64, drop_stat
             w.close_chunk().expect("chunk");
         }
     }
-    w.finish().expect("finish")
 }
