@@ -331,16 +331,24 @@ pub fn ipc_phase(
     Ok(Percentiles::of(&mut one_way))
 }
 
-/// cyclictest at the same interval and priority, if installed: latency percentiles (µs).
+/// cyclictest's scheduling arguments for our `priority` (0 = SCHED_OTHER). cyclictest's `-p`
+/// switches any policy but FIFO and RR to FIFO, and a priority of 0 then defaults to FIFO 2, so
+/// at 0 no `-p` is given: `-p0 --policy=other` works only in that order, and a FIFO cyclictest
+/// beside a SCHED_OTHER plant would compare two different things.
+fn cyclictest_policy_args(priority: i32) -> Vec<String> {
+    if priority > 0 {
+        vec![format!("-p{priority}"), "--policy=fifo".into()]
+    } else {
+        vec!["--policy=other".into()]
+    }
+}
+
+/// cyclictest at the same interval and scheduling as the plant, if installed: latency
+/// percentiles (µs).
 pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Option<Percentiles> {
-    let policy = if priority > 0 { "fifo" } else { "other" };
     let out = Command::new("cyclictest")
-        .args([
-            "-q",
-            "-m",
-            &format!("--policy={policy}"),
-            &format!("-p{priority}"),
-        ])
+        .args(["-q", "-m"])
+        .args(cyclictest_policy_args(priority))
         .args([
             format!("-i{}", period_ns / 1000),
             format!("-l{loops}"),
@@ -652,5 +660,91 @@ mod tests {
         let p = parse_cyclictest(text).expect("parsed");
         assert_eq!((p.p50, p.p99, p.max), (12.0, 12.0, 250.0));
         assert!(parse_cyclictest("garbage").is_none());
+    }
+
+    /// For each of `pid`'s threads: its scheduling policy (field 41 of /proc/PID/task/TID/stat)
+    /// and how often it has blocked (`voluntary_ctxt_switches`).
+    fn threads(pid: u32) -> Vec<(u32, u64)> {
+        let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+            return Vec::new();
+        };
+        tasks
+            .filter_map(|t| {
+                let dir = t.ok()?.path();
+                let stat = std::fs::read_to_string(dir.join("stat")).ok()?;
+                // The fields after the parenthesised name, which may itself hold spaces.
+                let policy = stat[stat.rfind(')')? + 2..]
+                    .split(' ')
+                    .nth(38)?
+                    .parse()
+                    .ok()?;
+                let status = std::fs::read_to_string(dir.join("status")).ok()?;
+                let blocked = status
+                    .lines()
+                    .find_map(|l| l.strip_prefix("voluntary_ctxt_switches:"))?
+                    .trim()
+                    .parse()
+                    .ok()?;
+                Some((policy, blocked))
+            })
+            .collect()
+    }
+
+    /// cyclictest runs its timer thread with the plant's policy: SCHED_OTHER at priority 0
+    /// (its `-p` would make that FIFO 2), SCHED_FIFO otherwise. Needs cyclictest (`.ci/run`
+    /// installs rt-tests) and, for FIFO, CAP_SYS_NICE.
+    #[test]
+    fn cyclictest_runs_with_the_plants_policy() {
+        if Command::new("cyclictest").arg("--help").output().is_err() {
+            eprintln!("cyclictest not installed (apt-get install rt-tests): skipped");
+            return;
+        }
+        // SAFETY: plain syscalls reading this process's scheduling limits.
+        let may_fifo = unsafe {
+            let param = libc::sched_param { sched_priority: 1 };
+            let before = libc::sched_getscheduler(0);
+            let mut old = libc::sched_param { sched_priority: 0 };
+            libc::sched_getparam(0, &mut old);
+            let ok = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
+            libc::sched_setscheduler(0, before, &old);
+            ok
+        };
+        for (priority, want) in [(0, libc::SCHED_OTHER), (80, libc::SCHED_FIFO)] {
+            if want == libc::SCHED_FIFO && !may_fifo {
+                eprintln!("SCHED_FIFO not permitted here: FIFO case skipped");
+                continue;
+            }
+            let mut child = Command::new("cyclictest")
+                .args(["-q", "-i10000", "-l500"])
+                .args(cyclictest_policy_args(priority))
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .expect("cyclictest starts");
+            // The timer thread sets its policy before its first sleep: wait (bounded) until
+            // both threads have slept a few times.
+            let started = |t: &[(u32, u64)]| t.len() >= 2 && t.iter().all(|&(_, n)| n >= 3);
+            let deadline = Instant::now() + Duration::from_secs(5);
+            let mut seen = threads(child.id());
+            while !started(&seen) && Instant::now() < deadline {
+                std::thread::yield_now();
+                seen = threads(child.id());
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+            assert!(
+                started(&seen),
+                "cyclictest's timer thread never ran: {seen:?}"
+            );
+            let policies: Vec<u32> = seen.iter().map(|&(p, _)| p).collect();
+            let timer = policies
+                .iter()
+                .filter(|&&p| p != libc::SCHED_OTHER as u32)
+                .count();
+            match want {
+                libc::SCHED_OTHER => assert_eq!(timer, 0, "priority 0: {policies:?}"),
+                _ => assert_eq!(timer, 1, "priority {priority}: {policies:?}"),
+            }
+        }
     }
 }
