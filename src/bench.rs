@@ -699,7 +699,8 @@ mod tests {
             eprintln!("cyclictest not installed (apt-get install rt-tests): skipped");
             return;
         }
-        // SAFETY: plain syscalls reading this process's scheduling limits.
+        // Whether FIFO is permitted: try it on this thread, then restore the policy it had.
+        // SAFETY: plain syscalls on the calling thread with valid sched_param pointers.
         let may_fifo = unsafe {
             let param = libc::sched_param { sched_priority: 1 };
             let before = libc::sched_getscheduler(0);
