@@ -21,23 +21,6 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The paper scenario with the real-time settings the units grant capabilities for.
-fn vessel_toml() -> String {
-    let paper = std::fs::read_to_string(repo().join("configs/paper.toml")).expect("paper.toml");
-    let mut t = paper.clone();
-    for (from, to) in [
-        ("mlockall = false", "mlockall = true"),
-        ("sched_fifo_priority = 0 ", "sched_fifo_priority = 80 "),
-    ] {
-        assert!(
-            t.contains(from),
-            "configs/paper.toml no longer has `{from}`"
-        );
-        t = t.replacen(from, to, 1);
-    }
-    t
-}
-
 /// Boots `root` with the test directory bound at /asv-test until run.sh powers it off;
 /// returns its facts.
 fn boot(root: &Path, dir: &Path) -> HashMap<String, String> {
@@ -53,7 +36,12 @@ fn boot(root: &Path, dir: &Path) -> HashMap<String, String> {
     }
     std::fs::create_dir_all(dir.join("out")).expect("out dir");
     std::fs::copy(repo().join("tests/systemd/run.sh"), dir.join("run.sh")).expect("run.sh");
-    std::fs::write(dir.join("vessel.toml"), vessel_toml()).expect("vessel.toml");
+    // The shipped vessel config, as docs/deployment.md installs it.
+    std::fs::copy(
+        repo().join("configs/realtime/vessel.toml"),
+        dir.join("vessel.toml"),
+    )
+    .expect("vessel.toml");
     let mut child = Command::new("systemd-nspawn")
         .args([
             "--quiet",
