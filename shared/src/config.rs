@@ -543,7 +543,9 @@ pub struct RuntimeConfig {
     pub spin_margin_us: u64,
     /// Lock all memory (mlockall) at start-up.
     pub mlockall: bool,
-    /// SCHED_FIFO priority of the loop threads (1–99; 0 = normal scheduling).
+    /// SCHED_FIFO priority of the plant's and the controller's loop threads in real time
+    /// (1–99; 0 = normal scheduling). Where the host does not permit it the daemons warn and
+    /// run at normal scheduling; lockstep always runs at normal scheduling.
     pub sched_fifo_priority: i32,
     /// CPUs the daemons are pinned to (empty = no pinning).
     pub cpu_affinity: Vec<usize>,
@@ -876,7 +878,7 @@ impl Default for RuntimeConfig {
             stats_interval_s: 1.0,
             spin_margin_us: 0,
             mlockall: false,
-            sched_fifo_priority: 0,
+            sched_fifo_priority: 80,
             cpu_affinity: Vec::new(),
             cpu_dma_latency_us: None,
         }

@@ -155,16 +155,21 @@ pub fn apply_realtime(rt: &crate::config::RuntimeConfig) -> Vec<String> {
             Err(e) => warnings.push(format!("cpu_dma_latency {us} µs not applied: {e}")),
         }
     }
-    if rt.sched_fifo_priority > 0 {
+    // Lockstep has no deadlines and runs as fast as the machine allows: at SCHED_FIFO the plant
+    // and the controller would take two whole CPUs from everything else.
+    if rt.sched_fifo_priority > 0 && !rt.lockstep {
         let param = libc::sched_param {
             sched_priority: rt.sched_fifo_priority,
         };
         // SAFETY: valid sched_param for the calling thread.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
             warnings.push(format!(
-                "SCHED_FIFO priority {} not permitted: {}",
+                "SCHED_FIFO priority {} not permitted ({}): running at normal scheduling \
+                 (grant CAP_SYS_NICE or an RLIMIT_RTPRIO of at least {}, or set \
+                 runtime.sched_fifo_priority = 0 to not ask)",
                 rt.sched_fifo_priority,
-                errno()
+                errno(),
+                rt.sched_fifo_priority
             ));
         }
     }
@@ -302,6 +307,45 @@ impl ReportLimiter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scheduling policy a fresh thread ends up with after `apply_realtime(rt)`, and the
+    /// warnings (the thread ends, so the test runner's threads keep theirs).
+    fn policy_after(rt: crate::config::RuntimeConfig) -> (i32, Vec<String>) {
+        std::thread::spawn(move || {
+            let warnings = apply_realtime(&rt);
+            // SAFETY: plain query of the calling thread.
+            (unsafe { libc::sched_getscheduler(0) }, warnings)
+        })
+        .join()
+        .expect("thread")
+    }
+
+    #[test]
+    fn real_time_asks_for_fifo_by_default_and_lockstep_never() {
+        let rt = crate::config::RuntimeConfig::default();
+        assert_eq!(
+            rt.sched_fifo_priority, 80,
+            "the default asks for SCHED_FIFO"
+        );
+        let (policy, warnings) = policy_after(rt.clone());
+        if warnings.is_empty() {
+            assert_eq!(policy, libc::SCHED_FIFO);
+        } else {
+            // Not permitted here: normal scheduling, and the warning says how to permit it.
+            assert_eq!(policy, libc::SCHED_OTHER);
+            assert!(warnings[0].contains("CAP_SYS_NICE"), "{warnings:?}");
+        }
+        let lockstep = crate::config::RuntimeConfig {
+            lockstep: true,
+            ..rt.clone()
+        };
+        assert_eq!(policy_after(lockstep), (libc::SCHED_OTHER, vec![]));
+        let normal = crate::config::RuntimeConfig {
+            sched_fifo_priority: 0,
+            ..rt
+        };
+        assert_eq!(policy_after(normal), (libc::SCHED_OTHER, vec![]));
+    }
 
     #[test]
     fn absolute_sleep_reaches_deadline() {
