@@ -38,6 +38,8 @@ fn physics_step(c: &mut Criterion) {
     plant.set_state(Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.01, 0.02, 0.1));
     let _ = plant.set_thrust(Vec3::new(1.0, 2.0, 0.5));
     c.bench_function("physics_step_rk4", |b| b.iter(|| black_box(plant.step())));
+    // The control period of the paper scenario: ten steps with the thrust held.
+    c.bench_function("physics_10_steps_rk4", |b| b.iter(|| black_box(plant.run_steps(10))));
 }
 
 fn estimator_step(c: &mut Criterion) {

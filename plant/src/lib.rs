@@ -125,66 +125,62 @@ impl Plant {
 
     /// One RK4 step of `dt_s`. After divergence the state is frozen and every step reports it.
     pub fn step(&mut self) -> Health {
+        self.run_steps(1)
+    }
+
+    /// `n` RK4 steps with the held thrust, stopping at a divergence (the state is then the last
+    /// valid one, and every later step reports it). The steps run on a copy of the state in
+    /// registers and store it once at the end; `n` single steps give the same bits.
+    pub fn run_steps(&mut self, n: u32) -> Health {
         if self.diverged {
             return Health::Diverged;
         }
         let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
-        let trig = self.trig(true);
-        let stepped = rk4::step(
-            &self.rhs,
-            &self.x,
-            trig,
-            (self.dt_s, &self.time_turns),
-            &tau,
-        );
-        let x = stepped.x;
-        let (u, v, r) = (x[3], x[4], x[5]);
-        // Without short-circuits (no branch per component); a non-finite ν fails the bound.
-        let eta_finite = x[0].is_finite() & x[1].is_finite() & x[2].is_finite();
-        let valid = eta_finite && (u * u + v * v + r * r).sqrt() <= self.max_speed;
-        if !valid {
-            self.diverged = true;
-            return Health::Diverged;
+        let dt = (self.dt_s, &self.time_turns);
+        let (mut heading, mut time) = self.trig();
+        let (mut x, mut steps) = (self.x, self.steps);
+        let mut health = Health::Ok;
+        for _ in 0..n {
+            if steps.is_multiple_of(rk4::ANCHOR_STEPS) {
+                (heading, time) = trig_from_libm(x[2], steps as f64 * self.dt_s);
+            }
+            let stepped = rk4::step(&self.rhs, &x, (heading, time), dt, &tau);
+            let next = stepped.x;
+            let (u, v, r) = (next[3], next[4], next[5]);
+            // Without short-circuits (no branch per component); a non-finite ν fails the bound.
+            let eta_finite = next[0].is_finite() & next[1].is_finite() & next[2].is_finite();
+            if !(eta_finite && (u * u + v * v + r * r).sqrt() <= self.max_speed) {
+                self.diverged = true;
+                health = Health::Diverged;
+                break;
+            }
+            (x, heading, time) = (next, stepped.heading, stepped.time);
+            steps += 1;
         }
-        self.x = x;
-        self.steps += 1;
+        (self.x, self.steps) = (x, steps);
         self.carried = Some(Carried {
-            steps: self.steps,
+            steps,
             psi_rad: x[2],
-            heading: stepped.heading,
-            time: stepped.time,
+            heading,
+            time,
         });
-        Health::Ok
+        health
     }
 
     /// `(sin ψ, cos ψ)` and `(sin t, cos t)` of the current state: those the last step carried,
-    /// unless the state was set since, or (`anchor`) this step number takes them from libm.
-    fn trig(&self, anchor: bool) -> (rk4::SinCos, rk4::SinCos) {
+    /// unless the state was set since.
+    fn trig(&self) -> (rk4::SinCos, rk4::SinCos) {
         match self.carried {
-            Some(c)
-                if c.steps == self.steps
-                    && c.psi_rad.to_bits() == self.x[2].to_bits()
-                    && !(anchor && self.steps.is_multiple_of(rk4::ANCHOR_STEPS)) =>
-            {
+            Some(c) if c.steps == self.steps && c.psi_rad.to_bits() == self.x[2].to_bits() => {
                 (c.heading, c.time)
             }
-            _ => (rk4::SinCos::of(self.x[2]), rk4::SinCos::of(self.t_s())),
+            _ => trig_from_libm(self.x[2], self.t_s()),
         }
-    }
-
-    /// `n` RK4 steps with the held thrust, stopping at a divergence.
-    pub fn run_steps(&mut self, n: u32) -> Health {
-        for _ in 0..n {
-            if self.step() == Health::Diverged {
-                return Health::Diverged;
-            }
-        }
-        Health::Ok
     }
 
     /// Body-frame disturbance force `M Rᵀ Γ` at the current state (simulator ground truth).
     pub fn disturbance_force(&self) -> Vec3 {
-        let (heading, time) = self.trig(false);
+        let (heading, time) = self.trig();
         let g = disturbance_with_sin(time.sin, &self.nu(), self.disturbance_scale);
         let (s, c) = (heading.sin, heading.cos);
         // M Rᵀ(ψ) Γ.
@@ -228,6 +224,14 @@ impl Plant {
             ..VesselState::default()
         }
     }
+}
+
+/// `(sin ψ, cos ψ)` and `(sin t, cos t)` from libm (out of line and cold: a call inside the
+/// step loop would make LLVM keep the stage values on the stack around it).
+#[cold]
+#[inline(never)]
+fn trig_from_libm(psi_rad: f64, t_s: f64) -> (rk4::SinCos, rk4::SinCos) {
+    (rk4::SinCos::of(psi_rad), rk4::SinCos::of(t_s))
 }
 
 #[cfg(test)]

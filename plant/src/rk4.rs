@@ -1,8 +1,15 @@
 //! One fixed RK4 step of the 6-state model of SPEC §1, written on plain arrays: the state
-//! `x = [x, y, ψ, u, v, r]` (earth-fixed η, then body-fixed ν), the thrust held over the step
-//! (zero-order hold), and the model's coefficients copied out of the [`VesselModel`] once, with
-//! M⁻¹ precomputed. The arithmetic follows [`VesselModel::nu_dot_rotated`] and
-//! [`asv_shared::model::disturbance_with_sin`] term by term, in the same order.
+//! `x = [x, y, ψ, u, v, r]` (earth-fixed η, then body-fixed ν) and the thrust held over the step
+//! (zero-order hold).
+//!
+//! The right-hand side is SPEC's `ν̇ = M⁻¹ (τ − C(ν) ν − D(ν) ν) + Rᵀ(ψ) Γ` expanded once, when
+//! the plant is built, into polynomials in `u, v, r, |u|, |v|, |r|`: every entry of C(ν) and D(ν)
+//! is linear in those (eq. 26 and the C of SPEC §1), so `M⁻¹ (C ν + D ν)` is a fixed linear
+//! combination of fourteen monomials (`v r`, `|u| u`, `u r`, ...), and [`Rhs::new`] multiplies M⁻¹
+//! into their coefficients. A stage then costs the monomials and one multiply-add per
+//! coefficient: no matrix product and no M⁻¹ at run time. The thrust enters as `M⁻¹ τ`, taken
+//! once per step. This is the same function as [`VesselModel::nu_dot_rotated`]; only the order
+//! of the roundings differs (a test compares them, and the step against a plain RK4).
 //!
 //! The sines and cosines are not taken from libm at every stage: ψ moves by r h/2 or r h
 //! between stages, and t by h/2 or h, so each stage's `(sin, cos)` comes from the step's own by
@@ -12,7 +19,7 @@
 //! rounding of the sums cannot accumulate: each value is within a few units in the last place of
 //! libm's (see the tests), and the integrator is the same fixed-step RK4.
 
-use asv_shared::model::{Coeff, VesselModel};
+use asv_shared::model::VesselModel;
 
 /// The state `[x m, y m, ψ rad, u m/s, v m/s, r rad/s]`.
 pub(crate) type State = [f64; 6];
@@ -20,10 +27,10 @@ pub(crate) type State = [f64; 6];
 /// The carried sines and cosines are taken from libm again at every step number divisible by this.
 pub(crate) const ANCHOR_STEPS: u64 = 64;
 
-/// The largest angle increment turned through the Taylor series (rad); a larger one (a long
-/// step at a high yaw rate) takes libm's `sin_cos`. Up to it the series below are exact to
-/// better than 1e-17 relative.
-const SMALL_ANGLE_RAD: f64 = 1.0 / 32.0;
+/// The largest heading increment turned through the Taylor series (rad): r h up to 3.9 rad/s
+/// at the default 1 ms step. A larger one (a long step at a high yaw rate) takes libm's
+/// `sin_cos`. Up to it the series below are exact to better than 1e-18 relative.
+const SMALL_ANGLE_RAD: f64 = 1.0 / 256.0;
 
 /// `(sin a, cos a)` of an angle `a`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,18 +57,20 @@ impl Turn {
         }
     }
 
-    /// By the Taylor series, for `|d| <= SMALL_ANGLE_RAD`: sin d to the d⁷ term, 1 − cos d to
-    /// the d⁸ term (the first terms left out are below 1e-17 of the result).
+    /// By the Taylor series, for `|d| <= SMALL_ANGLE_RAD = 2⁻⁸`: sin d to the d⁵ term, 1 − cos d
+    /// to the d⁶ term. The first terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈
+    /// 7e-19 of the result. Evaluated in pairs (Estrin) rather than nested (Horner), which halves
+    /// the chain of dependent operations.
     #[inline(always)]
     fn small(d: f64) -> Self {
         let z = d * d;
+        let z2 = z * z;
         Self {
-            sin: d + d * z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0))),
-            vers: z * (0.5 + z * (-1.0 / 24.0 + z * (1.0 / 720.0 + z * (-1.0 / 40320.0)))),
+            sin: d + (d * z) * (-1.0 / 6.0 + z * (1.0 / 120.0)),
+            vers: z * 0.5 + z2 * (-1.0 / 24.0 + z * (1.0 / 720.0)),
         }
     }
 }
-
 impl SinCos {
     /// By libm.
     pub(crate) fn of(a_rad: f64) -> Self {
@@ -79,12 +88,12 @@ impl SinCos {
         }
     }
 
-    /// From these of the angle `from_rad` to those of the angle `to_rad`.
+    /// These of an angle ψ turned by `d_rad`, to those of `to_rad` = ψ + d: by the series
+    /// for a small `d`, else from libm at `to_rad`.
     #[inline(always)]
-    pub(crate) fn moved(self, from_rad: f64, to_rad: f64) -> Self {
-        let d = to_rad - from_rad;
-        if d.abs() <= SMALL_ANGLE_RAD {
-            self.turned(&Turn::small(d))
+    pub(crate) fn moved(self, d_rad: f64, to_rad: f64) -> Self {
+        if d_rad.abs() <= SMALL_ANGLE_RAD {
+            self.turned(&Turn::small(d_rad))
         } else {
             Self::of(to_rad)
         }
@@ -115,25 +124,23 @@ pub(crate) struct Stepped {
     pub(crate) time: SinCos,
 }
 
-/// The coefficients of the right-hand side, laid out flat.
+/// The right-hand side with its coefficients expanded (see the module's comment).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Rhs {
-    m11: f64,
-    m22: f64,
-    m23: f64,
-    d11: Coeff,
-    d22: Coeff,
-    d23: Coeff,
-    d32: Coeff,
-    d33: Coeff,
-    /// The nonzero entries of M⁻¹ (M is block-diagonal: surge apart from sway–yaw).
-    mi00: f64,
-    mi11: f64,
-    mi12: f64,
-    mi21: f64,
-    mi22: f64,
-    /// The scale of Γ (eq. 3).
+    /// Surge, `−[M⁻¹ (C ν + D ν)]₀` over `[v r, r², u, |u| u, u³]`.
+    surge: [f64; 5],
+    /// Sway and yaw, `−[M⁻¹ (C ν + D ν)]₁,₂` over `[u r, u v, v, |v| v, |r| v, r, |v| r,
+    /// |r| r, v²]`; yaw also carries the state-dependent part of Γ_r (it is not rotated).
+    sway: [f64; 9],
+    yaw: [f64; 9],
+    /// Γ_u = `gamma_u[0] v³ + gamma_u[1] u + w` and Γ_v = `gamma_v[0] u r + gamma_v[1] u + w`,
+    /// with `w = k 0.01 sin t` (eq. 3 times its scale k).
+    gamma_u: [f64; 2],
+    gamma_v: [f64; 2],
     disturbance_scale: f64,
+    /// The nonzero entries of M⁻¹ (M is block-diagonal: surge apart from sway–yaw):
+    /// `[(0,0), (1,1), (1,2), (2,1), (2,2)]`.
+    mass_inv: [f64; 5],
 }
 
 impl Rhs {
@@ -141,60 +148,76 @@ impl Rhs {
         let p = &model.params;
         let d = &p.damping;
         let mi = model.mass_inv();
+        let (m11, m22, m23) = (p.m11, p.m22, p.m23);
+        // (C ν + D ν)₁ and ₂ over the monomials (C ν: m11 u r; m22 u v + m23 u r − m11 u v).
+        let f1 = [m11, 0.0, d.d22[0], d.d22[1], d.d22[2], d.d23[0], d.d23[1], d.d23[2], 0.0];
+        let f2 = [m23, m22 - m11, d.d32[0], d.d32[1], d.d32[2], d.d33[0], d.d33[1], d.d33[2], 0.0];
+        let row = |a: f64, b: f64| -> [f64; 9] { std::array::from_fn(|j| -(a * f1[j] + b * f2[j])) };
+        let k = disturbance_scale;
+        let mut yaw = row(mi[(2, 1)], mi[(2, 2)]);
+        // Γ_r = k (0.4 u r + v² + w).
+        yaw[0] += 0.4 * k;
+        yaw[8] += k;
+        let m0 = mi[(0, 0)];
         Self {
-            m11: p.m11,
-            m22: p.m22,
-            m23: p.m23,
-            d11: d.d11,
-            d22: d.d22,
-            d23: d.d23,
-            d32: d.d32,
-            d33: d.d33,
-            mi00: mi[(0, 0)],
-            mi11: mi[(1, 1)],
-            mi12: mi[(1, 2)],
-            mi21: mi[(2, 1)],
-            mi22: mi[(2, 2)],
+            // (C ν + D ν)₀ = −(m22 v + m23 r) r + (d11₀ + d11₁ |u| + d11₂ u²) u.
+            surge: [m0 * m22, m0 * m23, -m0 * d.d11[0], -m0 * d.d11[1], -m0 * d.d11[2]],
+            sway: row(mi[(1, 1)], mi[(1, 2)]),
+            yaw,
+            gamma_u: [0.1 * k, 0.06 * k],
+            gamma_v: [k, 0.1 * k],
             disturbance_scale,
+            mass_inv: [m0, mi[(1, 1)], mi[(1, 2)], mi[(2, 1)], mi[(2, 2)]],
         }
     }
 
-    /// `ẋ` at state `x` with `(sin ψ, cos ψ)` of its heading, `sin t` of the stage time and the
-    /// held body thrust `tau`.
+    /// `M⁻¹ τ` of the held thrust, the part of ν̇ that does not change within a step.
+    #[inline(always)]
+    fn thrust_accel(&self, tau: &[f64; 3]) -> [f64; 3] {
+        let mi = &self.mass_inv;
+        [mi[0] * tau[0], mi[1] * tau[1] + mi[2] * tau[2], mi[3] * tau[1] + mi[4] * tau[2]]
+    }
+
+    /// The time-dependent part of each Γ component at a stage time with sine `sin_t`.
+    #[inline(always)]
+    fn gamma_time(&self, sin_t: f64) -> f64 {
+        self.disturbance_scale * (0.01 * sin_t)
+    }
+
+    /// `ẋ` at state `x` with `(sin ψ, cos ψ)` of its heading, `w` = [`Rhs::gamma_time`] of the
+    /// stage time and `accel` = [`Rhs::thrust_accel`] of the held thrust.
     #[inline(always)]
     pub(crate) fn derivative(
         &self,
         x: &State,
         SinCos { sin: s, cos: c }: SinCos,
-        sin_t: f64,
-        tau: &[f64; 3],
+        w: f64,
+        accel: &[f64; 3],
     ) -> State {
         let (u, v, r) = (x[3], x[4], x[5]);
-        // Γ(t, ν) of eq. 3, earth-fixed.
-        let w = 0.01 * sin_t;
-        let k = self.disturbance_scale;
-        let g0 = k * (0.1 * v * v * v + 0.06 * u + w);
-        let g1 = k * (u * r + 0.1 * u + w);
-        let g2 = k * (0.4 * u * r + v * v + w);
-        // C(ν) ν + D(ν) ν over their nonzero entries.
         let (ua, va, ra) = (u.abs(), v.abs(), r.abs());
-        let lin = |k: &Coeff| k[0] + k[1] * va + k[2] * ra;
-        let a = self.m22 * v + self.m23 * r;
-        let b = self.m11 * u;
-        let d11 = self.d11[0] + self.d11[1] * ua + self.d11[2] * ua * ua;
-        let f0 = -a * r + d11 * u;
-        let f1 = b * r + (lin(&self.d22) * v + lin(&self.d23) * r);
-        let f2 = (a * u + -b * v) + (lin(&self.d32) * v + lin(&self.d33) * r);
-        let (x0, x1, x2) = (tau[0] - f0, tau[1] - f1, tau[2] - f2);
+        let (ur, vv) = (u * r, v * v);
+        let m = [ur, u * v, v, va * v, ra * v, r, va * r, ra * r, vv];
+        let p = &self.surge;
+        let surge = accel[0]
+            + (p[0] * (v * r) + p[1] * (r * r))
+            + (p[2] * u + (p[3] * ua + p[4] * (u * u)) * u);
+        let (mut sway, mut yaw) = (accel[1], accel[2] + w);
+        for ((m, ps), py) in m.iter().zip(&self.sway).zip(&self.yaw) {
+            sway += ps * m;
+            yaw += py * m;
+        }
+        // Γ_u and Γ_v, earth-fixed; ν̇ takes them turned into the body frame (Rᵀ Γ).
+        let gu = self.gamma_u[0] * vv * v + self.gamma_u[1] * u + w;
+        let gv = self.gamma_v[0] * ur + self.gamma_v[1] * u + w;
         [
             // η̇ = R(ψ) ν.
-            c * u + -s * v,
+            c * u - s * v,
             s * u + c * v,
             r,
-            // ν̇ = M⁻¹ (τ − C ν − D ν) + Rᵀ Γ.
-            self.mi00 * x0 + (c * g0 + s * g1),
-            (self.mi11 * x1 + self.mi12 * x2) + (-s * g0 + c * g1),
-            (self.mi21 * x1 + self.mi22 * x2) + g2,
+            surge + (c * gu + s * gv),
+            sway + (c * gv - s * gu),
+            yaw,
         ]
     }
 }
@@ -207,32 +230,76 @@ fn axpy(x: &State, k: &State, a: f64) -> State {
 
 /// One RK4 step of `h` seconds from `x` at time t, given the sines and cosines of its heading
 /// and of t, and the turns of t by h/2 and h.
-#[inline]
+///
+/// The step is taken with every heading turn by the series, with no call and no branch on the
+/// way (a call would make LLVM keep the stage values on the stack around it); only if one of
+/// the turns was too large for the series is the step taken again by [`step_general`], which
+/// takes those from libm. Both give the same bits wherever the turns are small.
+#[inline(always)]
 pub(crate) fn step(
+    rhs: &Rhs,
+    x: &State,
+    trig: (SinCos, SinCos),
+    dt: (f64, &TimeTurns),
+    tau: &[f64; 3],
+) -> Stepped {
+    // Whether every turn was small enough for the series (false for a NaN).
+    let mut small = true;
+    let stepped = step_turning(rhs, x, trig, dt, tau, |heading, d, _to| {
+        small &= d.abs() <= SMALL_ANGLE_RAD;
+        heading.turned(&Turn::small(d))
+    });
+    if small {
+        stepped
+    } else {
+        step_general(rhs, x, trig, dt, tau)
+    }
+}
+
+/// [`step`] for any turn: a turn too large for the series takes libm's `sin_cos`.
+#[cold]
+#[inline(never)]
+fn step_general(
+    rhs: &Rhs,
+    x: &State,
+    trig: (SinCos, SinCos),
+    dt: (f64, &TimeTurns),
+    tau: &[f64; 3],
+) -> Stepped {
+    step_turning(rhs, x, trig, dt, tau, |heading, d, to| heading.moved(d, to))
+}
+
+/// The RK4 step, with `turn(heading, d, to)` giving the sines and cosines of the stage heading
+/// `to` = ψ + d from those (`heading`) of the step's own ψ. The increment d is taken as RK4
+/// forms it (`r h/2`, `r h`, the step's sum), not as the difference of two headings, which
+/// would lose the low bits of d to the rounding of ψ.
+#[inline(always)]
+fn step_turning(
     rhs: &Rhs,
     x: &State,
     (heading, time): (SinCos, SinCos),
     (h, turns): (f64, &TimeTurns),
     tau: &[f64; 3],
+    mut turn: impl FnMut(SinCos, f64, f64) -> SinCos,
 ) -> Stepped {
+    let accel = rhs.thrust_accel(tau);
     let mid = time.turned(&turns.half);
     let end = time.turned(&turns.full);
-    let psi = x[2];
-    // k1 + 2 k2 + 2 k3 + k4 summed stage by stage, left to right as written.
-    let k = rhs.derivative(x, heading, time.sin, tau);
-    let mut sum = k;
-    let xs = axpy(x, &k, h / 2.0);
-    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), mid.sin, tau);
-    sum = std::array::from_fn(|i| sum[i] + 2.0 * k[i]);
-    let xs = axpy(x, &k, h / 2.0);
-    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), mid.sin, tau);
-    sum = std::array::from_fn(|i| sum[i] + 2.0 * k[i]);
-    let xs = axpy(x, &k, h);
-    let k = rhs.derivative(&xs, heading.moved(psi, xs[2]), end.sin, tau);
-    let next: State = std::array::from_fn(|i| x[i] + (sum[i] + k[i]) * (h / 6.0));
+    let w_mid = rhs.gamma_time(mid.sin);
+    let k1 = rhs.derivative(x, heading, rhs.gamma_time(time.sin), &accel);
+    let xs = axpy(x, &k1, h / 2.0);
+    let k2 = rhs.derivative(&xs, turn(heading, k1[2] * (h / 2.0), xs[2]), w_mid, &accel);
+    let xs = axpy(x, &k2, h / 2.0);
+    let k3 = rhs.derivative(&xs, turn(heading, k2[2] * (h / 2.0), xs[2]), w_mid, &accel);
+    let xs = axpy(x, &k3, h);
+    let w_end = rhs.gamma_time(end.sin);
+    let k4 = rhs.derivative(&xs, turn(heading, k3[2] * h, xs[2]), w_end, &accel);
+    let dx: State =
+        std::array::from_fn(|i| ((k1[i] + k4[i]) + 2.0 * (k2[i] + k3[i])) * (h / 6.0));
+    let next: State = std::array::from_fn(|i| x[i] + dx[i]);
     Stepped {
         x: next,
-        heading: heading.moved(psi, next[2]),
+        heading: turn(heading, dx[2], next[2]),
         time: end,
     }
 }
@@ -258,14 +325,23 @@ mod tests {
                 -3.7e-7,
                 2.5e-4,
                 -1.0e-3,
+                0.0031,
+                -0.0037,
                 0.0099,
                 -0.02,
                 SMALL_ANGLE_RAD,
                 -SMALL_ANGLE_RAD,
             ] {
                 let b = a + d;
-                let got = from.moved(a, b);
-                let want = SinCos::of(b);
+                let got = from.moved(d, b);
+                // The turn is by d exactly, b = a + d is rounded: libm at b, moved by the
+                // rounding e = a + d − b (exact, |a| ≥ |d|) to first order.
+                let e = d - (b - a);
+                let at_b = SinCos::of(b);
+                let want = SinCos {
+                    sin: at_b.sin + at_b.cos * e,
+                    cos: at_b.cos - at_b.sin * e,
+                };
                 // Absolute error against 1: the sum formula is accurate to the unit of the
                 // result's magnitude class, and near a zero of sin the relative error is not
                 // meaningful.
@@ -279,9 +355,9 @@ mod tests {
     #[test]
     fn large_increments_fall_back_to_libm() {
         let from = SinCos::of(0.4);
-        assert_eq!(from.moved(0.4, 1.9), SinCos::of(1.9));
-        assert_eq!(from.moved(0.4, 0.4 - 0.5), SinCos::of(0.4 - 0.5));
-        let nan = from.moved(0.4, f64::NAN);
+        assert_eq!(from.moved(1.5, 1.9), SinCos::of(1.9));
+        assert_eq!(from.moved(-0.5, 0.4 - 0.5), SinCos::of(0.4 - 0.5));
+        let nan = from.moved(f64::NAN, f64::NAN);
         assert!(nan.sin.is_nan() && nan.cos.is_nan());
     }
 
@@ -300,6 +376,73 @@ mod tests {
             assert!(worst <= 64.0 * f64::EPSILON, "h = {h}: {worst:e}");
             let mid = SinCos::of(0.3).turned(&turns.half);
             assert!(ulps(mid.sin, (0.3 + h / 2.0).sin()) <= 2.0, "h = {h}");
+        }
+    }
+
+    fn velocities() -> impl Iterator<Item = [f64; 3]> {
+        let vals = [-1.3, -0.2, 0.0, 0.05, 0.7, 2.0];
+        vals.into_iter().flat_map(move |u| {
+            vals.into_iter()
+                .flat_map(move |v| vals.into_iter().map(move |r| [u, v, r]))
+        })
+    }
+
+    /// The expanded right-hand side is the model's ν̇ (matrix form, with Γ of eq. 3) and
+    /// R(ψ) ν, to rounding, for both parameter sets, several disturbance scales and headings.
+    #[test]
+    fn expanded_derivative_is_the_models() {
+        use asv_shared::model::{ModelPreset, Vec3, disturbance_with_sin};
+        let mut worst = 0.0_f64;
+        for preset in [ModelPreset::Paper, ModelPreset::Cybership2] {
+            let model = VesselModel::preset(preset);
+            for k in [0.0, 1.0, 2.5] {
+                let rhs = Rhs::new(&model, k);
+                for (i, [u, v, r]) in velocities().enumerate() {
+                    let psi = -3.0 + 0.37 * i as f64;
+                    let (sin_t, tau) = ((0.1 * i as f64).sin(), [3.0, -1.5, 0.7]);
+                    let x = [1.0, -2.0, psi, u, v, r];
+                    let got = rhs.derivative(
+                        &x,
+                        SinCos::of(psi),
+                        rhs.gamma_time(sin_t),
+                        &rhs.thrust_accel(&tau),
+                    );
+                    let nu = Vec3::new(u, v, r);
+                    let gamma = disturbance_with_sin(sin_t, &nu, k);
+                    let nu_dot = model.nu_dot(psi, &nu, &Vec3::from(tau), &gamma);
+                    let (s, c) = psi.sin_cos();
+                    let want = [c * u - s * v, s * u + c * v, r, nu_dot[0], nu_dot[1], nu_dot[2]];
+                    for (g, w) in got.iter().zip(want) {
+                        worst = worst.max((g - w).abs() / w.abs().max(1.0));
+                    }
+                }
+            }
+        }
+        assert!(worst <= 1e-13, "worst relative difference {worst:e}");
+    }
+
+    /// Where every turn is small the step takes the series path, and it is the general path to
+    /// the bit; where one is not (a 0.1 s step at 1 rad/s) it is the general path's result.
+    #[test]
+    fn fast_path_is_the_general_step() {
+        let rhs = Rhs::new(&VesselModel::preset(asv_shared::model::ModelPreset::Paper), 1.0);
+        for (h, r) in [(1e-3, 0.3), (1e-3, -3.5), (1e-2, 0.2), (0.1, 1.0), (1e-3, f64::NAN)] {
+            let turns = TimeTurns::new(h);
+            let x = [0.4, -0.1, 2.0, 0.3, -0.2, r];
+            let trig = (SinCos::of(x[2]), SinCos::of(1.7));
+            let tau = [2.0, -1.0, 0.4];
+            let fast = step(&rhs, &x, trig, (h, &turns), &tau);
+            let general = step_general(&rhs, &x, trig, (h, &turns), &tau);
+            let bits = |s: &Stepped| {
+                let mut b: Vec<u64> = s.x.iter().map(|v| v.to_bits()).collect();
+                b.extend([s.heading.sin, s.heading.cos].map(f64::to_bits));
+                b
+            };
+            assert_eq!(bits(&fast), bits(&general), "h = {h}, r = {r}");
+            if (r * h).abs() > SMALL_ANGLE_RAD {
+                // The general path took libm there: the end heading is libm's to the bit.
+                assert_eq!(general.heading, SinCos::of(general.x[2]), "h = {h}, r = {r}");
+            }
         }
     }
 }
