@@ -3,6 +3,7 @@
 //! in a step. The daemon that runs it on a clock is in [`daemon`].
 
 pub mod daemon;
+mod lanes;
 pub mod lockstep;
 pub mod operator;
 mod rk4;
@@ -40,7 +41,7 @@ struct Carried {
 #[derive(Debug, Clone)]
 pub struct Plant {
     model: VesselModel,
-    rhs: rk4::Rhs,
+    rhs: rk4::Rhs<lanes::Fast>,
     time_turns: rk4::TimeTurns,
     /// The sines and cosines of ψ and t after the last step, for the next (see [`rk4`]).
     carried: Option<Carried>,
@@ -137,31 +138,31 @@ impl Plant {
         }
         let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
         let dt = (self.dt_s, &self.time_turns);
-        let (mut heading, mut time) = self.trig();
-        let (mut x, mut steps) = (self.x, self.steps);
+        let (heading, mut time) = self.trig();
+        let mut heading = heading.lanes::<lanes::Fast>();
+        let mut x = rk4::LaneState::new(&self.x);
+        let mut steps = self.steps;
         let mut health = Health::Ok;
         for _ in 0..n {
             if steps.is_multiple_of(rk4::ANCHOR_STEPS) {
-                (heading, time) = trig_from_libm(x[2], steps as f64 * self.dt_s);
+                let (h, t) = trig_from_libm(x.psi(), steps as f64 * self.dt_s);
+                (heading, time) = (h.lanes(), t);
             }
             let stepped = rk4::step(&self.rhs, &x, (heading, time), dt, &tau);
-            let next = stepped.x;
-            let (u, v, r) = (next[3], next[4], next[5]);
-            // Without short-circuits (no branch per component); a non-finite ν fails the bound.
-            let eta_finite = next[0].is_finite() & next[1].is_finite() & next[2].is_finite();
-            if !(eta_finite && (u * u + v * v + r * r).sqrt() <= self.max_speed) {
+            if !stepped.x.is_valid(self.max_speed) {
                 self.diverged = true;
                 health = Health::Diverged;
                 break;
             }
-            (x, heading, time) = (next, stepped.heading, stepped.time);
+            (x, heading, time) = (stepped.x, stepped.heading, stepped.time);
             steps += 1;
         }
+        let x = x.state();
         (self.x, self.steps) = (x, steps);
         self.carried = Some(Carried {
             steps,
             psi_rad: x[2],
-            heading,
+            heading: rk4::SinCos::from_lanes(heading),
             time,
         });
         health

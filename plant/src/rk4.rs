@@ -1,6 +1,5 @@
-//! One fixed RK4 step of the 6-state model of SPEC §1, written on plain arrays: the state
-//! `x = [x, y, ψ, u, v, r]` (earth-fixed η, then body-fixed ν) and the thrust held over the step
-//! (zero-order hold).
+//! One fixed RK4 step of the 6-state model of SPEC §1: the state `[x, y, ψ, u, v, r]`
+//! (earth-fixed η, then body-fixed ν) and the thrust held over the step (zero-order hold).
 //!
 //! The right-hand side is SPEC's `ν̇ = M⁻¹ (τ − C(ν) ν − D(ν) ν) + Rᵀ(ψ) Γ` expanded once, when
 //! the plant is built, into polynomials in `u, v, r, |u|, |v|, |r|`: every entry of C(ν) and D(ν)
@@ -11,6 +10,10 @@
 //! once per step. This is the same function as [`VesselModel::nu_dot_rotated`]; only the order
 //! of the roundings differs (a test compares them, and the step against a plain RK4).
 //!
+//! The step works on pairs of lanes ([`crate::lanes`]): the state as `[x, y]`, `[u, v]`,
+//! `[ψ, r]`, the heading as `[cos ψ, sin ψ]`; sway and yaw, which share their monomials, are
+//! summed side by side, and R(ψ) turns a pair at once.
+//!
 //! The sines and cosines are not taken from libm at every stage: ψ moves by r h/2 or r h
 //! between stages, and t by h/2 or h, so each stage's `(sin, cos)` comes from the step's own by
 //! the angle-sum formulas (the small heading increments through their Taylor series, the time
@@ -20,6 +23,8 @@
 //! libm's (see the tests), and the integrator is the same fixed-step RK4.
 
 use asv_shared::model::VesselModel;
+
+use crate::lanes::Lanes;
 
 /// The state `[x m, y m, ψ rad, u m/s, v m/s, r rad/s]`.
 pub(crate) type State = [f64; 6];
@@ -42,35 +47,22 @@ pub(crate) struct SinCos {
 /// A turn by an angle `d`, kept as `sin d` and `1 − cos d` (the versine: cos d itself would
 /// round away what makes the sum accurate when d is small).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Turn {
+struct Turn {
     sin: f64,
     vers: f64,
 }
 
 impl Turn {
     /// By libm, for any `d`.
-    pub(crate) fn exact(d_rad: f64) -> Self {
+    fn exact(d_rad: f64) -> Self {
         let half = (d_rad / 2.0).sin();
         Self {
             sin: d_rad.sin(),
             vers: 2.0 * half * half,
         }
     }
-
-    /// By the Taylor series, for `|d| <= SMALL_ANGLE_RAD = 2⁻⁸`: sin d to the d⁵ term, 1 − cos d
-    /// to the d⁶ term. The first terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈
-    /// 7e-19 of the result. Evaluated in pairs (Estrin) rather than nested (Horner), which halves
-    /// the chain of dependent operations.
-    #[inline(always)]
-    fn small(d: f64) -> Self {
-        let z = d * d;
-        let z2 = z * z;
-        Self {
-            sin: d + (d * z) * (-1.0 / 6.0 + z * (1.0 / 120.0)),
-            vers: z * 0.5 + z2 * (-1.0 / 24.0 + z * (1.0 / 720.0)),
-        }
-    }
 }
+
 impl SinCos {
     /// By libm.
     pub(crate) fn of(a_rad: f64) -> Self {
@@ -88,15 +80,44 @@ impl SinCos {
         }
     }
 
-    /// These of an angle ψ turned by `d_rad`, to those of `to_rad` = ψ + d: by the series
-    /// for a small `d`, else from libm at `to_rad`.
+    /// As lanes `[cos, sin]`.
     #[inline(always)]
-    pub(crate) fn moved(self, d_rad: f64, to_rad: f64) -> Self {
-        if d_rad.abs() <= SMALL_ANGLE_RAD {
-            self.turned(&Turn::small(d_rad))
-        } else {
-            Self::of(to_rad)
+    pub(crate) fn lanes<L: Lanes>(self) -> L {
+        L::new(self.cos, self.sin)
+    }
+
+    /// From lanes `[cos, sin]`.
+    #[inline(always)]
+    pub(crate) fn from_lanes<L: Lanes>(h: L) -> Self {
+        Self {
+            sin: h.hi(),
+            cos: h.lo(),
         }
+    }
+}
+
+/// `[cos, sin]` of a heading turned by `d` (both lanes), by the Taylor series for
+/// `|d| <= SMALL_ANGLE_RAD = 2⁻⁸`: sin d to the d⁵ term, 1 − cos d to the d⁶ term. The first
+/// terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈ 7e-19 of the result. Evaluated
+/// in pairs (Estrin) rather than nested (Horner), which halves the chain of dependent
+/// operations. The sum is that of [`SinCos::turned`], lane by lane.
+#[inline(always)]
+fn turned_small<L: Lanes>(h: L, d: L) -> L {
+    let z = d * d;
+    let z2 = z * z;
+    let sin = d + (d * z) * (L::splat(-1.0 / 6.0) + z * L::splat(1.0 / 120.0));
+    let vers = z * L::splat(0.5) + z2 * (L::splat(-1.0 / 24.0) + z * L::splat(1.0 / 720.0));
+    // [cos − (sin ψ sin d + cos ψ vers d), sin + (cos ψ sin d − sin ψ vers d)].
+    h + (h.swap() * sin.neg_lo() - h * vers)
+}
+
+/// [`turned_small`] where `d` is small enough, else `[cos, sin]` of `to_rad` (= ψ + d) from libm.
+#[inline(always)]
+fn turned_any<L: Lanes>(h: L, d: L, to_rad: f64) -> L {
+    if d.lo().abs() <= SMALL_ANGLE_RAD {
+        turned_small(h, d)
+    } else {
+        SinCos::of(to_rad).lanes()
     }
 }
 
@@ -116,34 +137,90 @@ impl TimeTurns {
     }
 }
 
-/// The state after a step, with the sines and cosines of its heading and time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Stepped {
-    pub(crate) x: State,
-    pub(crate) heading: SinCos,
+/// The state in lanes: `[x, y]`, `[u, v]`, `[ψ, r]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LaneState<L> {
+    xy: L,
+    uv: L,
+    pr: L,
+}
+
+impl<L: Lanes> LaneState<L> {
+    #[inline(always)]
+    pub(crate) fn new(x: &State) -> Self {
+        Self {
+            xy: L::new(x[0], x[1]),
+            uv: L::new(x[3], x[4]),
+            pr: L::new(x[2], x[5]),
+        }
+    }
+
+    #[inline(always)]
+    pub(crate) fn state(self) -> State {
+        let (xy, uv, pr) = (self.xy, self.uv, self.pr);
+        [xy.lo(), xy.hi(), pr.lo(), uv.lo(), uv.hi(), pr.hi()]
+    }
+
+    pub(crate) fn psi(self) -> f64 {
+        self.pr.lo()
+    }
+
+    /// Whether η is finite and |ν| ≤ `max_speed` (false for a non-finite ν). Without
+    /// short-circuits: no branch per component.
+    #[inline(always)]
+    pub(crate) fn is_valid(self, max_speed: f64) -> bool {
+        let (xy, uv, r) = (self.xy, self.uv * self.uv, self.pr.hi());
+        let eta_finite = xy.lo().is_finite() & xy.hi().is_finite() & self.pr.lo().is_finite();
+        eta_finite && (uv.lo() + uv.hi() + r * r).sqrt() <= max_speed
+    }
+
+    /// `self + k a`, lane by lane.
+    #[inline(always)]
+    fn axpy(self, k: Self, a: L) -> Self {
+        Self {
+            xy: self.xy + k.xy * a,
+            uv: self.uv + k.uv * a,
+            pr: self.pr + k.pr * a,
+        }
+    }
+}
+
+/// The state after a step, with the sines and cosines of its heading (`[cos, sin]`) and time.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Stepped<L> {
+    pub(crate) x: LaneState<L>,
+    pub(crate) heading: L,
     pub(crate) time: SinCos,
 }
 
-/// The right-hand side with its coefficients expanded (see the module's comment).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Rhs {
-    /// Surge, `−[M⁻¹ (C ν + D ν)]₀` over `[v r, r², u, |u| u, u³]`.
-    surge: [f64; 5],
-    /// Sway and yaw, `−[M⁻¹ (C ν + D ν)]₁,₂` over `[u r, u v, v, |v| v, |r| v, r, |v| r,
+/// The right-hand side with its coefficients expanded (see the module's comment), in lanes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Rhs<L> {
+    /// `[sway, yaw]`: `−[M⁻¹ (C ν + D ν)]₁,₂` over `[u r, u v, v, |v| v, |r| v, r, |v| r,
     /// |r| r, v²]`; yaw also carries the state-dependent part of Γ_r (it is not rotated).
-    sway: [f64; 9],
-    yaw: [f64; 9],
+    sway_yaw: [L; 9],
+    /// Surge, `−[M⁻¹ (C ν + D ν)]₀` over `[v r, r², u, |u| u, u³]` (in both lanes).
+    surge: [L; 5],
     /// Γ_u = `gamma_u[0] v³ + gamma_u[1] u + w` and Γ_v = `gamma_v[0] u r + gamma_v[1] u + w`,
-    /// with `w = k 0.01 sin t` (eq. 3 times its scale k).
-    gamma_u: [f64; 2],
-    gamma_v: [f64; 2],
+    /// with `w = k 0.01 sin t` (eq. 3 times its scale k), in both lanes.
+    gamma_u: [L; 2],
+    gamma_v: [L; 2],
     disturbance_scale: f64,
     /// The nonzero entries of M⁻¹ (M is block-diagonal: surge apart from sway–yaw):
     /// `[(0,0), (1,1), (1,2), (2,1), (2,2)]`.
     mass_inv: [f64; 5],
 }
 
-impl Rhs {
+/// The parts of a stage's ν̇ that depend on the time and the thrust only: `w` of Γ in both
+/// lanes, `[M⁻¹ τ]₀` in both lanes and `[M⁻¹ τ]₁,₂ + [0, w]`.
+#[derive(Debug, Clone, Copy)]
+struct StageTerms<L> {
+    w: L,
+    surge: L,
+    sway_yaw: L,
+}
+
+impl<L: Lanes> Rhs<L> {
     pub(crate) fn new(model: &VesselModel, disturbance_scale: f64) -> Self {
         let p = &model.params;
         let d = &p.damping;
@@ -154,100 +231,87 @@ impl Rhs {
         let f2 = [m23, m22 - m11, d.d32[0], d.d32[1], d.d32[2], d.d33[0], d.d33[1], d.d33[2], 0.0];
         let row = |a: f64, b: f64| -> [f64; 9] { std::array::from_fn(|j| -(a * f1[j] + b * f2[j])) };
         let k = disturbance_scale;
+        let sway = row(mi[(1, 1)], mi[(1, 2)]);
         let mut yaw = row(mi[(2, 1)], mi[(2, 2)]);
         // Γ_r = k (0.4 u r + v² + w).
         yaw[0] += 0.4 * k;
         yaw[8] += k;
         let m0 = mi[(0, 0)];
+        // (C ν + D ν)₀ = −(m22 v + m23 r) r + (d11₀ + d11₁ |u| + d11₂ u²) u.
+        let surge = [m0 * m22, m0 * m23, -m0 * d.d11[0], -m0 * d.d11[1], -m0 * d.d11[2]];
         Self {
-            // (C ν + D ν)₀ = −(m22 v + m23 r) r + (d11₀ + d11₁ |u| + d11₂ u²) u.
-            surge: [m0 * m22, m0 * m23, -m0 * d.d11[0], -m0 * d.d11[1], -m0 * d.d11[2]],
-            sway: row(mi[(1, 1)], mi[(1, 2)]),
-            yaw,
-            gamma_u: [0.1 * k, 0.06 * k],
-            gamma_v: [k, 0.1 * k],
+            sway_yaw: std::array::from_fn(|j| L::new(sway[j], yaw[j])),
+            surge: surge.map(L::splat),
+            gamma_u: [0.1 * k, 0.06 * k].map(L::splat),
+            gamma_v: [k, 0.1 * k].map(L::splat),
             disturbance_scale,
             mass_inv: [m0, mi[(1, 1)], mi[(1, 2)], mi[(2, 1)], mi[(2, 2)]],
         }
     }
 
-    /// `M⁻¹ τ` of the held thrust, the part of ν̇ that does not change within a step.
+    /// The [`StageTerms`] at a stage time with sine `sin_t` under the held body thrust `tau`.
     #[inline(always)]
-    fn thrust_accel(&self, tau: &[f64; 3]) -> [f64; 3] {
+    fn stage_terms(&self, sin_t: f64, tau: &[f64; 3]) -> StageTerms<L> {
         let mi = &self.mass_inv;
-        [mi[0] * tau[0], mi[1] * tau[1] + mi[2] * tau[2], mi[3] * tau[1] + mi[4] * tau[2]]
+        let w = self.disturbance_scale * (0.01 * sin_t);
+        StageTerms {
+            w: L::splat(w),
+            surge: L::splat(mi[0] * tau[0]),
+            sway_yaw: L::new(mi[1] * tau[1] + mi[2] * tau[2], mi[3] * tau[1] + mi[4] * tau[2])
+                + L::new(0.0, w),
+        }
     }
 
-    /// The time-dependent part of each Γ component at a stage time with sine `sin_t`.
+    /// `ẋ` at state `x` with `[cos ψ, sin ψ]` of its heading.
     #[inline(always)]
-    fn gamma_time(&self, sin_t: f64) -> f64 {
-        self.disturbance_scale * (0.01 * sin_t)
-    }
-
-    /// `ẋ` at state `x` with `(sin ψ, cos ψ)` of its heading, `w` = [`Rhs::gamma_time`] of the
-    /// stage time and `accel` = [`Rhs::thrust_accel`] of the held thrust.
-    #[inline(always)]
-    pub(crate) fn derivative(
-        &self,
-        x: &State,
-        SinCos { sin: s, cos: c }: SinCos,
-        w: f64,
-        accel: &[f64; 3],
-    ) -> State {
-        let (u, v, r) = (x[3], x[4], x[5]);
+    fn derivative(&self, x: &LaneState<L>, heading: L, terms: &StageTerms<L>) -> LaneState<L> {
+        let (u, v, r) = (x.uv.splat_lo(), x.uv.splat_hi(), x.pr.splat_hi());
         let (ua, va, ra) = (u.abs(), v.abs(), r.abs());
         let (ur, vv) = (u * r, v * v);
-        let m = [ur, u * v, v, va * v, ra * v, r, va * r, ra * r, vv];
+        let monomials = [ur, u * v, v, va * v, ra * v, r, va * r, ra * r, vv];
+        let mut sway_yaw = terms.sway_yaw;
+        for (m, k) in monomials.iter().zip(&self.sway_yaw) {
+            sway_yaw = sway_yaw + *k * *m;
+        }
         let p = &self.surge;
-        let surge = accel[0]
+        let surge = terms.surge
             + (p[0] * (v * r) + p[1] * (r * r))
             + (p[2] * u + (p[3] * ua + p[4] * (u * u)) * u);
-        let (mut sway, mut yaw) = (accel[1], accel[2] + w);
-        for ((m, ps), py) in m.iter().zip(&self.sway).zip(&self.yaw) {
-            sway += ps * m;
-            yaw += py * m;
-        }
         // Γ_u and Γ_v, earth-fixed; ν̇ takes them turned into the body frame (Rᵀ Γ).
-        let gu = self.gamma_u[0] * vv * v + self.gamma_u[1] * u + w;
-        let gv = self.gamma_v[0] * ur + self.gamma_v[1] * u + w;
-        [
-            // η̇ = R(ψ) ν.
-            c * u - s * v,
-            s * u + c * v,
-            r,
-            surge + (c * gu + s * gv),
-            sway + (c * gv - s * gu),
-            yaw,
-        ]
+        let (g, h) = (&self.gamma_u, &self.gamma_v);
+        let gu = g[0] * vv * v + g[1] * u + terms.w;
+        let gv = h[0] * ur + h[1] * u + terms.w;
+        let sin_cos = heading.swap();
+        let gamma_body = heading.neg_hi() * gu + sin_cos * gv;
+        LaneState {
+            // η̇ = R(ψ) ν: [cos u − sin v, sin u + cos v].
+            xy: heading * u + sin_cos.neg_lo() * v,
+            uv: surge.lo_lo(sway_yaw) + gamma_body,
+            pr: r.lo_hi(sway_yaw),
+        }
     }
-}
-
-/// `x + k a` componentwise.
-#[inline(always)]
-fn axpy(x: &State, k: &State, a: f64) -> State {
-    std::array::from_fn(|i| x[i] + k[i] * a)
 }
 
 /// One RK4 step of `h` seconds from `x` at time t, given the sines and cosines of its heading
-/// and of t, and the turns of t by h/2 and h.
+/// (`[cos, sin]`) and of t, and the turns of t by h/2 and h.
 ///
 /// The step is taken with every heading turn by the series, with no call and no branch on the
 /// way (a call would make LLVM keep the stage values on the stack around it); only if one of
 /// the turns was too large for the series is the step taken again by [`step_general`], which
 /// takes those from libm. Both give the same bits wherever the turns are small.
 #[inline(always)]
-pub(crate) fn step(
-    rhs: &Rhs,
-    x: &State,
-    trig: (SinCos, SinCos),
+pub(crate) fn step<L: Lanes>(
+    rhs: &Rhs<L>,
+    x: &LaneState<L>,
+    trig: (L, SinCos),
     dt: (f64, &TimeTurns),
     tau: &[f64; 3],
-) -> Stepped {
+) -> Stepped<L> {
     // Whether every turn was small enough for the series (false for a NaN).
     let mut small = true;
     let stepped = step_turning(rhs, x, trig, dt, tau, |heading, d, _to| {
-        small &= d.abs() <= SMALL_ANGLE_RAD;
-        heading.turned(&Turn::small(d))
+        small &= d.lo().abs() <= SMALL_ANGLE_RAD;
+        turned_small(heading, d)
     });
     if small {
         stepped
@@ -259,47 +323,56 @@ pub(crate) fn step(
 /// [`step`] for any turn: a turn too large for the series takes libm's `sin_cos`.
 #[cold]
 #[inline(never)]
-fn step_general(
-    rhs: &Rhs,
-    x: &State,
-    trig: (SinCos, SinCos),
+fn step_general<L: Lanes>(
+    rhs: &Rhs<L>,
+    x: &LaneState<L>,
+    trig: (L, SinCos),
     dt: (f64, &TimeTurns),
     tau: &[f64; 3],
-) -> Stepped {
-    step_turning(rhs, x, trig, dt, tau, |heading, d, to| heading.moved(d, to))
+) -> Stepped<L> {
+    step_turning(rhs, x, trig, dt, tau, turned_any)
 }
 
-/// The RK4 step, with `turn(heading, d, to)` giving the sines and cosines of the stage heading
-/// `to` = ψ + d from those (`heading`) of the step's own ψ. The increment d is taken as RK4
-/// forms it (`r h/2`, `r h`, the step's sum), not as the difference of two headings, which
-/// would lose the low bits of d to the rounding of ψ.
+/// The RK4 step, with `turn(heading, d, to)` giving `[cos, sin]` of the stage heading
+/// `to` = ψ + d from those (`heading`) of the step's own ψ. The increment d (in both lanes) is
+/// taken as RK4 forms it (`r h/2`, `r h`, the step's sum), not as the difference of two
+/// headings, which would lose the low bits of d to the rounding of ψ.
 #[inline(always)]
-fn step_turning(
-    rhs: &Rhs,
-    x: &State,
-    (heading, time): (SinCos, SinCos),
+fn step_turning<L: Lanes>(
+    rhs: &Rhs<L>,
+    x: &LaneState<L>,
+    (heading, time): (L, SinCos),
     (h, turns): (f64, &TimeTurns),
     tau: &[f64; 3],
-    mut turn: impl FnMut(SinCos, f64, f64) -> SinCos,
-) -> Stepped {
-    let accel = rhs.thrust_accel(tau);
+    mut turn: impl FnMut(L, L, f64) -> L,
+) -> Stepped<L> {
     let mid = time.turned(&turns.half);
     let end = time.turned(&turns.full);
-    let w_mid = rhs.gamma_time(mid.sin);
-    let k1 = rhs.derivative(x, heading, rhs.gamma_time(time.sin), &accel);
-    let xs = axpy(x, &k1, h / 2.0);
-    let k2 = rhs.derivative(&xs, turn(heading, k1[2] * (h / 2.0), xs[2]), w_mid, &accel);
-    let xs = axpy(x, &k2, h / 2.0);
-    let k3 = rhs.derivative(&xs, turn(heading, k2[2] * (h / 2.0), xs[2]), w_mid, &accel);
-    let xs = axpy(x, &k3, h);
-    let w_end = rhs.gamma_time(end.sin);
-    let k4 = rhs.derivative(&xs, turn(heading, k3[2] * h, xs[2]), w_end, &accel);
-    let dx: State =
-        std::array::from_fn(|i| ((k1[i] + k4[i]) + 2.0 * (k2[i] + k3[i])) * (h / 6.0));
-    let next: State = std::array::from_fn(|i| x[i] + dx[i]);
+    let at_mid = rhs.stage_terms(mid.sin, tau);
+    let (half, full) = (L::splat(h / 2.0), L::splat(h));
+    let k1 = rhs.derivative(x, heading, &rhs.stage_terms(time.sin, tau));
+    let xs = x.axpy(k1, half);
+    let k2 = rhs.derivative(&xs, turn(heading, k1.pr.splat_lo() * half, xs.psi()), &at_mid);
+    let xs = x.axpy(k2, half);
+    let k3 = rhs.derivative(&xs, turn(heading, k2.pr.splat_lo() * half, xs.psi()), &at_mid);
+    let xs = x.axpy(k3, full);
+    let heading4 = turn(heading, k3.pr.splat_lo() * full, xs.psi());
+    let k4 = rhs.derivative(&xs, heading4, &rhs.stage_terms(end.sin, tau));
+    let (two, sixth) = (L::splat(2.0), L::splat(h / 6.0));
+    let sum = |a: L, b: L, c: L, d: L| ((a + d) + two * (b + c)) * sixth;
+    let dx = LaneState {
+        xy: sum(k1.xy, k2.xy, k3.xy, k4.xy),
+        uv: sum(k1.uv, k2.uv, k3.uv, k4.uv),
+        pr: sum(k1.pr, k2.pr, k3.pr, k4.pr),
+    };
+    let next = LaneState {
+        xy: x.xy + dx.xy,
+        uv: x.uv + dx.uv,
+        pr: x.pr + dx.pr,
+    };
     Stepped {
         x: next,
-        heading: turn(heading, dx[2], next[2]),
+        heading: turn(heading, dx.pr.splat_lo(), next.psi()),
         time: end,
     }
 }
@@ -307,10 +380,16 @@ fn step_turning(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::Pair;
+    use asv_shared::model::ModelPreset;
 
     /// Units in the last place of `b` by which `a` misses it (for |b| in [2^-1074, 1]).
     fn ulps(a: f64, b: f64) -> f64 {
         (a - b).abs() / (b.abs().max(f64::MIN_POSITIVE) * f64::EPSILON)
+    }
+
+    fn turn(from: SinCos, d: f64, to: f64) -> SinCos {
+        SinCos::from_lanes(turned_any::<Pair>(from.lanes(), Pair::splat(d), to))
     }
 
     #[test]
@@ -327,13 +406,11 @@ mod tests {
                 -1.0e-3,
                 0.0031,
                 -0.0037,
-                0.0099,
-                -0.02,
                 SMALL_ANGLE_RAD,
                 -SMALL_ANGLE_RAD,
             ] {
                 let b = a + d;
-                let got = from.moved(d, b);
+                let got = turn(from, d, b);
                 // The turn is by d exactly, b = a + d is rounded: libm at b, moved by the
                 // rounding e = a + d − b (exact, |a| ≥ |d|) to first order.
                 let e = d - (b - a);
@@ -355,9 +432,10 @@ mod tests {
     #[test]
     fn large_increments_fall_back_to_libm() {
         let from = SinCos::of(0.4);
-        assert_eq!(from.moved(1.5, 1.9), SinCos::of(1.9));
-        assert_eq!(from.moved(-0.5, 0.4 - 0.5), SinCos::of(0.4 - 0.5));
-        let nan = from.moved(f64::NAN, f64::NAN);
+        assert_eq!(turn(from, 1.5, 1.9), SinCos::of(1.9));
+        assert_eq!(turn(from, 0.0099, 0.4099), SinCos::of(0.4099));
+        assert_eq!(turn(from, -0.5, 0.4 - 0.5), SinCos::of(0.4 - 0.5));
+        let nan = turn(from, f64::NAN, f64::NAN);
         assert!(nan.sin.is_nan() && nan.cos.is_nan());
     }
 
@@ -391,22 +469,23 @@ mod tests {
     /// R(ψ) ν, to rounding, for both parameter sets, several disturbance scales and headings.
     #[test]
     fn expanded_derivative_is_the_models() {
-        use asv_shared::model::{ModelPreset, Vec3, disturbance_with_sin};
+        use asv_shared::model::{Vec3, disturbance_with_sin};
         let mut worst = 0.0_f64;
         for preset in [ModelPreset::Paper, ModelPreset::Cybership2] {
             let model = VesselModel::preset(preset);
             for k in [0.0, 1.0, 2.5] {
-                let rhs = Rhs::new(&model, k);
+                let rhs = Rhs::<Pair>::new(&model, k);
                 for (i, [u, v, r]) in velocities().enumerate() {
                     let psi = -3.0 + 0.37 * i as f64;
                     let (sin_t, tau) = ((0.1 * i as f64).sin(), [3.0, -1.5, 0.7]);
                     let x = [1.0, -2.0, psi, u, v, r];
-                    let got = rhs.derivative(
-                        &x,
-                        SinCos::of(psi),
-                        rhs.gamma_time(sin_t),
-                        &rhs.thrust_accel(&tau),
-                    );
+                    let got = rhs
+                        .derivative(
+                            &LaneState::new(&x),
+                            SinCos::of(psi).lanes(),
+                            &rhs.stage_terms(sin_t, &tau),
+                        )
+                        .state();
                     let nu = Vec3::new(u, v, r);
                     let gamma = disturbance_with_sin(sin_t, &nu, k);
                     let nu_dot = model.nu_dot(psi, &nu, &Vec3::from(tau), &gamma);
@@ -421,27 +500,59 @@ mod tests {
         assert!(worst <= 1e-13, "worst relative difference {worst:e}");
     }
 
+    /// The bits of a step's state and heading.
+    fn bits<L: Lanes>(s: &Stepped<L>) -> Vec<u64> {
+        let heading = SinCos::from_lanes(s.heading);
+        let mut b: Vec<u64> = s.x.state().iter().map(|v| v.to_bits()).collect();
+        b.extend([heading.sin, heading.cos].map(f64::to_bits));
+        b
+    }
+
     /// Where every turn is small the step takes the series path, and it is the general path to
     /// the bit; where one is not (a 0.1 s step at 1 rad/s) it is the general path's result.
     #[test]
     fn fast_path_is_the_general_step() {
-        let rhs = Rhs::new(&VesselModel::preset(asv_shared::model::ModelPreset::Paper), 1.0);
+        let rhs = Rhs::<Pair>::new(&VesselModel::preset(ModelPreset::Paper), 1.0);
         for (h, r) in [(1e-3, 0.3), (1e-3, -3.5), (1e-2, 0.2), (0.1, 1.0), (1e-3, f64::NAN)] {
             let turns = TimeTurns::new(h);
-            let x = [0.4, -0.1, 2.0, 0.3, -0.2, r];
-            let trig = (SinCos::of(x[2]), SinCos::of(1.7));
+            let x = LaneState::new(&[0.4, -0.1, 2.0, 0.3, -0.2, r]);
+            let trig = (SinCos::of(2.0).lanes(), SinCos::of(1.7));
             let tau = [2.0, -1.0, 0.4];
             let fast = step(&rhs, &x, trig, (h, &turns), &tau);
             let general = step_general(&rhs, &x, trig, (h, &turns), &tau);
-            let bits = |s: &Stepped| {
-                let mut b: Vec<u64> = s.x.iter().map(|v| v.to_bits()).collect();
-                b.extend([s.heading.sin, s.heading.cos].map(f64::to_bits));
-                b
-            };
             assert_eq!(bits(&fast), bits(&general), "h = {h}, r = {r}");
             if (r * h).abs() > SMALL_ANGLE_RAD {
                 // The general path took libm there: the end heading is libm's to the bit.
-                assert_eq!(general.heading, SinCos::of(general.x[2]), "h = {h}, r = {r}");
+                let end = SinCos::from_lanes(general.heading);
+                assert_eq!(end, SinCos::of(general.x.psi()), "h = {h}, r = {r}");
+            }
+        }
+    }
+
+    /// The SSE2 lanes and the portable ones step to the same bits, on the series path and on
+    /// the general one, so a vessel computer that is not x86-64 simulates the same vessel.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn sse2_and_portable_lanes_step_alike() {
+        use crate::lanes::Sse2;
+        let model = VesselModel::preset(ModelPreset::Cybership2);
+        let (portable, sse2) = (Rhs::<Pair>::new(&model, 1.5), Rhs::<Sse2>::new(&model, 1.5));
+        for (h, x0) in [
+            (1e-3, [0.4, -0.1, 2.0, 0.3, -0.2, 0.1]),
+            (1e-3, [-3.0, 7.0, -40.0, -1.2, 0.9, -2.5]),
+            (0.05, [0.0, 0.0, 0.5, 1.0, 0.5, 1.0]),
+        ] {
+            let turns = TimeTurns::new(h);
+            let (mut a, mut b) = (LaneState::<Pair>::new(&x0), LaneState::<Sse2>::new(&x0));
+            let mut trig_a = (SinCos::of(x0[2]).lanes::<Pair>(), SinCos::of(0.0));
+            let mut trig_b = (SinCos::of(x0[2]).lanes::<Sse2>(), SinCos::of(0.0));
+            for i in 0..2000 {
+                let tau = [5.0 * (i as f64 * 0.01).sin(), -2.0, 1.5 * (i as f64 * 0.003).cos()];
+                let sa = step(&portable, &a, trig_a, (h, &turns), &tau);
+                let sb = step(&sse2, &b, trig_b, (h, &turns), &tau);
+                assert_eq!(bits(&sa), bits(&sb), "h = {h}, step {i}");
+                (a, trig_a) = (sa.x, (sa.heading, sa.time));
+                (b, trig_b) = (sb.x, (sb.heading, sb.time));
             }
         }
     }
