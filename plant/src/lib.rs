@@ -136,7 +136,7 @@ impl Plant {
         if self.diverged {
             return Health::Diverged;
         }
-        let tau = [self.thrust[0], self.thrust[1], self.thrust[2]];
+        let accel = self.rhs.thrust_accel(&[self.thrust[0], self.thrust[1], self.thrust[2]]);
         let dt = (self.dt_s, &self.time_turns);
         let (heading, mut time) = self.trig();
         let mut heading = heading.lanes::<lanes::Fast>();
@@ -148,7 +148,7 @@ impl Plant {
                 let (h, t) = trig_from_libm(x.psi(), steps as f64 * self.dt_s);
                 (heading, time) = (h.lanes(), t);
             }
-            let stepped = rk4::step(&self.rhs, &x, (heading, time), dt, &tau);
+            let stepped = rk4::step(&self.rhs, &x, (heading, time), dt, &accel);
             if !stepped.x.is_valid(self.max_speed) {
                 self.diverged = true;
                 health = Health::Diverged;

@@ -3,15 +3,16 @@
 //!
 //! The right-hand side is SPEC's `ν̇ = M⁻¹ (τ − C(ν) ν − D(ν) ν) + Rᵀ(ψ) Γ` expanded once, when
 //! the plant is built, into polynomials in `u, v, r, |u|, |v|, |r|`: every entry of C(ν) and D(ν)
-//! is linear in those (eq. 26 and the C of SPEC §1), so `M⁻¹ (C ν + D ν)` is a fixed linear
-//! combination of fourteen monomials (`v r`, `|u| u`, `u r`, ...), and [`Rhs::new`] multiplies M⁻¹
-//! into their coefficients. A stage then costs the monomials and one multiply-add per
-//! coefficient: no matrix product and no M⁻¹ at run time. The thrust enters as `M⁻¹ τ`, taken
-//! once per step. This is the same function as [`VesselModel::nu_dot_rotated`]; only the order
-//! of the roundings differs (a test compares them, and the step against a plain RK4).
+//! is linear in those (eq. 26 and the C of SPEC §1), so each row of `M⁻¹ (C ν + D ν)` is a fixed
+//! combination of the same few products, grouped as eq. 26 groups them (`(a₀ + a₁|v| + a₂|r|) v`,
+//! ...), and [`Rhs::new`] multiplies M⁻¹ into their coefficients. A stage then costs those
+//! products and one multiply-add per coefficient: no matrix product and no M⁻¹ at run time. The
+//! thrust enters as `M⁻¹ τ`, taken once while it is held. This is the same function as
+//! [`VesselModel::nu_dot_rotated`]; only the order of the roundings differs (a test compares
+//! them, and the step against a plain RK4).
 //!
 //! The step works on pairs of lanes ([`crate::lanes`]): the state as `[x, y]`, `[u, v]`,
-//! `[ψ, r]`, the heading as `[cos ψ, sin ψ]`; sway and yaw, which share their monomials, are
+//! `[ψ, r]`, the heading as `[cos ψ, sin ψ]`; sway and yaw, which share their products, are
 //! summed side by side, and R(ψ) turns a pair at once.
 //!
 //! The sines and cosines are not taken from libm at every stage: ψ moves by r h/2 or r h
@@ -98,15 +99,13 @@ impl SinCos {
 
 /// `[cos, sin]` of a heading turned by `d` (both lanes), by the Taylor series for
 /// `|d| <= SMALL_ANGLE_RAD = 2⁻⁸`: sin d to the d⁵ term, 1 − cos d to the d⁶ term. The first
-/// terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈ 7e-19 of the result. Evaluated
-/// in pairs (Estrin) rather than nested (Horner), which halves the chain of dependent
-/// operations. The sum is that of [`SinCos::turned`], lane by lane.
+/// terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈ 7e-19 of the result. The sum
+/// is that of [`SinCos::turned`], lane by lane.
 #[inline(always)]
 fn turned_small<L: Lanes>(h: L, d: L) -> L {
     let z = d * d;
-    let z2 = z * z;
     let sin = d + (d * z) * (L::splat(-1.0 / 6.0) + z * L::splat(1.0 / 120.0));
-    let vers = z * L::splat(0.5) + z2 * (L::splat(-1.0 / 24.0) + z * L::splat(1.0 / 720.0));
+    let vers = z * (L::splat(0.5) + z * (L::splat(-1.0 / 24.0) + z * L::splat(1.0 / 720.0)));
     // [cos − (sin ψ sin d + cos ψ vers d), sin + (cos ψ sin d − sin ψ vers d)].
     h + (h.swap() * sin.neg_lo() - h * vers)
 }
@@ -194,12 +193,17 @@ pub(crate) struct Stepped<L> {
 }
 
 /// The right-hand side with its coefficients expanded (see the module's comment), in lanes.
+///
+/// `[sway, yaw]` of `−M⁻¹ (C ν + D ν)` is `u_terms · [u r, u v] + lin(v_terms) v +
+/// lin(r_terms) r + vv v²` with `lin(k) = k₀ + k₁ |v| + k₂ |r|` (the grouping of eq. 26); yaw
+/// also carries the state-dependent part of Γ_r, which is not rotated. Surge is
+/// `(surge₀ v + surge₁ r) r + (surge₂ + surge₃ |u| + surge₄ u²) u`, in both lanes.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Rhs<L> {
-    /// `[sway, yaw]`: `−[M⁻¹ (C ν + D ν)]₁,₂` over `[u r, u v, v, |v| v, |r| v, r, |v| r,
-    /// |r| r, v²]`; yaw also carries the state-dependent part of Γ_r (it is not rotated).
-    sway_yaw: [L; 9],
-    /// Surge, `−[M⁻¹ (C ν + D ν)]₀` over `[v r, r², u, |u| u, u³]` (in both lanes).
+    u_terms: [L; 2],
+    v_terms: [L; 3],
+    r_terms: [L; 3],
+    vv: L,
     surge: [L; 5],
     /// Γ_u = `gamma_u[0] v³ + gamma_u[1] u + w` and Γ_v = `gamma_v[0] u r + gamma_v[1] u + w`,
     /// with `w = k 0.01 sin t` (eq. 3 times its scale k), in both lanes.
@@ -209,6 +213,14 @@ pub(crate) struct Rhs<L> {
     /// The nonzero entries of M⁻¹ (M is block-diagonal: surge apart from sway–yaw):
     /// `[(0,0), (1,1), (1,2), (2,1), (2,2)]`.
     mass_inv: [f64; 5],
+}
+
+/// `M⁻¹ τ` of the held thrust, the part of ν̇ that does not change while it is held:
+/// surge in both lanes, and `[sway, yaw]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct ThrustAccel<L> {
+    surge: L,
+    sway_yaw: L,
 }
 
 /// The parts of a stage's ν̇ that depend on the time and the thrust only: `w` of Γ in both
@@ -226,21 +238,28 @@ impl<L: Lanes> Rhs<L> {
         let d = &p.damping;
         let mi = model.mass_inv();
         let (m11, m22, m23) = (p.m11, p.m22, p.m23);
-        // (C ν + D ν)₁ and ₂ over the monomials (C ν: m11 u r; m22 u v + m23 u r − m11 u v).
-        let f1 = [m11, 0.0, d.d22[0], d.d22[1], d.d22[2], d.d23[0], d.d23[1], d.d23[2], 0.0];
-        let f2 = [m23, m22 - m11, d.d32[0], d.d32[1], d.d32[2], d.d33[0], d.d33[1], d.d33[2], 0.0];
-        let row = |a: f64, b: f64| -> [f64; 9] { std::array::from_fn(|j| -(a * f1[j] + b * f2[j])) };
+        // (C ν + D ν)₁ and ₂: C ν contributes m11 u r to the first, (m22 − m11) u v + m23 u r
+        // to the second; D ν is lin(d22) v + lin(d23) r and lin(d32) v + lin(d33) r.
         let k = disturbance_scale;
-        let sway = row(mi[(1, 1)], mi[(1, 2)]);
-        let mut yaw = row(mi[(2, 1)], mi[(2, 2)]);
-        // Γ_r = k (0.4 u r + v² + w).
-        yaw[0] += 0.4 * k;
-        yaw[8] += k;
+        let rows = |f1: [f64; 3], f2: [f64; 3], yaw_extra: [f64; 3]| -> [L; 3] {
+            let row = |a: f64, b: f64, j: usize| -(a * f1[j] + b * f2[j]);
+            std::array::from_fn(|j| {
+                L::new(
+                    row(mi[(1, 1)], mi[(1, 2)], j),
+                    row(mi[(2, 1)], mi[(2, 2)], j) + yaw_extra[j],
+                )
+            })
+        };
+        // Γ_r = k (0.4 u r + v² + w): 0.4 k on u r, k on v².
+        let u_terms = rows([m11, 0.0, 0.0], [m23, m22 - m11, 0.0], [0.4 * k, 0.0, 0.0]);
         let m0 = mi[(0, 0)];
         // (C ν + D ν)₀ = −(m22 v + m23 r) r + (d11₀ + d11₁ |u| + d11₂ u²) u.
         let surge = [m0 * m22, m0 * m23, -m0 * d.d11[0], -m0 * d.d11[1], -m0 * d.d11[2]];
         Self {
-            sway_yaw: std::array::from_fn(|j| L::new(sway[j], yaw[j])),
+            u_terms: [u_terms[0], u_terms[1]],
+            v_terms: rows(d.d22, d.d32, [0.0; 3]),
+            r_terms: rows(d.d23, d.d33, [0.0; 3]),
+            vv: L::new(0.0, k),
             surge: surge.map(L::splat),
             gamma_u: [0.1 * k, 0.06 * k].map(L::splat),
             gamma_v: [k, 0.1 * k].map(L::splat),
@@ -249,16 +268,24 @@ impl<L: Lanes> Rhs<L> {
         }
     }
 
-    /// The [`StageTerms`] at a stage time with sine `sin_t` under the held body thrust `tau`.
+    /// The [`ThrustAccel`] of the held body thrust `tau`.
     #[inline(always)]
-    fn stage_terms(&self, sin_t: f64, tau: &[f64; 3]) -> StageTerms<L> {
+    pub(crate) fn thrust_accel(&self, tau: &[f64; 3]) -> ThrustAccel<L> {
         let mi = &self.mass_inv;
+        ThrustAccel {
+            surge: L::splat(mi[0] * tau[0]),
+            sway_yaw: L::new(mi[1] * tau[1] + mi[2] * tau[2], mi[3] * tau[1] + mi[4] * tau[2]),
+        }
+    }
+
+    /// The [`StageTerms`] at a stage time with sine `sin_t`.
+    #[inline(always)]
+    fn stage_terms(&self, sin_t: f64, accel: &ThrustAccel<L>) -> StageTerms<L> {
         let w = self.disturbance_scale * (0.01 * sin_t);
         StageTerms {
             w: L::splat(w),
-            surge: L::splat(mi[0] * tau[0]),
-            sway_yaw: L::new(mi[1] * tau[1] + mi[2] * tau[2], mi[3] * tau[1] + mi[4] * tau[2])
-                + L::new(0.0, w),
+            surge: accel.surge,
+            sway_yaw: accel.sway_yaw + L::new(0.0, w),
         }
     }
 
@@ -268,15 +295,14 @@ impl<L: Lanes> Rhs<L> {
         let (u, v, r) = (x.uv.splat_lo(), x.uv.splat_hi(), x.pr.splat_hi());
         let (ua, va, ra) = (u.abs(), v.abs(), r.abs());
         let (ur, vv) = (u * r, v * v);
-        let monomials = [ur, u * v, v, va * v, ra * v, r, va * r, ra * r, vv];
-        let mut sway_yaw = terms.sway_yaw;
-        for (m, k) in monomials.iter().zip(&self.sway_yaw) {
-            sway_yaw = sway_yaw + *k * *m;
-        }
+        let lin = |k: &[L; 3]| k[0] + k[1] * va + k[2] * ra;
+        let sway_yaw = terms.sway_yaw
+            + (self.u_terms[0] * ur + self.u_terms[1] * (u * v))
+            + (lin(&self.v_terms) * v + lin(&self.r_terms) * r)
+            + self.vv * vv;
         let p = &self.surge;
-        let surge = terms.surge
-            + (p[0] * (v * r) + p[1] * (r * r))
-            + (p[2] * u + (p[3] * ua + p[4] * (u * u)) * u);
+        let surge =
+            terms.surge + (p[0] * v + p[1] * r) * r + (p[2] + p[3] * ua + p[4] * (u * u)) * u;
         // Γ_u and Γ_v, earth-fixed; ν̇ takes them turned into the body frame (Rᵀ Γ).
         let (g, h) = (&self.gamma_u, &self.gamma_v);
         let gu = g[0] * vv * v + g[1] * u + terms.w;
@@ -305,18 +331,18 @@ pub(crate) fn step<L: Lanes>(
     x: &LaneState<L>,
     trig: (L, SinCos),
     dt: (f64, &TimeTurns),
-    tau: &[f64; 3],
+    accel: &ThrustAccel<L>,
 ) -> Stepped<L> {
     // Whether every turn was small enough for the series (false for a NaN).
     let mut small = true;
-    let stepped = step_turning(rhs, x, trig, dt, tau, |heading, d, _to| {
+    let stepped = step_turning(rhs, x, trig, dt, accel, |heading, d, _to| {
         small &= d.lo().abs() <= SMALL_ANGLE_RAD;
         turned_small(heading, d)
     });
     if small {
         stepped
     } else {
-        step_general(rhs, x, trig, dt, tau)
+        step_general(rhs, x, trig, dt, accel)
     }
 }
 
@@ -328,9 +354,9 @@ fn step_general<L: Lanes>(
     x: &LaneState<L>,
     trig: (L, SinCos),
     dt: (f64, &TimeTurns),
-    tau: &[f64; 3],
+    accel: &ThrustAccel<L>,
 ) -> Stepped<L> {
-    step_turning(rhs, x, trig, dt, tau, turned_any)
+    step_turning(rhs, x, trig, dt, accel, turned_any)
 }
 
 /// The RK4 step, with `turn(heading, d, to)` giving `[cos, sin]` of the stage heading
@@ -343,21 +369,21 @@ fn step_turning<L: Lanes>(
     x: &LaneState<L>,
     (heading, time): (L, SinCos),
     (h, turns): (f64, &TimeTurns),
-    tau: &[f64; 3],
+    accel: &ThrustAccel<L>,
     mut turn: impl FnMut(L, L, f64) -> L,
 ) -> Stepped<L> {
     let mid = time.turned(&turns.half);
     let end = time.turned(&turns.full);
-    let at_mid = rhs.stage_terms(mid.sin, tau);
+    let at_mid = rhs.stage_terms(mid.sin, accel);
     let (half, full) = (L::splat(h / 2.0), L::splat(h));
-    let k1 = rhs.derivative(x, heading, &rhs.stage_terms(time.sin, tau));
+    let k1 = rhs.derivative(x, heading, &rhs.stage_terms(time.sin, accel));
     let xs = x.axpy(k1, half);
     let k2 = rhs.derivative(&xs, turn(heading, k1.pr.splat_lo() * half, xs.psi()), &at_mid);
     let xs = x.axpy(k2, half);
     let k3 = rhs.derivative(&xs, turn(heading, k2.pr.splat_lo() * half, xs.psi()), &at_mid);
     let xs = x.axpy(k3, full);
     let heading4 = turn(heading, k3.pr.splat_lo() * full, xs.psi());
-    let k4 = rhs.derivative(&xs, heading4, &rhs.stage_terms(end.sin, tau));
+    let k4 = rhs.derivative(&xs, heading4, &rhs.stage_terms(end.sin, accel));
     let (two, sixth) = (L::splat(2.0), L::splat(h / 6.0));
     let sum = |a: L, b: L, c: L, d: L| ((a + d) + two * (b + c)) * sixth;
     let dx = LaneState {
@@ -483,7 +509,7 @@ mod tests {
                         .derivative(
                             &LaneState::new(&x),
                             SinCos::of(psi).lanes(),
-                            &rhs.stage_terms(sin_t, &tau),
+                            &rhs.stage_terms(sin_t, &rhs.thrust_accel(&tau)),
                         )
                         .state();
                     let nu = Vec3::new(u, v, r);
@@ -518,8 +544,9 @@ mod tests {
             let x = LaneState::new(&[0.4, -0.1, 2.0, 0.3, -0.2, r]);
             let trig = (SinCos::of(2.0).lanes(), SinCos::of(1.7));
             let tau = [2.0, -1.0, 0.4];
-            let fast = step(&rhs, &x, trig, (h, &turns), &tau);
-            let general = step_general(&rhs, &x, trig, (h, &turns), &tau);
+            let accel = rhs.thrust_accel(&tau);
+            let fast = step(&rhs, &x, trig, (h, &turns), &accel);
+            let general = step_general(&rhs, &x, trig, (h, &turns), &accel);
             assert_eq!(bits(&fast), bits(&general), "h = {h}, r = {r}");
             if (r * h).abs() > SMALL_ANGLE_RAD {
                 // The general path took libm there: the end heading is libm's to the bit.
@@ -548,8 +575,8 @@ mod tests {
             let mut trig_b = (SinCos::of(x0[2]).lanes::<Sse2>(), SinCos::of(0.0));
             for i in 0..2000 {
                 let tau = [5.0 * (i as f64 * 0.01).sin(), -2.0, 1.5 * (i as f64 * 0.003).cos()];
-                let sa = step(&portable, &a, trig_a, (h, &turns), &tau);
-                let sb = step(&sse2, &b, trig_b, (h, &turns), &tau);
+                let sa = step(&portable, &a, trig_a, (h, &turns), &portable.thrust_accel(&tau));
+                let sb = step(&sse2, &b, trig_b, (h, &turns), &sse2.thrust_accel(&tau));
                 assert_eq!(bits(&sa), bits(&sb), "h = {h}, step {i}");
                 (a, trig_a) = (sa.x, (sa.heading, sa.time));
                 (b, trig_b) = (sb.x, (sb.heading, sb.time));
