@@ -151,12 +151,11 @@ fn defaults_and_shipped_configs_are_valid() {
         Config::from_toml("", "empty").expect("empty is the paper scenario"),
         Config::paper()
     );
-    // `Config::load(None)` returns the default without parsing: the embedded file must be it.
+    // `Config::load(None)` returns the default without parsing: the shipped file must be it.
     assert_eq!(
-        Config::from_toml(asv_shared::config::PAPER_TOML, "embedded").expect("embedded"),
+        Config::from_toml(asv_shared::config::PAPER_TOML, "configs/paper.toml").expect("paper"),
         Config::paper()
     );
-    assert_eq!(Config::load(None).expect("embedded"), Config::paper());
     let mut n = 0;
     for dir in ["configs", "configs/realtime"] {
         for entry in

@@ -3,7 +3,7 @@
 //!
 //! The right-hand side is SPEC's `ν̇ = M⁻¹ (τ − C(ν) ν − D(ν) ν) + Rᵀ(ψ) Γ` expanded once, when
 //! the plant is built, into polynomials in `u, v, r, |u|, |v|, |r|`: every entry of C(ν) and D(ν)
-//! is linear in those (eq. 26 and the C of SPEC §1), so each row of `M⁻¹ (C ν + D ν)` is a fixed
+//! is a polynomial in those (eq. 26 and the C of SPEC §1), so each row of `M⁻¹ (C ν + D ν)` is a fixed
 //! combination of the same few products, grouped as eq. 26 groups them (`(a₀ + a₁|v| + a₂|r|) v`,
 //! ...), and [`Rhs::new`] multiplies M⁻¹ into their coefficients. A stage then costs those
 //! products and one multiply-add per coefficient: no matrix product and no M⁻¹ at run time. The
@@ -33,10 +33,11 @@ pub(crate) type State = [f64; 6];
 /// The carried sines and cosines are taken from libm again at every step number divisible by this.
 pub(crate) const ANCHOR_STEPS: u64 = 64;
 
-/// The largest heading increment turned through the Taylor series (rad): r h up to 3.9 rad/s
-/// at the default 1 ms step. A larger one (a long step at a high yaw rate) takes libm's
-/// `sin_cos`. Up to it the series below are exact to better than 1e-18 relative.
-const SMALL_ANGLE_RAD: f64 = 1.0 / 256.0;
+/// The largest heading increment turned through the Taylor series (rad): |r| h up to
+/// 31 rad/s at the default 1 ms step, 3.1 rad/s at 10 ms. A larger one (a long step at a high
+/// yaw rate) takes libm's `sin_cos`. Up to it the series below are exact to better than 1e-17
+/// relative.
+const SMALL_ANGLE_RAD: f64 = 1.0 / 32.0;
 
 /// `(sin a, cos a)` of an angle `a`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,14 +99,16 @@ impl SinCos {
 }
 
 /// `[cos, sin]` of a heading turned by `d` (both lanes), by the Taylor series for
-/// `|d| <= SMALL_ANGLE_RAD = 2⁻⁸`: sin d to the d⁵ term, 1 − cos d to the d⁶ term. The first
-/// terms left out, d⁷/5040 and d⁸/40320, are below 2⁻⁴⁸/5040 ≈ 7e-19 of the result. The sum
-/// is that of [`SinCos::turned`], lane by lane.
+/// `|d| <= SMALL_ANGLE_RAD = 2⁻⁵`: sin d to the d⁷ term, 1 − cos d to the d⁸ term. The first
+/// terms left out, d⁹/9! and d¹⁰/10!, are below 2⁻⁴⁰/9! ≈ 2.5e-18 of the result. The sum is
+/// that of [`SinCos::turned`], lane by lane.
 #[inline(always)]
 fn turned_small<L: Lanes>(h: L, d: L) -> L {
+    let c = L::splat;
     let z = d * d;
-    let sin = d + (d * z) * (L::splat(-1.0 / 6.0) + z * L::splat(1.0 / 120.0));
-    let vers = z * (L::splat(0.5) + z * (L::splat(-1.0 / 24.0) + z * L::splat(1.0 / 720.0)));
+    let sin = d + (d * z) * (c(-1.0 / 6.0) + z * (c(1.0 / 120.0) + z * c(-1.0 / 5040.0)));
+    let vers =
+        z * (c(0.5) + z * (c(-1.0 / 24.0) + z * (c(1.0 / 720.0) + z * c(-1.0 / 40320.0))));
     // [cos − (sin ψ sin d + cos ψ vers d), sin + (cos ψ sin d − sin ψ vers d)].
     h + (h.swap() * sin.neg_lo() - h * vers)
 }
@@ -359,10 +362,12 @@ fn step_general<L: Lanes>(
     step_turning(rhs, x, trig, dt, accel, turned_any)
 }
 
-/// The RK4 step, with `turn(heading, d, to)` giving `[cos, sin]` of the stage heading
-/// `to` = ψ + d from those (`heading`) of the step's own ψ. The increment d (in both lanes) is
-/// taken as RK4 forms it (`r h/2`, `r h`, the step's sum), not as the difference of two
-/// headings, which would lose the low bits of d to the rounding of ψ.
+/// The RK4 step, with `turn(heading, d, to)` giving `[cos, sin]` of the heading `to` = ψ + d
+/// from those (`heading`) of the step's own ψ, d in both lanes. At the stages d is the stage's
+/// increment as RK4 forms it (`r h/2`, `r h`); at the end it is the difference of the new
+/// heading and ψ, which is exact (|ψ| ≥ |d|, or ψ's own rounding is below d's), so the
+/// sines and cosines carried into the next step are those of the stored heading and no
+/// rounding of ψ builds up between anchors.
 #[inline(always)]
 fn step_turning<L: Lanes>(
     rhs: &Rhs<L>,
@@ -398,7 +403,7 @@ fn step_turning<L: Lanes>(
     };
     Stepped {
         x: next,
-        heading: turn(heading, dx.pr.splat_lo(), next.psi()),
+        heading: turn(heading, (next.pr - x.pr).splat_lo(), next.psi()),
         time: end,
     }
 }
@@ -431,7 +436,8 @@ mod tests {
                 2.5e-4,
                 -1.0e-3,
                 0.0031,
-                -0.0037,
+                -0.0099,
+                0.02,
                 SMALL_ANGLE_RAD,
                 -SMALL_ANGLE_RAD,
             ] {
@@ -459,7 +465,7 @@ mod tests {
     fn large_increments_fall_back_to_libm() {
         let from = SinCos::of(0.4);
         assert_eq!(turn(from, 1.5, 1.9), SinCos::of(1.9));
-        assert_eq!(turn(from, 0.0099, 0.4099), SinCos::of(0.4099));
+        assert_eq!(turn(from, 0.04, 0.44), SinCos::of(0.44));
         assert_eq!(turn(from, -0.5, 0.4 - 0.5), SinCos::of(0.4 - 0.5));
         let nan = turn(from, f64::NAN, f64::NAN);
         assert!(nan.sin.is_nan() && nan.cos.is_nan());
@@ -539,7 +545,15 @@ mod tests {
     #[test]
     fn fast_path_is_the_general_step() {
         let rhs = Rhs::<Pair>::new(&VesselModel::preset(ModelPreset::Paper), 1.0);
-        for (h, r) in [(1e-3, 0.3), (1e-3, -3.5), (1e-2, 0.2), (0.1, 1.0), (1e-3, f64::NAN)] {
+        // The last but one: the half-step turns are small, the full-step ones are not.
+        for (h, r) in [
+            (1e-3, 0.3),
+            (1e-3, -3.5),
+            (1e-2, 0.2),
+            (0.1, 1.0),
+            (1e-3, 40.0),
+            (1e-3, f64::NAN),
+        ] {
             let turns = TimeTurns::new(h);
             let x = LaneState::new(&[0.4, -0.1, 2.0, 0.3, -0.2, r]);
             let trig = (SinCos::of(2.0).lanes(), SinCos::of(1.7));

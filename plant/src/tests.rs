@@ -272,6 +272,25 @@ fn carried_trigonometry_depends_on_the_step_number_only() {
     assert_eq!((d.eta(), d.nu()), (e.eta(), e.nu()));
 }
 
+/// The sines and cosines carried from step to step are those of the stored heading, also far
+/// from zero (ψ = 10⁴ rad, a vessel that has circled for days), where each step's rounding of ψ
+/// (ulp 1.8e-12) is far larger than the turn formula's: they must not drift apart over the
+/// steps between two anchors.
+#[test]
+fn carried_heading_is_the_stored_ones() {
+    let mut p = Plant::new(&Config::paper());
+    p.set_state(Vec3::new(0.0, 0.0, 1e4), Vec3::new(0.5, 0.0, 0.8));
+    p.set_thrust(Vec3::new(2.0, 0.0, 0.5)).ok();
+    let mut worst = 0.0_f64;
+    for _ in 0..rk4::ANCHOR_STEPS {
+        assert_eq!(p.step(), Health::Ok);
+        let carried = p.carried.expect("carried after a step").heading;
+        let want = rk4::SinCos::of(p.x[2]);
+        worst = worst.max((carried.sin - want.sin).abs().max((carried.cos - want.cos).abs()));
+    }
+    assert!(worst <= 64.0 * f64::EPSILON, "worst {worst:e}");
+}
+
 /// The ground-truth disturbance force of the state message, from the carried sines and cosines,
 /// agrees with `M Rᵀ Γ` from libm's at every tick of a turning run.
 #[test]

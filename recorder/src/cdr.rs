@@ -186,10 +186,18 @@ impl<'a> CdrReader<'a> {
         Ok([self.f64()?, self.f64()?, self.f64()?])
     }
 
-    /// `builtin_interfaces/Time` as nanoseconds (negative seconds read as 0).
+    /// `builtin_interfaces/Time` as nanoseconds (negative seconds read as 0). `nanosec` must be
+    /// below one second, as the message defines it: a larger one would name a time past what
+    /// `int32 sec` can hold, which [`CdrWriter::time`] could not write back.
     pub fn time(&mut self) -> Result<u64, CdrError> {
         let sec = self.i32()?;
         let nanosec = self.u32()?;
+        if nanosec >= 1_000_000_000 {
+            return Err(CdrError::BadValue {
+                field: "builtin_interfaces/Time nanosec",
+                reason: format!("{nanosec} is not below 1000000000"),
+            });
+        }
         Ok(u64::try_from(sec).unwrap_or(0) * 1_000_000_000 + u64::from(nanosec))
     }
 
@@ -409,6 +417,27 @@ mod tests {
         let mut buf = Vec::new();
         CdrWriter::new(&mut buf).u32(0);
         assert!(CdrReader::new(&buf).expect("header").string(10).is_err());
+    }
+
+    /// Found by the fuzzer: sec = i32::MAX with nanosec past a second decoded to a stamp the
+    /// writer saturates, so the message did not survive a round trip.
+    #[test]
+    fn time_with_nanosec_past_a_second_is_an_error() {
+        for (sec, nanosec) in [(i32::MAX, 1_403_060_223u32), (5, 1_000_000_000), (0, u32::MAX)] {
+            let mut buf = Vec::new();
+            CdrWriter::new(&mut buf).i32(sec).u32(nanosec);
+            let got = CdrReader::new(&buf).expect("header").time();
+            assert!(
+                matches!(&got, Err(CdrError::BadValue { reason, .. }) if reason.contains(&nanosec.to_string())),
+                "{sec} s {nanosec} ns: {got:?}"
+            );
+        }
+        let mut buf = Vec::new();
+        CdrWriter::new(&mut buf).time(i32::MAX as u64 * 1_000_000_000 + 999_999_999);
+        assert_eq!(
+            CdrReader::new(&buf).expect("header").time(),
+            Ok(i32::MAX as u64 * 1_000_000_000 + 999_999_999)
+        );
     }
 
     #[test]

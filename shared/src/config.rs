@@ -14,7 +14,8 @@ use crate::model::{ModelPreset, Vec3, VesselModel, VesselParams};
 use crate::operator::{Refusal, Request, ScriptedRequest, Settings};
 use crate::reference::{PaperTrajectory, Reference, StationKeeping};
 
-/// The embedded default scenario (`configs/paper.toml`).
+/// The paper scenario as shipped (`configs/paper.toml`): the default, [`Config::paper`], written
+/// out (a test checks that it parses to it).
 pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
 
 /// CPU numbers must be below this (the size of the kernel's CPU set).
@@ -1353,12 +1354,13 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Reads and validates a file, or the embedded paper scenario when `path` is `None`.
+    /// Reads and validates a file, or, when `path` is `None`, returns the paper scenario: the
+    /// default, which configs/paper.toml ([`PAPER_TOML`]) writes out (tests/config_errors.rs
+    /// parses the file and checks that it is the default, so the two cannot drift apart).
     pub fn load(path: Option<&Path>) -> Result<Self, ConfigError> {
         match path {
-            // The embedded configs/paper.toml is the default, which tests/config_errors.rs
-            // checks by parsing it; not parsing it again here saves a third of the start-up
-            // of `asv sim` (1.5 M instructions of 3.3 M).
+            // Not parsing the file at run time saves a third of the start-up of `asv sim`
+            // (1.5 M instructions of 3.3 M).
             None => Ok(Self::paper()),
             Some(p) => {
                 let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
