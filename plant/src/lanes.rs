@@ -128,27 +128,20 @@ mod sse2 {
     #[derive(Debug, Clone, Copy)]
     pub(crate) struct Sse2(__m128d);
 
-    impl Add for Sse2 {
-        type Output = Self;
-        #[inline(always)]
-        fn add(self, o: Self) -> Self {
-            unsafe { Sse2(_mm_add_pd(self.0, o.0)) }
-        }
+    macro_rules! lanewise {
+        ($t:ident, $f:ident, $intrinsic:ident) => {
+            impl $t for Sse2 {
+                type Output = Self;
+                #[inline(always)]
+                fn $f(self, o: Self) -> Self {
+                    unsafe { Sse2($intrinsic(self.0, o.0)) }
+                }
+            }
+        };
     }
-    impl Sub for Sse2 {
-        type Output = Self;
-        #[inline(always)]
-        fn sub(self, o: Self) -> Self {
-            unsafe { Sse2(_mm_sub_pd(self.0, o.0)) }
-        }
-    }
-    impl Mul for Sse2 {
-        type Output = Self;
-        #[inline(always)]
-        fn mul(self, o: Self) -> Self {
-            unsafe { Sse2(_mm_mul_pd(self.0, o.0)) }
-        }
-    }
+    lanewise!(Add, add, _mm_add_pd);
+    lanewise!(Sub, sub, _mm_sub_pd);
+    lanewise!(Mul, mul, _mm_mul_pd);
 
     impl Lanes for Sse2 {
         #[inline(always)]

@@ -243,25 +243,22 @@ impl<L: Lanes> Rhs<L> {
         let (m11, m22, m23) = (p.m11, p.m22, p.m23);
         // (C ν + D ν)₁ and ₂: C ν contributes m11 u r to the first, (m22 − m11) u v + m23 u r
         // to the second; D ν is lin(d22) v + lin(d23) r and lin(d32) v + lin(d33) r.
-        let k = disturbance_scale;
-        let rows = |f1: [f64; 3], f2: [f64; 3], yaw_extra: [f64; 3]| -> [L; 3] {
+        let rows = |f1: [f64; 3], f2: [f64; 3]| -> [L; 3] {
             let row = |a: f64, b: f64, j: usize| -(a * f1[j] + b * f2[j]);
             std::array::from_fn(|j| {
-                L::new(
-                    row(mi[(1, 1)], mi[(1, 2)], j),
-                    row(mi[(2, 1)], mi[(2, 2)], j) + yaw_extra[j],
-                )
+                L::new(row(mi[(1, 1)], mi[(1, 2)], j), row(mi[(2, 1)], mi[(2, 2)], j))
             })
         };
-        // Γ_r = k (0.4 u r + v² + w): 0.4 k on u r, k on v².
-        let u_terms = rows([m11, 0.0, 0.0], [m23, m22 - m11, 0.0], [0.4 * k, 0.0, 0.0]);
+        let k = disturbance_scale;
+        let [ur, uv, _] = rows([m11, 0.0, 0.0], [m23, m22 - m11, 0.0]);
         let m0 = mi[(0, 0)];
         // (C ν + D ν)₀ = −(m22 v + m23 r) r + (d11₀ + d11₁ |u| + d11₂ u²) u.
         let surge = [m0 * m22, m0 * m23, -m0 * d.d11[0], -m0 * d.d11[1], -m0 * d.d11[2]];
         Self {
-            u_terms: [u_terms[0], u_terms[1]],
-            v_terms: rows(d.d22, d.d32, [0.0; 3]),
-            r_terms: rows(d.d23, d.d33, [0.0; 3]),
+            // Γ_r = k (0.4 u r + v² + w): 0.4 k on u r, k on v² (yaw only, not rotated).
+            u_terms: [ur + L::new(0.0, 0.4 * k), uv],
+            v_terms: rows(d.d22, d.d32),
+            r_terms: rows(d.d23, d.d33),
             vv: L::new(0.0, k),
             surge: surge.map(L::splat),
             gamma_u: [0.1 * k, 0.06 * k].map(L::splat),
