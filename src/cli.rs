@@ -225,10 +225,15 @@ fn exec_sibling(
 fn cmd_sim(a: &SimArgs) -> Result<ExitCode, DaemonError> {
     let cfg = a.config.load()?;
     sim::check_bounded(&cfg)?;
+    // The trajectories only for a plot.
+    let trajectory = match a.plot {
+        Some(_) => sim::Trajectory::Keep,
+        None => sim::Trajectory::Drop,
+    };
     let runs = if a.compare {
-        sim::compare(&cfg)
+        sim::compare_with(&cfg, trajectory)
     } else {
-        vec![sim::simulate(&cfg)]
+        vec![sim::simulate_with(&cfg, trajectory)]
     };
     if a.json {
         let out = crate::report::sim_json(&cfg.name, &runs);

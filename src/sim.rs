@@ -167,43 +167,52 @@ pub fn run_observed(cfg: &Config, mut observe: impl FnMut(StepRecord<'_>)) -> bo
 /// keeping the trajectory: memory that does not grow with `cfg.duration_s` (the `asv run`
 /// summary simulates the plant time its run covered, which may be days).
 pub fn simulate_metrics(cfg: &Config) -> Metrics {
-    let mut acc = MetricsAccumulator::new(cfg.control_period_s());
-    let diverged = run_observed(cfg, |r| {
-        acc.push(&TrackingSample {
-            t_s: r.state.t,
-            eta: r.state.eta,
-            eta_d: r.eta_d.into(),
-            tau: r.command.tau,
-        });
-    });
-    acc.finish(RunOutcome::from_diverged(diverged))
+    simulate_with(cfg, Trajectory::Drop).metrics
+}
+
+/// Whether a run keeps its trajectory ([`SimRun::samples`]) or only what it measured.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Trajectory {
+    Keep,
+    /// `samples` stays empty; the metrics are the same to the bit.
+    Drop,
 }
 
 /// Simulates `cfg` with its configured law and computes the SPEC §5 metrics.
 pub fn simulate(cfg: &Config) -> SimRun {
-    let mut samples = Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize);
+    simulate_with(cfg, Trajectory::Keep)
+}
+
+/// [`simulate`], keeping the trajectory or not: the metrics are accumulated as the run goes
+/// (as [`Metrics::compute`] does over the samples), so a run that only reports them, such as
+/// `asv sim` without `--plot`, does not hold 4,000 samples a 40 s run.
+pub fn simulate_with(cfg: &Config, trajectory: Trajectory) -> SimRun {
+    let mut samples = match trajectory {
+        Trajectory::Keep => Vec::with_capacity(cfg.control_steps().min(1 << 20) as usize),
+        Trajectory::Drop => Vec::new(),
+    };
+    let mut metrics = MetricsAccumulator::new(cfg.control_period_s());
     let mut route = RouteTally::default();
     let mut estimation = EstimationTally::default();
     let diverged = run_observed(cfg, |r| {
         estimation.record(r.state, &r.command.eta_est, &r.command.nu_est);
-        samples.push(TrackingSample {
+        let sample = TrackingSample {
             t_s: r.state.t,
             eta: r.state.eta,
             eta_d: r.eta_d.into(),
             tau: r.command.tau,
-        });
+        };
+        metrics.push(&sample);
+        if trajectory == Trajectory::Keep {
+            samples.push(sample);
+        }
         route.record(r.controller, r.state, r.output);
     });
-    let metrics = Metrics::compute(
-        &samples,
-        cfg.control_period_s(),
-        RunOutcome::from_diverged(diverged),
-    );
     SimRun {
         law: cfg.controller.law,
         samples,
         diverged,
-        metrics,
+        metrics: metrics.finish(RunOutcome::from_diverged(diverged)),
         route: route.report,
         estimation: (cfg.sensors.enabled || cfg.estimator.enabled)
             .then(|| estimation.report())
@@ -223,12 +232,17 @@ pub fn messages(cfg: &Config) -> LockstepMessages {
 
 /// Simulates every law on `cfg` (each with its own gains from the config).
 pub fn compare(cfg: &Config) -> Vec<SimRun> {
+    compare_with(cfg, Trajectory::Keep)
+}
+
+/// [`compare`], keeping the trajectories or not.
+pub fn compare_with(cfg: &Config, trajectory: Trajectory) -> Vec<SimRun> {
     LawKind::ALL
         .iter()
         .map(|&law| {
             let mut c = cfg.clone();
             c.controller.law = law;
-            simulate(&c)
+            simulate_with(&c, trajectory)
         })
         .collect()
 }

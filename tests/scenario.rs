@@ -118,3 +118,27 @@ fn lockstep_simulation_is_deterministic() {
     assert_eq!(a.states, b.states);
     assert_eq!(a.commands, b.commands);
 }
+
+/// `asv sim` without `--plot` keeps no trajectory, and reports what a run that keeps it
+/// reports, to the bit: on the paper scenario, one where lmpc goes unstable and a route.
+#[test]
+fn a_run_without_its_trajectory_measures_the_same() {
+    let shipped = |f: &str| Config::load(Some(std::path::Path::new(f))).expect("shipped scenario");
+    let mut unstable = 0;
+    for cfg in [
+        Config::paper(),
+        shipped("configs/disturbance-2x.toml"),
+        shipped("configs/waypoints-square.toml"),
+    ] {
+        let kept = sim::compare(&cfg);
+        let dropped = sim::compare_with(&cfg, sim::Trajectory::Drop);
+        for (k, d) in kept.iter().zip(&dropped) {
+            assert!(!k.samples.is_empty() && d.samples.is_empty(), "{}", d.law);
+            assert_eq!((k.law, k.diverged), (d.law, d.diverged));
+            assert_eq!(k.metrics, d.metrics, "{} on {}", k.law, cfg.name);
+            assert_eq!(k.route, d.route, "{} on {}", k.law, cfg.name);
+            unstable += usize::from(!d.metrics.stable);
+        }
+    }
+    assert!(unstable > 0, "no unstable run was compared");
+}
