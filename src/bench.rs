@@ -57,6 +57,10 @@ pub struct LoopBenchArgs {
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
+    /// Exit 1 when the report lacks what was asked for: the OS floor (cyclictest) or the
+    /// configured SCHED_FIFO priority
+    #[arg(long)]
+    pub strict: bool,
 }
 
 /// Wake latency of a timer loop and the CPU it used.
@@ -343,9 +347,9 @@ fn cyclictest_policy_args(priority: i32) -> Vec<String> {
     }
 }
 
-/// cyclictest at the same interval and scheduling as the plant, if installed: latency
-/// percentiles (µs).
-pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Option<Percentiles> {
+/// cyclictest at the same interval and scheduling as the plant: latency percentiles (µs), or
+/// why there are none (not installed, its own error, output it could not parse).
+pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Result<Percentiles, String> {
     let out = Command::new("cyclictest")
         .args(["-q", "-m"])
         .args(cyclictest_policy_args(priority))
@@ -355,11 +359,33 @@ pub fn cyclictest_phase(period_ns: u64, loops: u64, priority: i32) -> Option<Per
             "-h20000".into(),
         ])
         .output()
-        .ok()?;
+        .map_err(|e| format!("cyclictest cannot run ({e}; apt-get install rt-tests)"))?;
     if !out.status.success() {
-        return None;
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "cyclictest failed ({}): {}",
+            out.status,
+            stderr.trim().lines().last().unwrap_or("no message")
+        ));
     }
     parse_cyclictest(&String::from_utf8_lossy(&out.stdout))
+        .ok_or_else(|| "cyclictest printed no histogram this benchmark can read".into())
+}
+
+/// The scheduling this process obtained: "SCHED_FIFO N", or "SCHED_OTHER" (the daemons apply
+/// the same configuration and get the same).
+fn obtained_scheduling() -> String {
+    // SAFETY: plain queries of the calling thread's policy with a valid out-pointer.
+    unsafe {
+        let mut param = libc::sched_param { sched_priority: 0 };
+        if libc::sched_getscheduler(0) == libc::SCHED_FIFO
+            && libc::sched_getparam(0, &mut param) == 0
+        {
+            format!("SCHED_FIFO {}", param.sched_priority)
+        } else {
+            "SCHED_OTHER".into()
+        }
+    }
 }
 
 /// Percentiles from cyclictest's histogram output (one thread; buckets of 1 µs). Overflows
@@ -408,6 +434,10 @@ struct Report {
     loop_: LoopResult,
     ipc_floor: IpcFloor,
     cyclictest: Option<Cyclictest>,
+    /// Why the last cyclictest run gave no result (absent when every one did).
+    cyclictest_missing: Option<String>,
+    /// The scheduling the benchmark obtained (the daemons get the same).
+    scheduling: String,
     /// Every round's plant wake p99 (slept ticks) and cyclictest p99, µs; the first is the
     /// `loop` and `cyclictest` above.
     rounds: Vec<WakeRound>,
@@ -524,16 +554,26 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
     let (a, usage) = loop_phase(&exe, &args.config, &instance, args.phase)?;
     tracing::info!("IPC floor: event ping-pong");
     let ipc = ipc_phase(&exe, &args.config, &instance, period_ns, ticks)?;
-    tracing::info!("OS floor: cyclictest (if installed)");
-    let cyclic = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
-    let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
+    tracing::info!("OS floor: cyclictest");
+    let mut cyclictest_missing = None;
+    let mut cyclictest =
+        || match cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority) {
+            Ok(p) => Some(p),
+            Err(why) => {
+                tracing::warn!("no OS floor: {why}");
+                cyclictest_missing = Some(why);
+                None
+            }
+        };
+    let cyclic = cyclictest();
     let mut rounds = vec![WakeRound::of(&a, cyclic)];
     for round in 2..=args.rounds {
         tracing::info!("round {round}: full loop, then cyclictest");
         let (a, _) = loop_phase(&exe, &args.config, &instance, args.phase)?;
-        let c = cyclictest_phase(period_ns, ticks, cfg.runtime.sched_fifo_priority);
+        let c = cyclictest();
         rounds.push(WakeRound::of(&a, c));
     }
+    let over_cyclic = |p: &Percentiles| cyclic.map(|c| ratio(p.p99, c.p99));
     let round_ratios: Option<Vec<f64>> = rounds
         .iter()
         .map(|r| r.cyclictest_p99_us.map(|c| ratio(r.loop_wake_p99_us, c)))
@@ -570,9 +610,30 @@ pub fn run_loop(args: &LoopBenchArgs) -> Result<(), DaemonError> {
         loop_,
         ipc_floor: IpcFloor { one_way_us: ipc },
         cyclictest: cyclic.map(|latency_us| Cyclictest { latency_us }),
+        cyclictest_missing,
+        scheduling: obtained_scheduling(),
         rounds,
     };
-    emit(&report, args.json, print_report)
+    emit(&report, args.json, print_report)?;
+    // What the report could not measure as asked, as an error with --strict.
+    let mut missing = Vec::new();
+    if let Some(why) = &report.cyclictest_missing {
+        missing.push(format!("no OS floor: {why}"));
+    }
+    let asked = cfg.runtime.sched_fifo_priority;
+    if asked > 0 && report.scheduling != format!("SCHED_FIFO {asked}") {
+        missing.push(format!(
+            "SCHED_FIFO {asked} was asked for and {} obtained",
+            report.scheduling
+        ));
+    }
+    if args.strict && !missing.is_empty() {
+        return Err(DaemonError::Incomplete(format!(
+            "--strict: {}",
+            missing.join("; ")
+        )));
+    }
+    Ok(())
 }
 
 fn print_report(r: &Report) {
@@ -583,8 +644,8 @@ fn print_report(r: &Report) {
         );
     };
     println!(
-        "loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {}\n",
-        r.rate_hz, r.phase_s, r.sched_fifo_priority
+        "loop benchmark at {} Hz, {} s per phase, SCHED_FIFO priority {} asked for, {} obtained\n",
+        r.rate_hz, r.phase_s, r.sched_fifo_priority, r.scheduling
     );
     println!("| µs | p50 | p99 | p99.9 | max |\n|---|---:|---:|---:|---:|");
     row("timer wake jitter (sleep)", &r.timer.wake_jitter_slept_us);
@@ -601,9 +662,10 @@ fn print_report(r: &Report) {
     row("IPC floor: event one-way", &r.ipc_floor.one_way_us);
     match &r.cyclictest {
         Some(c) => row("OS floor: cyclictest", &c.latency_us),
-        None => {
-            println!("| OS floor: cyclictest | not installed (apt-get install rt-tests) | | | |")
-        }
+        None => println!(
+            "| OS floor: cyclictest | none: {} | | | |",
+            r.cyclictest_missing.as_deref().unwrap_or("no result")
+        ),
     }
     println!(
         "\ndeadline misses {} of {} ticks; CPU: timer {:.1} %, spin timer {:.1} %, plant in the loop {:.1} %",
@@ -690,61 +752,64 @@ mod tests {
             .collect()
     }
 
-    /// cyclictest runs its timer thread with the plant's policy: SCHED_OTHER at priority 0
-    /// (its `-p` would make that FIFO 2), SCHED_FIFO otherwise. Needs cyclictest (`.ci/run`
-    /// installs rt-tests) and, for FIFO, CAP_SYS_NICE.
-    #[test]
-    fn cyclictest_runs_with_the_plants_policy() {
-        if Command::new("cyclictest").arg("--help").output().is_err() {
-            eprintln!("cyclictest not installed (apt-get install rt-tests): skipped");
-            return;
-        }
-        // Whether FIFO is permitted: try it on this thread, then restore the policy it had.
-        // SAFETY: plain syscalls on the calling thread with valid sched_param pointers.
-        let may_fifo = unsafe {
-            let param = libc::sched_param { sched_priority: 1 };
-            let before = libc::sched_getscheduler(0);
-            let mut old = libc::sched_param { sched_priority: 0 };
-            libc::sched_getparam(0, &mut old);
-            let ok = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
-            libc::sched_setscheduler(0, before, &old);
-            ok
-        };
-        for (priority, want) in [(0, libc::SCHED_OTHER), (80, libc::SCHED_FIFO)] {
-            if want == libc::SCHED_FIFO && !may_fifo {
-                eprintln!("SCHED_FIFO not permitted here: FIFO case skipped");
-                continue;
-            }
-            let mut child = Command::new("cyclictest")
-                .args(["-q", "-i10000", "-l500"])
-                .args(cyclictest_policy_args(priority))
-                .stdout(std::process::Stdio::null())
-                .stderr(std::process::Stdio::null())
-                .spawn()
-                .expect("cyclictest starts");
-            // The timer thread sets its policy before its first sleep: wait (bounded) until
-            // both threads have slept a few times.
-            let started = |t: &[(u32, u64)]| t.len() >= 2 && t.iter().all(|&(_, n)| n >= 3);
-            let deadline = Instant::now() + Duration::from_secs(5);
-            let mut seen = threads(child.id());
-            while !started(&seen) && Instant::now() < deadline {
-                std::thread::yield_now();
-                seen = threads(child.id());
-            }
-            let _ = child.kill();
-            let _ = child.wait();
+    /// Tests that need root (scripts/test.sh runs them as root with `-- --ignored needs_root::`).
+    mod needs_root {
+        use super::*;
+
+        /// cyclictest runs its timer thread with the plant's policy: SCHED_OTHER at priority 0
+        /// (its `-p` would make that FIFO 2), SCHED_FIFO otherwise. Needs cyclictest (`.ci/run`
+        /// installs rt-tests) and, for FIFO, CAP_SYS_NICE: a `needs_root` test.
+        #[test]
+        #[ignore = "needs root: cyclictest (rt-tests) at SCHED_FIFO"]
+        fn cyclictest_runs_with_the_plants_policy() {
             assert!(
-                started(&seen),
-                "cyclictest's timer thread never ran: {seen:?}"
+                Command::new("cyclictest").arg("--help").output().is_ok(),
+                "cyclictest not installed (apt-get install rt-tests)"
             );
-            let policies: Vec<u32> = seen.iter().map(|&(p, _)| p).collect();
-            let timer = policies
-                .iter()
-                .filter(|&&p| p != libc::SCHED_OTHER as u32)
-                .count();
-            match want {
-                libc::SCHED_OTHER => assert_eq!(timer, 0, "priority 0: {policies:?}"),
-                _ => assert_eq!(timer, 1, "priority {priority}: {policies:?}"),
+            // Whether FIFO is permitted: try it on this thread, then restore the policy it had.
+            // SAFETY: plain syscalls on the calling thread with valid sched_param pointers.
+            let may_fifo = unsafe {
+                let param = libc::sched_param { sched_priority: 1 };
+                let before = libc::sched_getscheduler(0);
+                let mut old = libc::sched_param { sched_priority: 0 };
+                libc::sched_getparam(0, &mut old);
+                let ok = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
+                libc::sched_setscheduler(0, before, &old);
+                ok
+            };
+            assert!(may_fifo, "SCHED_FIFO is not permitted here");
+            for (priority, want) in [(0, libc::SCHED_OTHER), (80, libc::SCHED_FIFO)] {
+                let mut child = Command::new("cyclictest")
+                    .args(["-q", "-i10000", "-l500"])
+                    .args(cyclictest_policy_args(priority))
+                    .stdout(std::process::Stdio::null())
+                    .stderr(std::process::Stdio::null())
+                    .spawn()
+                    .expect("cyclictest starts");
+                // The timer thread sets its policy before its first sleep: wait (bounded) until
+                // both threads have slept a few times.
+                let started = |t: &[(u32, u64)]| t.len() >= 2 && t.iter().all(|&(_, n)| n >= 3);
+                let deadline = Instant::now() + Duration::from_secs(5);
+                let mut seen = threads(child.id());
+                while !started(&seen) && Instant::now() < deadline {
+                    std::thread::yield_now();
+                    seen = threads(child.id());
+                }
+                let _ = child.kill();
+                let _ = child.wait();
+                assert!(
+                    started(&seen),
+                    "cyclictest's timer thread never ran: {seen:?}"
+                );
+                let policies: Vec<u32> = seen.iter().map(|&(p, _)| p).collect();
+                let timer = policies
+                    .iter()
+                    .filter(|&&p| p != libc::SCHED_OTHER as u32)
+                    .count();
+                match want {
+                    libc::SCHED_OTHER => assert_eq!(timer, 0, "priority 0: {policies:?}"),
+                    _ => assert_eq!(timer, 1, "priority {priority}: {policies:?}"),
+                }
             }
         }
     }

@@ -46,6 +46,10 @@ pub struct SoakBenchArgs {
     /// or without root to a scratch directory, removed at the end)
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Run without the full-disk fault (it needs a tmpfs mount, i.e. root); without this flag
+    /// a soak that cannot mount one fails before it starts
+    #[arg(long)]
+    pub no_disk_faults: bool,
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
@@ -156,14 +160,19 @@ fn fault_order(seed: u64, count: usize, disk: bool) -> Vec<(FaultKind, &'static 
 struct Tmpfs(PathBuf);
 
 impl Tmpfs {
-    fn mount(dir: &Path) -> Option<Self> {
-        let ok = Command::new("mount")
+    /// The mount, or mount's own words on why not.
+    fn mount(dir: &Path) -> Result<Self, String> {
+        let out = Command::new("mount")
             .args(["-t", "tmpfs", "-o", &format!("size={DISK_MB}m"), "tmpfs"])
             .arg(dir)
-            .stderr(Stdio::null())
-            .status()
-            .is_ok_and(|s| s.success());
-        ok.then(|| Self(dir.to_owned()))
+            .stdin(Stdio::null())
+            .output()
+            .map_err(|e| format!("running mount: {e}"))?;
+        if out.status.success() {
+            Ok(Self(dir.to_owned()))
+        } else {
+            Err(String::from_utf8_lossy(&out.stderr).trim().to_owned())
+        }
     }
 }
 
@@ -316,10 +325,23 @@ pub fn run(args: &SoakBenchArgs) -> Result<(), DaemonError> {
         .map_err(|e| DaemonError::io(format!("creating {}", out.display()), e))?;
     let disk = out.join("disk");
     std::fs::create_dir_all(&disk).map_err(|e| DaemonError::io("creating the log directory", e))?;
-    let tmpfs = Tmpfs::mount(&disk);
-    if tmpfs.is_none() {
-        tracing::warn!("cannot mount a tmpfs (needs root): no full-disk faults");
-    }
+    let tmpfs = if args.no_disk_faults {
+        None
+    } else {
+        match Tmpfs::mount(&disk) {
+            Ok(t) => Some(t),
+            Err(why) => {
+                if scratch {
+                    let _ = std::fs::remove_dir_all(&out);
+                }
+                return Err(DaemonError::Usage(format!(
+                    "the full-disk fault needs a tmpfs on {} and mount said: {why} (run as \
+                     root, or pass --no-disk-faults to soak without it)",
+                    disk.display()
+                )));
+            }
+        }
+    };
 
     cfg.duration_s = 0.0;
     cfg.runtime.instance = instance.clone();

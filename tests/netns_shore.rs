@@ -190,276 +190,6 @@ fn asv_in(net: &Netns, side: Side, args: &[&str], env: &[(&str, &str)]) -> (Opti
     )
 }
 
-#[test]
-fn at_256_kbit_the_telemetry_keeps_its_rate_and_an_estop_from_shore_stops_within_a_period() {
-    let Some(net) = Netns::create("at_256_kbit") else {
-        return;
-    };
-    net.limit_rate(Side::A, RATE_KBIT);
-    net.limit_rate(Side::B, RATE_KBIT);
-    let v = vessel(&net, "ns-rate", "tcp");
-    let record = TempDir::new("ns-rate-shore");
-    let endpoint = format!("tcp/{}:{PORT}", ADDR[0]);
-    let mut watch = shore(&net, "ns-rate", &endpoint, record.path());
-    let from = first_states(&mut watch, &v.inst) + 1_000_000_000;
-    // The measurement window: 8 s of telemetry, starting a second after the first states.
-    let window_s = 8.0;
-    std::thread::sleep(Duration::from_secs_f64(window_s + 1.0));
-
-    // Without the token: refused by the bridge, nothing reaches the plant.
-    let ctl = |token: Option<&str>| {
-        let env: Vec<(&str, &str)> = token.map(|t| ("ASV_SHORE_TOKEN", t)).into_iter().collect();
-        let args = [
-            "shore",
-            "ctl",
-            "--timeout",
-            "10",
-            "--connect",
-            &endpoint,
-            &v.inst,
-            "estop",
-        ];
-        asv_in(&net, Side::B, &args, &env)
-    };
-    let (code, out) = ctl(None);
-    assert_eq!(code, Some(1), "refused: {out}");
-    let sent = Instant::now();
-    let (code, out) = ctl(Some(TOKEN));
-    let round_trip = sent.elapsed();
-    assert_eq!(code, Some(0), "accepted: {out}");
-    let ack: Value = serde_json::from_str(out.trim()).expect("ack JSON");
-    assert_eq!(ack["status"]["mode"], "estop", "{ack}");
-    watch
-        .line_where(WAIT, |l| {
-            row(l, &v.inst).is_some_and(|r| r["mode"] == "estop")
-        })
-        .expect("the shore sees the estop");
-    let (status, _) = watch.stop(Duration::from_secs(30));
-    assert!(status.success(), "the shore's watch ended cleanly");
-    let (summary, log) = v.stop();
-
-    let got = states(&recorded(record.path()));
-    let fraction = rate_fraction(&got, from, window_s);
-    // The one audit record is the accepted estop: the refused request never reached the plant.
-    let [audit] = log.operator.as_slice() else {
-        panic!("expected one audit record: {:?}", log.operator);
-    };
-    let audit = *audit;
-    assert_eq!(
-        (audit.kind, audit.accepted, audit.mode),
-        (RequestKind::Mode as u32, 1, PlantMode::Estop as u32)
-    );
-    let estop = log
-        .states
-        .iter()
-        .find(|s| s.tick_target_ns >= audit.recv_ns && s.mode == PlantMode::Estop as u32)
-        .expect("an estop state after the request");
-    assert_eq!(
-        estop.tau_applied, [0.0; 3],
-        "the first estop state has zero thrust"
-    );
-    let due = estop.tick_target_ns - audit.recv_ns;
-    let published = estop.publish_ns - audit.recv_ns;
-    // Every state due a period after the request: estop, zero thrust.
-    for s in log
-        .states
-        .iter()
-        .filter(|s| s.tick_target_ns >= audit.recv_ns + PERIOD_NS)
-    {
-        assert_eq!(
-            (s.mode, s.tau_applied),
-            (PlantMode::Estop as u32, [0.0; 3]),
-            "state {}",
-            s.seq
-        );
-    }
-    let (misses, jitter) = loop_figures(&summary);
-    eprintln!(
-        "FIGURES tbf {RATE_KBIT} kbit/s: telemetry {:.1} % of {STATE_HZ} Hz over {window_s} s; \
-         estop: first zero-thrust estop state due {:.2} ms and published {:.2} ms after the \
-         plant received it (period {} ms); shore ctl round trip {:.0} ms; plant deadline misses \
-         {misses}, wake jitter µs {jitter}",
-        100.0 * fraction,
-        due as f64 / 1e6,
-        published as f64 / 1e6,
-        PERIOD_NS / 1_000_000,
-        round_trip.as_secs_f64() * 1e3,
-    );
-    assert!(
-        fraction >= 0.9,
-        "telemetry at {:.1} % of its rate",
-        100.0 * fraction
-    );
-    // The acceptance is the loop above, as in tests/operator.rs: every state due a period or
-    // more after the arrival has zero thrust. The plant applies the estop from the first
-    // substep starting at or after the arrival in the period it takes it at; a request handed
-    // over just after a tick's wake (stamped before that tick, seen once: first estop state
-    // due 10.2 ms after) is taken at the next tick, and zero thrust then holds from the start
-    // of that period — still within a period of the arrival, but reported one state later.
-    assert!(due <= 2 * PERIOD_NS, "estop due {due} ns after arrival");
-}
-
-#[test]
-fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
-    let Some(net) = Netns::create("a_10_s_partition") else {
-        return;
-    };
-    let v = vessel(&net, "ns-part", "tcp");
-    // Beside it, over the same seconds, the same vessel without the bridge: the host's own
-    // deadline misses and jitter, which the bridged loop's are compared with.
-    let baseline = vessel_without_bridge(&net, "ns-base");
-    let record = TempDir::new("ns-part-shore");
-    let endpoint = format!("tcp/{}:{PORT}", ADDR[0]);
-    let mut watch = shore(&net, "ns-part", &endpoint, record.path());
-    first_states(&mut watch, &v.inst);
-    let probe = Probe::new(&v.inst);
-
-    // The partition: the vessel's end of the link goes down for 10 s. Operator requests made on
-    // the vessel meanwhile emit events (accepted, mode changes) the shore cannot receive yet.
-    let drain = |probe: &Probe| -> Vec<Event> {
-        std::iter::from_fn(|| probe.events.try_recv().expect("recv")).collect()
-    };
-    drain(&probe);
-    net.set_link(Side::A, false);
-    let down = wall_ns();
-    let started = Instant::now();
-    let requests = [
-        ["mode", "hold"],
-        ["law", "stsmc"],
-        ["mode", "auto"],
-        ["law", "mp-stsmc"],
-    ];
-    for (i, words) in requests.iter().enumerate() {
-        let mut args = vec!["ctl", "--instance", &v.inst];
-        args.extend(words);
-        let (code, out) = asv_in(&net, Side::A, &args, &[]);
-        assert_eq!(code, Some(0), "{words:?}: {out}");
-        // Spread over the partition.
-        let at = Duration::from_secs(2 * (i as u64 + 1));
-        std::thread::sleep(at.saturating_sub(started.elapsed()));
-    }
-    std::thread::sleep(Duration::from_secs(10).saturating_sub(started.elapsed()));
-    let during = drain(&probe);
-    net.set_link(Side::A, true);
-    let up = wall_ns();
-    assert!(
-        during.len() >= requests.len(),
-        "events during the partition: {during:?}"
-    );
-    let last = during.last().expect("events").text().to_owned();
-    watch
-        .line_where(WAIT, |l| {
-            row(l, &v.inst).is_some_and(|r| {
-                r["event_texts"]
-                    .as_array()
-                    .is_some_and(|t| t.iter().any(|e| e["text"] == last.as_str()))
-            })
-        })
-        .unwrap_or_else(|| panic!("the shore never received {last:?}"));
-    let (status, shore_out) = watch.stop(Duration::from_secs(30));
-    assert!(status.success(), "the shore's watch ended cleanly");
-    let table = shore_out.lines().last().unwrap_or_default().to_owned();
-    let v_name = v.inst.clone();
-    let (summary, _) = v.stop();
-    let (base_summary, _) = baseline.stop();
-
-    let log = recorded(record.path());
-    let got = states(&log);
-    // The link was really down: nothing arrived from half a second into it until it came back.
-    let in_partition = got
-        .iter()
-        .filter(|(t, _)| (down + 500_000_000..up).contains(t))
-        .count();
-    assert_eq!(in_partition, 0, "states arrived during the partition");
-    let resumed = got
-        .iter()
-        .find(|(t, _)| *t > up)
-        .map(|(t, _)| (t - up) as f64 / 1e9)
-        .expect("telemetry after the partition");
-    // Every event of the partition, in order, each once.
-    let events: Vec<Event> = log
-        .iter()
-        .filter_map(|(_, p)| match p {
-            Payload::Event(e) => Some(*e),
-            _ => None,
-        })
-        .collect();
-    let key = |e: &Event| (e.source, e.seq);
-    let mut seen = std::collections::HashSet::new();
-    assert!(
-        events.iter().all(|e| seen.insert(key(e))),
-        "an event twice: {events:?}"
-    );
-    let positions: Vec<usize> = during
-        .iter()
-        .map(|d| {
-            events
-                .iter()
-                .position(|e| key(e) == key(d))
-                .unwrap_or_else(|| {
-                    let list = |es: &[Event]| -> Vec<String> {
-                        es.iter()
-                            .map(|e| format!("{}/{} {}: {}", e.source, e.seq, e.code, e.text()))
-                            .collect()
-                    };
-                    panic!(
-                        "event lost: {} {:?}\nduring: {:#?}\nshore: {:#?}\nits table: {table}",
-                        d.seq,
-                        d.text(),
-                        list(&during),
-                        list(&events)
-                    )
-                })
-        })
-        .collect();
-    // In order: each sender numbers its events, and the shore has each sender's in that order
-    // (the probe's interleaving of two senders is not an order to compare with).
-    for source in during.iter().map(|e| e.source) {
-        let theirs: Vec<usize> = during
-            .iter()
-            .zip(&positions)
-            .filter(|(e, _)| e.source == source)
-            .map(|(_, p)| *p)
-            .collect();
-        assert!(
-            theirs.windows(2).all(|w| w[0] < w[1]),
-            "source {source} out of order: {theirs:?}"
-        );
-    }
-    // Nothing skipped on shore: every bridge number up to the last was taken.
-    let row = row(&table, &v_name).expect("the vessel in the last table");
-    assert_eq!(row["events"], row["events_last"], "{row}");
-    let (misses, jitter) = loop_figures(&summary);
-    let (base_misses, base_jitter) = loop_figures(&base_summary);
-    let p99 = |j: &Value| j["p99"].as_f64().unwrap_or_else(|| panic!("no p99 in {j}"));
-    eprintln!(
-        "FIGURES 10 s partition: {} events during it, all delivered in order; telemetry resumed \
-         {resumed:.2} s after link up; plant deadline misses {misses} with the bridge vs \
-         {base_misses} without it beside it, wake jitter p99 {:.0} vs {:.0} µs \
-         (with: {jitter}; without: {base_jitter})",
-        during.len(),
-        p99(&jitter),
-        p99(&base_jitter),
-    );
-    assert!(
-        resumed <= 2.0,
-        "telemetry resumed {resumed:.2} s after the link"
-    );
-    // The loop is not held up by the partition. A plant waiting on the bridge would miss most
-    // ticks and wake late by whole periods; the host's own noise is what the run beside it
-    // shows (on a loaded 2-core host, up to 46 misses of about 2,000 ticks). The figures above
-    // are the measurement; the bounds only catch a loop the bridge holds up.
-    let ticks = ticks(&summary);
-    assert!(
-        (misses as f64) <= 2.0 * base_misses as f64 + 0.05 * ticks,
-        "{misses} deadline misses with the bridge against {base_misses} without, {ticks:.0} ticks"
-    );
-    assert!(
-        p99(&jitter) <= 3.0 * p99(&base_jitter) + PERIOD_NS as f64 / 1e3,
-        "wake jitter p99 {jitter} with the bridge against {base_jitter} without"
-    );
-}
-
 /// A UDP relay from local clients to `upstream` and back, like a NAT: each client address gets
 /// an upstream socket of its own (so a client that dials again is a new peer to the vessel),
 /// each datagram waits `delay`, and a seeded fraction `loss` is dropped, both ways.
@@ -592,62 +322,344 @@ fn relay(
     counts
 }
 
-#[test]
-fn with_100_ms_delay_and_5_percent_loss_the_telemetry_keeps_its_rate() {
-    let Some(net) = Netns::create("with_100_ms_delay") else {
-        return;
-    };
-    net.limit_rate(Side::A, RATE_KBIT);
-    net.limit_rate(Side::B, RATE_KBIT);
-    let v = vessel(&net, "ns-lossy", "udp");
-    let upstream: SocketAddr = format!("{}:{PORT}", ADDR[0]).parse().expect("address");
-    let relay = Relay::start(&net, Side::B, upstream, Duration::from_millis(100), 0.05);
-    let record = TempDir::new("ns-lossy-shore");
-    let connect = format!("udp/127.0.0.1:{}", relay.port);
-    let mut watch = shore(&net, "ns-lossy", &connect, record.path());
-    let from = first_states(&mut watch, &v.inst) + 1_000_000_000;
-    let window_s = 8.0;
-    std::thread::sleep(Duration::from_secs_f64(window_s + 1.5));
-    let (status, _) = watch.stop(Duration::from_secs(30));
-    assert!(status.success(), "the shore's watch ended cleanly");
-    let RelayCounts {
-        up: (up_fwd, up_drop),
-        down: (down_fwd, down_drop),
-    } = relay.finish();
-    let (summary, _) = v.stop();
+/// Tests that need root (scripts/test.sh runs them as root with `-- --ignored needs_root::`;
+/// they fail, never skip, where they cannot do their job).
+mod needs_root {
+    use super::*;
 
-    let got = states(&recorded(record.path()));
-    let fraction = rate_fraction(&got, from, window_s);
-    // Vessel → shore latency: arrival on shore against the plant's publish (one host clock).
-    let to = from + (window_s * 1e9) as u64;
-    let mut latency_ms: Vec<f64> = got
-        .iter()
-        .filter(|(t, _)| (from..to).contains(t))
-        .map(|(t, s)| (*t as f64 - s.publish_wall_ns as f64) / 1e6)
-        .collect();
-    assert!(!latency_ms.is_empty(), "no states in the window");
-    let p50 = percentile(&mut latency_ms, 0.5);
-    let p99 = percentile(&mut latency_ms, 0.99);
-    let (misses, _) = loop_figures(&summary);
-    eprintln!(
-        "FIGURES relay 100 ms each way, 5 % loss, tbf {RATE_KBIT} kbit/s, Zenoh over UDP: \
-         telemetry {:.1} % of {STATE_HZ} Hz over {window_s} s; vessel→shore latency p50 \
-         {p50:.1} ms, p99 {p99:.1} ms ({} states); relay to vessel {up_fwd} forwarded / \
-         {up_drop} dropped, to shore {down_fwd} / {down_drop}; plant deadline misses {misses}",
-        100.0 * fraction,
-        latency_ms.len(),
-    );
-    assert!(
-        fraction >= 0.9,
-        "telemetry at {:.1} % of its rate",
-        100.0 * fraction
-    );
-    // The relay was in the path: nothing arrives sooner than its delay.
-    assert!(p50 >= 100.0, "p50 {p50:.1} ms is below the relay's delay");
-    // It dropped about 5 % (few datagrams go toward the vessel: count both ways).
-    let (sent, dropped) = (up_fwd + down_fwd + up_drop + down_drop, up_drop + down_drop);
-    assert!(
-        dropped > 0 && dropped * 5 < sent,
-        "{dropped} of {sent} dropped"
-    );
+    #[test]
+    #[ignore = "needs root: network namespaces (ip netns)"]
+    fn at_256_kbit_the_telemetry_keeps_its_rate_and_an_estop_from_shore_stops_within_a_period() {
+        let net = Netns::create("at_256_kbit");
+        net.limit_rate(Side::A, RATE_KBIT);
+        net.limit_rate(Side::B, RATE_KBIT);
+        let v = vessel(&net, "ns-rate", "tcp");
+        let record = TempDir::new("ns-rate-shore");
+        let endpoint = format!("tcp/{}:{PORT}", ADDR[0]);
+        let mut watch = shore(&net, "ns-rate", &endpoint, record.path());
+        let from = first_states(&mut watch, &v.inst) + 1_000_000_000;
+        // The measurement window: 8 s of telemetry, starting a second after the first states.
+        let window_s = 8.0;
+        std::thread::sleep(Duration::from_secs_f64(window_s + 1.0));
+
+        // Without the token: refused by the bridge, nothing reaches the plant.
+        let ctl = |token: Option<&str>| {
+            let env: Vec<(&str, &str)> =
+                token.map(|t| ("ASV_SHORE_TOKEN", t)).into_iter().collect();
+            let args = [
+                "shore",
+                "ctl",
+                "--timeout",
+                "10",
+                "--connect",
+                &endpoint,
+                &v.inst,
+                "estop",
+            ];
+            asv_in(&net, Side::B, &args, &env)
+        };
+        let (code, out) = ctl(None);
+        assert_eq!(code, Some(1), "refused: {out}");
+        let sent = Instant::now();
+        let (code, out) = ctl(Some(TOKEN));
+        let round_trip = sent.elapsed();
+        assert_eq!(code, Some(0), "accepted: {out}");
+        let ack: Value = serde_json::from_str(out.trim()).expect("ack JSON");
+        assert_eq!(ack["status"]["mode"], "estop", "{ack}");
+        watch
+            .line_where(WAIT, |l| {
+                row(l, &v.inst).is_some_and(|r| r["mode"] == "estop")
+            })
+            .expect("the shore sees the estop");
+        let (status, _) = watch.stop(Duration::from_secs(30));
+        assert!(status.success(), "the shore's watch ended cleanly");
+        let (summary, log) = v.stop();
+
+        let got = states(&recorded(record.path()));
+        let fraction = rate_fraction(&got, from, window_s);
+        // The one audit record is the accepted estop: the refused request never reached the plant.
+        let [audit] = log.operator.as_slice() else {
+            panic!("expected one audit record: {:?}", log.operator);
+        };
+        let audit = *audit;
+        assert_eq!(
+            (audit.kind, audit.accepted, audit.mode),
+            (RequestKind::Mode as u32, 1, PlantMode::Estop as u32)
+        );
+        let estop = log
+            .states
+            .iter()
+            .find(|s| s.tick_target_ns >= audit.recv_ns && s.mode == PlantMode::Estop as u32)
+            .expect("an estop state after the request");
+        assert_eq!(
+            estop.tau_applied, [0.0; 3],
+            "the first estop state has zero thrust"
+        );
+        let due = estop.tick_target_ns - audit.recv_ns;
+        let published = estop.publish_ns - audit.recv_ns;
+        // Every state due a period after the request: estop, zero thrust.
+        for s in log
+            .states
+            .iter()
+            .filter(|s| s.tick_target_ns >= audit.recv_ns + PERIOD_NS)
+        {
+            assert_eq!(
+                (s.mode, s.tau_applied),
+                (PlantMode::Estop as u32, [0.0; 3]),
+                "state {}",
+                s.seq
+            );
+        }
+        let (misses, jitter) = loop_figures(&summary);
+        eprintln!(
+            "FIGURES tbf {RATE_KBIT} kbit/s: telemetry {:.1} % of {STATE_HZ} Hz over {window_s} s; \
+             estop: first zero-thrust estop state due {:.2} ms and published {:.2} ms after the \
+             plant received it (period {} ms); shore ctl round trip {:.0} ms; plant deadline misses \
+             {misses}, wake jitter µs {jitter}",
+            100.0 * fraction,
+            due as f64 / 1e6,
+            published as f64 / 1e6,
+            PERIOD_NS / 1_000_000,
+            round_trip.as_secs_f64() * 1e3,
+        );
+        assert!(
+            fraction >= 0.9,
+            "telemetry at {:.1} % of its rate",
+            100.0 * fraction
+        );
+        // The acceptance is the loop above, as in tests/operator.rs: every state due a period or
+        // more after the arrival has zero thrust. The plant applies the estop from the first
+        // substep starting at or after the arrival in the period it takes it at; a request handed
+        // over just after a tick's wake (stamped before that tick, seen once: first estop state
+        // due 10.2 ms after) is taken at the next tick, and zero thrust then holds from the start
+        // of that period — still within a period of the arrival, but reported one state later.
+        assert!(due <= 2 * PERIOD_NS, "estop due {due} ns after arrival");
+    }
+
+    #[test]
+    #[ignore = "needs root: network namespaces (ip netns)"]
+    fn a_10_s_partition_loses_no_event_and_telemetry_resumes_within_2_s() {
+        let net = Netns::create("a_10_s_partition");
+        let v = vessel(&net, "ns-part", "tcp");
+        // Beside it, over the same seconds, the same vessel without the bridge: the host's own
+        // deadline misses and jitter, which the bridged loop's are compared with.
+        let baseline = vessel_without_bridge(&net, "ns-base");
+        let record = TempDir::new("ns-part-shore");
+        let endpoint = format!("tcp/{}:{PORT}", ADDR[0]);
+        let mut watch = shore(&net, "ns-part", &endpoint, record.path());
+        first_states(&mut watch, &v.inst);
+        let probe = Probe::new(&v.inst);
+
+        // The partition: the vessel's end of the link goes down for 10 s. Operator requests made on
+        // the vessel meanwhile emit events (accepted, mode changes) the shore cannot receive yet.
+        let drain = |probe: &Probe| -> Vec<Event> {
+            std::iter::from_fn(|| probe.events.try_recv().expect("recv")).collect()
+        };
+        drain(&probe);
+        net.set_link(Side::A, false);
+        let down = wall_ns();
+        let started = Instant::now();
+        let requests = [
+            ["mode", "hold"],
+            ["law", "stsmc"],
+            ["mode", "auto"],
+            ["law", "mp-stsmc"],
+        ];
+        for (i, words) in requests.iter().enumerate() {
+            let mut args = vec!["ctl", "--instance", &v.inst];
+            args.extend(words);
+            let (code, out) = asv_in(&net, Side::A, &args, &[]);
+            assert_eq!(code, Some(0), "{words:?}: {out}");
+            // Spread over the partition.
+            let at = Duration::from_secs(2 * (i as u64 + 1));
+            std::thread::sleep(at.saturating_sub(started.elapsed()));
+        }
+        std::thread::sleep(Duration::from_secs(10).saturating_sub(started.elapsed()));
+        let during = drain(&probe);
+        net.set_link(Side::A, true);
+        let up = wall_ns();
+        assert!(
+            during.len() >= requests.len(),
+            "events during the partition: {during:?}"
+        );
+        let last = during.last().expect("events").text().to_owned();
+        watch
+            .line_where(WAIT, |l| {
+                row(l, &v.inst).is_some_and(|r| {
+                    r["event_texts"]
+                        .as_array()
+                        .is_some_and(|t| t.iter().any(|e| e["text"] == last.as_str()))
+                })
+            })
+            .unwrap_or_else(|| panic!("the shore never received {last:?}"));
+        let (status, shore_out) = watch.stop(Duration::from_secs(30));
+        assert!(status.success(), "the shore's watch ended cleanly");
+        let table = shore_out.lines().last().unwrap_or_default().to_owned();
+        let v_name = v.inst.clone();
+        let (summary, _) = v.stop();
+        let (base_summary, _) = baseline.stop();
+
+        let log = recorded(record.path());
+        let got = states(&log);
+        // The link was really down: nothing arrived from half a second into it until it came back.
+        let in_partition = got
+            .iter()
+            .filter(|(t, _)| (down + 500_000_000..up).contains(t))
+            .count();
+        assert_eq!(in_partition, 0, "states arrived during the partition");
+        let resumed = got
+            .iter()
+            .find(|(t, _)| *t > up)
+            .map(|(t, _)| (t - up) as f64 / 1e9)
+            .expect("telemetry after the partition");
+        // Every event of the partition, in order, each once.
+        let events: Vec<Event> = log
+            .iter()
+            .filter_map(|(_, p)| match p {
+                Payload::Event(e) => Some(*e),
+                _ => None,
+            })
+            .collect();
+        let key = |e: &Event| (e.source, e.seq);
+        let mut seen = std::collections::HashSet::new();
+        assert!(
+            events.iter().all(|e| seen.insert(key(e))),
+            "an event twice: {events:?}"
+        );
+        let positions: Vec<usize> = during
+            .iter()
+            .map(|d| {
+                events
+                    .iter()
+                    .position(|e| key(e) == key(d))
+                    .unwrap_or_else(|| {
+                        let list = |es: &[Event]| -> Vec<String> {
+                            es.iter()
+                                .map(|e| format!("{}/{} {}: {}", e.source, e.seq, e.code, e.text()))
+                                .collect()
+                        };
+                        panic!(
+                            "event lost: {} {:?}\nduring: {:#?}\nshore: {:#?}\nits table: {table}",
+                            d.seq,
+                            d.text(),
+                            list(&during),
+                            list(&events)
+                        )
+                    })
+            })
+            .collect();
+        // In order: each sender numbers its events, and the shore has each sender's in that order
+        // (the probe's interleaving of two senders is not an order to compare with).
+        for source in during.iter().map(|e| e.source) {
+            let theirs: Vec<usize> = during
+                .iter()
+                .zip(&positions)
+                .filter(|(e, _)| e.source == source)
+                .map(|(_, p)| *p)
+                .collect();
+            assert!(
+                theirs.windows(2).all(|w| w[0] < w[1]),
+                "source {source} out of order: {theirs:?}"
+            );
+        }
+        // Nothing skipped on shore: every bridge number up to the last was taken.
+        let row = row(&table, &v_name).expect("the vessel in the last table");
+        assert_eq!(row["events"], row["events_last"], "{row}");
+        let (misses, jitter) = loop_figures(&summary);
+        let (base_misses, base_jitter) = loop_figures(&base_summary);
+        let p99 = |j: &Value| j["p99"].as_f64().unwrap_or_else(|| panic!("no p99 in {j}"));
+        eprintln!(
+            "FIGURES 10 s partition: {} events during it, all delivered in order; telemetry resumed \
+             {resumed:.2} s after link up; plant deadline misses {misses} with the bridge vs \
+             {base_misses} without it beside it, wake jitter p99 {:.0} vs {:.0} µs \
+             (with: {jitter}; without: {base_jitter})",
+            during.len(),
+            p99(&jitter),
+            p99(&base_jitter),
+        );
+        assert!(
+            resumed <= 2.0,
+            "telemetry resumed {resumed:.2} s after the link"
+        );
+        // The loop is not held up by the partition. A plant waiting on the bridge would miss most
+        // ticks and wake late by whole periods; the host's own noise is what the run beside it
+        // shows (on a loaded 2-core host, up to 46 misses of about 2,000 ticks). The figures above
+        // are the measurement; the bounds catch a loop the bridge holds up (most ticks missed,
+        // wakes a period late) and leave room for a stall that hits one vessel and not the other.
+        let ticks = ticks(&summary);
+        assert!(
+            (misses as f64) <= base_misses as f64 + 0.03 * ticks,
+            "{misses} deadline misses with the bridge against {base_misses} without, {ticks:.0} ticks"
+        );
+        assert!(
+            p99(&jitter) <= 2.0 * p99(&base_jitter) + 0.5 * PERIOD_NS as f64 / 1e3,
+            "wake jitter p99 {jitter} with the bridge against {base_jitter} without"
+        );
+    }
+
+    #[test]
+    #[ignore = "needs root: network namespaces (ip netns)"]
+    fn with_100_ms_delay_and_5_percent_loss_the_telemetry_keeps_its_rate() {
+        let net = Netns::create("with_100_ms_delay");
+        net.limit_rate(Side::A, RATE_KBIT);
+        net.limit_rate(Side::B, RATE_KBIT);
+        let v = vessel(&net, "ns-lossy", "udp");
+        let upstream: SocketAddr = format!("{}:{PORT}", ADDR[0]).parse().expect("address");
+        let relay = Relay::start(&net, Side::B, upstream, Duration::from_millis(100), 0.05);
+        let record = TempDir::new("ns-lossy-shore");
+        let connect = format!("udp/127.0.0.1:{}", relay.port);
+        let mut watch = shore(&net, "ns-lossy", &connect, record.path());
+        let from = first_states(&mut watch, &v.inst) + 1_000_000_000;
+        let window_s = 8.0;
+        std::thread::sleep(Duration::from_secs_f64(window_s + 1.5));
+        let (status, _) = watch.stop(Duration::from_secs(30));
+        assert!(status.success(), "the shore's watch ended cleanly");
+        let RelayCounts {
+            up: (up_fwd, up_drop),
+            down: (down_fwd, down_drop),
+        } = relay.finish();
+        let (summary, _) = v.stop();
+
+        let got = states(&recorded(record.path()));
+        let fraction = rate_fraction(&got, from, window_s);
+        // Vessel → shore latency: arrival on shore against the plant's publish (one host clock).
+        let to = from + (window_s * 1e9) as u64;
+        let mut latency_ms: Vec<f64> = got
+            .iter()
+            .filter(|(t, _)| (from..to).contains(t))
+            .map(|(t, s)| (*t as f64 - s.publish_wall_ns as f64) / 1e6)
+            .collect();
+        assert!(!latency_ms.is_empty(), "no states in the window");
+        let p50 = percentile(&mut latency_ms, 0.5);
+        let p99 = percentile(&mut latency_ms, 0.99);
+        let (misses, _) = loop_figures(&summary);
+        eprintln!(
+            "FIGURES relay 100 ms each way, 5 % loss, tbf {RATE_KBIT} kbit/s, Zenoh over UDP: \
+             telemetry {:.1} % of {STATE_HZ} Hz over {window_s} s; vessel→shore latency p50 \
+             {p50:.1} ms, p99 {p99:.1} ms ({} states); relay to vessel {up_fwd} forwarded / \
+             {up_drop} dropped, to shore {down_fwd} / {down_drop}; plant deadline misses {misses}",
+            100.0 * fraction,
+            latency_ms.len(),
+        );
+        assert!(
+            fraction >= 0.9,
+            "telemetry at {:.1} % of its rate",
+            100.0 * fraction
+        );
+        // The relay was in the path: nothing arrives sooner than its delay.
+        assert!(p50 >= 100.0, "p50 {p50:.1} ms is below the relay's delay");
+        // And adds little to it (measured p50 102 ms, p99 102–108 ms): telemetry held back by
+        // batching, a queue that grows or retransmission stalls push these far out.
+        assert!(
+            p50 <= 150.0,
+            "p50 {p50:.1} ms: more than 50 ms beyond the relay's delay"
+        );
+        assert!(p99 <= 400.0, "p99 {p99:.1} ms: telemetry is held back");
+        // It dropped about 5 % (few datagrams go toward the vessel: count both ways).
+        let (sent, dropped) = (up_fwd + down_fwd + up_drop + down_drop, up_drop + down_drop);
+        assert!(
+            dropped > 0 && dropped * 5 < sent,
+            "{dropped} of {sent} dropped"
+        );
+    }
 }

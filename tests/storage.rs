@@ -19,26 +19,21 @@ use common::{Daemon, Probe, TempDir, asv, instance, run_asv, wait_exit};
 struct Tmpfs(PathBuf);
 
 impl Tmpfs {
-    fn mount(dir: &Path, size: &str) -> Option<Self> {
+    /// Panics, saying why, where it cannot mount (the callers are `needs_root` tests).
+    fn mount(dir: &Path, size: &str) -> Self {
         std::fs::create_dir_all(dir).expect("mount point");
         let out = Command::new("mount")
             .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
             .arg(dir)
-            .output();
-        match out {
-            Ok(o) if o.status.success() => Some(Self(dir.to_owned())),
-            Ok(o) => {
-                eprintln!(
-                    "SKIPPED: cannot mount a tmpfs (needs root): {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("SKIPPED: cannot run mount: {e}");
-                None
-            }
-        }
+            .output()
+            .expect("run mount");
+        assert!(
+            out.status.success(),
+            "cannot mount a tmpfs on {}: {}",
+            dir.display(),
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+        Self(dir.to_owned())
     }
 }
 
@@ -48,14 +43,14 @@ impl Drop for Tmpfs {
     }
 }
 
-/// A 2 MiB tmpfs on `dir/disk`, filled but for about `leave_kib` KiB (`None`: no mount).
-fn small_disk(dir: &Path, leave_kib: usize) -> Option<(Tmpfs, PathBuf)> {
+/// A 2 MiB tmpfs on `dir/disk`, filled but for about `leave_kib` KiB.
+fn small_disk(dir: &Path, leave_kib: usize) -> (Tmpfs, PathBuf) {
     let disk = dir.join("disk");
-    let mount = Tmpfs::mount(&disk, "2m")?;
+    let mount = Tmpfs::mount(&disk, "2m");
     let free = (asv_recorder::storage::free_mb(&disk).expect("free") * 1048576.0) as usize;
     let filler = vec![1u8; free.saturating_sub(leave_kib * 1024)];
     std::fs::write(disk.join("filler"), filler).expect("fill");
-    Some((mount, disk))
+    (mount, disk)
 }
 
 /// Writes the configuration `toml` as `dir/name`; returns its path.
@@ -185,87 +180,6 @@ fn spawn_run(cfg: &str, inst: &str, out: &Path, log: &Path) -> std::process::Chi
 }
 
 #[test]
-fn a_full_disk_pauses_the_recorder_not_the_plant() {
-    let dir = TempDir::new("storage-full");
-    // Leave about 320 KiB: a few seconds of a 100 Hz run.
-    let Some((_mount, disk)) = small_disk(dir.path(), 320) else {
-        return;
-    };
-    let cfg = config(
-        dir.path(),
-        "full.toml",
-        "[recorder]\nmin_free_mb = 0.0\nchunk_interval_s = 0.25\n",
-    );
-    // The same run beside it on a disk with room: the host's own deadline misses (a loaded
-    // 2-core machine misses some), against which the full disk's are compared.
-    let (inst, control_inst) = (instance("diskfull"), instance("diskroom"));
-    let (probe, control_probe) = (Probe::new(&inst), Probe::new(&control_inst));
-    let launcher_log = dir.path().join("launcher.log");
-    let mut run = spawn_run(&cfg, &inst, &disk, &launcher_log);
-    let mut control = spawn_run(
-        &cfg,
-        &control_inst,
-        &dir.path().join("room"),
-        &dir.path().join("control.log"),
-    );
-
-    let failed = probe.event_where(Duration::from_secs(30), |e| {
-        is_recorder(e, EventCode::WriteFailed)
-    });
-    assert!(failed.text().contains("No space left"), "{}", failed.text());
-    let full_at = probe
-        .state_where(Duration::from_secs(5), |s| s.publish_ns >= failed.stamp_ns)
-        .t;
-    // To the end of the run, seconds past full: a plant held up by the recorder would miss
-    // most of these ticks; one that is not misses about what the run beside it misses.
-    let late = probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
-    let control_late = control_probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
-    let ticks_past_full = ((late.t - full_at) * 100.0) as u32;
-    eprintln!(
-        "deadline misses by t = 11 s: full disk {} (full at t = {full_at:.2} s, {ticks_past_full} \
-         ticks past full), disk with room {}",
-        late.deadline_misses, control_late.deadline_misses
-    );
-    assert!(
-        late.deadline_misses <= control_late.deadline_misses + ticks_past_full / 4,
-        "{} deadline misses on the full disk against {} beside it, {ticks_past_full} ticks past full",
-        late.deadline_misses,
-        control_late.deadline_misses
-    );
-    wait_exit(&mut control, Duration::from_secs(60));
-    wait_exit(&mut run, Duration::from_secs(60));
-    let text = std::fs::read_to_string(&launcher_log).expect("launcher log");
-    assert!(
-        !text.contains("restarting") && !text.contains("ended with"),
-        "the recorder was restarted or failed:\n{text}"
-    );
-    // It kept draining while it could not write, and said so when it stopped.
-    assert!(
-        text.lines()
-            .any(|l| l.contains("log finished") && !l.contains("not_recorded=0")),
-        "{text}"
-    );
-    // Its summary names the file cut back and how to read it.
-    assert!(text.contains("cut back after a write failure"), "{text}");
-    let files = check_logs(&disk, dir.path());
-    assert_consecutive(&files);
-    assert_eq!(
-        files[0].first(),
-        Some(&0),
-        "the first file starts at the first state"
-    );
-    let names: Vec<String> = std::fs::read_dir(&disk)
-        .expect("list")
-        .filter_map(Result::ok)
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .collect();
-    assert!(
-        names.iter().all(|n| n == "filler" || n.ends_with(".mcap")),
-        "{names:?}"
-    );
-}
-
-#[test]
 fn a_file_size_limit_cuts_the_file_and_recording_continues_in_the_next() {
     let dir = TempDir::new("storage-fsize");
     let logs = dir.path().join("logs");
@@ -325,54 +239,140 @@ fn a_file_size_limit_cuts_the_file_and_recording_continues_in_the_next() {
     }
 }
 
-#[test]
-fn below_the_floor_the_file_is_finished_and_a_start_is_refused() {
-    let dir = TempDir::new("storage-floor");
-    let Some((_mount, disk)) = small_disk(dir.path(), 400) else {
-        return;
-    };
-    let cfg = config(
-        dir.path(),
-        "floor.toml",
-        "[recorder]\nmin_free_mb = 0.25\nchunk_interval_s = 0.25\n",
-    );
-    let inst = instance("diskfloor");
-    let probe = Probe::new(&inst);
-    let trio = Trio::start(&cfg, &inst, &disk, "8", |_| {});
-    let low = probe.event_where(Duration::from_secs(30), |e| {
-        is_recorder(e, EventCode::LowDisk)
-    });
-    assert!(
-        low.text().contains("MiB free < min_free_mb 0.25") && low.text().contains("finished"),
-        "{}",
-        low.text()
-    );
-    trio.finish();
-    // One file, complete (summary and index): it was finished while there was room.
-    let logs: Vec<PathBuf> = std::fs::read_dir(&disk)
-        .expect("list")
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    assert_eq!(logs.len(), 1, "{logs:?}");
-    let log = read_log(&logs[0]).expect("a complete log");
-    assert!(!log.states.is_empty());
+/// Tests that need root (scripts/test.sh runs them as root with `-- --ignored needs_root::`;
+/// they fail, never skip, where they cannot do their job).
+mod needs_root {
+    use super::*;
 
-    // A recorder does not start on a disk below its floor, and says why.
-    let out = disk.to_str().expect("utf-8");
-    let (status, _, stderr) = run_asv(&[
-        "recorder",
-        "--config",
-        &cfg,
-        "--instance",
-        &instance("floor2"),
-        "--out",
-        out,
-    ]);
-    assert_eq!(status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains(out) && stderr.contains("MiB free, below recorder.min_free_mb = 0.25 MiB"),
-        "{stderr}"
-    );
+    #[test]
+    #[ignore = "needs root: mounts a tmpfs"]
+    fn a_full_disk_pauses_the_recorder_not_the_plant() {
+        let dir = TempDir::new("storage-full");
+        // Leave about 320 KiB: a few seconds of a 100 Hz run.
+        let (_mount, disk) = small_disk(dir.path(), 320);
+        let cfg = config(
+            dir.path(),
+            "full.toml",
+            "[recorder]\nmin_free_mb = 0.0\nchunk_interval_s = 0.25\n",
+        );
+        // The same run beside it on a disk with room: the host's own deadline misses (a loaded
+        // 2-core machine misses some), against which the full disk's are compared.
+        let (inst, control_inst) = (instance("diskfull"), instance("diskroom"));
+        let (probe, control_probe) = (Probe::new(&inst), Probe::new(&control_inst));
+        let launcher_log = dir.path().join("launcher.log");
+        let mut run = spawn_run(&cfg, &inst, &disk, &launcher_log);
+        let mut control = spawn_run(
+            &cfg,
+            &control_inst,
+            &dir.path().join("room"),
+            &dir.path().join("control.log"),
+        );
+
+        let failed = probe.event_where(Duration::from_secs(30), |e| {
+            is_recorder(e, EventCode::WriteFailed)
+        });
+        assert!(failed.text().contains("No space left"), "{}", failed.text());
+        let full_at = probe
+            .state_where(Duration::from_secs(5), |s| s.publish_ns >= failed.stamp_ns)
+            .t;
+        // To the end of the run, seconds past full: a plant held up by the recorder would miss
+        // most of these ticks; one that is not misses about what the run beside it misses.
+        let late = probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
+        let control_late = control_probe.state_where(Duration::from_secs(30), |s| s.t >= 11.0);
+        let ticks_past_full = ((late.t - full_at) * 100.0) as u32;
+        eprintln!(
+            "deadline misses by t = 11 s: full disk {} (full at t = {full_at:.2} s, {ticks_past_full} \
+             ticks past full), disk with room {}",
+            late.deadline_misses, control_late.deadline_misses
+        );
+        assert!(
+            late.deadline_misses <= control_late.deadline_misses + ticks_past_full / 4,
+            "{} deadline misses on the full disk against {} beside it, {ticks_past_full} ticks past full",
+            late.deadline_misses,
+            control_late.deadline_misses
+        );
+        wait_exit(&mut control, Duration::from_secs(60));
+        wait_exit(&mut run, Duration::from_secs(60));
+        let text = std::fs::read_to_string(&launcher_log).expect("launcher log");
+        assert!(
+            !text.contains("restarting") && !text.contains("ended with"),
+            "the recorder was restarted or failed:\n{text}"
+        );
+        // It kept draining while it could not write, and said so when it stopped.
+        assert!(
+            text.lines()
+                .any(|l| l.contains("log finished") && !l.contains("not_recorded=0")),
+            "{text}"
+        );
+        // Its summary names the file cut back and how to read it.
+        assert!(text.contains("cut back after a write failure"), "{text}");
+        let files = check_logs(&disk, dir.path());
+        assert_consecutive(&files);
+        assert_eq!(
+            files[0].first(),
+            Some(&0),
+            "the first file starts at the first state"
+        );
+        let names: Vec<String> = std::fs::read_dir(&disk)
+            .expect("list")
+            .filter_map(Result::ok)
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(
+            names.iter().all(|n| n == "filler" || n.ends_with(".mcap")),
+            "{names:?}"
+        );
+    }
+
+    #[test]
+    #[ignore = "needs root: mounts a tmpfs"]
+    fn below_the_floor_the_file_is_finished_and_a_start_is_refused() {
+        let dir = TempDir::new("storage-floor");
+        let (_mount, disk) = small_disk(dir.path(), 400);
+        let cfg = config(
+            dir.path(),
+            "floor.toml",
+            "[recorder]\nmin_free_mb = 0.25\nchunk_interval_s = 0.25\n",
+        );
+        let inst = instance("diskfloor");
+        let probe = Probe::new(&inst);
+        let trio = Trio::start(&cfg, &inst, &disk, "8", |_| {});
+        let low = probe.event_where(Duration::from_secs(30), |e| {
+            is_recorder(e, EventCode::LowDisk)
+        });
+        assert!(
+            low.text().contains("MiB free < min_free_mb 0.25") && low.text().contains("finished"),
+            "{}",
+            low.text()
+        );
+        trio.finish();
+        // One file, complete (summary and index): it was finished while there was room.
+        let logs: Vec<PathBuf> = std::fs::read_dir(&disk)
+            .expect("list")
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        assert_eq!(logs.len(), 1, "{logs:?}");
+        let log = read_log(&logs[0]).expect("a complete log");
+        assert!(!log.states.is_empty());
+
+        // A recorder does not start on a disk below its floor, and says why.
+        let out = disk.to_str().expect("utf-8");
+        let (status, _, stderr) = run_asv(&[
+            "recorder",
+            "--config",
+            &cfg,
+            "--instance",
+            &instance("floor2"),
+            "--out",
+            out,
+        ]);
+        assert_eq!(status.code(), Some(1), "{stderr}");
+        assert!(
+            stderr.contains(out)
+                && stderr.contains("MiB free, below recorder.min_free_mb = 0.25 MiB"),
+            "{stderr}"
+        );
+    }
 }

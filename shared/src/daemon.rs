@@ -72,6 +72,9 @@ pub enum DaemonError {
     /// A child process ended with a failure.
     #[error("{name} ended with {status}")]
     ChildFailed { name: String, status: ExitStatus },
+    /// A benchmark could not measure what it was asked to (`--strict`).
+    #[error("{0}")]
+    Incomplete(String),
     /// A child process did not finish its run within `waited` (it was stopped).
     #[error("{name} did not finish its run within {waited:?}")]
     ChildTimedOut { name: String, waited: Duration },

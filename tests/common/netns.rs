@@ -54,14 +54,14 @@ fn run(program: &str, args: &[&str]) -> Result<(), String> {
 }
 
 impl Netns {
-    /// A fresh pair for `test`, up and addressed; `None` (with a message why) when this machine
-    /// cannot make namespaces.
-    pub fn create(test: &str) -> Option<Self> {
+    /// A fresh pair for `test`, up and addressed. Panics, saying why, where this machine cannot
+    /// make namespaces: the tests that call it are `needs_root` tests, run only when asked for.
+    pub fn create(test: &str) -> Self {
         // SAFETY: geteuid has no preconditions.
-        if unsafe { libc::geteuid() } != 0 {
-            eprintln!("SKIPPED {test}: network namespaces need root");
-            return None;
-        }
+        assert!(
+            unsafe { libc::geteuid() } == 0,
+            "{test}: network namespaces need root"
+        );
         static NEXT: AtomicU32 = AtomicU32::new(0);
         let tag = format!(
             "{}x{}",
@@ -70,8 +70,7 @@ impl Netns {
         );
         let names = [format!("asv{tag}a"), format!("asv{tag}b")];
         if let Err(e) = run("ip", &["netns", "add", &names[0]]) {
-            eprintln!("SKIPPED {test}: cannot create a network namespace: {e}");
-            return None;
+            panic!("{test}: cannot create a network namespace: {e}");
         }
         // From here on, Drop removes what exists.
         let ns = Self {
@@ -81,7 +80,7 @@ impl Netns {
         };
         ns.setup()
             .unwrap_or_else(|e| panic!("setting up {ns:?}: {e}"));
-        Some(ns)
+        ns
     }
 
     fn setup(&self) -> Result<(), String> {
