@@ -68,20 +68,6 @@ fn a_root_open_to_others_or_not_a_directory_is_refused() {
     assert!(plant.stop().success());
 }
 
-#[test]
-fn a_root_another_user_made_is_refused() {
-    if !is_root() {
-        eprintln!("skipped: needs root to make a directory owned by another user");
-        return;
-    }
-    let dir = TempDir::new("ipcroot-other");
-    let theirs = dir.path().join("theirs");
-    std::fs::create_dir(&theirs).unwrap();
-    std::fs::set_permissions(&theirs, std::fs::Permissions::from_mode(0o700)).unwrap();
-    std::os::unix::fs::chown(&theirs, Some(65534), Some(65534)).unwrap();
-    plant_refuses(&theirs, "owned by uid 65534");
-}
-
 /// Runs `cmd args` as uid/gid 65534 with no supplementary groups; whether it succeeded, and
 /// its stderr.
 fn as_nobody(cmd: &str, args: &[&str]) -> (bool, String) {
@@ -97,63 +83,80 @@ fn as_nobody(cmd: &str, args: &[&str]) -> (bool, String) {
     )
 }
 
-#[test]
-fn another_user_can_neither_enter_the_root_nor_open_a_segment() {
-    if !is_root() || Command::new("setpriv").arg("--version").output().is_err() {
-        eprintln!("skipped: needs root and setpriv (util-linux) to act as another user");
-        return;
-    }
-    let inst = instance("ipc-private");
-    let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
-    let controller = Daemon::start("controller", &["--instance", &inst]);
-    // The loop runs: the command topic has a publisher and a subscriber.
-    let probe = Probe::new(&inst);
-    let _ = probe.state_where(Duration::from_secs(10), |s| s.seq >= 10);
+/// Tests that need root (scripts/test.sh runs them as root with `-- --ignored needs_root::`;
+/// they fail, never skip, where they cannot do their job).
+mod needs_root {
+    use super::*;
 
-    let root = ipc_root();
-    let (entered, why) = as_nobody("ls", &[root.to_str().unwrap()]);
-    assert!(!entered, "another user listed {root:?}");
-    assert!(why.contains("Permission denied"), "{why}");
-
-    let prefix = format!("asv{}_", unsafe { libc::geteuid() });
-    let segments: Vec<_> = std::fs::read_dir("/dev/shm")
-        .expect("/dev/shm")
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| {
-            p.file_name()
-                .and_then(|n| n.to_str())
-                .is_some_and(|n| n.starts_with(&prefix))
-        })
-        .collect();
-    assert!(
-        segments.len() >= 4,
-        "the stack's segments in /dev/shm: {segments:?}"
-    );
-    let mut shared = Vec::new();
-    let mut refused = 0;
-    for seg in &segments {
-        let name = seg.file_name().unwrap().to_str().unwrap();
-        // iceoryx2's one global management segment is made for every user on purpose (0666);
-        // it holds no topic data.
-        if name.ends_with(".global_mgmt") {
-            shared.push(name.to_owned());
-            continue;
-        }
-        let (read, why) = as_nobody("head", &["-c", "1", seg.to_str().unwrap()]);
-        assert!(!read, "another user read {seg:?}");
-        // Other tests' segments come and go meanwhile.
-        if !seg.exists() {
-            continue;
-        }
-        assert!(why.contains("Permission denied"), "{seg:?}: {why}");
-        refused += 1;
+    #[test]
+    #[ignore = "needs root: acts as another user"]
+    fn a_root_another_user_made_is_refused() {
+        assert!(
+            is_root(),
+            "needs root to make a directory owned by another user"
+        );
+        let dir = TempDir::new("ipcroot-other");
+        let theirs = dir.path().join("theirs");
+        std::fs::create_dir(&theirs).unwrap();
+        std::fs::set_permissions(&theirs, std::fs::Permissions::from_mode(0o700)).unwrap();
+        std::os::unix::fs::chown(&theirs, Some(65534), Some(65534)).unwrap();
+        plant_refuses(&theirs, "owned by uid 65534");
     }
-    eprintln!(
-        "FIGURES {refused} segments of the stack refused to another user; shared by design: \
-         {shared:?}"
-    );
-    assert!(refused >= 4, "only {refused} segments tried");
-    assert!(controller.stop().success());
-    assert!(plant.stop().success());
+
+    #[test]
+    #[ignore = "needs root: acts as another user"]
+    fn another_user_can_neither_enter_the_root_nor_open_a_segment() {
+        assert!(is_root(), "needs root to act as another user");
+        assert!(
+            Command::new("setpriv").arg("--version").output().is_ok(),
+            "needs setpriv (util-linux) to act as another user"
+        );
+        let inst = instance("ipc-private");
+        let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "0"]);
+        let controller = Daemon::start("controller", &["--instance", &inst]);
+        // The loop runs: the command topic has a publisher and a subscriber.
+        let probe = Probe::new(&inst);
+        let _ = probe.state_where(Duration::from_secs(10), |s| s.seq >= 10);
+
+        let root = ipc_root();
+        let (entered, why) = as_nobody("ls", &[root.to_str().unwrap()]);
+        assert!(!entered, "another user listed {root:?}");
+        assert!(why.contains("Permission denied"), "{why}");
+
+        let prefix = format!("asv{}_", unsafe { libc::geteuid() });
+        let segments: Vec<_> = std::fs::read_dir("/dev/shm")
+            .expect("/dev/shm")
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with(&prefix))
+            })
+            .collect();
+        assert!(
+            segments.len() >= 4,
+            "the stack's segments in /dev/shm: {segments:?}"
+        );
+        let mut refused = 0;
+        for seg in &segments {
+            // Every one 0600, iceoryx2's global management segment too (it makes that one for
+            // every user; ours is restricted once a node exists).
+            if let Ok(meta) = std::fs::metadata(seg) {
+                assert_eq!(meta.mode() & 0o777, 0o600, "mode of {seg:?}");
+            }
+            let (read, why) = as_nobody("head", &["-c", "1", seg.to_str().unwrap()]);
+            assert!(!read, "another user read {seg:?}");
+            // Other tests' segments come and go meanwhile.
+            if !seg.exists() {
+                continue;
+            }
+            assert!(why.contains("Permission denied"), "{seg:?}: {why}");
+            refused += 1;
+        }
+        eprintln!("FIGURES {refused} segments of the stack refused to another user");
+        assert!(refused >= 4, "only {refused} segments tried");
+        assert!(controller.stop().success());
+        assert!(plant.stop().success());
+    }
 }

@@ -8,7 +8,7 @@
 //! only its user can enter, and a per-user prefix for the shared memory in `/dev/shm`.
 
 use std::fmt::Debug;
-use std::os::unix::fs::{DirBuilderExt, MetadataExt};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
 use std::path::PathBuf;
 use std::sync::OnceLock;
 use std::time::Duration;
@@ -384,6 +384,7 @@ impl Ipc {
                 name: node_name,
                 source,
             })?;
+        restrict_global_segment()?;
         Ok(Self {
             node,
             instance: instance.to_owned(),
@@ -646,6 +647,53 @@ fn private_config(root: &std::path::Path) -> Result<Config, String> {
     config.global.prefix =
         FileName::new(format!("asv{}_", euid()).as_bytes()).map_err(|e| format!("prefix: {e}"))?;
     Ok(config)
+}
+
+/// Where iceoryx2 keeps its shared memory.
+const SHM_DIR: &str = "/dev/shm";
+
+/// iceoryx2 makes its one global management segment (`<prefix>node.<version>.global_mgmt`, a
+/// counter from which it numbers nodes) readable and writable by every user, whatever the
+/// umask. Ours carries our per-user prefix, so only our user needs it: it is made 0600 once the
+/// node that opened or created it exists. One another user made first under our prefix (to
+/// change our node numbering) is refused, naming it.
+fn restrict_global_segment() -> Result<(), IpcError> {
+    let Ok(config) = ipc_config() else {
+        return Ok(());
+    };
+    let prefix = String::from_utf8_lossy(config.global.prefix.as_bytes()).into_owned();
+    let refuse = |path: &std::path::Path, reason: String| IpcError::Root {
+        path: path.display().to_string(),
+        reason,
+    };
+    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if !(name.starts_with(&prefix) && name.ends_with(".global_mgmt")) {
+            continue;
+        }
+        let path = entry.path();
+        let Ok(meta) = std::fs::symlink_metadata(&path) else {
+            continue; // removed meanwhile
+        };
+        if meta.uid() != euid() {
+            return Err(refuse(
+                &path,
+                format!(
+                    "iceoryx2's global segment under our prefix is owned by uid {}, not by us",
+                    meta.uid()
+                ),
+            ));
+        }
+        if meta.mode() & 0o077 != 0 {
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600))
+                .map_err(|e| refuse(&path, format!("cannot make it 0600: {e}")))?;
+        }
+    }
+    Ok(())
 }
 
 /// Removes the resources of nodes whose processes died (after `kill -9`).
