@@ -52,7 +52,8 @@ fn run_at(rate_hz: u32, duration_s: f64) {
     );
     // Loose bounds: on a loaded 2-core VM the daemons are descheduled for tens of ms at times
     // (measured while two compilers ran: wake p99 50 ms, 7 % of states unanswered). A broken
-    // controller or timer is far outside them.
+    // controller or timer is far outside them: one that answers every other state leaves 50 %
+    // unanswered, one slower than a period misses every deadline.
     assert!(
         a.wake_jitter_us.p50 < 1_000.0,
         "wake jitter {:?}",
@@ -64,13 +65,13 @@ fn run_at(rate_hz: u32, duration_s: f64) {
         a.state_to_command_us
     );
     assert!(
-        (a.unanswered as f64) < 0.5 * expected as f64,
-        "{} states unanswered",
+        (a.unanswered as f64) < 0.2 * expected as f64,
+        "{} of {expected} states unanswered",
         a.unanswered
     );
     assert!(
-        (a.deadline_misses as f64) < 0.5 * expected as f64,
-        "{} deadline misses",
+        (a.deadline_misses as f64) < 0.2 * expected as f64,
+        "{} deadline misses in {expected} ticks",
         a.deadline_misses
     );
     // Sleeping, not spinning: a busy-waiting plant would use about one CPU second per second.

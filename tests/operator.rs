@@ -282,11 +282,11 @@ fn a_hundred_requests_a_second_for_ten_seconds_cost_the_loop_no_deadline_miss() 
     );
     // The server is not in the loop: the flood may not add misses beyond the host's own. A
     // server that held the loop while it answers (it waits up to a tick for the loop to take a
-    // request) would miss a large share of the 1000 ticks that carry one; the bound (twice
-    // the quiet system's misses plus 5 % of the ticks) leaves room for a stall that hits one
-    // system and not the other on a loaded 2-core machine.
+    // request) would miss most of the 1000 ticks that carry one; the bound (the quiet system's
+    // misses plus 2 % of the ticks) catches that and leaves room for a stall that hits one
+    // system and not the other on a loaded 2-core machine. (Measured: 0 and 0.)
     assert!(
-        flood <= 2 * quiet + ticks / 20,
+        flood <= quiet + ticks / 50,
         "{flood} misses with requests vs {quiet} without ({ticks} ticks)"
     );
     let status = wait_for(&flood_probe.status, WAIT, &mut |_| true).expect("a status");

@@ -2,9 +2,12 @@
 //! mid-run, a hold under the paper disturbance, a square waypoint route, an estop — applied by
 //! the same stepper as the lockstep plant.
 
+mod common;
+
 use asv::sim;
 use asv_shared::config::{Config, LawKind, OperatorEntry};
 use asv_shared::messages::{MODE_ESTOP, MODE_HOLD, ReferenceKind};
+use common::figures::{assert_documented, assert_figure};
 
 /// What a run produced, per control step.
 #[derive(Default)]
@@ -102,6 +105,8 @@ fn law_switch_mid_run_is_bumpless_and_settles_like_the_new_law() {
     );
     assert!(into <= 2.0 * before, "{into} vs {before}");
     assert!(after <= 2.0 * own, "{after} vs {own}");
+    assert_figure("thrust step into the switch (N)", into, "2.16e-2");
+    assert_figure("largest step in the second before (N)", before, "4.65e-2");
     // What "bumpless" guarantees (docs/operator.md): the first command of the new law is the
     // one the old law would have sent at that state (to rounding) ...
     let mut mp = cfg.clone();
@@ -117,15 +122,32 @@ fn law_switch_mid_run_is_bumpless_and_settles_like_the_new_law() {
     // ... and from the next step on the thrust is the new law's own, not the old law's.
     let next_gap = norm([0, 1, 2].map(|a| r.tau[k + 1][a] - old_law.tau[k + 1][a]));
     assert!(next_gap > 1e3 * gap.max(1e-12), "{next_gap} vs {gap}");
-    // 10 s later the steady errors are within 2x those of stsmc all along.
+    // 10 s later the steady errors are those of stsmc all along, to the figures' digits.
     let (switched, reference) = (rms_error(&r, 30.0, 40.0), rms_error(&all_along, 30.0, 40.0));
-    eprintln!("rms error 30-40 s: switched {switched:?}, stsmc all along {reference:?}");
-    for a in 0..3 {
-        assert!(
-            switched[a] <= 2.0 * reference[a],
-            "axis {a}: {switched:?} vs {reference:?}"
+    let stated_switched = ["1.98e-6", "2.16e-6", "2.15e-6"];
+    let stated_reference = ["2.21e-6", "2.34e-6", "2.09e-6"];
+    for (a, axis) in ["x", "y", "psi"].iter().enumerate() {
+        assert_figure(
+            &format!("rms {axis} 30-40 s, switched"),
+            switched[a],
+            stated_switched[a],
+        );
+        assert_figure(
+            &format!("rms {axis} 30-40 s, stsmc all along"),
+            reference[a],
+            stated_reference[a],
         );
     }
+    assert_documented(
+        "docs/operator.md",
+        &format!(
+            "steps the thrust by 2.16e-2 N into the switch against 4.65e-2 N, the largest step \
+             in the second before, and the steady RMS error 30–40 s is {} against {} for stsmc \
+             all along",
+            stated_switched.join(" / "),
+            stated_reference.join(" / ")
+        ),
+    );
 }
 
 #[test]
@@ -155,9 +177,15 @@ fn hold_under_the_paper_disturbance_keeps_the_pose_and_auto_resumes() {
     eprintln!(
         "hold: largest distance from the hold pose after 10 s {worst_m:.3e} m, {worst_rad:.3e} rad"
     );
-    assert!(
-        worst_m <= 0.05 && worst_rad <= 0.02,
-        "{worst_m} m, {worst_rad} rad"
+    assert_figure("hold: distance from the hold pose (m)", worst_m, "1.4e-6");
+    assert_figure(
+        "hold: heading from the hold pose (rad)",
+        worst_rad,
+        "9.8e-6",
+    );
+    assert_documented(
+        "docs/operator.md",
+        "`hold` under the paper disturbance stays within 1.4e-6 m and 9.8e-6 rad of the hold pose",
     );
     // Auto: the paper reference again.
     let back = r.t.iter().position(|&t| t >= 30.0 - 1e-9).expect("auto");
@@ -193,10 +221,20 @@ fn square_route_is_flown_in_order_within_the_arrival_radius() {
         // The next corner is looked for only after this one (the start is the last corner).
         after += i + 1;
     }
-    assert!(
-        route.cross_track_rms_m < 0.05,
-        "{}",
-        route.cross_track_rms_m
+    for (w, stated) in route.waypoints.iter().zip(["24.7", "49.4", "74.1", "98.8"]) {
+        assert_figure("corner reached (s)", w.reached_s, stated);
+    }
+    let worst_arrival = route
+        .waypoints
+        .iter()
+        .map(|w| w.distance_m)
+        .fold(0.0, f64::max);
+    assert_figure("largest distance at arrival (m)", worst_arrival, "2.3e-6");
+    assert_figure("cross-track RMS (m)", route.cross_track_rms_m, "9.3e-7");
+    assert_documented(
+        "docs/operator.md",
+        "reaches its corners in order (24.7, 49.4, 74.1, 98.8 s; ≤ 2.3e-6 m at arrival, radius \
+         0.25 m), cross-track RMS 9.3e-7 m",
     );
     // And in `asv sim --json`.
     let json = asv::report::sim_json(&cfg.name, std::slice::from_ref(&run));

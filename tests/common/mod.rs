@@ -2,6 +2,7 @@
 //! from their `READY` line, and an IPC probe that watches the topics.
 #![allow(dead_code)]
 
+pub mod figures;
 pub mod netns;
 
 use std::io::{BufRead, BufReader};
