@@ -4,6 +4,7 @@
 
 mod common;
 
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Mutex, MutexGuard};
@@ -29,8 +30,9 @@ struct Run {
 }
 
 impl Run {
-    /// `asv run` with the test's heartbeat timeout and `extra` TOML.
-    fn start(dir: &Path, inst: &str, extra: &str) -> Self {
+    /// `asv run` with the test's heartbeat timeout, `extra` TOML and `env` set for the launcher
+    /// and its daemons.
+    fn start_env(dir: &Path, inst: &str, extra: &str, env: &[(&str, &str)]) -> Self {
         let cfg = dir.join("liveness.toml");
         std::fs::write(
             &cfg,
@@ -52,6 +54,7 @@ impl Run {
             ])
             .arg("--out")
             .arg(dir)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(stdout)
             .stderr(stderr)
@@ -166,11 +169,20 @@ fn stack(name: &str) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
 
 /// [`stack`] with `extra` TOML in the run's config.
 fn stack_with(name: &str, extra: &str) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
+    stack_env(name, extra, &[])
+}
+
+/// [`stack_with`] with `env` set for the launcher and its daemons.
+fn stack_env(
+    name: &str,
+    extra: &str,
+    env: &[(&str, &str)],
+) -> (MutexGuard<'static, ()>, TempDir, Probe, Run) {
     let serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let dir = TempDir::new(&format!("live-{name}"));
     let inst = instance(&format!("live{name}"));
     let probe = Probe::new(&inst);
-    let run = Run::start(dir.path(), &inst, extra);
+    let run = Run::start_env(dir.path(), &inst, extra, env);
     (serial, dir, probe, run)
 }
 
@@ -199,7 +211,18 @@ fn stop(run: &Run, name: &str) -> (i32, Instant) {
 
 /// Waits until the launcher has killed the stopped `old` and started another `name`: its pid,
 /// and the time from the stop.
-fn replaced(run: &Run, name: &str, (old, stopped): (i32, Instant)) -> (i32, Duration) {
+fn replaced(run: &Run, name: &str, stopped: (i32, Instant)) -> (i32, Duration) {
+    // Not before its heartbeat could have gone stale: pings come every timeout / 4.
+    replaced_after(run, name, stopped, 0.75 * HEARTBEAT_S)
+}
+
+/// [`replaced`], not sooner than `at_least_s` after `stopped`.
+fn replaced_after(
+    run: &Run,
+    name: &str,
+    (old, stopped): (i32, Instant),
+    at_least_s: f64,
+) -> (i32, Duration) {
     let new = run.daemon(name, Some(old), Duration::from_secs(15));
     let took = stopped.elapsed();
     // Killed (SIGKILL works on a stopped process) and reaped by the launcher.
@@ -208,9 +231,8 @@ fn replaced(run: &Run, name: &str, (old, stopped): (i32, Instant)) -> (i32, Dura
         assert!(Instant::now() < deadline, "{name} {old} still exists");
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Not before its heartbeat could have gone stale: pings come every timeout / 4.
     assert!(
-        took.as_secs_f64() >= 0.75 * HEARTBEAT_S,
+        took.as_secs_f64() >= at_least_s,
         "{name} replaced {took:?} after the stop"
     );
     (new, took)
@@ -370,4 +392,145 @@ fn a_stopped_gateway_is_killed_and_restarted_while_the_loop_runs_on() {
         "{out}"
     );
     run.stop();
+}
+
+/// The gateway's two addresses, from the launcher's announcement of them (waiting up to `S`).
+fn gateway_addresses(run: &Run) -> (SocketAddr, SocketAddr) {
+    let deadline = Instant::now() + S;
+    loop {
+        let out = run.output();
+        if let Some(line) = out
+            .lines()
+            .find(|l| l.contains("HTTP API and metrics at http://"))
+        {
+            let after = |key: &str| -> SocketAddr {
+                let rest = &line[line.find(key).expect("key") + key.len()..];
+                let end = rest.find([',', ' ']).unwrap_or(rest.len());
+                rest[..end]
+                    .parse()
+                    .unwrap_or_else(|e| panic!("{line}: {e}"))
+            };
+            return (after("http://"), after("ws://"));
+        }
+        assert!(Instant::now() < deadline, "no gateway addresses: {out}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Whether the server at `addr` answers `request` with `expect` within 300 ms.
+fn answers(addr: SocketAddr, request: &str, expect: &str) -> bool {
+    use std::io::{Read, Write};
+    let wait = Duration::from_millis(300);
+    let Ok(mut s) = std::net::TcpStream::connect_timeout(&addr, wait) else {
+        return false;
+    };
+    s.set_read_timeout(Some(wait)).expect("timeout");
+    if s.write_all(request.as_bytes()).is_err() {
+        return false;
+    }
+    let mut got = vec![0u8; expect.len()];
+    s.read_exact(&mut got).is_ok() && got == expect.as_bytes()
+}
+
+fn http_answers(addr: SocketAddr) -> bool {
+    answers(
+        addr,
+        "GET /healthz HTTP/1.1\r\nHost: t\r\nConnection: close\r\n\r\n",
+        "HTTP/1.1 200",
+    )
+}
+
+fn ws_answers(addr: SocketAddr) -> bool {
+    answers(
+        addr,
+        "GET / HTTP/1.1\r\nHost: t\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n\
+         Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\
+         Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n",
+        "HTTP/1.1 101",
+    )
+}
+
+/// One of the gateway's servers stops answering while the rest of it (and the other server)
+/// runs: the gateway's watchdog pings stop, and the launcher kills and restarts it within the
+/// heartbeat timeout plus the first restart delay (200 ms), while the loop runs on.
+fn a_gateway_with_one_hung_server_is_restarted(fault: &str) {
+    let (_serial, _dir, probe, run) = stack_env(
+        &format!("gw{fault}"),
+        "",
+        &[("ASV_GATEWAY_FAULT", &format!("{fault}@3"))],
+    );
+    let before = probe.state_where(S, |st| st.seq >= 50 && running(st));
+    let (http, ws) = gateway_addresses(&run);
+    let old = run.daemon("asv-gateway", None, Duration::from_secs(10));
+    assert!(
+        http_answers(http) && ws_answers(ws),
+        "the gateway serves before its fault"
+    );
+    // The fault is due 3 s after the gateway started serving: watch for it.
+    let (hung, up): (fn(SocketAddr) -> bool, fn(SocketAddr) -> bool) = match fault {
+        "http" => (http_answers, ws_answers),
+        _ => (ws_answers, http_answers),
+    };
+    let (hung_addr, up_addr) = if fault == "http" {
+        (http, ws)
+    } else {
+        (ws, http)
+    };
+    let deadline = Instant::now() + S;
+    while hung(hung_addr) {
+        assert!(
+            Instant::now() < deadline,
+            "the {fault} server never stopped answering"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let fault_at = Instant::now();
+    assert!(alive(old), "the gateway itself still runs");
+    assert!(
+        up(up_addr),
+        "the other server still answers while {fault} is hung"
+    );
+    // The test sees the fault up to its own probe's 300 ms after it began.
+    let (_new, took) = replaced_after(
+        &run,
+        "asv-gateway",
+        (old, fault_at),
+        0.75 * HEARTBEAT_S - 0.3,
+    );
+    eprintln!(
+        "FIGURES {fault} hung: gateway replaced {:.2} s after its server stopped answering",
+        took.as_secs_f64()
+    );
+    // Its last ping came at most one ping interval (timeout / 4) before the fault; the
+    // launcher polls every few ms; the first restart waits 200 ms. A second of slack for a
+    // loaded host, far below a watchdog that never fires.
+    assert!(
+        took.as_secs_f64() <= HEARTBEAT_S + 0.2 + 1.0,
+        "replaced {took:?} after the {fault} server hung"
+    );
+    // Never in the loop: every tick through the outage was closed, and none missed.
+    let after = probe.state_where(S, |st| {
+        assert!(running(st), "tick {} not closed-loop: {st:?}", st.seq);
+        st.seq >= before.seq + 300
+    });
+    assert_eq!(
+        after.deadline_misses, before.deadline_misses,
+        "deadline misses through the gateway's restart"
+    );
+    let out = run.output();
+    assert!(
+        out.contains("injected fault") && out.contains("no watchdog ping"),
+        "{out}"
+    );
+    run.stop();
+}
+
+#[test]
+fn a_gateway_whose_http_server_hangs_is_restarted_while_the_loop_runs_on() {
+    a_gateway_with_one_hung_server_is_restarted("http");
+}
+
+#[test]
+fn a_gateway_whose_websocket_server_stops_is_restarted_while_the_loop_runs_on() {
+    a_gateway_with_one_hung_server_is_restarted("ws");
 }

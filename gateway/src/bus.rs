@@ -1,6 +1,7 @@
 //! The bus thread: reads every topic as a plain subscriber (lossy, never holding a publisher
 //! back) and feeds the hub and the live view. It only ever waits on the state topic's wake-ups,
-//! with a timeout, so a stop request is seen within [`WAIT`].
+//! with a timeout, so a stop request is seen within [`WAIT`], and marks each loop for the
+//! watchdog thread ([`crate::watchdog`]).
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -8,11 +9,11 @@ use std::time::{Duration, Instant};
 
 use asv_recorder::topics::RecordedSubs;
 use asv_shared::ipc::{Ipc, IpcError, Message, Sub, TopicSettings, live_nodes};
-use asv_shared::notify::Heartbeat;
 use asv_shared::timing::mono_ns;
 
 use crate::hub::{DAEMONS, Hub};
 use crate::live::LiveView;
+use crate::watchdog::BusAlive;
 
 /// Longest wait for a wake-up.
 const WAIT: Duration = Duration::from_millis(20);
@@ -37,7 +38,7 @@ pub fn run(
     hub: &Mutex<Hub>,
     mut live: LiveView,
     stop: &Arc<AtomicBool>,
-    heartbeat: &Heartbeat,
+    alive: &BusAlive,
 ) -> Result<(), IpcError> {
     let settings = TopicSettings::real_time();
     let ipc = Ipc::open_exclusive(instance, "gateway", settings)?;
@@ -54,11 +55,10 @@ pub fn run(
             liveness_at = Some(now);
         }
         drain(&subs, hub, &mut live)?;
-        heartbeat.beat(mono_ns());
+        alive.mark(mono_ns());
         subs.state.wait(WAIT)?;
         subs.drain_wakeups()?;
     }
-    heartbeat.stopping();
     Ok(())
 }
 

@@ -33,6 +33,9 @@ pub enum GatewayError {
     /// The IPC side failed.
     #[error(transparent)]
     Ipc(#[from] IpcError),
+    /// `ASV_GATEWAY_FAULT` is set to something other than `http@S` or `ws@S`.
+    #[error("ASV_GATEWAY_FAULT={value:?}: expected http@SECONDS or ws@SECONDS (0 to 3600)")]
+    Fault { value: String },
     /// The sd_notify environment is unusable.
     #[error(transparent)]
     Notify(#[from] asv_shared::notify::NotifyError),
@@ -45,7 +48,8 @@ impl GatewayError {
             Self::Config(_)
             | Self::Address { .. }
             | Self::NoTokenOffLoopback { .. }
-            | Self::TokenFile { .. } => 2,
+            | Self::TokenFile { .. }
+            | Self::Fault { .. } => 2,
             _ => 1,
         }
     }

@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::net::{IpAddr, SocketAddr};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -79,6 +80,9 @@ pub struct AppState {
     pub limiter: Mutex<RateLimiter>,
     /// Connected live-view clients (read when rendering metrics).
     pub clients: Box<dyn Fn() -> usize + Send + Sync>,
+    /// Set by an injected fault (`ASV_GATEWAY_FAULT=http@S`, tests of the watchdog): from then
+    /// on every request hangs, as in a server whose handlers deadlocked.
+    pub hung: AtomicBool,
 }
 
 /// A JSON error answer.
@@ -94,9 +98,10 @@ fn error_field(code: StatusCode, message: String, field: Option<String>) -> Resp
         .into_response()
 }
 
-/// The router of the API.
+/// The router of the API. `/healthz` (the watchdog's probe, answered from no state) is outside
+/// the per-address rate limit, so the probe never spends a local client's budget.
 pub fn router(state: Arc<AppState>) -> Router {
-    Router::new()
+    let limited = Router::new()
         .route("/api/status", get(get_status))
         .route("/api/events", get(get_events))
         .route("/metrics", get(get_metrics))
@@ -111,8 +116,27 @@ pub fn router(state: Arc<AppState>) -> Router {
                 "method not allowed on this route",
             )
         })
-        .layer(middleware::from_fn_with_state(state.clone(), rate_limit))
+        .layer(middleware::from_fn_with_state(state.clone(), rate_limit));
+    Router::new()
+        .route(
+            "/healthz",
+            get(|| async { axum::Json(json!({ "ok": true })) }),
+        )
+        .merge(limited)
+        .layer(middleware::from_fn_with_state(state.clone(), fault))
         .with_state(state)
+}
+
+/// An injected fault ([`AppState::hung`]): every request hangs.
+async fn fault(
+    State(st): State<Arc<AppState>>,
+    request: axum::extract::Request,
+    next: Next,
+) -> Response {
+    if st.hung.load(Ordering::Relaxed) {
+        return std::future::pending().await;
+    }
+    next.run(request).await
 }
 
 async fn rate_limit(

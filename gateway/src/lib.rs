@@ -3,7 +3,8 @@
 //! Foxglove live view ([`live`]); an axum HTTP API ([`http`]) serves status, events and
 //! Prometheus metrics from the hub and forwards operator requests to the plant through a
 //! dedicated request-response thread ([`rpc`]). Everything network-facing runs on one tokio
-//! current-thread runtime.
+//! current-thread runtime; a watchdog thread ([`watchdog`]) pings the supervisor only while
+//! both servers answer and the bus thread runs.
 
 pub mod args;
 pub mod auth;
@@ -14,5 +15,6 @@ pub mod hub;
 pub mod live;
 pub mod rpc;
 pub mod run;
+pub mod watchdog;
 
 pub use error::GatewayError;

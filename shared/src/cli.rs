@@ -18,8 +18,13 @@ impl LogFormat {
     /// `RUST_LOG` (default `info`); human lines to the journal carry their priority instead of a
     /// time.
     pub fn init(self) {
-        let filter =
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+        self.init_with("info");
+    }
+
+    /// [`LogFormat::init`] with `default` as the filter when `RUST_LOG` is unset.
+    pub fn init_with(self, default: &str) {
+        let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+            .unwrap_or_else(|_| default.into());
         let builder = tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr);
