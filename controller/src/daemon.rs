@@ -6,10 +6,10 @@ use std::time::Duration;
 
 use asv_shared::DaemonError;
 use asv_shared::cli::ConfigArgs;
-use asv_shared::ipc::{Events, Ipc, TopicSettings};
+use asv_shared::ipc::{Events, Ipc, IpcError, Sub, TopicSettings};
 use asv_shared::messages::{
-    EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand, VesselState,
-    topic,
+    Event, EventCode, LoopStats, ReferenceMsg, SettingsMsg, Severity, Source, ThrustCommand,
+    VesselState, topic,
 };
 use asv_shared::notify::Heartbeat;
 use asv_shared::operator::Settings;
@@ -49,6 +49,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     let stats_pub = ipc.publisher::<LoopStats>(topic::LOOP_STATS)?;
     // The plant's current settings (history 1: the newest arrives at once after a restart).
     let settings_sub = ipc.subscriber::<SettingsMsg>(topic::SETTINGS, 4)?;
+    // The plant announces a stop (its run finished, or a signal): a plant that stopped is not
+    // a plant gone silent.
+    let event_sub = ipc.subscriber::<Event>(topic::EVENTS, 16)?;
     for w in apply_realtime(&cfg.runtime) {
         warn!("{w}");
         events.send(Severity::Warning, EventCode::RealtimeSetup, &w);
@@ -85,6 +88,9 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     // deadline, is a plant that restarted.
     let mut last: Option<(u64, u64)> = None;
     let mut last_state_ns = mono_ns();
+    // The plant's stamp on the last state answered, and on its last announced stop.
+    let mut last_state_publish_ns = 0;
+    let mut plant_stopped_ns: Option<u64> = None;
     let mut silent = false;
     let mut cmd_seq: u64 = 0;
     let envelope = Envelope::from_config(&cfg);
@@ -99,6 +105,10 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
 
     while !stop_requested() {
         let woke = states.wait(wait)?;
+        // Taken as they come: a stopped plant's samples may vanish with it.
+        if let Some(at) = plant_stop(&event_sub)? {
+            plant_stopped_ns = Some(at);
+        }
         // After the wake: settings published before a state (a lockstep plant playing its
         // script) are adopted at that state.
         while let Some(m) = settings_sub.try_recv()? {
@@ -186,6 +196,7 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
                 cmd_seq += 1;
                 last = Some((state.seq, state.tick_target_ns));
                 last_state_ns = now;
+                last_state_publish_ns = state.publish_ns;
                 window.record(recv_ns, 0, mono_ns() - recv_ns);
                 None
             };
@@ -201,12 +212,16 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
             && now - last_state_ns > silence.as_nanos() as u64
         {
             silent = true;
-            warn!("no plant state for {:?}", silence);
-            events.send(
-                Severity::Warning,
-                EventCode::PlantSilent,
-                "plant silent: no state within the silence timeout",
-            );
+            if plant_stopped_ns.is_some_and(|at| at >= last_state_publish_ns) {
+                info!("the plant stopped after its last state");
+            } else {
+                warn!("no plant state for {:?}", silence);
+                events.send(
+                    Severity::Warning,
+                    EventCode::PlantSilent,
+                    "plant silent: no state within the silence timeout",
+                );
+            }
         }
         if now >= next_stats_ns {
             next_stats_ns = now + stats_ns;
@@ -231,4 +246,21 @@ pub fn run(args: &ControllerArgs) -> Result<(), DaemonError> {
     events.send(Severity::Info, EventCode::Stopped, "controller stopped");
     heartbeat.stopping();
     Ok(())
+}
+
+/// The stamp (CLOCK_MONOTONIC) of the newest stop the plant announced (event `Stopped`) among
+/// the queued events, which it takes.
+fn plant_stop(events: &Sub<Event>) -> Result<Option<u64>, IpcError> {
+    let (mut stopped, mut any) = (None, false);
+    while let Some(e) = events.try_recv()? {
+        any = true;
+        if e.source == Source::Plant as u32 && e.code == EventCode::Stopped as u32 {
+            stopped = Some(e.stamp_ns);
+        }
+    }
+    // Their wake-ups too (only then: no system call in a tick without events).
+    if any {
+        events.drain_wakeups()?;
+    }
+    Ok(stopped)
 }
