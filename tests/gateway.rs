@@ -371,10 +371,11 @@ fn live_view_and_estop_against_a_running_plant() {
         .iter()
         .filter(|(seq, eta)| seen.get(seq).is_some_and(|e| e == eta))
         .count();
-    assert!(
-        matched * 10 >= received.len() * 9,
-        "{matched} of {} match",
-        received.len()
+    // Every one: the probe queues up to 4,096 states (40 s at 100 Hz), so none it saw is lost.
+    assert_eq!(
+        matched,
+        received.len(),
+        "of the live view's states, these match the bus"
     );
 
     // Status and metrics of a running system.
@@ -450,10 +451,11 @@ fn eight_python_foxglove_clients_at_once_and_the_official_prometheus_parser() {
                 m["seq"].as_u64().and_then(|q| seen.get(&q)) == Some(&eta)
             })
             .count();
-        assert!(
-            matched * 10 >= msgs.len() * 9,
-            "{matched} of {} match the bus",
-            msgs.len()
+        // Every one (the probe queues up to 4,096 states, more than the run's).
+        assert_eq!(
+            matched,
+            msgs.len(),
+            "of a client's states, these match the bus"
         );
     }
 
