@@ -1,6 +1,6 @@
-//! Criterion benchmarks of the pure core: one step of each law, one physics step, one step of
-//! the state estimator, and the 40 s paper scenario simulated in-process (1 kHz physics,
-//! 100 Hz control).
+//! Criterion benchmarks of the pure core: one step of each law (and of the QP laws with their
+//! limits binding), one physics step, one step of the state estimator, and the 40 s paper
+//! scenario simulated in-process (1 kHz physics, 100 Hz control).
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -33,13 +33,43 @@ fn law_steps(c: &mut Criterion) {
     group.finish();
 }
 
+/// The two QP laws where their limits bind (configs/thrust-limits.toml's limits, the vessel
+/// well behind the reference): every step solves a QP. On the paper config above they never
+/// form one.
+fn qp_law_steps_with_binding_limits(c: &mut Criterion) {
+    let input = ControlInput {
+        t_s: 20.0,
+        eta: Vec3::new(-2.0, 1.5, -0.5),
+        nu: Vec3::new(-0.2, 0.1, 0.0),
+        tau_applied: None,
+    };
+    let mut group = c.benchmark_group("law_step_limited");
+    for law in [LawKind::Cmpc, LawKind::MpStsmcQp] {
+        let mut cfg = Config::paper();
+        cfg.controller.law = law;
+        cfg.actuator.thrust_limit = Some([8.0, 6.0, 2.0]);
+        let mut controller = Controller::new(&cfg);
+        let out = controller.step(&input);
+        assert!(
+            out.qp.iterations > 0,
+            "{law}: the limits do not bind at this state"
+        );
+        group.bench_function(law.name(), |b| {
+            b.iter(|| controller.step(black_box(&input)))
+        });
+    }
+    group.finish();
+}
+
 fn physics_step(c: &mut Criterion) {
     let mut plant = Plant::new(&Config::paper());
     plant.set_state(Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.01, 0.02, 0.1));
     let _ = plant.set_thrust(Vec3::new(1.0, 2.0, 0.5));
     c.bench_function("physics_step_rk4", |b| b.iter(|| black_box(plant.step())));
     // The control period of the paper scenario: ten steps with the thrust held.
-    c.bench_function("physics_10_steps_rk4", |b| b.iter(|| black_box(plant.run_steps(10))));
+    c.bench_function("physics_10_steps_rk4", |b| {
+        b.iter(|| black_box(plant.run_steps(10)))
+    });
 }
 
 fn estimator_step(c: &mut Criterion) {
@@ -82,6 +112,7 @@ fn paper_scenario(c: &mut Criterion) {
 criterion_group!(
     benches,
     law_steps,
+    qp_law_steps_with_binding_limits,
     physics_step,
     estimator_step,
     paper_scenario
