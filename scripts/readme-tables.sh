@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# Regenerates the comparison tables in README.md from `asv sim --compare` on every shipped
-# scenario, and the fair-baselines section from `asv tune --all`. Never edit the tables by
-# hand; `cargo test` checks they match the code.
+# Regenerates the comparison tables in docs/results.md (they lived in README.md before; the
+# script keeps its name) from `asv sim --compare` on every shipped scenario, and the
+# fair-baselines section from `asv tune --all`. Never edit the tables by hand; `cargo test`
+# (tests/readme.rs) checks they match the code.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet --bin asv
@@ -19,20 +20,20 @@ done
 python3 - "$tables" <<'PY'
 import sys, re
 tables = open(sys.argv[1]).read().rstrip() + "\n"
-readme = open("README.md").read()
+doc = open("docs/results.md").read()
 begin, end = "<!-- BEGIN comparison tables -->\n", "<!-- END comparison tables -->"
-a, b = readme.index(begin) + len(begin), readme.index(end)
-open("README.md", "w").write(readme[:a] + tables + readme[b:])
+a, b = doc.index(begin) + len(begin), doc.index(end)
+open("docs/results.md", "w").write(doc[:a] + tables + doc[b:])
 PY
 # The fair-baselines section: every law tuned on the paper scenario (deterministic: seed 1).
 "$asv" tune --all --budget 60 --seed 1 > "$tables"
 python3 - "$tables" <<'PY'
 import sys
 out = open(sys.argv[1]).read()
-readme = open("README.md").read()
+doc = open("docs/results.md").read()
 begin, end = "<!-- BEGIN fair baselines -->\n", "<!-- END fair baselines -->"
-a, b = readme.index(begin) + len(begin), readme.index(end)
-open("README.md", "w").write(readme[:a] + out + readme[b:])
+a, b = doc.index(begin) + len(begin), doc.index(end)
+open("docs/results.md", "w").write(doc[:a] + out + doc[b:])
 PY
 rm -f "$tables"
-echo "README.md tables regenerated"
+echo "docs/results.md tables regenerated"

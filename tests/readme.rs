@@ -1,5 +1,5 @@
-//! The README's comparison tables are what the code computes today (regenerate them with
-//! `scripts/readme-tables.sh`), for every shipped scenario.
+//! The comparison tables in docs/results.md (moved there from the README) are what the code
+//! computes today (regenerate them with `scripts/readme-tables.sh`), for every shipped scenario.
 
 use asv::{report, sim, tune};
 use asv_shared::config::Config;
@@ -8,7 +8,8 @@ use asv_shared::config::LawKind;
 #[test]
 fn readme_tables_match_the_code_for_every_shipped_scenario() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let readme = std::fs::read_to_string(format!("{root}/README.md")).expect("README.md");
+    let readme =
+        std::fs::read_to_string(format!("{root}/docs/results.md")).expect("docs/results.md");
     let mut checked = 0;
     for entry in std::fs::read_dir(format!("{root}/configs")).expect("configs") {
         let path = entry.expect("entry").path();
@@ -26,7 +27,7 @@ fn readme_tables_match_the_code_for_every_shipped_scenario() {
         );
         assert!(
             readme.contains(&table),
-            "README.md's table for {} is stale or missing: run scripts/readme-tables.sh",
+            "docs/results.md's table for {} is stale or missing: run scripts/readme-tables.sh",
             path.display()
         );
         checked += 1;
@@ -34,12 +35,13 @@ fn readme_tables_match_the_code_for_every_shipped_scenario() {
     assert!(checked >= 6, "{checked} scenarios");
 }
 
-/// The "Fair baselines" section is `asv tune --all --budget 60 --seed 1` on the paper scenario
-/// (the command scripts/readme-tables.sh runs).
+/// The "Fair baselines" section of docs/results.md is `asv tune --all --budget 60 --seed 1` on
+/// the paper scenario (the command scripts/readme-tables.sh runs).
 #[test]
 fn readme_fair_baselines_match_the_tuner() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let readme = std::fs::read_to_string(format!("{root}/README.md")).expect("README.md");
+    let readme =
+        std::fs::read_to_string(format!("{root}/docs/results.md")).expect("docs/results.md");
     let cfg = Config::paper();
     let results = tune::tune(&cfg, &LawKind::ALL, 60, 1);
     for part in [
@@ -48,7 +50,7 @@ fn readme_fair_baselines_match_the_tuner() {
     ] {
         assert!(
             readme.contains(&part),
-            "README.md's fair-baselines section is stale: run scripts/readme-tables.sh"
+            "docs/results.md's fair-baselines section is stale: run scripts/readme-tables.sh"
         );
     }
 }
