@@ -198,13 +198,13 @@ fn state_of(p: &Plant) -> [f64; 6] {
     [eta[0], eta[1], eta[2], nu[0], nu[1], nu[2]]
 }
 
-/// The plant's step (sines and cosines carried between stages and steps) against the plain RK4
-/// from the same state at every step, with the thrust changed every 10 steps as a controller
-/// would: the one-step difference stays within rounding, on a run that turns through a whole
-/// revolution (ψ crosses ±π and grows past 2π) so heading and time both move.
+/// The plant's step (on the model's `nu_dot`, the code the laws and the estimator share)
+/// against RK4 over eq. 1 in its dense matrix form from the same state at every step, with the
+/// thrust changed every 10 steps as a controller would: the one-step difference stays within
+/// rounding, on a run that turns through a whole revolution (ψ crosses ±π and grows past 2π).
 /// Printed: the worst difference per step size.
 #[test]
-fn step_matches_the_plain_rk4_at_rounding_level() {
+fn step_matches_rk4_over_the_matrix_form_of_eq_1() {
     let cfg = Config::paper();
     let scale = cfg.plant.disturbance_scale;
     for dt in [1e-3, 1e-2, 0.1] {
@@ -241,58 +241,8 @@ fn step_matches_the_plain_rk4_at_rounding_level() {
     }
 }
 
-/// Stepping one at a time, in groups, or after a clone gives the same bits: the carried sines
-/// and cosines depend on the step number only, and `set_state` to a new heading drops them.
-#[test]
-fn carried_trigonometry_depends_on_the_step_number_only() {
-    let cfg = Config::paper();
-    let mut a = Plant::new(&cfg);
-    a.set_thrust(Vec3::new(5.0, -2.0, 1.0)).ok();
-    let mut b = a.clone();
-    for _ in 0..1000 {
-        a.step();
-    }
-    for _ in 0..10 {
-        b.run_steps(73);
-        let mut c = b.clone();
-        c.step();
-        b.step();
-        assert_eq!((b.eta(), b.nu()), (c.eta(), c.nu()));
-        b.run_steps(26);
-    }
-    assert_eq!((a.eta(), a.nu()), (b.eta(), b.nu()));
-    // A new heading is taken from libm, not turned from the old one.
-    let mut d = a.clone();
-    let mut e = a.clone();
-    d.set_state(d.eta() + Vec3::new(0.0, 0.0, 0.01), d.nu());
-    e.set_state(e.eta() + Vec3::new(0.0, 0.0, 0.01), e.nu());
-    e.carried = None;
-    d.step();
-    e.step();
-    assert_eq!((d.eta(), d.nu()), (e.eta(), e.nu()));
-}
-
-/// The sines and cosines carried from step to step are those of the stored heading, also far
-/// from zero (ψ = 10⁴ rad, a vessel that has circled for days), where each step's rounding of ψ
-/// (ulp 1.8e-12) is far larger than the turn formula's: they must not drift apart over the
-/// steps between two anchors.
-#[test]
-fn carried_heading_is_the_stored_ones() {
-    let mut p = Plant::new(&Config::paper());
-    p.set_state(Vec3::new(0.0, 0.0, 1e4), Vec3::new(0.5, 0.0, 0.8));
-    p.set_thrust(Vec3::new(2.0, 0.0, 0.5)).ok();
-    let mut worst = 0.0_f64;
-    for _ in 0..rk4::ANCHOR_STEPS {
-        assert_eq!(p.step(), Health::Ok);
-        let carried = p.carried.expect("carried after a step").heading;
-        let want = rk4::SinCos::of(p.x[2]);
-        worst = worst.max((carried.sin - want.sin).abs().max((carried.cos - want.cos).abs()));
-    }
-    assert!(worst <= 64.0 * f64::EPSILON, "worst {worst:e}");
-}
-
-/// The ground-truth disturbance force of the state message, from the carried sines and cosines,
-/// agrees with `M Rᵀ Γ` from libm's at every tick of a turning run.
+/// The ground-truth disturbance force of the state message is `M Rᵀ Γ` of eq. 3 at every tick
+/// of a turning run.
 #[test]
 fn disturbance_force_agrees_with_the_model_function() {
     use asv_shared::model::{disturbance, disturbance_force_body};
@@ -324,6 +274,135 @@ fn a_non_finite_state_is_divergence() {
             p.set_state(Vec3::new(x[0], x[1], x[2]), Vec3::new(x[3], x[4], x[5]));
             assert_eq!(p.step(), Health::Diverged, "component {i} = {bad}");
             assert_eq!(p.t_s(), 0.0);
+        }
+    }
+}
+
+/// Properties of the model and the step over random states, step sizes and vessels (the two
+/// presets and `configs/vessel-example.toml`'s).
+mod properties {
+    use super::*;
+    use crate::disturbance::PaperDisturbance;
+    use crate::physics::{State, rk4_step};
+    use proptest::prelude::*;
+    use std::f64::consts::PI;
+
+    fn vessels() -> Vec<VesselModel> {
+        let example = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/vessel-example.toml");
+        let cfg = Config::load(Some(std::path::Path::new(example))).expect("vessel-example.toml");
+        vec![
+            VesselModel::preset(ModelPreset::Paper),
+            VesselModel::preset(ModelPreset::Cybership2),
+            cfg.plant_model(),
+        ]
+    }
+
+    const CALM: PaperDisturbance = PaperDisturbance { scale: 0.0 };
+
+    fn state() -> impl Strategy<Value = State> {
+        (
+            (-50.0..50.0, -50.0..50.0, -PI..PI),
+            (-2.0..2.0, -1.0..1.0, -1.0..1.0),
+        )
+            .prop_map(|((x, y, psi), (u, v, r))| State {
+                eta: Vec3::new(x, y, psi),
+                nu: Vec3::new(u, v, r),
+            })
+    }
+
+    fn thrust() -> impl Strategy<Value = Vec3> {
+        (-20.0..20.0, -20.0..20.0, -5.0..5.0).prop_map(|(a, b, c)| Vec3::new(a, b, c))
+    }
+
+    /// Moving on every axis, with small thrust (runs whose velocity still crosses zero, where
+    /// |u|, |v|, |r| in D(ν) bend the right-hand side and RK4's order drops, are set aside).
+    fn cruising() -> impl Strategy<Value = (State, Vec3)> {
+        (state(), (0.6..2.0, 0.3..1.0, 0.3..1.0), (-2.0..2.0, -2.0..2.0, -0.5..0.5)).prop_map(
+            |(s, (u, v, r), (a, b, c))| {
+                (
+                    State {
+                        eta: s.eta,
+                        nu: Vec3::new(u, v, r),
+                    },
+                    Vec3::new(a, b, c),
+                )
+            },
+        )
+    }
+
+    proptest! {
+        // Deterministic: the same cases on every run, no regression files.
+        #![proptest_config(ProptestConfig {
+            cases: 64,
+            rng_seed: proptest::test_runner::RngSeed::Fixed(1),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        /// Without thrust or disturbance, C(ν) does no work: over a step the kinetic energy
+        /// changes by the damping's power, −νᵀ D(ν) ν integrated by the trapezoid rule.
+        #[test]
+        fn unforced_energy_changes_only_by_the_damping(x in state(), vessel in 0usize..3, h in 1e-4..1e-2) {
+            let m = vessels()[vessel];
+            let next = rk4_step(&m, &CALM, 0.0, &x, &Vec3::zeros(), h);
+            let power = |nu: &Vec3| -nu.dot(&(m.damping(nu) * nu));
+            let (pa, pb) = (power(&x.nu), power(&next.nu));
+            let de = m.kinetic_energy(&next.nu) - m.kinetic_energy(&x.nu);
+            prop_assert!(
+                (de - 0.5 * (pa + pb) * h).abs() <= 1e-2 * (pa.abs() + pb.abs()) * h + 1e-13,
+                "dE {de:e} against the damping's {:e}", 0.5 * (pa + pb) * h
+            );
+        }
+
+        /// With Γ = 0 the earth frame's orientation does not matter: turning the start pose by α
+        /// about the origin turns the stepped pose by α and leaves ν (body frame) as it was.
+        #[test]
+        fn a_turned_earth_frame_commutes_with_the_step(
+            x in state(), tau in thrust(), alpha in -PI..PI, vessel in 0usize..3, h in 1e-4..1e-2
+        ) {
+            let m = vessels()[vessel];
+            let turn = |s: &State| State {
+                eta: rotation(alpha) * Vec3::new(s.eta[0], s.eta[1], 0.0)
+                    + Vec3::new(0.0, 0.0, s.eta[2] + alpha),
+                nu: s.nu,
+            };
+            let a = turn(&rk4_step(&m, &CALM, 0.0, &x, &tau, h));
+            let b = rk4_step(&m, &CALM, 0.0, &turn(&x), &tau, h);
+            let size = 1.0 + x.eta.norm();
+            prop_assert!((a.eta - b.eta).amax() <= 1e-12 * size, "{:?} vs {:?}", a.eta, b.eta);
+            prop_assert!((a.nu - b.nu).amax() <= 1e-12, "{:?} vs {:?}", a.nu, b.nu);
+        }
+
+        /// RK4 is fourth order: halving the step divides the error over a fixed time by about
+        /// 2⁴ = 16 (against a run at a step 1/16 of the finer one), under the paper
+        /// disturbance, wherever the right-hand side is smooth.
+        #[test]
+        fn rk4_is_fourth_order_while_cruising((x, tau) in cruising(), vessel in 0usize..3) {
+            let m = vessels()[vessel];
+            let sea = PaperDisturbance { scale: 1.0 };
+            // The state after 0.4 s at step h, and whether a velocity component changed sign
+            // on the way (where |·| bends the right-hand side).
+            let run = |h: f64| {
+                let (mut s, mut crossed) = (x, false);
+                let n = (0.4 / h).round() as u32;
+                for k in 0..n {
+                    let next = rk4_step(&m, &sea, f64::from(k) * h, &s, &tau, h);
+                    crossed |= (0..3).any(|i| next.nu[i].signum() != s.nu[i].signum());
+                    s = next;
+                }
+                (s, crossed)
+            };
+            let (exact, crossed) = run(0.02 / 16.0);
+            prop_assume!(!crossed);
+            let err = |h: f64| {
+                let (s, _) = run(h);
+                (s.eta - exact.eta).norm() + (s.nu - exact.nu).norm()
+            };
+            let (coarse, fine) = (err(0.04), err(0.02));
+            // Where both errors are at rounding level there is no order to see.
+            prop_assume!(fine > 1e-12);
+            let ratio = coarse / fine;
+            prop_assert!((12.0..20.0).contains(&ratio), "ratio {ratio} ({coarse:e} / {fine:e})");
         }
     }
 }
