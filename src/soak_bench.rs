@@ -262,7 +262,7 @@ impl Watch {
     /// (commands taken), from the live plant.
     fn loop_closed(&self, after_ns: u64) -> bool {
         self.latest
-            .is_some_and(|s| s.publish_ns > after_ns && s.mode == PlantMode::Running as u32)
+            .is_some_and(|s| s.publish_ns > after_ns && s.mode == PlantMode::Auto as u32)
             && ROLES.iter().all(|r| self.pid(r).is_some())
     }
 

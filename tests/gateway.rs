@@ -536,7 +536,7 @@ fn killing_the_gateway_leaves_the_loop_alone_and_a_restarted_one_serves_again() 
     let probe = common::Probe::new(&inst);
     let mut g = start_on(&inst, &[], None);
     let before = probe.state_where(Duration::from_secs(10), |s| s.cmd_seq != u64::MAX);
-    assert_eq!(status_once_up(http_addr(&g))["mode"], "running");
+    assert_eq!(status_once_up(http_addr(&g))["mode"], "auto");
 
     g.signal(libc::SIGKILL);
     let status = g.wait(Duration::from_secs(10));
@@ -544,7 +544,7 @@ fn killing_the_gateway_leaves_the_loop_alone_and_a_restarted_one_serves_again() 
     // Two seconds of loop after the kill: commands keep coming, running, the misses those of
     // the host (loose: 5 % of the ticks).
     let after = probe.state_where(Duration::from_secs(10), |s| s.seq >= before.seq + 200);
-    assert_eq!(after.mode, asv_shared::messages::PlantMode::Running as u32);
+    assert_eq!(after.mode, asv_shared::messages::PlantMode::Auto as u32);
     assert!(
         after.cmd_seq >= before.cmd_seq + 150,
         "commands stopped: {after:?}"
@@ -557,7 +557,7 @@ fn killing_the_gateway_leaves_the_loop_alone_and_a_restarted_one_serves_again() 
 
     // A new gateway on the same instance takes over the dead one's node and serves.
     let g2 = start_on(&inst, &[], None);
-    assert_eq!(status_once_up(http_addr(&g2))["mode"], "running");
+    assert_eq!(status_once_up(http_addr(&g2))["mode"], "auto");
     assert!(g2.stop().success());
     assert!(plant.stop().success());
 }

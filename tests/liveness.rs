@@ -199,7 +199,7 @@ fn logs_in(dir: &Path) -> Vec<PathBuf> {
 
 /// The loop is closed: the plant applies commands.
 fn running(s: &VesselState) -> bool {
-    s.mode == PlantMode::Running as u32 && s.cmd_seq != u64::MAX && s.tau_applied != [0.0; 3]
+    s.mode == PlantMode::Auto as u32 && s.cmd_seq != u64::MAX && s.tau_applied != [0.0; 3]
 }
 
 /// SIGSTOPs the launcher's `name`: its pid and when.

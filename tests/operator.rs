@@ -78,7 +78,7 @@ fn estop_zeroes_thrust_within_one_period_survives_a_controller_restart_and_auto_
     let probe = OperatorProbe::new(&inst);
     let (controller, plant) = start_system(&inst);
     probe.state_where(|s| {
-        s.seq >= 100 && s.tau_applied != [0.0; 3] && s.mode == PlantMode::Running as u32
+        s.seq >= 100 && s.tau_applied != [0.0; 3] && s.mode == PlantMode::Auto as u32
     });
 
     let (code, answer, stderr) = ctl(&inst, &["mode", "estop"]);
@@ -122,9 +122,9 @@ fn estop_zeroes_thrust_within_one_period_survives_a_controller_restart_and_auto_
 
     let (code, answer, _) = ctl(&inst, &["mode", "auto"]);
     assert_eq!(code, Some(0), "{answer}");
-    assert_eq!(answer["status"]["mode"], "running", "{answer}");
+    assert_eq!(answer["status"]["mode"], "auto", "{answer}");
     let resumed = probe.state_where(|s| s.tau_applied != [0.0; 3]);
-    assert_eq!(resumed.mode, PlantMode::Running as u32);
+    assert_eq!(resumed.mode, PlantMode::Auto as u32);
 
     assert!(plant.stop().success(), "a run until stopped ends cleanly");
     assert!(controller.stop().success());
@@ -290,7 +290,7 @@ fn a_hundred_requests_a_second_for_ten_seconds_cost_the_loop_no_deadline_miss() 
         "{flood} misses with requests vs {quiet} without ({ticks} ticks)"
     );
     let status = wait_for(&flood_probe.status, WAIT, &mut |_| true).expect("a status");
-    assert_eq!(status.mode, PlantMode::Running as u32);
+    assert_eq!(status.mode, PlantMode::Auto as u32);
 
     for daemon in [flood_plant, flood_controller, quiet_plant, quiet_controller] {
         assert!(daemon.stop().success());

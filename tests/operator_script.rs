@@ -230,7 +230,7 @@ fn a_realtime_plant_plays_the_script_through_the_operator_server() {
     }
     assert_eq!(script[0].settings_seq, 1);
     assert_eq!(script[1].mode, MODE_ESTOP);
-    assert_eq!(script[2].mode, PlantMode::Running as u32);
+    assert_eq!(script[2].mode, PlantMode::Auto as u32);
 
     // Their effects, from the messages: the law from plant time ≥ 0.3 s, zero thrust in estop
     // from plant time ≥ 0.6 s, running again from ≥ 0.9 s.
@@ -252,7 +252,7 @@ fn a_realtime_plant_plays_the_script_through_the_operator_server() {
     let resumed = log
         .states
         .iter()
-        .find(|s| s.t > estop[0].t && s.mode == PlantMode::Running as u32)
+        .find(|s| s.t > estop[0].t && s.mode == PlantMode::Auto as u32)
         .expect("auto resumed");
     assert!(resumed.t >= 0.9 - 1e-9, "auto at {}", resumed.t);
     eprintln!(

@@ -57,7 +57,7 @@ fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
     let plant = Daemon::start("plant", &["--instance", &inst, "--duration", "60"]);
     let s = Duration::from_secs(10);
     probe.state_where(s, |st| {
-        st.seq >= 100 && st.cmd_seq != u64::MAX && st.mode == PlantMode::Running as u32
+        st.seq >= 100 && st.cmd_seq != u64::MAX && st.mode == PlantMode::Auto as u32
     });
     controller.kill9();
     let last_cmd = *probe
@@ -75,10 +75,10 @@ fn controller_killed_plant_goes_safe_within_the_watchdog_and_recovers() {
     probe.event_where(s, |e| e.code == EventCode::SafeStateEntered as u32);
 
     let controller = Daemon::start("controller", &["--instance", &inst]);
-    let back = probe.state_where(s, |st| st.mode == PlantMode::Running as u32);
+    let back = probe.state_where(s, |st| st.mode == PlantMode::Auto as u32);
     probe.event_where(s, |e| e.code == EventCode::SafeStateLeft as u32);
     let later = probe.state_where(s, |st| st.seq >= back.seq + 100);
-    assert_eq!(later.mode, PlantMode::Running as u32);
+    assert_eq!(later.mode, PlantMode::Auto as u32);
     assert!(later.cmd_seq != u64::MAX && later.tau_applied != [0.0; 3]);
     let misses = later.deadline_misses - back.deadline_misses;
     assert!(
@@ -106,7 +106,7 @@ fn plant_killed_controller_reports_it_and_recovers() {
     let st = probe.state_where(s, |st| {
         st.seq >= 50 && st.seq < 1000 && st.cmd_seq != u64::MAX
     });
-    assert_eq!(st.mode, PlantMode::Running as u32);
+    assert_eq!(st.mode, PlantMode::Auto as u32);
     assert!(plant.stop().success());
     assert!(controller.stop().success());
 }

@@ -187,7 +187,7 @@ fn two_vessels_on_one_shore_and_a_request_reaches_only_its_target() {
     let names: Vec<&str> = rows.iter().filter_map(|r| r["vessel"].as_str()).collect();
     assert_eq!(names, ["alpha", "bravo"], "{table}");
     for r in rows {
-        assert_eq!(r["mode"], "running", "{r}");
+        assert_eq!(r["mode"], "auto", "{r}");
         assert_eq!(r["law"], "mp-stsmc", "{r}");
         assert!(
             r["heartbeat_age_s"].as_f64().is_some_and(|a| a < 1.0),

@@ -573,7 +573,7 @@ impl Controller {
             active: Active::Trajectory(configured),
             requested: None,
             settings_seq: 0,
-            mode: PlantMode::Running as u32,
+            mode: PlantMode::Auto as u32,
             hold: None,
             resume_since_s: None,
             lambda: Vec3::from(c.lambda),

@@ -478,7 +478,7 @@ fn hold_keeps_the_pose_of_the_first_hold_state_and_a_route_pauses() {
     assert_eq!(later.reference.eta_d, Vec3::new(0.1, 0.0, 0.0));
     assert!(later.route.is_some(), "the route stays active in hold");
     // Leaving hold after 5 s + 5 s: the route continues where it paused.
-    c.set_mode(PlantMode::Running as u32);
+    c.set_mode(PlantMode::Auto as u32);
     let resumed = c.step(&at(14.0, 0.1));
     assert_eq!(resumed.kind, ReferenceKind::Route);
     assert!((resumed.reference.eta_d - on_route.eta_d).norm() < 1e-12);
@@ -494,7 +494,7 @@ fn estop_freezes_the_integrator() {
         c.step(&near_paper(k));
     }
     assert_eq!(c.integrator(), z);
-    c.set_mode(PlantMode::Running as u32);
+    c.set_mode(PlantMode::Auto as u32);
     c.step(&near_paper(50));
     assert_ne!(c.integrator(), z);
 }

@@ -128,7 +128,7 @@ fn run_lockstep(cfg: &Config, ports: &Ports) -> Result<(), DaemonError> {
             return Ok(());
         }
         let mut state = plant.state();
-        let mode = PlantMode::from_u32(state.mode).unwrap_or(PlantMode::Running);
+        let mode = PlantMode::from_u32(state.mode).unwrap_or(PlantMode::Auto);
         ports.link.publish_tick(mode, 0);
         let now = mono_ns();
         state.tick_target_ns = now;
@@ -169,7 +169,7 @@ fn play_script_lockstep(
     while ports.link.script_pending(t_s) {
         if let Some(r) = ports.link.poll(seen_request) {
             plant.set_mode(r.mode);
-            let mode = PlantMode::from_u32(plant.state().mode).unwrap_or(PlantMode::Running);
+            let mode = PlantMode::from_u32(plant.state().mode).unwrap_or(PlantMode::Auto);
             ports.link.publish_tick(mode, 0);
             ports.link.took(r.number);
         }

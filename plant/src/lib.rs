@@ -179,7 +179,7 @@ impl Plant {
             mode: if self.diverged {
                 PlantMode::Diverged
             } else {
-                PlantMode::Running
+                PlantMode::Auto
             } as u32,
             eta_meas: meas.eta.into(),
             nu_meas: meas.nu.into(),

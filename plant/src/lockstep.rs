@@ -66,7 +66,7 @@ impl LockstepPlant {
             tau_applied: Vec3::zeros(),
             cmd_seq: u64::MAX,
             diverged: false,
-            mode: PlantMode::Running as u32,
+            mode: PlantMode::Auto as u32,
             script: OperatorScript::new(cfg).unwrap_or_else(|_| OperatorScript::empty(cfg)),
         }
     }
@@ -92,7 +92,7 @@ impl LockstepPlant {
     /// Enters an operator mode (as the supervisor does for a request).
     pub fn set_mode(&mut self, mode: OperatorMode) {
         self.mode = match mode {
-            OperatorMode::Auto => PlantMode::Running as u32,
+            OperatorMode::Auto => PlantMode::Auto as u32,
             OperatorMode::Hold => MODE_HOLD,
             OperatorMode::Estop => MODE_ESTOP,
         };

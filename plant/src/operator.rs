@@ -85,7 +85,7 @@ impl LoopLink {
             request_mode: AtomicU32::new(0),
             request_recv_ns: AtomicU64::new(0),
             taken: AtomicU64::new(0),
-            mode: AtomicU32::new(PlantMode::Running as u32),
+            mode: AtomicU32::new(PlantMode::Auto as u32),
             deadline_misses: AtomicU64::new(0),
             last_command_ns: AtomicU64::new(0),
             command_law: AtomicU32::new(0),

@@ -85,7 +85,7 @@ enum ThrustAuthority {
 
 fn authority(mode: PlantMode) -> ThrustAuthority {
     match mode {
-        PlantMode::Running | PlantMode::Hold => ThrustAuthority::Commands,
+        PlantMode::Auto | PlantMode::Hold => ThrustAuthority::Commands,
         PlantMode::Safe | PlantMode::Diverged | PlantMode::Estop => ThrustAuthority::Zero,
     }
 }
@@ -159,7 +159,7 @@ impl Supervisor {
         Self {
             settings,
             start_ns,
-            mode: PlantMode::Running,
+            mode: PlantMode::Auto,
             pending: Pending {
                 items: [Received::default(); PENDING_CAPACITY],
                 len: 0,
@@ -171,7 +171,7 @@ impl Supervisor {
             cmd_seq: u64::MAX,
             misses: 0,
             operator: None,
-            commanding: PlantMode::Running,
+            commanding: PlantMode::Auto,
         }
     }
 
@@ -294,7 +294,7 @@ impl Supervisor {
         let to = match mode {
             OperatorMode::Estop => PlantMode::Estop,
             OperatorMode::Hold => PlantMode::Hold,
-            OperatorMode::Auto => PlantMode::Running,
+            OperatorMode::Auto => PlantMode::Auto,
         };
         if to != PlantMode::Estop {
             self.commanding = to;

@@ -11,8 +11,9 @@ use iceoryx2::prelude::ZeroCopySend;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum PlantMode {
-    /// Commands are applied.
-    Running = 0,
+    /// Commands are applied: the operator's `mode auto`, and what status reports (named
+    /// `running` before 2026-12-23; logs store the number, so older ones read the same).
+    Auto = 0,
     /// No fresh command for the watchdog time: thrust is zero.
     Safe = 1,
     /// The state left its valid range; the plant holds it and stops integrating.
@@ -36,7 +37,7 @@ pub fn mode_name(mode: u32) -> &'static str {
 
 impl PlantMode {
     pub const ALL: [Self; 5] = [
-        Self::Running,
+        Self::Auto,
         Self::Safe,
         Self::Diverged,
         Self::Estop,
@@ -48,7 +49,7 @@ impl PlantMode {
     }
     pub fn name(self) -> &'static str {
         match self {
-            Self::Running => "running",
+            Self::Auto => "auto",
             Self::Safe => "safe",
             Self::Diverged => "diverged",
             Self::Estop => "estop",

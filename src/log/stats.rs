@@ -212,7 +212,7 @@ pub(crate) struct ModeTracker(u32);
 
 impl Default for ModeTracker {
     fn default() -> Self {
-        Self(PlantMode::Running as u32)
+        Self(PlantMode::Auto as u32)
     }
 }
 

@@ -78,7 +78,7 @@ fn transition(from: PlantMode, to: PlantMode, cause: Cause, at_ns: u64) -> Trans
 /// The watchdog's running → safe transition at `at_ns`.
 fn watchdog_expiry(at_ns: u64) -> Transition {
     transition(
-        PlantMode::Running,
+        PlantMode::Auto,
         PlantMode::Safe,
         Cause::WatchdogExpired,
         at_ns,
@@ -127,7 +127,7 @@ fn watchdog_expires_at_exactly_the_watchdog_time_after_the_last_command() {
     rig.receive(cmd(0, 0, [5.0, 0.0, 0.0]), t(0));
     for k in 1..=10 {
         rig.tick(k);
-        assert_eq!(rig.sup.mode(), PlantMode::Running, "tick {k}");
+        assert_eq!(rig.sup.mode(), PlantMode::Auto, "tick {k}");
     }
     assert!(rig.transitions.is_empty());
     rig.tick(11);
@@ -172,12 +172,12 @@ fn fresh_commands_bring_the_plant_back_from_the_safe_state() {
     rig.tick(12);
     let back = transition(
         PlantMode::Safe,
-        PlantMode::Running,
+        PlantMode::Auto,
         Cause::FreshCommand,
         t(11) + 3 * SUB,
     );
     assert_eq!(rig.transitions[1..], [back]);
-    assert_eq!(rig.sup.mode(), PlantMode::Running);
+    assert_eq!(rig.sup.mode(), PlantMode::Auto);
     assert_eq!(
         (rig.sup.cmd_seq(), rig.plant.thrust()),
         (40, Vec3::from(tau))
@@ -298,7 +298,7 @@ fn divergence_zeroes_thrust_and_holds_whatever_is_sent() {
     let tr = rig.transitions[0];
     assert_eq!(
         (tr.from, tr.to, tr.cause),
-        (PlantMode::Running, PlantMode::Diverged, Cause::Diverged)
+        (PlantMode::Auto, PlantMode::Diverged, Cause::Diverged)
     );
     assert!(tr.at_ns >= t(k - 2) && tr.at_ns < t(k - 1));
     assert_eq!(rig.plant.thrust(), Vec3::zeros());
@@ -326,7 +326,7 @@ fn estop_zeroes_thrust_from_the_first_substep_after_receipt_and_is_latched() {
     let before = rig.plant.clone();
     rig.tick(6);
     let estop = transition(
-        PlantMode::Running,
+        PlantMode::Auto,
         PlantMode::Estop,
         Cause::Operator,
         t(5) + 4 * SUB,
@@ -357,7 +357,7 @@ fn estop_zeroes_thrust_from_the_first_substep_after_receipt_and_is_latched() {
     rig.tick(51);
     let auto = transition(
         PlantMode::Estop,
-        PlantMode::Running,
+        PlantMode::Auto,
         Cause::Operator,
         t(50) + SUB,
     );

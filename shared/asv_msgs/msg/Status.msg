@@ -1,6 +1,6 @@
 # The plant's status (/asv/status, 10 Hz; also in every operator answer).
 # Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-uint32 MODE_RUNNING=0
+uint32 MODE_AUTO=0
 uint32 MODE_SAFE=1
 uint32 MODE_DIVERGED=2
 uint32 MODE_ESTOP=3

@@ -1,6 +1,6 @@
 # The plant's state at the end of a tick (/asv/state).
 # Stamps *_ns: CLOCK_MONOTONIC ns of the sending host; *_wall_ns: CLOCK_REALTIME ns since the Unix epoch.
-uint32 MODE_RUNNING=0
+uint32 MODE_AUTO=0
 uint32 MODE_SAFE=1
 uint32 MODE_DIVERGED=2
 uint32 MODE_ESTOP=3

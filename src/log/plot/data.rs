@@ -581,7 +581,7 @@ mod tests {
         let marks: Vec<(f64, &str)> = data.marks.iter().map(|(t, l)| (*t, l.as_str())).collect();
         assert_eq!(
             marks,
-            [(0.4, "estop"), (0.6, "running"), (0.7, "law stsmc")]
+            [(0.4, "estop"), (0.6, "auto"), (0.7, "law stsmc")]
         );
     }
 
