@@ -145,6 +145,17 @@ fn every_invalid_value_names_its_key() {
     }
 }
 
+/// The paper's d33 = 1.9 − 0.08 |v| + 0.75 |r| turns negative beyond |v| = 1.9 / 0.08 =
+/// 23.75 m/s (docs/configuration.md): a speed bound just below is accepted, just above refused.
+#[test]
+fn the_paper_d33_bounds_the_speed_at_23_75_m_s() {
+    let below = Config::from_toml("[plant]\nmax_speed = 23.74", "below.toml");
+    assert!(below.is_ok(), "{below:?}");
+    let above = Config::from_toml("[plant]\nmax_speed = 23.76", "above.toml");
+    let err = above.expect_err("refused");
+    assert!(err.to_string().contains("plant.model.d33"), "{err}");
+}
+
 #[test]
 fn defaults_and_shipped_configs_are_valid() {
     assert_eq!(

@@ -246,7 +246,12 @@ fn the_recorders_chunks_stay_far_inside_the_reading_limits() {
     w.finish().expect("finish");
     let (m, q) = (max_inflation(&moving), max_inflation(&quiet));
     eprintln!("largest chunk inflation: moving {m:.2}x, at rest {q:.2}x");
-    assert!(m < 8.0 && q < INFLATION_LIMIT as f64 / 2.0, "{m} {q}");
+    // docs/log-format.md: a moving vessel's chunks inflate 4.8 times, the run at rest (the
+    // most compressible the recorder writes) 8.5 times: deterministic, asserted to that digit
+    // (half a unit) ± 1 %.
+    assert!((m - 4.8).abs() <= 0.05 + 0.048, "moving: {m}");
+    assert!((q - 8.5).abs() <= 0.05 + 0.085, "at rest: {q}");
+    assert!(q < INFLATION_LIMIT as f64 / 2.0, "{q}");
     // Both logs read (no chunk refused), and the limits are where the docs say.
     read_log(&moving).expect("moving");
     read_log(&quiet).expect("quiet");
