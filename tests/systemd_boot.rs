@@ -151,6 +151,13 @@ fn the_shipped_units_run_under_systemd() {
             "{d} stopped cleanly"
         );
     }
+    // Only the gateway has the machine's network, and it serves there (the units once left it
+    // in a namespace of its own: bound, READY never sent, unreachable).
+    for d in ["recorder", "controller", "plant"] {
+        assert_eq!(fact(&format!("{d}.host_net")), "no", "{d}: PrivateNetwork");
+    }
+    assert_eq!(fact("gateway.host_net"), "yes", "the gateway's network");
+    assert_eq!(fact("gateway.healthz"), "200", "GET /healthz from the host");
     // SCHED_FIFO (policy 1) where configured, and nothing refused.
     assert_eq!(fact("plant.policy"), "1", "plant SCHED_FIFO");
     assert_eq!(fact("controller.policy"), "1", "controller SCHED_FIFO");

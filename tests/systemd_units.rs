@@ -124,6 +124,45 @@ fn every_service_is_sandboxed_and_supervised() {
     assert_eq!(cfg.runtime.heartbeat_timeout_s, 3.0);
 }
 
+/// The line of `systemd-analyze security` that rates `setting` (e.g. `PrivateNetwork=`).
+fn rated<'a>(text: &'a str, setting: &str) -> &'a str {
+    text.lines()
+        .find(|l| l.split_whitespace().nth(1) == Some(setting))
+        .unwrap_or_else(|| panic!("no {setting} line:\n{text}"))
+}
+
+/// systemd reads the shared drop-in after each unit, so a single-valued setting there overrides
+/// the unit's own: the gateway's `PrivateNetwork=no` was once lost that way, leaving the
+/// gateway and the bridge in a namespace of their own that nothing outside could reach. Read
+/// back from systemd's own analyzer what each unit gets, drop-in applied.
+#[test]
+fn only_the_gateway_and_the_bridge_have_a_network_and_only_the_loop_a_pm_qos_device() {
+    let dir = TempDir::new("units-effective");
+    install(dir.path());
+    for s in SERVICES {
+        let unit = format!("./{s}.service");
+        let (_, text) = analyze(dir.path(), &["security", "--offline=yes", &unit]);
+        let networked = matches!(s, "asv-gateway" | "asv-bridge");
+        let net = rated(&text, "PrivateNetwork=");
+        assert_eq!(
+            net.contains("has access to the host's network"),
+            networked,
+            "{s}: {net}"
+        );
+        assert!(
+            net.starts_with(if networked { '✗' } else { '✓' }),
+            "{s}: {net}"
+        );
+        let devices = rated(&text, "DeviceAllow=");
+        let real_time = matches!(s, "asv-controller" | "asv-plant");
+        assert_eq!(
+            devices.contains("/dev/cpu_dma_latency:rw"),
+            real_time,
+            "{s}: {devices}"
+        );
+    }
+}
+
 #[test]
 fn on_a_journal_stream_each_line_carries_its_priority() {
     use std::os::unix::fs::MetadataExt;

@@ -44,6 +44,17 @@ for d in recorder controller plant gateway; do
     fact "$d.policy" "$(awk '{print $41}' "/proc/$pid/stat" 2>/dev/null || echo none)"
 done
 
+# Networks: the loop's daemons have none of their own; the gateway shares the machine's and
+# answers on it (a request from outside its unit, not its own probe).
+host_net=$(readlink /proc/1/ns/net)
+for d in recorder controller plant gateway; do
+    pid=$(main_pid "asv-$d.service")
+    fact "$d.host_net" "$([ "$(readlink "/proc/$pid/ns/net" 2>/dev/null)" = "$host_net" ] && echo yes || echo no)"
+done
+fact gateway.healthz "$(timeout 5 bash -c 'exec 3<>/dev/tcp/127.0.0.1/7070 &&
+    printf "GET /healthz HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n" >&3 &&
+    head -n 1 <&3' 2>/dev/null | tr -d '\r' | cut -d' ' -f2)"
+
 # A hung controller: systemd's watchdog (WatchdogSec=3) kills it and Restart= starts it again.
 old=$(main_pid asv-controller.service)
 restarts=$(systemctl show -p NRestarts --value asv-controller.service)
