@@ -25,6 +25,8 @@ pub const BUS_STALE: Duration = Duration::from_secs(1);
 const READY_ROUND: Duration = Duration::from_millis(50);
 /// Longest wait for one server's answer.
 const ANSWER_TIMEOUT: Duration = Duration::from_millis(500);
+/// A gateway not ready after this long says why (once), then keeps trying.
+const NOT_READY_WARN: Duration = Duration::from_secs(5);
 
 /// When the bus thread last ran its loop (CLOCK_MONOTONIC ns; 0 = not yet).
 #[derive(Debug, Default)]
@@ -72,13 +74,31 @@ pub fn run(heartbeat: &Heartbeat, servers: Servers, bus: &BusAlive, stop: &Recei
         .map_or(READY_ROUND, Duration::from_nanos);
     let mut failing: Option<Failed> = None;
     let mut ready = false;
+    let started = mono_ns();
+    let mut said_not_ready = false;
     loop {
         let now = mono_ns();
         let result = check(servers, bus, now);
         match (result, failing) {
-            (Ok(()), Some(_)) => info!("the gateway answers again: watchdog pings resume"),
+            (Ok(()), Some(_)) if ready || said_not_ready => {
+                info!("the gateway answers again: watchdog pings resume");
+            }
             (Err(f), last) if last != Some(f) && ready => {
                 warn!("{}: no watchdog ping until it does", f.what());
+            }
+            (Err(f), _)
+                if !ready
+                    && !said_not_ready
+                    && now.saturating_sub(started) >= NOT_READY_WARN.as_nanos() as u64 =>
+            {
+                warn!(
+                    "not ready after {} s: {} (probed at {} and {}); no READY until it does",
+                    NOT_READY_WARN.as_secs(),
+                    f.what(),
+                    reachable(servers.http),
+                    reachable(servers.foxglove)
+                );
+                said_not_ready = true;
             }
             _ => {}
         }
