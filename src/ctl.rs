@@ -6,6 +6,7 @@
 //! and answered with accepted or refused, the reason and the status. Exit code 0 accepted; 1
 //! refused or no running system (the message says which); 2 usage.
 
+use asv_shared::operator::RequestWire;
 use std::process::ExitCode;
 use std::time::Duration;
 

@@ -4,6 +4,7 @@
 
 mod common;
 
+use asv_shared::operator::RequestWire;
 use std::time::{Duration, Instant};
 
 use asv_shared::ipc::{Ipc, Sub, TopicSettings};

@@ -6,6 +6,7 @@
 //! client and answers the operator queryable. Signals stop all three; sd_notify READY and
 //! WATCHDOG come from the IPC loop.
 
+use asv_shared::operator::RequestWire;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};

@@ -2,6 +2,7 @@
 //! configured law, publishes the command (then the reference). Reports plant silence and, when
 //! the plant restarts (its sequence goes back), resets the super-twisting integrator.
 
+use asv_shared::operator::SettingsWire;
 use std::time::Duration;
 
 use asv_shared::DaemonError;

@@ -1,6 +1,7 @@
 //! The operator-request thread: owns the request-response client (iceoryx2 ports stay on one
 //! thread) and serves the HTTP handlers through a bounded channel, one request at a time.
 
+use asv_shared::operator::RequestWire;
 use std::time::Duration;
 
 use asv_shared::ipc::{Ipc, IpcError, TopicSettings, live_node_pid};

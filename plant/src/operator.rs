@@ -13,6 +13,7 @@
 //! has played the entry (and hands it any mode it asked for), so the settings are published
 //! before the state the controller adopts them at — as `asv sim` plays them.
 
+use asv_shared::operator::{RequestWire, SettingsWire};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering, fence};
 use std::time::Duration;

@@ -1,20 +1,20 @@
-//! What every ASV process agrees on: the vessel model, reference trajectories, the
-//! configuration schema, control metrics, the IPC message types and topics, and timing.
+//! What the ASV processes share beyond the pure core ([`asv_core`], re-exported here under its
+//! module names): the IPC message types and topics, the iceoryx2 wrapper, readiness and
+//! watchdog notification, timing and real-time set-up, the daemons' common start-up, the
+//! operator requests' wire and JSON forms, tokens and the command-line options.
 //!
-//! Depends on nothing of ours; every other crate depends on it.
+//! Depends on `asv-core` only of ours; every daemon and tool depends on it.
+
+pub use asv_core::{config, metrics, model, reference};
 
 pub mod auth;
 pub mod cli;
-pub mod config;
 pub mod daemon;
 pub mod estimation;
 pub mod ipc;
 pub mod messages;
-pub mod metrics;
-pub mod model;
 pub mod notify;
 pub mod operator;
-pub mod reference;
 pub mod timing;
 
 pub use config::{Config, ConfigError, LawKind};

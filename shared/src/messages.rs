@@ -192,46 +192,7 @@ pub struct ReferenceMsg {
     pub route_cross_track_m: f64,
 }
 
-/// Which reference is tracked (`ReferenceMsg::kind`, `StatusMsg::reference_kind`) or asked for
-/// (`SettingsMsg`, where `Configured` means the configured one).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum ReferenceKind {
-    /// The configured reference (settings only: the controller reports what it is).
-    Configured = 0,
-    /// Eq. 27.
-    Paper = 1,
-    /// A fixed pose.
-    Station = 2,
-    /// A waypoint route.
-    Route = 3,
-    /// The pose where the plant's hold mode was entered.
-    Hold = 4,
-}
-
-impl ReferenceKind {
-    pub const ALL: [Self; 5] = [
-        Self::Configured,
-        Self::Paper,
-        Self::Station,
-        Self::Route,
-        Self::Hold,
-    ];
-
-    pub fn from_u32(v: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| *k as u32 == v)
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Configured => "configured",
-            Self::Paper => "paper",
-            Self::Station => "station",
-            Self::Route => "route",
-            Self::Hold => "hold",
-        }
-    }
-}
+pub use asv_core::operator::ReferenceKind;
 
 /// Who sent an event or loop statistics.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

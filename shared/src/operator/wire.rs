@@ -3,86 +3,53 @@
 //! unknown kind, a length past its array, a non-finite value) is a [`Refusal`], never a panic,
 //! and a decoded request passes the same checks as a parsed one.
 
-use std::fmt::Write as _;
-
 use super::{
     GainChange, GainChanges, GainKey, MAX_GAIN_CHANGES, MAX_WAYPOINTS, OperatorMode,
-    ReferenceRequest, Refusal, Request, Route, Settings, Waypoint,
+    ReferenceRequest, Refusal, Request, RequestKind, Route, Settings, Waypoint,
 };
 use crate::config::{ControllerConfig, LawKind, ReferenceConfig};
 use crate::messages::{
     GainsWire, OperatorRequestMsg, ReferenceKind, RouteWire, SettingsMsg, StatusMsg,
 };
 
-/// What an [`OperatorRequestMsg`] asks (its `kind`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u32)]
-pub enum RequestKind {
-    Status = 0,
-    Mode = 1,
-    Law = 2,
-    ReferencePaper = 3,
-    ReferenceStation = 4,
-    ReferenceRoute = 5,
-    Gains = 6,
+/// A value with a fixed-size wire form (a field of a message).
+pub trait Wire: Sized {
+    type Msg;
+    fn to_wire(&self) -> Self::Msg;
+    /// The value a wire form carries, with every check its constructor makes.
+    fn from_wire(w: &Self::Msg) -> Result<Self, Refusal>;
 }
 
-impl RequestKind {
-    pub const ALL: [Self; 7] = [
-        Self::Status,
-        Self::Mode,
-        Self::Law,
-        Self::ReferencePaper,
-        Self::ReferenceStation,
-        Self::ReferenceRoute,
-        Self::Gains,
-    ];
-
-    pub fn from_u32(v: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| *k as u32 == v)
-    }
-
-    /// The kind of `request`.
-    pub fn of(request: &Request) -> Self {
-        match request {
-            Request::Status => Self::Status,
-            Request::Mode(_) => Self::Mode,
-            Request::Law(_) => Self::Law,
-            Request::Reference(ReferenceRequest::Paper) => Self::ReferencePaper,
-            Request::Reference(ReferenceRequest::Station { .. }) => Self::ReferenceStation,
-            Request::Reference(ReferenceRequest::Route(_)) => Self::ReferenceRoute,
-            Request::Gains(_) => Self::Gains,
-        }
-    }
+/// A request as an `OperatorRequestMsg`.
+pub trait RequestWire: Sized {
+    /// The wire form of the request, numbered `id`.
+    fn encode(&self, id: u64) -> OperatorRequestMsg;
+    /// The request a wire message carries, checked as `Request::parse` checks it.
+    fn decode(m: &OperatorRequestMsg) -> Result<Self, Refusal>;
 }
 
-impl ReferenceKind {
-    fn of(r: Option<&ReferenceRequest>) -> Self {
-        match r {
-            None => Self::Configured,
-            Some(ReferenceRequest::Paper) => Self::Paper,
-            Some(ReferenceRequest::Station { .. }) => Self::Station,
-            Some(ReferenceRequest::Route(_)) => Self::Route,
-        }
-    }
-
-    /// The kind a configured reference is.
-    pub fn of_config(r: &ReferenceConfig) -> Self {
-        match r {
-            ReferenceConfig::Paper { .. } => Self::Paper,
-            ReferenceConfig::StationKeeping { .. } => Self::Station,
-        }
-    }
+/// The controller's settings as a `SettingsMsg`, and their part of a status.
+pub trait SettingsWire: Sized {
+    /// The wire form of the settings (stamps zero: the publisher stamps them).
+    fn encode(&self) -> SettingsMsg;
+    /// The settings a wire message carries: `base` (the receiver's configuration) with the
+    /// message's law, gains and reference, validated for a control period of `period_s`.
+    fn decode(m: &SettingsMsg, base: &ControllerConfig, period_s: f64) -> Result<Self, Refusal>;
+    /// Writes the settings' part of a status: law, reference kind (`configured` resolved to
+    /// the configured kind), seq and the gains of the settings' law.
+    fn fill_status(&self, configured: &ReferenceConfig, status: &mut StatusMsg);
 }
 
 fn malformed(field: &'static str) -> Refusal {
     Refusal::Malformed { field }
 }
 
-impl Route {
-    pub fn to_wire(&self) -> RouteWire {
+impl Wire for Route {
+    type Msg = RouteWire;
+
+    fn to_wire(&self) -> RouteWire {
         let mut w = RouteWire {
-            len: self.len as u32,
+            len: self.points().len() as u32,
             arrival_radius_m: self.arrival_radius_m,
             ..RouteWire::default()
         };
@@ -93,7 +60,7 @@ impl Route {
     }
 
     /// The route a wire message carries, with every check of [`Route::new`].
-    pub fn from_wire(w: &RouteWire) -> Result<Self, Refusal> {
+    fn from_wire(w: &RouteWire) -> Result<Self, Refusal> {
         let len = w.len as usize;
         if len > MAX_WAYPOINTS {
             return Err(Refusal::WaypointCount { count: len });
@@ -106,10 +73,12 @@ impl Route {
     }
 }
 
-impl GainChanges {
-    pub fn to_wire(&self) -> GainsWire {
+impl Wire for GainChanges {
+    type Msg = GainsWire;
+
+    fn to_wire(&self) -> GainsWire {
         let mut w = GainsWire {
-            len: self.len as u32,
+            len: self.as_slice().len() as u32,
             ..GainsWire::default()
         };
         for (i, c) in self.as_slice().iter().enumerate() {
@@ -121,7 +90,7 @@ impl GainChanges {
     }
 
     /// The gain changes a wire message carries (values are checked when applied).
-    pub fn from_wire(w: &GainsWire) -> Result<Self, Refusal> {
+    fn from_wire(w: &GainsWire) -> Result<Self, Refusal> {
         let len = w.len as usize;
         if len == 0 || len > MAX_GAIN_CHANGES {
             return Err(Refusal::GainCount { count: len });
@@ -151,9 +120,9 @@ impl GainChanges {
     }
 }
 
-impl Request {
+impl RequestWire for Request {
     /// The wire form of the request, numbered `id`.
-    pub fn encode(&self, id: u64) -> OperatorRequestMsg {
+    fn encode(&self, id: u64) -> OperatorRequestMsg {
         let mut m = OperatorRequestMsg {
             id,
             kind: RequestKind::of(self) as u32,
@@ -176,7 +145,7 @@ impl Request {
     }
 
     /// The request a wire message carries, checked as [`Request::parse`] checks it.
-    pub fn decode(m: &OperatorRequestMsg) -> Result<Self, Refusal> {
+    fn decode(m: &OperatorRequestMsg) -> Result<Self, Refusal> {
         let kind = RequestKind::from_u32(m.kind).ok_or(malformed("kind"))?;
         let request = match kind {
             RequestKind::Status => Self::Status,
@@ -198,43 +167,11 @@ impl Request {
         request.check()?;
         Ok(request)
     }
-
-    /// The request in the text grammar, a route summarised (for the audit trail and events).
-    pub fn summary(&self) -> String {
-        let mut s = String::new();
-        let _ = match self {
-            Self::Status => write!(s, "status"),
-            Self::Mode(m) => write!(s, "mode {}", m.name()),
-            Self::Law(l) => write!(s, "law {l}"),
-            Self::Reference(ReferenceRequest::Paper) => write!(s, "reference paper"),
-            Self::Reference(ReferenceRequest::Station { eta_d: [x, y, psi] }) => {
-                write!(s, "reference station {x} {y} {psi}")
-            }
-            Self::Reference(ReferenceRequest::Route(r)) => write!(
-                s,
-                "reference waypoints ({} points, arrival radius {} m)",
-                r.points().len(),
-                r.arrival_radius_m
-            ),
-            Self::Gains(g) => {
-                s.push_str("gains");
-                for c in g.as_slice() {
-                    let _ = write!(s, " {}", c.key.name());
-                    if let Some(a) = c.axis {
-                        let _ = write!(s, ".{}", super::AXES[a]);
-                    }
-                    let _ = write!(s, "={}", c.value);
-                }
-                Ok(())
-            }
-        };
-        s
-    }
 }
 
-impl Settings {
+impl SettingsWire for Settings {
     /// The wire form of the settings (stamps zero: the publisher stamps them).
-    pub fn encode(&self) -> SettingsMsg {
+    fn encode(&self) -> SettingsMsg {
         let c = &self.controller;
         let mut m = SettingsMsg {
             seq: self.seq,
@@ -261,11 +198,7 @@ impl Settings {
 
     /// The settings a wire message carries: `base` (the receiver's configuration) with the
     /// message's law, gains and reference, validated for a control period of `period_s`.
-    pub fn decode(
-        m: &SettingsMsg,
-        base: &ControllerConfig,
-        period_s: f64,
-    ) -> Result<Self, Refusal> {
+    fn decode(m: &SettingsMsg, base: &ControllerConfig, period_s: f64) -> Result<Self, Refusal> {
         let mut c = *base;
         c.law = LawKind::from_id(m.law).ok_or(Refusal::UnknownLaw)?;
         c.lambda = m.lambda;
@@ -299,7 +232,7 @@ impl Settings {
 
     /// Writes the settings' part of a status: law, reference kind (`configured` resolved to
     /// the configured kind), seq and the gains of the settings' law.
-    pub fn fill_status(&self, configured: &ReferenceConfig, status: &mut StatusMsg) {
+    fn fill_status(&self, configured: &ReferenceConfig, status: &mut StatusMsg) {
         let c = &self.controller;
         status.settings_law = c.law.id();
         status.settings_seq = self.seq;

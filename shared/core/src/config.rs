@@ -16,7 +16,7 @@ use crate::reference::{PaperTrajectory, Reference, StationKeeping};
 
 /// The paper scenario as shipped (`configs/paper.toml`): the default, [`Config::paper`], written
 /// out (a test checks that it parses to it).
-pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
+pub const PAPER_TOML: &str = include_str!("../../../configs/paper.toml");
 
 /// CPU numbers must be below this (the size of the kernel's CPU set).
 pub const MAX_CPUS: usize = 1024;
