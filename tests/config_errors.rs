@@ -48,6 +48,35 @@ const CASES: &[(&str, &str)] = &[
         "[plant]\ndisturbance_scale = -1.0",
         "plant.disturbance_scale",
     ),
+    ("[plant.disturbance]\nkind = \"storm\"", "storm"),
+    (
+        "[plant.disturbance]\nkind = \"paper\"\ncurrent_m_s = [0.1, 0.0]",
+        "plant.disturbance.current_m_s",
+    ),
+    (
+        "[plant.disturbance]\nkind = \"current-wind\"\ncurrent_m_s = [4.0, 4.0]",
+        "plant.disturbance.current_m_s",
+    ),
+    (
+        "[plant.disturbance]\nkind = \"current-wind\"\ncurrent_m_s = [0.1, nan]",
+        "plant.disturbance.current_m_s[1]",
+    ),
+    (
+        "[plant.disturbance]\nkind = \"current-wind\"\ncurrent_m_s = [0.1, 0.0, 0.0]",
+        "plant.disturbance.current_m_s",
+    ),
+    (
+        "[plant.disturbance]\nkind = \"current-wind\"\nwind_std = [1.0, -1.0, 0.0]",
+        "plant.disturbance.wind_std[1]",
+    ),
+    (
+        "[plant.disturbance]\nkind = \"current-wind\"\nwind_time_constant_s = 0.0",
+        "plant.disturbance.wind_time_constant_s",
+    ),
+    (
+        "[plant]\ndisturbance_scale = 2.0\n[plant.disturbance]\nkind = \"current-wind\"",
+        "plant.disturbance_scale",
+    ),
     (
         "[plant]\ninitial_nu = [0.0, inf, 0.0]",
         "plant.initial_nu[1]",

@@ -14,7 +14,7 @@ use asv_shared::config::Config;
 use asv_shared::messages::{MEAS_ALL, PlantMode, VesselState};
 use asv_shared::model::{Vec3, VesselModel, disturbance_force_body};
 
-use crate::disturbance::{Disturbance, PaperDisturbance};
+use crate::disturbance::{Disturbance, Sea};
 use crate::physics::{State, rk4_step};
 
 /// A thrust command the plant refused.
@@ -34,7 +34,7 @@ pub enum Health {
 #[derive(Debug, Clone)]
 pub struct Plant {
     model: VesselModel,
-    disturbance: PaperDisturbance,
+    disturbance: Sea,
     limit: Option<Vec3>,
     max_speed: f64,
     dt_s: f64,
@@ -48,11 +48,10 @@ pub struct Plant {
 impl Plant {
     /// The plant of a validated `cfg` at its initial state, with zero thrust.
     pub fn new(cfg: &Config) -> Self {
+        let model = cfg.plant_model();
         Self {
-            model: cfg.plant_model(),
-            disturbance: PaperDisturbance {
-                scale: cfg.plant.disturbance_scale,
-            },
+            model,
+            disturbance: Sea::new(cfg, model),
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             max_speed: cfg.plant.max_speed,
             dt_s: cfg.physics_dt_s(),
@@ -135,6 +134,7 @@ impl Plant {
             }
             self.x = next;
             self.steps += 1;
+            self.disturbance.advance(self.dt_s);
         }
         if self.diverged {
             Health::Diverged

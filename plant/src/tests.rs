@@ -288,7 +288,10 @@ mod properties {
     use std::f64::consts::PI;
 
     fn vessels() -> Vec<VesselModel> {
-        let example = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/vessel-example.toml");
+        let example = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/vessel-example.toml"
+        );
         let cfg = Config::load(Some(std::path::Path::new(example))).expect("vessel-example.toml");
         vec![
             VesselModel::preset(ModelPreset::Paper),
@@ -317,8 +320,12 @@ mod properties {
     /// Moving on every axis, with small thrust (runs whose velocity still crosses zero, where
     /// |u|, |v|, |r| in D(ν) bend the right-hand side and RK4's order drops, are set aside).
     fn cruising() -> impl Strategy<Value = (State, Vec3)> {
-        (state(), (0.6..2.0, 0.3..1.0, 0.3..1.0), (-2.0..2.0, -2.0..2.0, -0.5..0.5)).prop_map(
-            |(s, (u, v, r), (a, b, c))| {
+        (
+            state(),
+            (0.6..2.0, 0.3..1.0, 0.3..1.0),
+            (-2.0..2.0, -2.0..2.0, -0.5..0.5),
+        )
+            .prop_map(|(s, (u, v, r), (a, b, c))| {
                 (
                     State {
                         eta: s.eta,
@@ -326,8 +333,7 @@ mod properties {
                     },
                     Vec3::new(a, b, c),
                 )
-            },
-        )
+            })
     }
 
     proptest! {
@@ -405,4 +411,93 @@ mod properties {
             prop_assert!((12.0..20.0).contains(&ratio), "ratio {ratio} ({coarse:e} / {fine:e})");
         }
     }
+}
+
+/// `[plant.disturbance] kind = "current-wind"` with the given current and wind.
+fn current_wind(current_m_s: [f64; 2], wind_std: [f64; 3], seed: u64) -> Config {
+    let mut cfg = Config::paper();
+    cfg.plant.disturbance = asv_shared::config::DisturbanceConfig {
+        kind: asv_shared::config::DisturbanceKind::CurrentWind,
+        current_m_s: Some(current_m_s),
+        wind_std: Some(wind_std),
+        wind_time_constant_s: None,
+        seed: Some(seed),
+    };
+    cfg.validate().expect("valid");
+    cfg
+}
+
+/// In the equations of relative motion a vessel carried by the water feels nothing, and one
+/// left alone ends up carried by it: from rest, with no thrust and no wind, its earth-frame
+/// velocity tends to the current's and its yaw rate to zero.
+#[test]
+fn an_unpowered_vessel_drifts_with_the_current() {
+    let current = [0.3, -0.2];
+    let cfg = current_wind(current, [0.0; 3], 1);
+    let mut p = Plant::new(&cfg);
+    // Moving with the water, whatever the heading: the current's force is exactly the drag
+    // and Coriolis force of moving through still water, so the vessel does not accelerate.
+    for psi in [0.0, 0.7, -2.5] {
+        let nu_c = rotation(psi).transpose() * Vec3::new(current[0], current[1], 0.0);
+        p.set_state(Vec3::new(1.0, 2.0, psi), nu_c);
+        let m = p.model();
+        let still_water = m.coriolis(&nu_c) * nu_c + m.damping(&nu_c) * nu_c;
+        let net = p.disturbance_force() - still_water;
+        assert!(net.norm() < 1e-12, "ψ = {psi}: net force {net:?}");
+    }
+    p.set_state(Vec3::new(0.0, 0.0, 0.7), Vec3::zeros());
+    let steps = (1000.0 / cfg.physics_dt_s()) as u32;
+    assert_eq!(p.run_steps(steps), Health::Ok);
+    let earth = rotation(p.eta()[2]) * p.nu();
+    assert!(
+        (earth[0] - current[0]).abs() < 1e-8 && (earth[1] - current[1]).abs() < 1e-8,
+        "earth velocity {earth:?} after 1000 s"
+    );
+    assert!(earth[2].abs() < 1e-9, "yaw rate {}", earth[2]);
+}
+
+/// The wind force is first-order Gauss–Markov: its standard deviation is the configured one
+/// from the start, and its autocorrelation one time constant apart is e⁻¹. (A statistic of
+/// 50,000 s of one seeded sequence: the bounds are sampling bounds, about 4 standard errors.)
+#[test]
+fn the_wind_force_has_the_configured_spread_and_correlation_time() {
+    use crate::disturbance::{CurrentWind, Disturbance};
+    let (std, t_c, h) = ([2.0, 1.0, 0.5], 20.0, 0.1);
+    let model = VesselModel::preset(ModelPreset::Paper);
+    let mut d = CurrentWind::new(model, [0.0, 0.0], std, t_c, 7);
+    let lag = (t_c / h) as usize;
+    let n = 500_000;
+    let mut b = Vec::with_capacity(n);
+    for _ in 0..n {
+        b.push(d.force());
+        d.advance(h);
+    }
+    for (i, &s) in std.iter().enumerate() {
+        let mean = b.iter().map(|f| f[i]).sum::<f64>() / n as f64;
+        let var = b.iter().map(|f| (f[i] - mean).powi(2)).sum::<f64>() / n as f64;
+        let cov = (0..n - lag)
+            .map(|k| (b[k][i] - mean) * (b[k + lag][i] - mean))
+            .sum::<f64>()
+            / (n - lag) as f64;
+        let (sd, rho) = (var.sqrt(), cov / var);
+        assert!((sd / s - 1.0).abs() < 0.05, "axis {i}: std {sd} for {s}");
+        assert!(
+            (rho - (-1.0f64).exp()).abs() < 0.05,
+            "axis {i}: ρ(T) = {rho}"
+        );
+        assert!(mean.abs() < 0.1 * s, "axis {i}: mean {mean}");
+    }
+}
+
+/// One seed, one sea: the same seed gives the same run to the bit, another seed another run.
+#[test]
+fn a_seeded_wind_is_reproducible() {
+    let run = |seed| {
+        let mut p = Plant::new(&current_wind([0.1, 0.0], [1.0, 1.0, 0.2], seed));
+        p.set_thrust(Vec3::new(1.0, 0.0, 0.0)).expect("thrust");
+        assert_eq!(p.run_steps(5_000), Health::Ok);
+        (p.eta(), p.nu())
+    };
+    assert_eq!(run(3), run(3));
+    assert_ne!(run(3), run(4));
 }

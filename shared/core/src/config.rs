@@ -54,6 +54,12 @@ pub mod limits {
     pub const LMPC_HORIZON_S: Limit = Limit::new(1e-4, 600.0);
     /// Steps of the lmpc horizon (`horizon_s × control_hz`): the Riccati recursion at start-up.
     pub const LMPC_HORIZON_STEPS: f64 = 100_000.0;
+    /// `plant.disturbance.current_m_s`: the water's speed (m/s).
+    pub const CURRENT_SPEED_M_S: Limit = Limit::new(0.0, 5.0);
+    /// `plant.disturbance.wind_std`: the steady standard deviation of each force (N, N, N·m).
+    pub const WIND_STD: Limit = Limit::new(0.0, 1e6);
+    /// `plant.disturbance.wind_time_constant_s` (s).
+    pub const WIND_TIME_CONSTANT_S: Limit = Limit::new(0.1, 1e6);
     /// `runtime.watchdog_s` (s); at least two control periods are used whatever is configured.
     pub const WATCHDOG_S: Limit = Limit::new(1e-4, 10.0);
     /// `runtime.silence_timeout_s` (s); at least two control periods are used.
@@ -432,14 +438,126 @@ pub struct ModelConfig {
 pub struct PlantConfig {
     /// The simulated vessel.
     pub model: ModelConfig,
-    /// Scale of the disturbance Γ of eq. 3 (1 = paper, 0 = none).
+    /// Scale of the disturbance Γ of eq. 3 (1 = paper, 0 = none); `disturbance.kind = "paper"`
+    /// only.
     pub disturbance_scale: f64,
+    /// The sea the vessel sails in: the paper's eq. 3, or a current and a wind.
+    pub disturbance: DisturbanceConfig,
     /// Initial pose `[x m, y m, psi rad]`.
     pub initial_eta: [f64; 3],
     /// Initial body velocity `[u m/s, v m/s, r rad/s]`.
     pub initial_nu: [f64; 3],
     /// Divergence bound on |ν| (Euclidean norm of `[u, v, r]`).
     pub max_speed: f64,
+}
+
+/// `[plant.disturbance]`: the environment's disturbance Γ (docs/model.md, "Disturbances").
+/// One table with a `kind` (not a tagged enum, so that each bad value's error names its key);
+/// the keys of `current-wind` are refused beside `kind = "paper"`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DisturbanceConfig {
+    pub kind: DisturbanceKind,
+    /// `current-wind`: the water's earth-frame velocity `[north m/s, east m/s]` (default still).
+    pub current_m_s: Option<[f64; 2]>,
+    /// `current-wind`: steady standard deviation of the force `[north N, east N, yaw N·m]`
+    /// (default none).
+    pub wind_std: Option<[f64; 3]>,
+    /// `current-wind`: correlation time T of the force (s), `ḃ = −b/T + w` (default 20 s).
+    pub wind_time_constant_s: Option<f64>,
+    /// `current-wind`: the force's random sequence; one seed, one sea (default 0).
+    pub seed: Option<u64>,
+}
+
+/// Which disturbance (`plant.disturbance.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DisturbanceKind {
+    /// Eq. 3 (SPEC §1), scaled by `plant.disturbance_scale`: the paper's scenario.
+    #[default]
+    Paper,
+    /// A constant, irrotational current in the equations of relative motion, and a slowly
+    /// varying earth-frame force, first-order Gauss–Markov per axis (Fossen's models of a
+    /// current and of wind and wave drift), seeded.
+    CurrentWind,
+}
+
+/// A current and a wind, defaults filled in (see [`DisturbanceConfig`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CurrentWindConfig {
+    pub current_m_s: [f64; 2],
+    pub wind_std: [f64; 3],
+    pub wind_time_constant_s: f64,
+    pub seed: u64,
+}
+
+impl DisturbanceConfig {
+    /// The current and wind of a `current-wind` disturbance (`None` for `paper`).
+    pub fn current_wind(&self) -> Option<CurrentWindConfig> {
+        (self.kind == DisturbanceKind::CurrentWind).then(|| CurrentWindConfig {
+            current_m_s: self.current_m_s.unwrap_or([0.0; 2]),
+            wind_std: self.wind_std.unwrap_or([0.0; 3]),
+            wind_time_constant_s: self.wind_time_constant_s.unwrap_or(20.0),
+            seed: self.seed.unwrap_or(0),
+        })
+    }
+
+    fn validate(&self, scale: f64, max_speed: f64) -> Result<(), ConfigError> {
+        let Some(CurrentWindConfig {
+            current_m_s,
+            wind_std,
+            wind_time_constant_s,
+            seed: _,
+        }) = self.current_wind()
+        else {
+            let set = [
+                ("current_m_s", self.current_m_s.is_some()),
+                ("wind_std", self.wind_std.is_some()),
+                ("wind_time_constant_s", self.wind_time_constant_s.is_some()),
+                ("seed", self.seed.is_some()),
+            ];
+            return match set.into_iter().find(|(_, on)| *on) {
+                Some((key, _)) => Err(invalid(
+                    format!("plant.disturbance.{key}"),
+                    "(set)",
+                    "belongs to kind = \"current-wind\", not to kind = \"paper\"",
+                )),
+                None => Ok(()),
+            };
+        };
+        if scale != 1.0 {
+            return Err(invalid(
+                "plant.disturbance_scale",
+                scale,
+                "scales eq. 3 only; with plant.disturbance.kind = \"current-wind\" leave it out \
+                 (set the current and wind_std instead)",
+            ));
+        }
+        let key = "plant.disturbance.current_m_s";
+        each(key, &current_m_s, finite)?;
+        let speed = current_m_s[0].hypot(current_m_s[1]);
+        within(key, speed, limits::CURRENT_SPEED_M_S)?;
+        if speed >= max_speed {
+            return Err(invalid(
+                key,
+                speed,
+                &format!("the current is as fast as plant.max_speed = {max_speed}"),
+            ));
+        }
+        for (i, s) in wind_std.into_iter().enumerate() {
+            within(
+                &format!("plant.disturbance.wind_std[{i}]"),
+                s,
+                limits::WIND_STD,
+            )?;
+        }
+        within(
+            "plant.disturbance.wind_time_constant_s",
+            wind_time_constant_s,
+            limits::WIND_TIME_CONSTANT_S,
+        )?;
+        Ok(())
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -810,6 +928,7 @@ impl Default for PlantConfig {
         Self {
             model: ModelConfig::default(),
             disturbance_scale: 1.0,
+            disturbance: DisturbanceConfig::default(),
             initial_eta: [0.0; 3],
             initial_nu: [0.0; 3],
             max_speed: 20.0,
@@ -1035,7 +1154,7 @@ fn non_negative(key: &str, x: f64) -> Result<f64, ConfigError> {
 
 fn each(
     key: &str,
-    xs: &[f64; 3],
+    xs: &[f64],
     check: fn(&str, f64) -> Result<f64, ConfigError>,
 ) -> Result<(), ConfigError> {
     for (i, &x) in xs.iter().enumerate() {
@@ -1491,6 +1610,7 @@ impl Config {
         let p = &self.plant;
         p.model.build("plant.model")?;
         non_negative("plant.disturbance_scale", p.disturbance_scale)?;
+        p.disturbance.validate(p.disturbance_scale, p.max_speed)?;
         each("plant.initial_eta", &p.initial_eta, finite)?;
         each("plant.initial_nu", &p.initial_nu, finite)?;
         positive("plant.max_speed", p.max_speed)?;
