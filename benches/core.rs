@@ -61,6 +61,32 @@ fn qp_law_steps_with_binding_limits(c: &mut Criterion) {
     group.finish();
 }
 
+/// Thrust allocation among six thrusters (`six_thrusters`): a force within the limits (stage
+/// 1, no QP) and one beyond them (stage 2, a QP and its polish).
+fn allocation_steps(c: &mut Criterion) {
+    use asv_controller::allocation::{Allocator, Stage, six_thrusters};
+    use asv_controller::qp::QpBudget;
+    let budget = QpBudget {
+        max_iter: 100,
+        time_budget_s: f64::INFINITY,
+        tolerance: 1e-9,
+    };
+    let mut group = c.benchmark_group("allocation_six");
+    for (name, tau, stage) in [
+        ("within", Vec3::new(12.0, -4.0, 1.5), Stage::Exact),
+        ("beyond", Vec3::new(300.0, -80.0, 40.0), Stage::Nearest),
+    ] {
+        let mut a = Allocator::new(&six_thrusters(), [1.0; 3], 1e-6, budget).expect("allocator");
+        // Far from any rate limit: the bounds of every step are the same.
+        a.allocate(&tau, 1.0).expect("finite");
+        assert_eq!(a.allocate(&tau, 1.0).expect("finite").stage, stage);
+        group.bench_function(name, |b| {
+            b.iter(|| a.allocate(black_box(&tau), 1.0).expect("finite"))
+        });
+    }
+    group.finish();
+}
+
 fn physics_step(c: &mut Criterion) {
     let mut plant = Plant::new(&Config::paper());
     plant.set_state(Vec3::new(0.4, 0.0, 1.0), Vec3::new(0.01, 0.02, 0.1));
@@ -113,6 +139,7 @@ criterion_group!(
     benches,
     law_steps,
     qp_law_steps_with_binding_limits,
+    allocation_steps,
     physics_step,
     estimator_step,
     paper_scenario

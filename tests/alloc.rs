@@ -312,3 +312,27 @@ fn heartbeats_in_the_loop_do_not_allocate() {
     );
     let _ = std::fs::remove_file(&path);
 }
+
+/// Allocating a force the thrusters make without a bound binding (stage 1: the least-squares
+/// thrusts, a 3 × 3 SVD on the stack) allocates nothing. (A step whose bounds bind solves a QP,
+/// with Clarabel's allocations, as the QP laws do.)
+#[test]
+fn allocating_within_the_limits_does_not_allocate() {
+    use asv_controller::allocation::{Allocator, Stage, six_thrusters};
+    use asv_controller::qp::QpBudget;
+    let budget = QpBudget {
+        max_iter: 100,
+        time_budget_s: f64::INFINITY,
+        tolerance: 1e-9,
+    };
+    let mut a = Allocator::new(&six_thrusters(), [1.0; 3], 1e-6, budget).expect("allocator");
+    let tau = asv_shared::model::Vec3::new(12.0, -4.0, 1.5);
+    assert_eq!(a.allocate(&tau, 0.01).expect("finite").stage, Stage::Exact);
+    let n = allocations_in(|| {
+        for _ in 0..100 {
+            let out = a.allocate(&tau, 0.01).expect("finite");
+            assert_eq!(out.stage, Stage::Exact);
+        }
+    });
+    assert_eq!(n, 0, "allocations in 100 allocation steps");
+}

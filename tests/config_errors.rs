@@ -48,6 +48,26 @@ const CASES: &[(&str, &str)] = &[
         "[plant]\ndisturbance_scale = -1.0",
         "plant.disturbance_scale",
     ),
+    ("[allocation]\nlayout = \"barge\"", "barge"),
+    ("[allocation]\nlayout = \"custom\"", "allocation.thruster"),
+    ("[allocation]\nlayout = \"otter\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0\nmax_reverse_n = 5.0\n", "allocation.thruster"),
+    (
+        "[allocation]\nlayout = \"custom\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 0.0\nmax_reverse_n = 5.0",
+        "allocation.thruster[0].max_forward_n",
+    ),
+    (
+        "[allocation]\nlayout = \"custom\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0\nmax_reverse_n = 5.0\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0\nmax_reverse_n = 5.0\n",
+        "allocation.thruster[1].name",
+    ),
+    (
+        "[allocation]\nlayout = \"custom\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0",
+        "max_reverse_n",
+    ),
+    ("[allocation]\neffort_weight = 2.0", "allocation.effort_weight"),
+    (
+        "[allocation]\nerror_weight = [1.0, 0.0, 1.0]",
+        "allocation.error_weight[1]",
+    ),
     ("[plant.disturbance]\nkind = \"storm\"", "storm"),
     (
         "[plant.disturbance]\nkind = \"paper\"\ncurrent_m_s = [0.1, 0.0]",

@@ -2,6 +2,7 @@
 //! laws of docs/constrained-mpc.md (`cmpc`, `mp-stsmc-qp`) behind one interface, [`Controller`]. Pure: no I/O, no clocks, no allocation in [`Controller::step`]. The daemon
 //! that wires it to IPC is in [`daemon`].
 
+pub mod allocation;
 pub mod cmpc;
 pub mod daemon;
 pub mod estimator;

@@ -5,7 +5,7 @@
 //!
 //! Depends on `asv-core` only of ours; every daemon and tool depends on it.
 
-pub use asv_core::{config, metrics, model, reference};
+pub use asv_core::{config, metrics, model, reference, thrusters};
 
 pub mod auth;
 pub mod cli;

@@ -343,6 +343,8 @@ pub struct Config {
     pub reference: ReferenceConfig,
     pub plant: PlantConfig,
     pub actuator: ActuatorConfig,
+    /// The thrusters the generalized force is allocated to (`ideal`: none, τ as it is).
+    pub allocation: crate::thrusters::AllocationConfig,
     pub controller: ControllerConfig,
     pub runtime: RuntimeConfig,
     pub recorder: RecorderConfig,
@@ -885,6 +887,7 @@ impl Default for Config {
             shore: ShoreConfig::default(),
             sensors: SensorsConfig::default(),
             estimator: EstimatorConfig::default(),
+            allocation: crate::thrusters::AllocationConfig::default(),
         }
     }
 }
@@ -1092,7 +1095,11 @@ impl ConfigError {
     }
 }
 
-fn invalid(key: impl Into<String>, value: impl fmt::Display, reason: &str) -> ConfigError {
+pub(crate) fn invalid(
+    key: impl Into<String>,
+    value: impl fmt::Display,
+    reason: &str,
+) -> ConfigError {
     ConfigError::Invalid {
         key: key.into(),
         value: value.to_string(),
@@ -1611,6 +1618,7 @@ impl Config {
         p.model.build("plant.model")?;
         non_negative("plant.disturbance_scale", p.disturbance_scale)?;
         p.disturbance.validate(p.disturbance_scale, p.max_speed)?;
+        self.allocation.validate()?;
         each("plant.initial_eta", &p.initial_eta, finite)?;
         each("plant.initial_nu", &p.initial_nu, finite)?;
         positive("plant.max_speed", p.max_speed)?;

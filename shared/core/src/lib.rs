@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod model;
 pub mod operator;
 pub mod reference;
+pub mod thrusters;
 
 pub use config::{Config, ConfigError, LawKind};
 pub use model::{Mat3, Vec3, VesselModel};
