@@ -7,7 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet --bin asv
 asv=target/release/asv
-scenarios="paper cybership2-plant mismatch-0.8 thrust-limits tight-limits disturbance-2x station-keeping law-switch waypoints-square vessel-example sensor-noise current-wind"
+scenarios="paper cybership2-plant mismatch-0.8 thrust-limits tight-limits disturbance-2x station-keeping law-switch waypoints-square vessel-example sensor-noise current-wind vectored-thrusters"
 tables=$(mktemp)
 for s in $scenarios; do
   if [ "$s" = paper ]; then

@@ -1,4 +1,5 @@
 //! Every class of invalid configuration gives an error that names the offending key.
+mod common;
 
 use asv_shared::config::{Config, ConfigError};
 
@@ -64,6 +65,7 @@ const CASES: &[(&str, &str)] = &[
         "max_reverse_n",
     ),
     ("[allocation]\neffort_weight = 2.0", "allocation.effort_weight"),
+    ("[allocation]\nlayout = \"otter\"", "allocation.layout"),
     (
         "[allocation]\nerror_weight = [1.0, 0.0, 1.0]",
         "allocation.error_weight[1]",
@@ -398,4 +400,19 @@ fn an_own_vessel_sets_every_coefficient_of_m_and_d() {
     assert_eq!(cfg.plant_model(), cybership2);
     assert_eq!(cfg.nominal_model(), cybership2);
     assert_ne!(cybership2, VesselModel::preset(ModelPreset::Paper));
+}
+
+/// A boat that cannot push sideways (the Otter's two stern propellers, B of rank 2) cannot
+/// track the paper's reference with these laws: refused at load, exit 2, the message naming
+/// the rank and the axis.
+#[test]
+fn a_vessel_without_sway_thrust_is_refused_for_the_paper_reference() {
+    let dir = common::TempDir::new("otter-refused");
+    let cfg = dir.path().join("otter.toml");
+    std::fs::write(&cfg, "[allocation]\nlayout = \"otter\"\n").expect("config");
+    let (status, _, stderr) = common::run_asv(&["sim", "--config", cfg.to_str().expect("utf-8")]);
+    assert_eq!(status.code(), Some(2), "{stderr}");
+    for part in ["allocation.layout", "rank 2", "no sway force"] {
+        assert!(stderr.contains(part), "{part:?} not in: {stderr}");
+    }
 }

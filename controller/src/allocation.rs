@@ -115,7 +115,7 @@ impl Allocator {
         budget: QpBudget,
     ) -> Result<Self, QpSetupError> {
         let n = thrusters.len().min(MAX_THRUSTERS);
-        let b = Columns::from_fn(|row, i| thrusters.get(i).map_or(0.0, |t| column(t)[row]));
+        let b = Columns::from_fn(|row, i| thrusters.get(i).map_or(0.0, |t| t.column()[row]));
         let q_sqrt = Vec3::from(error_weight).map(f64::sqrt);
         let pinv = least_squares(&b, &q_sqrt);
         // P = Bᵀ Q B + ε I over the n thrusters; A = [I; −I] (upper bounds, then lower).
@@ -180,6 +180,11 @@ impl Allocator {
     /// The thrusts of the last allocation (zero before the first).
     pub fn previous(&self) -> &[f64] {
         &self.previous[..self.n]
+    }
+
+    /// `B f` of the last allocation's thrusts.
+    pub fn previous_achieved(&self) -> Vec3 {
+        self.achieved(&self.previous)
     }
 
     /// Sets the thrusts the next step's rate limits start from (a restart, a test).
@@ -387,11 +392,6 @@ pub fn six_thrusters() -> Vec<ThrusterConfig> {
     t
 }
 
-/// Thruster `t`'s column of `B`.
-pub fn column(t: &ThrusterConfig) -> Vec3 {
-    let (s, c) = t.angle_rad.sin_cos();
-    Vec3::new(c, s, t.x_m * s - t.y_m * c)
-}
 
 /// `(Bᵀ Q B)⁺ Bᵀ Q`: the least-norm `f` among those whose `B f` is nearest to τ in `Q`'s
 /// metric. With `B̃ = Q^½ B` it is `B̃ᵀ (B̃ B̃ᵀ)⁺ Q^½`: a 3 × 3 SVD, on the stack.

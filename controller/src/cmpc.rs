@@ -240,7 +240,7 @@ impl Constrained {
 
 /// The solver budget of `controller.cmpc`: the iteration cap, and the time budget only when
 /// `timed` (otherwise a solve's outcome would depend on the machine's load).
-fn cmpc_budget(cfg: &Config, timed: bool) -> QpBudget {
+pub(crate) fn cmpc_budget(cfg: &Config, timed: bool) -> QpBudget {
     let c = &cfg.controller.cmpc;
     QpBudget {
         max_iter: c.max_iter,

@@ -533,6 +533,8 @@ pub struct Controller {
     ts_s: f64,
     limit: Option<Vec3>,
     qp: Box<QpLaws>,
+    /// The thrusters the law's force is allocated to (`None`: `allocation.layout = "ideal"`).
+    allocator: Option<Box<allocation::Allocator>>,
     wrap_heading: bool,
     heading_offset: Option<f64>,
     z: Vec3,
@@ -541,6 +543,20 @@ pub struct Controller {
     last: Option<Answered>,
     /// Where the law's state comes from.
     source: StateSource,
+}
+
+/// The allocator of `cfg`'s thrusters (none for `ideal`); its QP is bounded as the QP laws'
+/// are (the iteration cap, and in real time their time budget).
+fn allocator(cfg: &Config, timed: bool) -> Option<Box<allocation::Allocator>> {
+    let thrusters = cfg.allocation.thrusters();
+    if thrusters.is_empty() {
+        return None;
+    }
+    let budget = cmpc::cmpc_budget(cfg, timed);
+    let a = &cfg.allocation;
+    allocation::Allocator::new(&thrusters, a.error_weight, a.effort_weight, budget)
+        .map(Box::new)
+        .ok()
 }
 
 impl Controller {
@@ -581,6 +597,7 @@ impl Controller {
             ts_s: ts,
             limit: cfg.actuator.thrust_limit.map(Vec3::from),
             qp,
+            allocator: allocator(cfg, timed),
             wrap_heading: c.wrap_heading,
             heading_offset: None,
             z: Vec3::zeros(),
@@ -887,6 +904,22 @@ impl Controller {
                 stats: QpStats::default(),
             }
         });
+        // The thrusters make what they can of τ; what they cannot counts as saturation, so the
+        // super-twisting integrator is frozen then too (conditional integration).
+        let (tau, saturated, freeze_integrator) = match self.allocator.as_mut() {
+            None => (tau, saturated, freeze_integrator),
+            Some(a) => match a.allocate(&tau, self.ts_s) {
+                Ok(out) => {
+                    let short = (out.achieved - tau).norm() > 1e-9 * (1.0 + tau.norm());
+                    (out.achieved, saturated || short, freeze_integrator || short)
+                }
+                // Not finite: the laws' thrust always is; hold the thrusters' last.
+                Err(_) => {
+                    let held = a.previous_achieved();
+                    (held, true, true)
+                }
+            },
+        };
         self.last = Some(Answered {
             t_s: input.t_s,
             sigma,

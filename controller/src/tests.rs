@@ -535,3 +535,44 @@ fn switching_to_and_from_the_qp_laws_keeps_the_limits_and_the_rate() {
         }
     }
 }
+
+/// With thrusters configured, the command is what they achieve of the law's force, and while
+/// they fall short the super-twisting integrator is frozen, as for any saturation.
+#[test]
+fn thrusters_that_fall_short_saturate_the_command_and_freeze_the_integrator() {
+    use asv_shared::thrusters::{AllocationConfig, Layout};
+    let tiny = |cfg: &mut Config| {
+        let mut t = AllocationConfig {
+            layout: Layout::VectoredFour,
+            ..AllocationConfig::default()
+        }
+        .thrusters();
+        for th in &mut t {
+            th.max_forward_n = 0.01;
+            th.max_reverse_n = 0.01;
+        }
+        cfg.allocation.layout = Layout::Custom;
+        cfg.allocation.thruster = t;
+    };
+    for law in [LawKind::Stsmc, LawKind::MpStsmc] {
+        let mut c = controller(law, tiny);
+        for k in 0..10 {
+            let out = c.step(&at(f64::from(k) * 0.01));
+            assert!(out.saturated, "{law}");
+            // Four thrusters of 0.01 N at 45°: at most 4 · 0.01 · cos 45° of surge.
+            assert!(out.tau[0].abs() <= 0.04 * std::f64::consts::FRAC_1_SQRT_2 + 1e-12);
+            assert_ne!(out.tau, out.tau_unsaturated);
+            assert_eq!(out.z, Vec3::zeros(), "{law}");
+        }
+        // Thrusters large enough: the law's own force, and the integrator runs.
+        let mut c = controller(law, |cfg| {
+            cfg.allocation.layout = Layout::VectoredFour;
+        });
+        let ideal = controller(law, |_| {}).step(&at(0.0));
+        let first = c.step(&at(0.0));
+        assert!(!first.saturated);
+        assert!((first.tau - ideal.tau).norm() < 1e-9 * (1.0 + ideal.tau.norm()));
+        let second = c.step(&at(0.01));
+        assert_ne!(second.z, Vec3::zeros(), "{law}");
+    }
+}

@@ -6,6 +6,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ConfigError, invalid};
+use crate::model::{Mat3, Vec3};
 
 /// Most thrusters in one layout.
 pub const MAX_THRUSTERS: usize = 8;
@@ -159,7 +160,7 @@ impl AllocationConfig {
                 ));
             }
             (Layout::Custom, _) => {}
-            (_, 0) => return Ok(()),
+            (_, 0) => return self.check_rank(),
             (_, _) => {
                 return Err(invalid(
                     "allocation.thruster",
@@ -185,11 +186,50 @@ impl AllocationConfig {
                 ));
             }
         }
-        Ok(())
+        self.check_rank()
+    }
+
+    /// The laws track x, y and ψ independently, which takes thrusters that push in every
+    /// direction and turn: `B` of rank 3. A layout of lower rank is refused, naming the axis it
+    /// cannot push (path following for such vessels is not built yet).
+    fn check_rank(&self) -> Result<(), ConfigError> {
+        let thrusters = self.thrusters();
+        if thrusters.is_empty() {
+            return Ok(());
+        }
+        let mut bbt = Mat3::zeros();
+        for t in &thrusters {
+            let b = t.column();
+            bbt += b * b.transpose();
+        }
+        let eigen = bbt.symmetric_eigen();
+        let scale = eigen.eigenvalues.amax().max(f64::MIN_POSITIVE);
+        let rank = eigen.eigenvalues.iter().filter(|&&l| l > 1e-9 * scale).count();
+        if rank == 3 {
+            return Ok(());
+        }
+        let weakest = eigen.eigenvalues.imin();
+        let axis = eigen.eigenvectors.column(weakest).iamax();
+        Err(invalid(
+            "allocation.layout",
+            format!("{:?}", self.layout).to_lowercase(),
+            &format!(
+                "its thrusters' B has rank {rank}: no {} force, and the laws track x, y and ψ \
+                 independently, which needs rank 3 (path following for such vessels is not \
+                 built yet)",
+                ["surge", "sway", "yaw"][axis]
+            ),
+        ))
     }
 }
 
 impl ThrusterConfig {
+    /// This thruster's column of `B`: what a newton of its thrust does to `[X, Y, N]`.
+    pub fn column(&self) -> Vec3 {
+        let (s, c) = self.angle_rad.sin_cos();
+        Vec3::new(c, s, self.x_m * s - self.y_m * c)
+    }
+
     fn validate(&self, key: &str) -> Result<(), ConfigError> {
         if self.name.trim().is_empty() || self.name.len() > 64 {
             return Err(invalid(
