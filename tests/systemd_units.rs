@@ -92,8 +92,7 @@ fn every_service_is_sandboxed_and_supervised() {
     let dir = TempDir::new("units-security");
     install(dir.path());
     for s in SERVICES {
-        let unit = format!("./{s}.service");
-        let (_, text) = analyze(dir.path(), &["security", "--offline=yes", &unit]);
+        let text = security(dir.path(), s);
         let exposure = text
             .lines()
             .find_map(|l| {
@@ -124,6 +123,11 @@ fn every_service_is_sandboxed_and_supervised() {
     assert_eq!(cfg.runtime.heartbeat_timeout_s, 3.0);
 }
 
+/// `systemd-analyze security --offline=yes` of service `s` installed in `dir`.
+fn security(dir: &Path, s: &str) -> String {
+    analyze(dir, &["security", "--offline=yes", &format!("./{s}.service")]).1
+}
+
 /// The line of `systemd-analyze security` that rates `setting` (e.g. `PrivateNetwork=`).
 fn rated<'a>(text: &'a str, setting: &str) -> &'a str {
     text.lines()
@@ -140,8 +144,7 @@ fn only_the_gateway_and_the_bridge_have_a_network_and_only_the_loop_a_pm_qos_dev
     let dir = TempDir::new("units-effective");
     install(dir.path());
     for s in SERVICES {
-        let unit = format!("./{s}.service");
-        let (_, text) = analyze(dir.path(), &["security", "--offline=yes", &unit]);
+        let text = security(dir.path(), s);
         let networked = matches!(s, "asv-gateway" | "asv-bridge");
         let net = rated(&text, "PrivateNetwork=");
         assert_eq!(
