@@ -31,8 +31,7 @@ use nalgebra::{DMatrix, SMatrix, SVector};
 
 use crate::qp::{Qp, QpBudget, QpSetupError, QpStats};
 
-/// Most thrusters in one layout.
-pub const MAX_THRUSTERS: usize = 8;
+pub use asv_shared::thrusters::MAX_THRUSTERS;
 
 /// `B`, its unused columns zero.
 type Columns = SMatrix<f64, 3, MAX_THRUSTERS>;
