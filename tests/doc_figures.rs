@@ -12,6 +12,7 @@ use asv::sim::{self, SimRun};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::metrics::Metrics;
 use common::figures::{assert_documented, assert_figure};
+use common::runs::{run, step};
 
 /// A shipped scenario, by file name in `configs/`.
 fn scenario(file: &str) -> Config {
@@ -125,39 +126,10 @@ fn thrust_limits_overshoots_as_stated_in_results() {
     );
 }
 
-/// Per control step of a run: its time, the thrust commanded and the settings in force.
-#[derive(Default)]
-struct Thrusts {
-    t: Vec<f64>,
-    tau: Vec<[f64; 3]>,
-    settings_seq: Vec<u64>,
-}
-
-fn thrusts(cfg: &Config) -> Thrusts {
-    let mut r = Thrusts::default();
-    let diverged = sim::run_observed(cfg, |s| {
-        r.t.push(s.state.t);
-        r.tau.push(s.command.tau);
-        r.settings_seq.push(s.command.settings_seq);
-    });
-    assert!(!diverged, "{} diverged", cfg.name);
-    r
-}
-
-/// |τ_i − τ_(i−1)| (N, the three axes together), as tests/operator_sim.rs measures a step.
-fn step(tau: &[[f64; 3]], i: usize) -> f64 {
-    [0, 1, 2]
-        .map(|a| tau[i][a] - tau[i - 1][a])
-        .iter()
-        .map(|x| x * x)
-        .sum::<f64>()
-        .sqrt()
-}
-
 #[test]
 fn law_switch_next_step_as_stated_in_operator() {
     let cfg = scenario("law-switch.toml");
-    let switched = thrusts(&cfg);
+    let switched = run(&cfg);
     let k = switched
         .settings_seq
         .iter()
@@ -172,7 +144,7 @@ fn law_switch_next_step_as_stated_in_operator() {
     let mut stsmc = cfg.clone();
     stsmc.operator.clear();
     stsmc.controller.law = LawKind::Stsmc;
-    let all_along = thrusts(&stsmc);
+    let all_along = run(&stsmc);
     // As in tests/operator_sim.rs: the largest of mp-stsmc's steps in the second before the
     // switch; the step after the first command of stsmc (the next step); stsmc's own largest
     // step over the same second, 20–21 s, of the run with it all along.

@@ -8,37 +8,7 @@ use asv::sim;
 use asv_shared::config::{Config, LawKind, OperatorEntry};
 use asv_shared::messages::{MODE_ESTOP, MODE_HOLD, ReferenceKind};
 use common::figures::{assert_documented, assert_figure};
-
-/// What a run produced, per control step.
-#[derive(Default)]
-struct Run {
-    t: Vec<f64>,
-    eta: Vec<[f64; 3]>,
-    tau: Vec<[f64; 3]>,
-    tau_applied: Vec<[f64; 3]>,
-    error: Vec<[f64; 3]>,
-    mode: Vec<u32>,
-    law: Vec<u32>,
-    settings_seq: Vec<u64>,
-    kind: Vec<ReferenceKind>,
-}
-
-fn run(cfg: &Config) -> Run {
-    let mut r = Run::default();
-    let diverged = sim::run_observed(cfg, |s| {
-        r.t.push(s.state.t);
-        r.eta.push(s.state.eta);
-        r.tau_applied.push(s.state.tau_applied);
-        r.mode.push(s.state.mode);
-        r.tau.push(s.command.tau);
-        r.error.push(s.command.error);
-        r.law.push(s.command.controller_id);
-        r.settings_seq.push(s.command.settings_seq);
-        r.kind.push(s.output.kind);
-    });
-    assert!(!diverged, "{} diverged", cfg.name);
-    r
-}
+use common::runs::{Run, norm, run, step};
 
 fn scripted(mut cfg: Config, duration_s: f64, script: &[(f64, &str)]) -> Config {
     cfg.duration_s = duration_s;
@@ -51,14 +21,6 @@ fn scripted(mut cfg: Config, duration_s: f64, script: &[(f64, &str)]) -> Config 
         .collect();
     cfg.validate().expect("valid scripted config");
     cfg
-}
-
-fn norm(v: [f64; 3]) -> f64 {
-    v.iter().map(|x| x * x).sum::<f64>().sqrt()
-}
-
-fn step(tau: &[[f64; 3]], i: usize) -> f64 {
-    norm([0, 1, 2].map(|a| tau[i][a] - tau[i - 1][a]))
 }
 
 /// RMS of each error component over the steps with `from_s <= t < to_s`.

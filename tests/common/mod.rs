@@ -4,6 +4,7 @@
 
 pub mod figures;
 pub mod netns;
+pub mod runs;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
