@@ -2,13 +2,17 @@
 //! paper's reference), timed per step and with its heap allocations counted after setup. Each
 //! step is timed twice: wall time, and the thread's CPU time, which leaves out the time the
 //! thread was preempted (on a loaded host the wall-time p99 of a step of a few hundred µs is a
-//! scheduler time slice, not the step). Prints one JSON line per law and scenario:
+//! scheduler time slice, not the step). Prints one JSON line per law and scenario, and one for
+//! thrust allocation alone among six thrusters (`allocation::six_thrusters`) over a force that
+//! sweeps in and out of what they can make:
 //! `cargo bench -p asv-controller --bench qp_step [-- STEPS]`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Instant;
 
+use asv_controller::allocation::{Allocator, Stage, six_thrusters};
+use asv_controller::qp::QpBudget;
 use asv_controller::{ControlInput, Controller};
 use asv_shared::config::{Config, LawKind};
 use asv_shared::model::{Vec3, rotation};
@@ -60,11 +64,55 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
 /// A per-axis limit, if any.
 type Limit = Option<[f64; 3]>;
 
+/// Allocation among six thrusters, `steps` control periods of 10 ms of a force sweeping beyond
+/// their limits (and their rate limits) part of the time.
+fn allocation(steps: usize) {
+    let budget = QpBudget {
+        max_iter: 50,
+        time_budget_s: f64::INFINITY,
+        tolerance: 1e-8,
+    };
+    let mut a = Allocator::new(&six_thrusters(), [1.0; 3], 1e-6, budget).expect("allocator");
+    let (mut times, mut cpu_times) = (Vec::with_capacity(steps), Vec::with_capacity(steps));
+    let mut beyond = 0u64;
+    ALLOCATIONS.store(0, Ordering::Relaxed);
+    for k in 0..steps {
+        let s = k as f64 * 0.01;
+        let tau = Vec3::new(150.0 * s.sin(), 200.0 * (1.3 * s).cos(), 60.0 * (0.7 * s).sin());
+        COUNTING.store(true, Ordering::Relaxed);
+        let (t0, c0) = (Instant::now(), thread_cpu_ns());
+        let out = a.allocate(&tau, 0.01).expect("finite");
+        let (dt, dc) = (t0.elapsed(), thread_cpu_ns() - c0);
+        COUNTING.store(false, Ordering::Relaxed);
+        times.push(dt.as_nanos() as u64);
+        cpu_times.push(dc);
+        beyond += u64::from(out.stage != Stage::Exact);
+    }
+    let allocations = ALLOCATIONS.load(Ordering::Relaxed);
+    times.sort_unstable();
+    cpu_times.sort_unstable();
+    println!(
+        "{{\"bench\":\"allocation\",\"thrusters\":6,\"steps\":{steps},\
+         \"qp_steps\":{beyond},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
+         \"cpu_p50_us\":{:.2},\"cpu_p99_us\":{:.2},\"cpu_max_us\":{:.2},\
+         \"fallbacks\":{},\"allocations_per_step\":{:.3}}}",
+        percentile(&times, 0.5),
+        percentile(&times, 0.99),
+        percentile(&times, 1.0),
+        percentile(&cpu_times, 0.5),
+        percentile(&cpu_times, 0.99),
+        percentile(&cpu_times, 1.0),
+        a.fallbacks(),
+        allocations as f64 / steps as f64,
+    );
+}
+
 fn main() {
     let steps: usize = std::env::args()
         .skip(1)
         .find_map(|a| a.parse().ok())
         .unwrap_or(4000);
+    allocation(steps);
     let scenarios: [(&str, Limit, Limit); 3] = [
         ("thrust-limits", Some([8.0, 6.0, 2.0]), None),
         (
