@@ -51,7 +51,10 @@ const CASES: &[(&str, &str)] = &[
     ),
     ("[allocation]\nlayout = \"barge\"", "barge"),
     ("[allocation]\nlayout = \"custom\"", "allocation.thruster"),
-    ("[allocation]\nlayout = \"otter\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0\nmax_reverse_n = 5.0\n", "allocation.thruster"),
+    (
+        "[allocation]\nlayout = \"otter\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0\nmax_reverse_n = 5.0\n",
+        "allocation.thruster",
+    ),
     (
         "[allocation]\nlayout = \"custom\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 0.0\nmax_reverse_n = 5.0",
         "allocation.thruster[0].max_forward_n",
@@ -64,7 +67,10 @@ const CASES: &[(&str, &str)] = &[
         "[allocation]\nlayout = \"custom\"\n[[allocation.thruster]]\nname = \"a\"\nx_m = 0.0\ny_m = 0.0\nmax_forward_n = 10.0",
         "max_reverse_n",
     ),
-    ("[allocation]\neffort_weight = 2.0", "allocation.effort_weight"),
+    (
+        "[allocation]\neffort_weight = 2.0",
+        "allocation.effort_weight",
+    ),
     ("[allocation]\nlayout = \"otter\"", "allocation.layout"),
     (
         "[allocation]\nerror_weight = [1.0, 0.0, 1.0]",
@@ -243,6 +249,18 @@ fn config_round_trips_through_toml() {
     cfg.runtime.cpu_affinity = vec![1];
     let back = Config::from_toml(&cfg.to_toml(), "round trip").expect("round trip");
     assert_eq!(back, cfg);
+    // Every shipped scenario too (the recorder stores a run's config this way): thruster
+    // tables, the disturbance's optional keys and scripted requests included.
+    for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs")).expect("dir") {
+        let path = entry.expect("entry").path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let cfg = Config::load(Some(&path)).expect("shipped config");
+            let text = cfg.to_toml();
+            let back = Config::from_toml(&text, "round trip")
+                .unwrap_or_else(|e| panic!("{}: {e}\n{text}", path.display()));
+            assert_eq!(back, cfg, "{}", path.display());
+        }
+    }
 }
 
 #[test]
