@@ -218,12 +218,13 @@ impl Allocator {
             return Err(Refused((*tau).into()));
         }
         let n = self.n;
-        let mut lo = [0.0; MAX_THRUSTERS];
-        let mut hi = [0.0; MAX_THRUSTERS];
+        let (mut lo, mut hi) = ([0.0; MAX_THRUSTERS], [0.0; MAX_THRUSTERS]);
+        let (mut lo_is, mut hi_is) = (
+            [Binding::Free; MAX_THRUSTERS],
+            [Binding::Free; MAX_THRUSTERS],
+        );
         for i in 0..n {
-            let ((l, _), (h, _)) = self.bounds(i, dt_s);
-            lo[i] = l;
-            hi[i] = h;
+            ((lo[i], lo_is[i]), (hi[i], hi_is[i])) = self.bounds(i, dt_s);
         }
         let exact = self.least_squares_thrust(tau);
         let (thrust, stage, qp) = if within(&exact, &lo, &hi, n) {
@@ -233,12 +234,11 @@ impl Allocator {
         };
         let mut binding = [Binding::Free; MAX_THRUSTERS];
         for (i, b) in binding.iter_mut().enumerate().take(n) {
-            let ((l, lb), (h, hb)) = self.bounds(i, dt_s);
-            let slack = 1e-9 * (h - l).abs().max(1.0);
-            if thrust[i] >= h - slack {
-                *b = hb;
-            } else if thrust[i] <= l + slack {
-                *b = lb;
+            let slack = 1e-9 * (hi[i] - lo[i]).abs().max(1.0);
+            if thrust[i] >= hi[i] - slack {
+                *b = hi_is[i];
+            } else if thrust[i] <= lo[i] + slack {
+                *b = lo_is[i];
             }
         }
         self.previous = thrust;
@@ -390,7 +390,6 @@ pub fn six_thrusters() -> Vec<ThrusterConfig> {
     }
     t
 }
-
 
 /// `(Bᵀ Q B)⁺ Bᵀ Q`: the least-norm `f` among those whose `B f` is nearest to τ in `Q`'s
 /// metric. With `B̃ = Q^½ B` it is `B̃ᵀ (B̃ B̃ᵀ)⁺ Q^½`: a 3 × 3 SVD, on the stack.
