@@ -165,12 +165,6 @@ impl Allocator {
         self.b.column(i).into()
     }
 
-    /// The rank of `B`: 3 for a vessel that can push in every direction and turn, 2 for one
-    /// that cannot push sideways.
-    pub fn rank(&self) -> usize {
-        (self.b * self.b.transpose()).rank(1e-9)
-    }
-
     /// Steps the solver failed and stage 3 answered.
     pub fn fallbacks(&self) -> u64 {
         self.fallbacks
@@ -464,7 +458,11 @@ mod tests {
         let mut a = allocator(Layout::Otter, None);
         assert_eq!(a.column(0), Vec3::new(1.0, 0.0, OTTER_LEVER_ARM_M));
         assert_eq!(a.column(1), Vec3::new(1.0, 0.0, -OTTER_LEVER_ARM_M));
-        assert_eq!(a.rank(), 2, "an Otter cannot push sideways");
+        assert_eq!(
+            asv_shared::thrusters::rank(&t),
+            (2, "sway"),
+            "an Otter cannot push sideways"
+        );
         let out = a.allocate(&Vec3::new(100.0, 0.0, 10.0), H).expect("finite");
         assert_eq!(out.stage, Stage::Exact);
         assert!(

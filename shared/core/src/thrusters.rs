@@ -53,6 +53,38 @@ pub enum Layout {
     Custom,
 }
 
+/// The rank of `thrusters`' `B` (3: they push in every direction and turn) and the axis
+/// (`surge`, `sway` or `yaw`) they can push least along.
+pub fn rank(thrusters: &[ThrusterConfig]) -> (usize, &'static str) {
+    let mut bbt = Mat3::zeros();
+    for t in thrusters {
+        let b = t.column();
+        bbt += b * b.transpose();
+    }
+    let eigen = bbt.symmetric_eigen();
+    let scale = eigen.eigenvalues.amax().max(f64::MIN_POSITIVE);
+    let rank = eigen
+        .eigenvalues
+        .iter()
+        .filter(|&&l| l > 1e-9 * scale)
+        .count();
+    let weakest = eigen.eigenvalues.imin();
+    let axis = eigen.eigenvectors.column(weakest).iamax();
+    (rank, ["surge", "sway", "yaw"][axis])
+}
+
+impl Layout {
+    /// The name in config (`allocation.layout`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ideal => "ideal",
+            Self::Otter => "otter",
+            Self::VectoredFour => "vectored-four",
+            Self::Custom => "custom",
+        }
+    }
+}
+
 /// One fixed thruster: where it is, which way it pushes, how hard.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -197,27 +229,17 @@ impl AllocationConfig {
         if thrusters.is_empty() {
             return Ok(());
         }
-        let mut bbt = Mat3::zeros();
-        for t in &thrusters {
-            let b = t.column();
-            bbt += b * b.transpose();
-        }
-        let eigen = bbt.symmetric_eigen();
-        let scale = eigen.eigenvalues.amax().max(f64::MIN_POSITIVE);
-        let rank = eigen.eigenvalues.iter().filter(|&&l| l > 1e-9 * scale).count();
+        let (rank, weakest) = rank(&thrusters);
         if rank == 3 {
             return Ok(());
         }
-        let weakest = eigen.eigenvalues.imin();
-        let axis = eigen.eigenvectors.column(weakest).iamax();
         Err(invalid(
             "allocation.layout",
-            format!("{:?}", self.layout).to_lowercase(),
+            self.layout.name(),
             &format!(
-                "its thrusters' B has rank {rank}: no {} force, and the laws track x, y and ψ \
-                 independently, which needs rank 3 (path following for such vessels is not \
-                 built yet)",
-                ["surge", "sway", "yaw"][axis]
+                "its thrusters' B has rank {rank}: no {weakest} force, and the laws track x, y \
+                 and ψ independently, which needs rank 3 (path following for such vessels is \
+                 not built yet)"
             ),
         ))
     }
