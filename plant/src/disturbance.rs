@@ -91,14 +91,15 @@ impl CurrentWind {
 
 impl Disturbance for CurrentWind {
     fn acceleration(&self, _t_s: f64, eta: &Vec3, nu: &Vec3) -> Vec3 {
-        let psi = eta[2];
-        let r = rotation(psi);
+        let r = rotation(eta[2]);
+        // R(ψ)'s (sin ψ, cos ψ), for the model's ν̇ (one sin_cos per evaluation, not three).
+        let sin_cos = (r[(1, 0)], r[(0, 0)]);
         let nu_c = r.transpose() * self.current;
         let nu_r = nu - nu_c;
         let none = Vec3::zeros();
         // M⁻¹ (f(ν) − f(ν_r)), f = C(·)· + D(·)·, from the model's own ν̇ with τ = Γ = 0.
-        let relative =
-            self.model.nu_dot(psi, &nu_r, &none, &none) - self.model.nu_dot(psi, nu, &none, &none);
+        let relative = self.model.nu_dot_rotated(sin_cos, &nu_r, &none, &none)
+            - self.model.nu_dot_rotated(sin_cos, nu, &none, &none);
         let nu_c_dot = Vec3::new(nu[2] * nu_c[1], -nu[2] * nu_c[0], 0.0);
         let wind = self.model.mass_inv() * (r.transpose() * self.force);
         r * (relative + nu_c_dot + wind)
