@@ -61,6 +61,23 @@ fn percentile(sorted: &[u64], p: f64) -> f64 {
     sorted[i] as f64 / 1000.0
 }
 
+/// The JSON fields of the wall and CPU times of the steps (ns; sorted here):
+/// `"p50_us":…,"p99_us":…,"max_us":…,"cpu_p50_us":…,"cpu_p99_us":…,"cpu_max_us":…`.
+fn timing_fields(times: &mut [u64], cpu_times: &mut [u64]) -> String {
+    times.sort_unstable();
+    cpu_times.sort_unstable();
+    format!(
+        "\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
+         \"cpu_p50_us\":{:.2},\"cpu_p99_us\":{:.2},\"cpu_max_us\":{:.2}",
+        percentile(times, 0.5),
+        percentile(times, 0.99),
+        percentile(times, 1.0),
+        percentile(cpu_times, 0.5),
+        percentile(cpu_times, 0.99),
+        percentile(cpu_times, 1.0),
+    )
+}
+
 /// A per-axis limit, if any.
 type Limit = Option<[f64; 3]>;
 
@@ -78,7 +95,11 @@ fn allocation(steps: usize) {
     ALLOCATIONS.store(0, Ordering::Relaxed);
     for k in 0..steps {
         let s = k as f64 * 0.01;
-        let tau = Vec3::new(150.0 * s.sin(), 200.0 * (1.3 * s).cos(), 60.0 * (0.7 * s).sin());
+        let tau = Vec3::new(
+            150.0 * s.sin(),
+            200.0 * (1.3 * s).cos(),
+            60.0 * (0.7 * s).sin(),
+        );
         COUNTING.store(true, Ordering::Relaxed);
         let (t0, c0) = (Instant::now(), thread_cpu_ns());
         let out = a.allocate(&tau, 0.01).expect("finite");
@@ -89,19 +110,10 @@ fn allocation(steps: usize) {
         beyond += u64::from(out.stage != Stage::Exact);
     }
     let allocations = ALLOCATIONS.load(Ordering::Relaxed);
-    times.sort_unstable();
-    cpu_times.sort_unstable();
     println!(
         "{{\"bench\":\"allocation\",\"thrusters\":6,\"steps\":{steps},\
-         \"qp_steps\":{beyond},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
-         \"cpu_p50_us\":{:.2},\"cpu_p99_us\":{:.2},\"cpu_max_us\":{:.2},\
-         \"fallbacks\":{},\"allocations_per_step\":{:.3}}}",
-        percentile(&times, 0.5),
-        percentile(&times, 0.99),
-        percentile(&times, 1.0),
-        percentile(&cpu_times, 0.5),
-        percentile(&cpu_times, 0.99),
-        percentile(&cpu_times, 1.0),
+         \"qp_steps\":{beyond},{},\"fallbacks\":{},\"allocations_per_step\":{:.3}}}",
+        timing_fields(&mut times, &mut cpu_times),
         a.fallbacks(),
         allocations as f64 / steps as f64,
     );
@@ -158,20 +170,11 @@ fn main() {
                 }
             }
             let allocations = ALLOCATIONS.load(Ordering::Relaxed);
-            times.sort_unstable();
-            cpu_times.sort_unstable();
             println!(
                 "{{\"bench\":\"law_step\",\"law\":\"{law}\",\"scenario\":\"{scenario}\",\
-                 \"steps\":{steps},\"p50_us\":{:.2},\"p99_us\":{:.2},\"max_us\":{:.2},\
-                 \"cpu_p50_us\":{:.2},\"cpu_p99_us\":{:.2},\"cpu_max_us\":{:.2},\
-                 \"mean_iterations\":{:.2},\"fallbacks\":{fallbacks},\
+                 \"steps\":{steps},{},\"mean_iterations\":{:.2},\"fallbacks\":{fallbacks},\
                  \"allocations_per_step\":{:.3}}}",
-                percentile(&times, 0.5),
-                percentile(&times, 0.99),
-                percentile(&times, 1.0),
-                percentile(&cpu_times, 0.5),
-                percentile(&cpu_times, 0.99),
-                percentile(&cpu_times, 1.0),
+                timing_fields(&mut times, &mut cpu_times),
                 iterations as f64 / steps as f64,
                 allocations as f64 / steps as f64,
             );
